@@ -1,0 +1,292 @@
+"""The Zenoh layer every service uses: session factory, publishers with per-channel QoS, validating
+subscribers that count rejections per key, queryables, queries and liveliness.
+
+Read ../shared/design/ZENOH.md first: peers only talk to peers they are connected to (gossip finds them),
+callbacks run on Zenoh's threads (keep them short; never let an exception reach Zenoh), and a session must
+be closed or the process hangs at exit.
+"""
+from __future__ import annotations
+
+import json
+import threading
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import zenoh
+
+from common import messages
+from common.keys import Keys
+from common.log import RateLimitedLog, get_logger
+from common.timing import RateMeter
+
+log = get_logger("sbd.bus")
+
+# State streams want the newest value, fast: drop under congestion. Commands and events must arrive.
+STREAMS = {"pose", "joints", "points", "state", "target"}
+QOS: dict[str, dict[str, Any]] = {
+    **{c: {"congestion_control": zenoh.CongestionControl.DROP, "priority": zenoh.Priority.REAL_TIME,
+           "express": True} for c in STREAMS},
+    "cmd": {"congestion_control": zenoh.CongestionControl.BLOCK, "priority": zenoh.Priority.REAL_TIME,
+            "express": True},
+    **{c: {"congestion_control": zenoh.CongestionControl.BLOCK, "priority": zenoh.Priority.INTERACTIVE_HIGH,
+           "express": True} for c in ("mode", "ui/event", "action", "device/button", "device/led")},
+}
+ENCODING = zenoh.Encoding(messages.ENCODING)
+
+
+@dataclass
+class BusConfig:
+    """How to join the Zenoh network."""
+
+    session: str = "default"          # sbd session id: the second element of every key
+    mode: str = "peer"                 # peer | client | router
+    connect: list[str] = field(default_factory=list)  # endpoints such as tcp/127.0.0.1:7447
+    listen: list[str] = field(default_factory=list)
+    multicast_scouting: bool = False   # off by default: multicast leaks between unrelated runs (ZENOH.md)
+    gossip: bool = True                # peers find each other through the first peer they reach (ZENOH.md)
+
+
+def zenoh_config(cfg: BusConfig) -> zenoh.Config:
+    if cfg.mode not in ("peer", "client", "router"):
+        raise ValueError(f"mode must be peer, client or router, got {cfg.mode!r}")
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps(cfg.mode))
+    conf.insert_json5("scouting/multicast/enabled", json.dumps(cfg.multicast_scouting))
+    if cfg.mode != "client":
+        conf.insert_json5("scouting/gossip/enabled", json.dumps(cfg.gossip))
+    if cfg.connect:
+        conf.insert_json5("connect/endpoints", json.dumps(cfg.connect))
+    if cfg.listen:
+        conf.insert_json5("listen/endpoints", json.dumps(cfg.listen))
+    elif cfg.mode == "peer":
+        # A peer needs an endpoint of its own so that gossip can introduce it to the others.
+        conf.insert_json5("listen/endpoints", json.dumps(["tcp/127.0.0.1:0"]))
+    return conf
+
+
+def open_session(cfg: BusConfig, wait_s: float = 30.0) -> zenoh.Session:
+    """Open a session. A client needs its router at open: retry (with a log line) for up to ``wait_s``."""
+    deadline = time.monotonic() + wait_s
+    delay = 0.1
+    while True:
+        try:
+            return zenoh.open(zenoh_config(cfg))
+        except zenoh.ZError as exc:
+            if cfg.mode != "client" or time.monotonic() + delay > deadline:
+                raise ConnectionError(f"cannot open a Zenoh {cfg.mode} session ({', '.join(cfg.connect)}): "
+                                      f"{str(exc).split(' at ')[0]}") from None
+            log.warning("no router at %s yet; retrying in %.1f s", ", ".join(cfg.connect), delay)
+            time.sleep(delay)
+            delay = min(delay * 2, 1.0)
+
+
+class Publisher:
+    """Publishes validated MessagePack maps on one key with its channel's QoS."""
+
+    def __init__(self, session: zenoh.Session, channel: str, key: str) -> None:
+        self.channel = channel
+        self.key = key
+        self.rate = RateMeter()
+        self._pub = session.declare_publisher(key, encoding=ENCODING, **QOS.get(channel, {}))
+
+    def put(self, msg: dict) -> None:
+        self._pub.put(messages.encode(self.channel, msg))
+        self.rate.mark()
+
+    @property
+    def matched(self) -> bool:
+        """Whether anyone subscribes now (wait on this in tests instead of sleeping)."""
+        return bool(self._pub.matching_status.matching)
+
+    def undeclare(self) -> None:
+        self._pub.undeclare()
+
+
+class Latest:
+    """The newest valid message on a key, with its receive time (``time.monotonic()``)."""
+
+    __slots__ = ("msg", "received", "key", "count")
+
+    def __init__(self) -> None:
+        self.msg: dict | None = None
+        self.received = -float("inf")
+        self.key = ""
+        self.count = 0
+
+    def update(self, key: str, msg: dict) -> None:
+        self.msg, self.key, self.received = msg, key, time.monotonic()
+        self.count += 1
+
+    def fresh(self, max_age_s: float) -> dict | None:
+        """The message if it arrived less than ``max_age_s`` ago, else None (stale inputs are never used)."""
+        if self.msg is not None and time.monotonic() - self.received <= max_age_s:
+            return self.msg
+        return None
+
+
+class Bus:
+    """One Zenoh session, the keys of one sbd session, and the bookkeeping every service reports."""
+
+    def __init__(self, config: BusConfig) -> None:
+        self.config = config
+        self.keys = Keys(config.session)
+        self.session = open_session(config)
+        self.rejected: Counter[str] = Counter()
+        self.errors = 0
+        self.received: Counter[str] = Counter()
+        self._lock = threading.Lock()
+        self._warn = RateLimitedLog(log)
+        self._entities: list[Any] = []
+        self._closed = False
+
+    # -- publish -----------------------------------------------------------------------------------------
+    def publisher(self, channel: str, *ids: str) -> Publisher:
+        pub = Publisher(self.session, channel, self.keys.channel_key(channel, *ids))
+        self._entities.append(pub)
+        return pub
+
+    # -- subscribe ---------------------------------------------------------------------------------------
+    def subscribe(self, channel: str, callback: Callable[[str, dict], None], *ids: str) -> Any:
+        """Subscribe to ``channel`` (ids may be ``*``); ``callback(key, msg)`` gets only valid messages.
+        Invalid ones are counted in ``rejected[key]`` and logged at most once a second per key."""
+        key = self.keys.channel_key(channel, *ids, wildcards=True)
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            sample_key = str(sample.key_expr)
+            try:
+                msg = messages.decode(channel, sample.payload.to_bytes())
+            except messages.MessageError as exc:
+                self.reject(sample_key, str(exc))
+                return
+            except Exception as exc:  # never raise into Zenoh's thread
+                self.reject(sample_key, f"undecodable: {exc!r}")
+                return
+            try:
+                callback(sample_key, msg)
+            except Exception as exc:
+                self.error(f"handler for {sample_key}", exc)
+
+        sub = self.session.declare_subscriber(key, on_sample)
+        self._entities.append(sub)
+        return sub
+
+    def latest(self, channel: str, *ids: str) -> Latest:
+        """A ``Latest`` kept up to date by a subscription to ``channel``/``ids``."""
+        holder = Latest()
+        self.subscribe(channel, holder.update, *ids)
+        return holder
+
+    def reject(self, key: str, reason: str) -> None:
+        with self._lock:
+            self.rejected[key] += 1
+        self._warn.warning(key, f"dropped a message on {key}: {reason}")
+
+    def error(self, where: str, exc: BaseException) -> None:
+        with self._lock:
+            self.errors += 1
+        self._warn.warning(where, f"error in {where}: {exc!r}")
+
+    # -- queries -----------------------------------------------------------------------------------------
+    def queryable(self, key: str, handler: Callable[[dict], dict]) -> Any:
+        """Answer queries on ``key``: ``handler(request) -> reply``; an exception → ``reply_err({error})``."""
+
+        def on_query(query: zenoh.Query) -> None:
+            with query:
+                try:
+                    payload = query.payload.to_bytes() if query.payload is not None else b""
+                    request = messages.unpack(payload) if payload else {}
+                    if not isinstance(request, dict):
+                        raise messages.MessageError("<payload>", "request must be a map")
+                    reply = handler(request)
+                    query.reply(query.key_expr, messages.pack(reply), encoding=ENCODING)
+                except Exception as exc:
+                    if not isinstance(exc, (ValueError, KeyError)):
+                        self.error(f"queryable {key}", exc)
+                    query.reply_err(messages.pack({"error": str(exc) or type(exc).__name__}),
+                                    encoding=ENCODING)
+
+        q = self.session.declare_queryable(key, on_query)
+        self._entities.append(q)
+        return q
+
+    def query(self, selector: str, request: dict | None = None, timeout: float = 2.0) -> list[tuple[str, dict]]:
+        """All replies to a query as ``(key, map)``; an error reply is ``(key, {"error": ...})``."""
+        payload = messages.pack(request) if request is not None else None
+        out = []
+        for reply in self.session.get(selector, payload=payload, timeout=timeout):
+            if reply.ok is not None:
+                out.append((str(reply.ok.key_expr), _unpack_reply(reply.ok.payload.to_bytes())))
+            else:
+                err = _unpack_reply(reply.err.payload.to_bytes())
+                out.append(("", err if "error" in err else {"error": str(err)}))
+        return out
+
+    def call(self, selector: str, request: dict | None = None, timeout: float = 2.0) -> dict:
+        """One query that must be answered: the first reply, or ``RuntimeError`` with the service's error."""
+        replies = self.query(selector, request, timeout)
+        if not replies:
+            raise RuntimeError(f"no service answers {selector}")
+        key, reply = replies[0]
+        if not key:
+            raise RuntimeError(f"{selector}: {reply['error']}")
+        return reply
+
+    # -- liveliness --------------------------------------------------------------------------------------
+    def alive_token(self, service: str, instance: str) -> Any:
+        token = self.session.liveliness().declare_token(self.keys.alive(service, instance))
+        self._entities.append(token)
+        return token
+
+    def alive(self, timeout: float = 1.0) -> list[tuple[str, str]]:
+        """``(service, id)`` of every live service of the session, from liveliness tokens."""
+        out = []
+        for reply in self.session.liveliness().get(self.keys.all_alive(), timeout=timeout):
+            if reply.ok is not None:
+                parts = str(reply.ok.key_expr).split("/")
+                out.append((parts[-2], parts[-1]))
+        return sorted(set(out))
+
+    def watch_alive(self, callback: Callable[[str, str, bool], None]) -> Any:
+        """``callback(service, id, present)`` for every token that appears or disappears (history included)."""
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            parts = str(sample.key_expr).split("/")
+            try:
+                callback(parts[-2], parts[-1], sample.kind == zenoh.SampleKind.PUT)
+            except Exception as exc:
+                self.error("liveliness watcher", exc)
+
+        sub = self.session.liveliness().declare_subscriber(self.keys.all_alive(), on_sample, history=True)
+        self._entities.append(sub)
+        return sub
+
+    def counters(self) -> dict:
+        with self._lock:
+            return {"rejected": dict(self.rejected), "errors": self.errors}
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        for entity in reversed(self._entities):
+            try:
+                entity.undeclare()
+            except Exception:
+                pass
+        self.session.close()
+
+    def __enter__(self) -> "Bus":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _unpack_reply(data: bytes) -> dict:
+    try:
+        value = messages.unpack(data)
+    except messages.MessageError as exc:
+        return {"error": str(exc)}
+    return value if isinstance(value, dict) else {"error": f"reply is not a map: {value!r}"}

@@ -1,0 +1,139 @@
+"""The life cycle every service shares: open the bus, declare ``alive/<service>/<id>``, answer
+``srv/<service>/<id>/status``, follow ``mode``, run a fixed-rate loop with tick statistics, and shut down
+cleanly on SIGINT/SIGTERM (sessions closed in ``finally``: ZENOH.md's exit hang).
+
+A service subclasses ``Service``, sets ``name`` and ``Options``, and fills in ``setup`` / ``tick`` /
+``on_mode`` / ``status``; everything it needs from Zenoh goes through ``self.bus``.
+"""
+from __future__ import annotations
+
+import signal
+import threading
+import time
+from typing import Any, ClassVar
+
+from common.bus import Bus, BusConfig, Publisher
+from common.config import CommonOptions
+from common.log import get_logger, setup_logging
+from common.timing import RateLoop
+
+VERSION = "0.1.0"
+
+
+class Stop(Exception):
+    """Raised by a signal handler to leave the loop."""
+
+
+def install_signal_handlers() -> None:
+    """SIGTERM and SIGINT raise SystemExit(0) in the main thread so that ``finally`` blocks run."""
+
+    def handler(signum: int, frame: Any) -> None:
+        raise SystemExit(0)
+
+    signal.signal(signal.SIGTERM, handler)
+    signal.signal(signal.SIGINT, handler)
+
+
+def bus_config(options: CommonOptions) -> BusConfig:
+    return BusConfig(session=options.session, mode=options.mode, connect=list(options.connect),
+                     listen=list(options.listen))
+
+
+class Service:
+    """Base of every service process."""
+
+    name: ClassVar[str] = "service"
+    Options: ClassVar[type[CommonOptions]] = CommonOptions
+    rate_hz: float = 10.0  # loop rate; services that react to messages can keep it low
+
+    def __init__(self, options: CommonOptions) -> None:
+        self.options = options
+        self.id = options.id or self.default_id()
+        self.log = get_logger(f"sbd.{self.name}.{self.id}")
+        self.mode = "idle"  # every service starts in idle (WIRE.md, "Mode")
+        self.bus: Bus | None = None
+        self.loop = RateLoop(self.rate_hz)
+        self.started = time.monotonic()
+        self.wake = threading.Event()  # set it to run the next tick now (react to an input at once)
+        self._pending_mode: str | None = None
+        self._stopping = threading.Event()
+
+    # -- to override -------------------------------------------------------------------------------------
+    def default_id(self) -> str:
+        return self.name
+
+    def setup(self) -> None:
+        """Declare publishers and subscriptions (``self.bus`` is open)."""
+
+    def tick(self, now: float) -> None:
+        """Periodic work; ``now`` is ``time.time()`` at the tick."""
+
+    def on_mode(self, old: str, new: str) -> None:
+        """Called on the loop's thread, before a tick, when the session's mode changes."""
+
+    def status(self) -> dict:
+        """Service-specific fields of the status reply."""
+        return {}
+
+    def teardown(self) -> None:
+        """Put hardware in a safe state; called once on the way out, before the bus closes."""
+
+    # -- provided ----------------------------------------------------------------------------------------
+    def publisher(self, channel: str, *ids: str) -> Publisher:
+        assert self.bus is not None
+        return self.bus.publisher(channel, *ids)
+
+    def status_reply(self) -> dict:
+        assert self.bus is not None
+        counters = self.bus.counters()
+        rates = {pub.key: pub.rate.rate() for pub in self.bus._entities if isinstance(pub, Publisher)}
+        reply = {"service": self.name, "id": self.id, "version": VERSION,
+                 "uptime": round(time.monotonic() - self.started, 3), "mode": self.mode, "rates": rates,
+                 "rejected": counters["rejected"], "errors": counters["errors"], "loop": self.loop.stats()}
+        reply.update(self.status())
+        return reply
+
+    def stop(self) -> None:
+        """Ask the loop to end (from any thread)."""
+        self._stopping.set()
+        self.wake.set()
+
+    def _on_mode_message(self, key: str, msg: dict) -> None:
+        self._pending_mode = msg["mode"]
+        self.wake.set()
+
+    def _apply_mode(self) -> None:
+        pending = self._pending_mode
+        if pending is not None:
+            self._pending_mode = None
+            if pending != self.mode:
+                old, self.mode = self.mode, pending
+                self.log.info("mode %s -> %s", old, pending)
+                self.on_mode(old, pending)
+
+    def run(self) -> int:
+        """Run until stopped; returns the process exit code."""
+        setup_logging(self.options.log_level)
+        install_signal_handlers()
+        self.bus = Bus(bus_config(self.options))
+        try:
+            self.bus.subscribe("mode", self._on_mode_message)
+            self.setup()
+            self.bus.queryable(self.bus.keys.srv(self.name, self.id, "status"), lambda req: self.status_reply())
+            self.bus.alive_token(self.name, self.id)
+            self.log.info("running (session %s)", self.options.session)
+            while not self._stopping.is_set():
+                now = self.loop.wait(self.wake)
+                self._apply_mode()
+                try:
+                    self.tick(now)
+                except Exception as exc:
+                    self.bus.error("tick", exc)
+                self.loop.done()
+        finally:
+            try:
+                self.teardown()
+            finally:
+                self.bus.close()
+                self.log.info("stopped")
+        return 0

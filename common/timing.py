@@ -1,0 +1,91 @@
+"""Fixed-rate loop with tick statistics, and small timing helpers shared by services and benchmarks."""
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+
+import numpy as np
+
+
+def percentiles_ms(samples_s, qs=(50, 99)) -> dict[str, float]:
+    """``{"p50_ms": .., "p99_ms": ..}`` of durations in seconds (NaN when there are none)."""
+    arr = np.asarray(samples_s, dtype=float)
+    if arr.size == 0:
+        return {f"p{q}_ms": float("nan") for q in qs}
+    values = np.percentile(arr, qs) * 1e3
+    return {f"p{q}_ms": round(float(v), 4) for q, v in zip(qs, values)}
+
+
+class RateLoop:
+    """Calls come at a fixed rate on a monotonic schedule; a tick that is late by a whole period is counted
+    as missed and skipped instead of being run in a burst (a robot wants the newest tick, not a backlog)."""
+
+    def __init__(self, rate_hz: float, history: int = 2000) -> None:
+        if rate_hz <= 0:
+            raise ValueError(f"rate must be > 0 Hz, got {rate_hz}")
+        self.period = 1.0 / rate_hz
+        self.rate_hz = rate_hz
+        self.ticks = 0
+        self.missed = 0
+        self.durations: deque[float] = deque(maxlen=history)
+        self.lateness: deque[float] = deque(maxlen=history)
+        self._next = time.monotonic()
+        self._tick_start = 0.0
+
+    def wait(self, wake: threading.Event | None = None) -> float:
+        """Sleep until the next tick, or until ``wake`` is set (then the tick runs now and the schedule
+        restarts from it); returns the tick's wall-clock time (``time.time()``)."""
+        now = time.monotonic()
+        if now < self._next:
+            if wake is None:
+                time.sleep(self._next - now)
+            elif wake.wait(self._next - now):
+                self._next = time.monotonic()
+            now = time.monotonic()
+        if wake is not None:
+            wake.clear()
+        late = now - self._next
+        if late >= self.period:
+            skipped = int(late // self.period)
+            self.missed += skipped
+            self._next += skipped * self.period
+            late -= skipped * self.period
+        self.lateness.append(late)
+        self._next += self.period
+        self._tick_start = now
+        return time.time()
+
+    def done(self) -> None:
+        """Mark the end of the work of the current tick (for tick-duration statistics)."""
+        self.ticks += 1
+        self.durations.append(time.monotonic() - self._tick_start)
+
+    def stats(self) -> dict:
+        return {"rate_hz": self.rate_hz, "ticks": self.ticks, "missed": self.missed,
+                "tick": percentiles_ms(self.durations), "lateness": percentiles_ms(self.lateness)}
+
+
+class RateMeter:
+    """Messages per second over the last completed window (cheap enough to call per message)."""
+
+    def __init__(self, window_s: float = 2.0) -> None:
+        self.window_s = window_s
+        self.count = 0
+        self._window_count = 0
+        self._window_start = time.monotonic()
+        self._rate = 0.0
+
+    def mark(self) -> None:
+        self.count += 1
+        self._window_count += 1
+        now = time.monotonic()
+        if now - self._window_start >= self.window_s:
+            self._rate = self._window_count / (now - self._window_start)
+            self._window_count = 0
+            self._window_start = now
+
+    def rate(self) -> float:
+        if time.monotonic() - self._window_start > 2 * self.window_s:
+            return 0.0  # nothing arrived for a while
+        return round(self._rate, 2)

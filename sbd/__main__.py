@@ -1,0 +1,5 @@
+import sys
+
+from sbd.cli import main
+
+sys.exit(main())

@@ -1,0 +1,70 @@
+"""The ``sbd`` command: ``sbd run <service>``, ``sbd router``, ``sbd status``, ``sbd up``, ``sbd bench`` …"""
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Callable, Sequence
+
+from common.config import ConfigError
+from common.keys import InvalidIdError
+from sbd.registry import UnknownName
+
+USAGE = """sbd <command> [options]
+
+commands:
+  run <service> [options]   run one service (sbd run <service> --help)
+  router --listen EP        a Zenoh router for a lab network
+  status                    live services and their status
+  up                        run the graph of compose.yaml as local processes
+  bench <name>              benchmarks: bus, matcher, blend, ...
+"""
+
+
+def cmd_run(argv: list[str]) -> int:
+    from common import config
+    from sbd import registry
+
+    if not argv or argv[0] in ("-h", "--help"):
+        print("usage: sbd run <service> [options]\nservices: " + ", ".join(registry.service_names()))
+        return 0
+    service, rest = argv[0], argv[1:]
+    entry = registry.SERVICES.get(service)
+    choice = None
+    if isinstance(entry, registry.Choice):
+        pre = argparse.ArgumentParser(add_help=False)
+        pre.add_argument(f"--{entry.option}")
+        choice = getattr(pre.parse_known_args(rest)[0], entry.option)
+        if choice is None and any(a in ("-h", "--help") for a in rest):
+            print(f"usage: sbd run {service} --{entry.option} NAME [options]\n"
+                  f"{entry.option}s: {', '.join(sorted(entry.names()))}")
+            return 0
+    cls = registry.resolve(service, choice)
+    options = config.parse(cls.Options, rest, prog=f"sbd run {service}", description=cls.__doc__)
+    return cls(options).run()
+
+
+def _commands() -> dict[str, Callable[[list[str]], int]]:
+    from sbd import bench, router, status, up
+
+    return {"run": cmd_run, "router": router.main, "status": status.main, "up": up.main, "bench": bench.main}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = list(sys.argv[1:] if argv is None else argv)
+    if not args or args[0] in ("-h", "--help"):
+        print(USAGE)
+        return 0
+    commands = _commands()
+    if args[0] not in commands:
+        print(f"sbd: unknown command {args[0]!r}\n\n{USAGE}", file=sys.stderr)
+        return 2
+    try:
+        return commands[args[0]](args[1:])
+    except (ConfigError, InvalidIdError, UnknownName) as exc:
+        print(f"sbd {args[0]}: error: {exc}", file=sys.stderr)
+        return 2
+    except ConnectionError as exc:
+        print(f"sbd {args[0]}: error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        return 130

@@ -1,0 +1,116 @@
+"""Two real Zenoh peers on loopback (multicast off, free ports) through the common layer."""
+import threading
+
+import msgpack
+import pytest
+
+from common.bus import Bus, BusConfig
+from support import Collector, free_port, wait_for
+from test_messages import VALID
+
+IDS = {"pose": ("person",), "joints": ("cat",), "points": ("demo",), "mode": (), "ui/event": (),
+       "target": ("robot1",), "cmd": ("robot1",), "action": ("robot1",), "state": ("robot1",),
+       "device/button": ("box",), "device/led": ("box",)}
+
+
+@pytest.fixture
+def pair():
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    a = Bus(BusConfig(session="t", mode="peer", listen=[endpoint]))
+    b = Bus(BusConfig(session="t", mode="peer", connect=[endpoint]))
+    yield a, b
+    b.close()
+    a.close()
+
+
+def test_every_message_type_crosses(pair):
+    a, b = pair
+    collectors = {}
+    for channel, ids in IDS.items():
+        collectors[channel] = Collector()
+        b.subscribe(channel, collectors[channel], *ids)
+    for channel, ids in IDS.items():
+        pub = a.publisher(channel, *ids)
+        wait_for(lambda: pub.matched, what=f"a subscriber for {channel}")
+        pub.put(VALID[channel])
+    for channel, ids in IDS.items():
+        (msg,) = collectors[channel].wait(1)
+        assert msg == {k: (float(v) if type(v) is int else v) for k, v in VALID[channel].items()}
+        assert collectors[channel].items[0][1] == a.keys.channel_key(channel, *ids)
+    assert b.counters() == {"rejected": {}, "errors": 0}
+
+
+def test_wildcard_subscription_sees_every_entity(pair):
+    a, b = pair
+    got = Collector()
+    b.subscribe("pose", got, "*")
+    for entity in ("person", "robot1"):
+        pub = a.publisher("pose", entity)
+        wait_for(lambda: pub.matched)
+        pub.put(VALID["pose"])
+    got.wait(2)
+    assert sorted(k for _, k, _ in got.items) == ["sbd/t/pose/person", "sbd/t/pose/robot1"]
+
+
+def test_bad_payloads_are_counted_per_key_and_never_reach_the_handler(pair):
+    a, b = pair
+    got = Collector()
+    b.subscribe("pose", got, "*")
+    good = a.publisher("pose", "ok")
+    wait_for(lambda: good.matched)
+    bad = [b"\xff\x00garbage", msgpack.packb({"t": 1.0, "x": "1", "y": 0, "theta": 0}), msgpack.packb([1]),
+           b"\x00" * 70000]
+    for data in bad:
+        a.session.put("sbd/t/pose/bad", data)
+    good.put(VALID["pose"])
+    got.wait(1)
+    wait_for(lambda: b.counters()["rejected"].get("sbd/t/pose/bad") == len(bad), what="4 rejections")
+    assert [k for _, k, _ in got.items] == ["sbd/t/pose/ok"]
+
+
+def test_a_failing_handler_is_counted_not_raised(pair):
+    a, b = pair
+    calls = []
+
+    def handler(key, msg):
+        calls.append(msg)
+        raise RuntimeError("boom")
+
+    b.subscribe("mode", handler)
+    pub = a.publisher("mode")
+    wait_for(lambda: pub.matched)
+    pub.put(VALID["mode"])
+    pub.put(VALID["mode"])
+    wait_for(lambda: b.counters()["errors"] == 2, what="two counted errors")
+    assert len(calls) == 2
+
+
+def test_queryable_replies_and_errors(pair):
+    a, b = pair
+    a.queryable("sbd/t/srv/x/1/echo", lambda req: {"you_said": req.get("word")})
+
+    def fail(req):
+        raise ValueError("no such dataset 'd9'")
+
+    a.queryable("sbd/t/srv/x/1/fail", fail)
+    wait_for(lambda: b.query("sbd/t/srv/x/1/echo", {"word": "hi"}, timeout=0.5), what="queryable")
+    assert b.call("sbd/t/srv/x/1/echo", {"word": "hi"}) == {"you_said": "hi"}
+    replies = b.query("sbd/t/srv/x/1/fail", {})
+    assert replies == [("", {"error": "no such dataset 'd9'"})]
+    with pytest.raises(RuntimeError, match="d9"):
+        b.call("sbd/t/srv/x/1/fail")
+    with pytest.raises(RuntimeError, match="no service"):
+        b.call("sbd/t/srv/x/1/none", timeout=0.3)
+
+
+def test_liveliness_appears_and_disappears(pair):
+    a, b = pair
+    seen = []
+    changed = threading.Event()
+    b.watch_alive(lambda s, i, present: (seen.append((s, i, present)), changed.set()))
+    token = a.alive_token("matcher", "robot1")
+    wait_for(lambda: ("matcher", "robot1") in b.alive(timeout=0.5), what="token visible")
+    wait_for(lambda: ("matcher", "robot1", True) in seen, what="PUT seen by the watcher")
+    token.undeclare()
+    wait_for(lambda: ("matcher", "robot1", False) in seen, what="DELETE seen by the watcher")
+    assert ("matcher", "robot1") not in b.alive(timeout=0.5)

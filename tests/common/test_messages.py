@@ -1,0 +1,115 @@
+import math
+
+import msgpack
+import pytest
+
+from common import messages
+from common.messages import MessageError, decode, encode
+
+VALID = {
+    "pose": {"t": 1.0, "x": 1, "y": 2.5, "theta": -0.3},
+    "joints": {"t": 1.0, "name": ["a", "b"], "position": [0.1, 0.2], "velocity": [0, 0]},
+    "points": {"t": 1.0, "points": {"head": [0, 0, 1.7], "wrist": [0.3, 0.1, 1.2]}},
+    "mode": {"t": 1.0, "mode": "record"},
+    "ui/event": {"t": 1.0, "event": "action", "action": "happy"},
+    "target": {"t": 1.0, "kind": "planar", "leader": "person", "rel": [1, 0, 0], "delta": [0.01, 0, 0.0],
+               "dt": 0.025, "dataset": "d1", "frame": 12, "cost": 0.5},
+    "cmd": {"t": 1.0, "kind": "drive", "v": 0.2, "omega": -0.1},
+    "action": {"t": 1.0, "action": "sad"},
+    "state": {"t": 1.0, "ok": True, "battery": 0.9},
+    "device/button": {"t": 1.0, "button": "training", "pressed": True},
+    "device/led": {"t": 1.0, "led": "training", "state": "blink", "period": 0.5},
+}
+
+
+@pytest.mark.parametrize("channel", sorted(VALID))
+def test_valid_round_trip(channel):
+    data = encode(channel, VALID[channel])
+    assert decode(channel, data) == decode(channel, encode(channel, decode(channel, data)))
+    assert set(decode(channel, data)) == set(VALID[channel])
+
+
+def test_numbers_are_normalised_to_float():
+    msg = decode("pose", msgpack.packb({"t": 1, "x": 1, "y": 2, "theta": 0}))
+    assert all(type(msg[k]) is float for k in "txy")
+
+
+def test_unknown_fields_are_ignored():
+    msg = decode("mode", msgpack.packb({"t": 1.0, "mode": "play", "future": [1, 2]}))
+    assert msg["mode"] == "play"
+
+
+def test_other_variants():
+    decode("target", encode("target", {"t": 1.0, "kind": "joints", "name": ["a"], "position": [0.0],
+                                       "delta": [0.1], "dt": 0.025, "dataset": "d", "frame": 3, "cost": 1}))
+    decode("cmd", encode("cmd", {"t": 1.0, "kind": "stop"}))
+    decode("cmd", encode("cmd", {"t": 1.0, "kind": "joints", "name": ["a"], "position": [0.0],
+                                 "velocity": [1.0]}))
+    decode("ui/event", encode("ui/event", {"t": 1.0, "event": "undo"}))
+
+
+def broken(channel, **changes):
+    msg = dict(VALID[channel])
+    for k, v in changes.items():
+        if v is KeyError:
+            msg.pop(k)
+        else:
+            msg[k] = v
+    return msgpack.packb(msg)
+
+
+@pytest.mark.parametrize("channel,changes,field", [
+    ("pose", {"x": KeyError}, "x"),                              # missing field
+    ("pose", {"t": KeyError}, "t"),
+    ("pose", {"x": "1"}, "x"),                                   # wrong type
+    ("pose", {"x": True}, "x"),                                  # a bool is not a number
+    ("pose", {"theta": math.nan}, "theta"),                      # non-finite
+    ("pose", {"y": math.inf}, "y"),
+    ("joints", {"position": [0.1]}, "position"),                 # mismatched lengths
+    ("joints", {"velocity": [0.0]}, "velocity"),
+    ("joints", {"name": ["a", 2]}, "name"),
+    ("joints", {"position": [0.1, math.nan]}, "position"),
+    ("points", {"points": {"head": [0, 0]}}, "points.head"),
+    ("mode", {"mode": "dance"}, "mode"),                         # unknown enum value
+    ("ui/event", {"event": "explode"}, "event"),
+    ("ui/event", {"action": KeyError}, "action"),
+    ("target", {"kind": "teleport"}, "kind"),
+    ("target", {"rel": [1, 2]}, "rel"),
+    ("target", {"dt": 0}, "dt"),
+    ("cmd", {"kind": KeyError}, "kind"),
+    ("cmd", {"v": None}, "v"),
+    ("state", {"ok": 1}, "ok"),
+    ("device/led", {"state": "dim"}, "state"),
+    ("device/led", {"period": -1}, "period"),
+])
+def test_invalid_messages_name_the_field(channel, changes, field):
+    with pytest.raises(MessageError) as info:
+        decode(channel, broken(channel, **changes))
+    assert info.value.field == field
+    assert repr(field) in str(info.value)
+
+
+@pytest.mark.parametrize("data", [b"", b"\xc1", b"\x93\x01\x02", b"\x81\xa1t", msgpack.packb([1, 2]),
+                                  msgpack.packb("str"), bytes(range(256))])
+def test_garbage_is_one_typed_error(data):
+    with pytest.raises(MessageError) as info:
+        decode("pose", data)
+    assert info.value.field == "<payload>"
+
+
+def test_over_64_kib_is_rejected_before_decoding():
+    big = msgpack.packb({"t": 1.0, "x": 0, "y": 0, "theta": 0, "pad": "x" * 70000})
+    with pytest.raises(MessageError, match="64 KiB"):
+        decode("pose", big)
+    with pytest.raises(MessageError, match="64 KiB"):
+        encode("pose", {"t": 1.0, "x": 0, "y": 0, "theta": 0, "pad": "x" * 70000})
+
+
+def test_encode_refuses_what_decode_would_drop():
+    with pytest.raises(MessageError):
+        encode("cmd", {"t": 1.0, "kind": "drive", "v": math.nan, "omega": 0})
+
+
+def test_every_channel_with_a_payload_has_a_schema():
+    from common.keys import CHANNEL_IDS
+    assert set(CHANNEL_IDS) - {"srv", "alive"} == set(messages.SCHEMAS)

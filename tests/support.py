@@ -1,0 +1,126 @@
+"""Test helpers: real service processes, real Zenoh sessions on loopback, and waits on events."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+from common import messages
+from common.bus import Bus, BusConfig
+from sbd.up import free_port
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def wait_for(predicate: Callable[[], Any], timeout: float = 5.0, what: str = "condition",
+             interval: float = 0.01) -> Any:
+    """Poll ``predicate`` until it returns something truthy; AssertionError naming ``what`` on timeout."""
+    deadline = time.monotonic() + timeout
+    while True:
+        value = predicate()
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+        time.sleep(interval)
+
+
+class ServiceProcess:
+    """``sbd <argv>`` in a child process, its output in a log file (shown when a test fails)."""
+
+    def __init__(self, argv: list[str], env: dict | None = None) -> None:
+        self.argv = argv
+        self._log = tempfile.NamedTemporaryFile("w+", prefix="sbd-test-", suffix=".log", delete=False)
+        self.proc = subprocess.Popen([sys.executable, "-m", "sbd", *argv], stdout=self._log,
+                                     stderr=subprocess.STDOUT, cwd=REPO,
+                                     env={**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})})
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid
+
+    def output(self) -> str:
+        return Path(self._log.name).read_text(errors="replace")
+
+    def signal(self, sig: int) -> None:
+        self.proc.send_signal(sig)
+
+    def wait(self, timeout: float) -> int:
+        return self.proc.wait(timeout)
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(5)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        self._log.close()
+
+
+class Collector:
+    """Collects the valid messages of one subscription; ``wait(n)`` blocks until n have arrived."""
+
+    def __init__(self) -> None:
+        self.items: list[tuple[float, str, dict]] = []
+        self._cond = threading.Condition()
+
+    def __call__(self, key: str, msg: dict) -> None:
+        with self._cond:
+            self.items.append((time.monotonic(), key, msg))
+            self._cond.notify_all()
+
+    @property
+    def messages(self) -> list[dict]:
+        with self._cond:
+            return [m for _, _, m in self.items]
+
+    def wait(self, n: int = 1, timeout: float = 5.0, where: Callable[[dict], bool] | None = None) -> list[dict]:
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while True:
+                got = [m for _, _, m in self.items if where is None or where(m)]
+                if len(got) >= n:
+                    return got
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise AssertionError(f"got {len(got)} of {n} messages in {timeout} s")
+                self._cond.wait(left)
+
+    def clear(self) -> None:
+        with self._cond:
+            self.items.clear()
+
+
+def peer_bus(endpoints: list[str], session: str = "default") -> Bus:
+    return Bus(BusConfig(session=session, mode="peer", connect=endpoints))
+
+
+def put_raw(bus: Bus, key: str, data: bytes) -> None:
+    """Publish raw bytes (for hostile-input tests), bypassing the layer's validation."""
+    bus.session.put(key, data)
+
+
+def wait_status(bus: Bus, service: str, instance: str, timeout: float = 10.0) -> dict:
+    """Wait until the service answers its status query; returns the reply."""
+    key = bus.keys.srv(service, instance, "status")
+
+    def ask():
+        replies = bus.query(key, timeout=0.5)
+        return replies[0][1] if replies and replies[0][0] else None
+
+    return wait_for(ask, timeout, f"status of {service}/{instance}")
+
+
+__all__ = ["wait_for", "ServiceProcess", "Collector", "peer_bus", "put_raw", "wait_status", "free_port",
+           "messages"]
