@@ -1,0 +1,67 @@
+"""compose.yaml is the one description of the graph: valid Compose, and every command a valid sbd line."""
+import os
+import shutil
+import subprocess
+
+import pytest
+
+from common import config
+from sbd import compose, registry
+from support import REPO
+
+COMPOSE = REPO / "compose.yaml"
+
+
+def test_compose_file_is_valid_per_docker_compose():
+    tool = shutil.which("docker-compose")
+    if tool is None:
+        if os.environ.get("CI"):
+            pytest.fail("docker-compose (Debian package) must be installed in CI to validate compose.yaml")
+        pytest.skip("docker-compose is not installed here (.ci/run installs it)")
+    out = subprocess.run([tool, "-f", str(COMPOSE), "config", "-q"], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+
+
+def test_profiles_and_router():
+    specs = compose.load(COMPOSE)
+    assert any(s.is_router and not s.profiles for s in specs.values()), "a router in every profile"
+    sim = {s.name for s in compose.select(specs, ["sim"])}
+    hardware = {s.name for s in compose.select(specs, ["hardware"])}
+    assert {"router", "walker", "teacher", "robot", "matcher", "kinematics", "ui"} <= sim
+    assert "create" not in sim and "create" in hardware and "robot" not in hardware
+
+
+@pytest.mark.parametrize("name", sorted(compose.load(COMPOSE)))
+def test_every_command_parses_as_its_service(name):
+    spec = compose.load(COMPOSE)[name]
+    if spec.is_router:
+        assert spec.argv[:2] == ["router", "--listen"]
+        return
+    assert spec.argv[0] == "run"
+    service, rest = spec.argv[1], spec.argv[2:]
+    entry = registry.SERVICES[service]
+    choice = rest[rest.index(f"--{entry.option}") + 1] if isinstance(entry, registry.Choice) else None
+    cls = registry.resolve(service, choice)
+    options = config.parse(cls.Options, rest)
+    assert options.mode == "client" and options.connect == ["tcp/router:7447"]
+
+
+def test_localise_rewrites_endpoints_and_session():
+    argv = ["run", "matcher", "--robot", "r1", "--mode", "client", "--connect", "tcp/router:7447"]
+    assert compose.localise(argv, "tcp/127.0.0.1:9", "s2") == [
+        "run", "matcher", "--robot", "r1", "--mode", "client", "--connect", "tcp/127.0.0.1:9", "--session", "s2"]
+    assert compose.localise(["router", "--listen", "tcp/0.0.0.0:7447"], "tcp/127.0.0.1:9") == [
+        "router", "--listen", "tcp/127.0.0.1:9"]
+
+
+def test_bad_compose_files_are_named(tmp_path):
+    f = tmp_path / "c.yaml"
+    f.write_text("services:\n  a:\n    command: python x.py\n")
+    with pytest.raises(compose.ComposeError, match="'a'.*start with 'sbd'"):
+        compose.load(f)
+    f.write_text("services:\n  a:\n    command: sbd router\n    restart: sometimes\n")
+    with pytest.raises(compose.ComposeError, match="restart"):
+        compose.load(f)
+    f.write_text("services: [")
+    with pytest.raises(compose.ComposeError, match="YAML"):
+        compose.load(f)
