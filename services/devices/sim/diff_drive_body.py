@@ -1,0 +1,244 @@
+"""A simulated iRobot Create body: a differential drive on a walled floor, time injected.
+
+It behaves the way the device service for the real Create must: wheel speeds clamped to ``±max_wheel_speed``
+(curvature kept), wheels that speed up at ``max_accel`` at most, no sideways motion, and a watchdog that stops
+the robot by itself when no command came for ``watchdog_s`` (WIRE.md, Commands: 0.25 s). The floor is an arena
+whose walls the robot cannot pass: a step that would take the robot's disc through a wall keeps its rotation
+but not its translation, and sets ``bump``. Motion is integrated as exact arcs over sub-steps of at most
+``max_substep_s``; with constant wheel speeds the result is exact whatever the sub-step.
+
+Two kinds of imperfection, both off by default and seeded: actuation error (each wheel's true speed is off by a
+fixed scale drawn once, ``wheel_scale_std``, plus white noise per sub-step, ``wheel_noise``), which makes the
+true path drift from the commanded one as a real robot's does; and odometry noise (``odom_noise``), which only
+corrupts the dead-reckoned pose the robot reports about itself. The true pose is what a tracker would see.
+
+This module deliberately shares no code with `services.kinematics`: it stands for the physical world, against
+which the kinematic model is tested, so a mistake in the model cannot cancel out here.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+Pose = tuple[float, float, float]
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def _advance(pose: Pose, dl: float, dr: float, wheel_base: float) -> Pose:
+    """Pose after the wheels roll ``dl`` and ``dr`` metres, along the exact arc."""
+    x, y, th = pose
+    ds = 0.5 * (dl + dr)
+    dth = (dr - dl) / wheel_base
+    if abs(dth) < 1e-9:
+        fx, fy = ds, 0.5 * ds * dth
+    else:
+        fx, fy = ds * math.sin(dth) / dth, ds * (1.0 - math.cos(dth)) / dth
+    c, s = math.cos(th), math.sin(th)
+    return (x + c * fx - s * fy, y + s * fx + c * fy, _wrap(th + dth))
+
+
+@dataclass(frozen=True)
+class DiffDriveBodyConfig:
+    """Configuration of the simulated Create body."""
+
+    wheel_base: float = 0.26  # m; Create 260 mm (Open Interface spec); 0.235 for a Create 2
+    max_wheel_speed: float = 0.5  # m/s per wheel; Open Interface limit ±500 mm/s (seed 000)
+    max_accel: float = 1.0  # m/s² per wheel; our choice, same as the kinematics profile (seed 000: "slowly")
+    watchdog_s: float = 0.25  # s without a command before the body stops itself; WIRE.md, Commands
+    radius: float = 0.17  # m, the body's disc; the Create is about 0.34 m across (our rounding)
+    arena: tuple[float, float, float, float] | None = (-3.0, 3.0, -3.0, 3.0)  # xmin, xmax, ymin, ymax; our choice
+    initial_pose: Pose = (0.0, 0.0, 0.0)  # x, y, theta at start; our choice
+    wheel_scale_std: float = 0.0  # relative std of each wheel's fixed speed error (drawn once); our choice
+    wheel_noise: float = 0.0  # relative std of the per-sub-step wheel speed noise; our choice
+    odom_noise: float = 0.0  # relative std of the error on each wheel's measured travel (odometry only)
+    seed: int | None = 0  # seed of the noise generator
+    max_substep_s: float = 0.005  # s, longest integration sub-step; our choice
+
+    def __post_init__(self) -> None:
+        for name in ("wheel_base", "max_wheel_speed", "max_accel", "watchdog_s", "max_substep_s"):
+            if not getattr(self, name) > 0.0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
+        for name in ("radius", "wheel_scale_std", "wheel_noise", "odom_noise"):
+            if not getattr(self, name) >= 0.0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
+        if self.arena is not None:
+            xmin, xmax, ymin, ymax = self.arena
+            if xmax - xmin <= 2 * self.radius or ymax - ymin <= 2 * self.radius:
+                raise ValueError(f"arena {self.arena!r} is too small for radius {self.radius}")
+            x, y, _ = self.initial_pose
+            if not (xmin + self.radius <= x <= xmax - self.radius and ymin + self.radius <= y <= ymax - self.radius):
+                raise ValueError(f"initial_pose {self.initial_pose!r} is outside the arena {self.arena!r}")
+
+
+class DiffDriveBody:
+    """The simulated body. All methods take ``now`` (s); the first call sets the clock without moving."""
+
+    def __init__(self, config: DiffDriveBodyConfig | None = None) -> None:
+        self.config = config or DiffDriveBodyConfig()
+        c = self.config
+        self._rng = np.random.default_rng(c.seed)
+        self._scale = (
+            1.0 + c.wheel_scale_std * float(self._rng.standard_normal()),
+            1.0 + c.wheel_scale_std * float(self._rng.standard_normal()),
+        )
+        self._pose: Pose = tuple(float(v) for v in c.initial_pose)  # type: ignore[assignment]
+        self._odom: Pose = self._pose
+        self._t: float | None = None
+        self._cmd = (0.0, 0.0)  # commanded wheel speeds (left, right), m/s
+        self._wheels = (0.0, 0.0)  # actual wheel speeds, m/s
+        self._last_cmd_t: float | None = None
+        self.bump = False  # a wall blocked the body during the last step
+        self.watchdog_tripped = False  # the watchdog stopped the body since the last command
+        self.distance = 0.0  # m, total true travel (for telemetry and tests)
+
+    # ----------------------------------------------------------------------------------------- readings
+
+    @property
+    def t(self) -> float | None:
+        return self._t
+
+    @property
+    def pose(self) -> Pose:
+        """True pose (what a tracker sees)."""
+        return self._pose
+
+    @property
+    def odometry(self) -> Pose:
+        """Dead-reckoned pose from the (noisy) wheel measurements, starting at the initial pose."""
+        return self._odom
+
+    @property
+    def wheel_speeds(self) -> tuple[float, float]:
+        """Actual (left, right) wheel speeds, m/s."""
+        return self._wheels
+
+    @property
+    def velocity(self) -> tuple[float, float]:
+        """Actual (v, omega)."""
+        left, right = self._wheels
+        return (0.5 * (left + right), (right - left) / self.config.wheel_base)
+
+    @property
+    def moving(self) -> bool:
+        return self._wheels != (0.0, 0.0) or self._cmd != (0.0, 0.0)
+
+    def state(self) -> dict[str, Any]:
+        """Telemetry in the shape of `state/<robot>` (without ``t``)."""
+        v, omega = self.velocity
+        return {
+            "ok": True,
+            "bump": self.bump,
+            "watchdog": self.watchdog_tripped,
+            "v": v,
+            "omega": omega,
+            "wheels": list(self._wheels),
+            "odometry": list(self._odom),
+        }
+
+    def set_pose(self, pose: Pose) -> None:
+        """Put the body somewhere by hand (odometry follows); it keeps its speeds."""
+        self._pose = (float(pose[0]), float(pose[1]), _wrap(float(pose[2])))
+        self._odom = self._pose
+
+    # ----------------------------------------------------------------------------------------- commands
+
+    def command(self, v: float, omega: float, now: float) -> None:
+        """Drive at ``(v, omega)`` from ``now`` on; clamped to the wheel limits with the curvature kept."""
+        if not (math.isfinite(v) and math.isfinite(omega)):
+            raise ValueError(f"command must be finite, got v={v!r}, omega={omega!r}")
+        self.step(now)
+        c = self.config
+        half = 0.5 * c.wheel_base * omega
+        left, right = v - half, v + half
+        peak = max(abs(left), abs(right))
+        if peak > c.max_wheel_speed:
+            left, right = left * c.max_wheel_speed / peak, right * c.max_wheel_speed / peak
+        self._cmd = (left, right)
+        self._last_cmd_t = self._t
+        self.watchdog_tripped = False
+
+    def stop(self, now: float) -> None:
+        """Stop now and hold (the Create brakes at once; no ramp down)."""
+        self.step(now)
+        self._halt()
+        self._last_cmd_t = self._t
+
+    def _halt(self) -> None:
+        self._cmd = (0.0, 0.0)
+        self._wheels = (0.0, 0.0)
+
+    def step(self, now: float) -> None:
+        """Integrate up to ``now``. A time before the body's clock is ignored."""
+        if self._t is None:
+            self._t = float(now)
+            return
+        if now <= self._t:
+            return
+        self.bump = False
+        if self.moving and self._last_cmd_t is not None:
+            deadline = self._last_cmd_t + self.config.watchdog_s
+            if now > deadline:
+                if deadline > self._t:
+                    self._integrate(deadline)
+                self._halt()
+                self.watchdog_tripped = True
+        if self.moving:
+            self._integrate(now)
+        self._t = float(now)
+
+    # ------------------------------------------------------------------------------------- integration
+
+    def _integrate(self, until: float) -> None:
+        c = self.config
+        span = until - (self._t if self._t is not None else until)
+        n = max(1, math.ceil(span / c.max_substep_s - 1e-9))
+        h = span / n
+        for _ in range(n):
+            self._substep(h)
+        self._t = until
+
+    def _substep(self, h: float) -> None:
+        c = self.config
+        wl, wr = self._wheels
+        cl, cr = self._cmd
+        dl, dr = cl - wl, cr - wr
+        limit = c.max_accel * h
+        peak = max(abs(dl), abs(dr))
+        if peak > limit:
+            dl, dr = dl * limit / peak, dr * limit / peak
+        nl, nr = wl + dl, wr + dr
+        self._wheels = (nl, nr)
+        # wheel travel this sub-step (speeds ramp linearly within it)
+        tl, tr = 0.5 * (wl + nl) * h, 0.5 * (wr + nr) * h
+        if tl == 0.0 and tr == 0.0:
+            return
+        true_l, true_r = tl * self._scale[0], tr * self._scale[1]
+        if c.wheel_noise > 0.0:
+            nz = self._rng.standard_normal(2)
+            true_l *= 1.0 + c.wheel_noise * float(nz[0])
+            true_r *= 1.0 + c.wheel_noise * float(nz[1])
+        meas_l, meas_r = true_l, true_r
+        if c.odom_noise > 0.0:
+            nz = self._rng.standard_normal(2)
+            meas_l *= 1.0 + c.odom_noise * float(nz[0])
+            meas_r *= 1.0 + c.odom_noise * float(nz[1])
+        self._odom = _advance(self._odom, meas_l, meas_r, c.wheel_base)  # wheels slip against a wall too
+        new = _advance(self._pose, true_l, true_r, c.wheel_base)
+        if c.arena is not None and not self._inside(new[0], new[1]):
+            self._pose = (self._pose[0], self._pose[1], new[2])
+            self.bump = True
+            return
+        self.distance += math.hypot(new[0] - self._pose[0], new[1] - self._pose[1])
+        self._pose = new
+
+    def _inside(self, x: float, y: float) -> bool:
+        xmin, xmax, ymin, ymax = self.config.arena  # type: ignore[misc]
+        r = self.config.radius
+        return xmin + r <= x <= xmax - r and ymin + r <= y <= ymax - r

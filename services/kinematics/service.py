@@ -1,0 +1,145 @@
+"""``sbd run kinematics --robot R --model create|joints [--leader L] [--profile FILE]``.
+
+Subscribes ``target/R``, the robot's own state (``pose/R`` or ``joints/R``) and, for planar targets, the
+leader's pose; publishes ``cmd/R`` on every target, computed in the subscriber callback so that a target
+becomes a command without waiting for a tick. Only in ``play``. When an input goes stale (older than
+0.25 s), one ``stop`` is sent, then nothing until the inputs are fresh again.
+"""
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass
+
+from common.bus import Latest
+from common.config import CommonOptions, ConfigError, option
+from common.keys import check_id
+from common.service import Service
+from services.kinematics.diff_drive import DiffDriveModel
+from services.kinematics.profiles import ProfileError, load_diff_drive_profile, load_spine_profile
+from services.kinematics.spine import SpineModel
+
+
+@dataclass
+class KinematicsOptions(CommonOptions):
+    robot: str = option("robot1", "robot id: subscribes target/<robot>, publishes cmd/<robot>")
+    model: str = option("create", "body model", choices=("create", "joints"))
+    leader: str | None = option(None, "leader entity (default: the target's 'leader' field)")
+    profile: str | None = option(None, "robot profile: a shipped name (create, create2, spine) or a TOML file "
+                                       "(default: create for --model create, spine for --model joints)")
+    stale: float = option(0.25, "s after which an input is stale (WIRE.md)")
+
+    def validate(self) -> None:
+        super().validate()
+        check_id(self.robot, "robot")
+        if self.leader is not None:
+            check_id(self.leader, "leader")
+        if not self.stale > 0:
+            raise ConfigError("option 'stale': must be > 0")
+
+
+class KinematicsService(Service):
+    """Targets in, commands the body can perform out (ALGORITHMS.md §2)."""
+
+    name = "kinematics"
+    Options = KinematicsOptions
+    rate_hz = 20.0  # only watches for stale targets; commands are made on arrival
+
+    def __init__(self, options: KinematicsOptions) -> None:
+        super().__init__(options)
+        try:
+            if options.model == "create":
+                self.model = DiffDriveModel(load_diff_drive_profile(options.profile or "create"))
+            else:
+                self.model = SpineModel(load_spine_profile(options.profile or "spine"))
+        except ProfileError as exc:
+            raise ConfigError(f"option 'profile': {exc}") from None
+        self._lock = threading.Lock()
+        self._leaders: dict[str, Latest] = {}
+        self._commanding = False   # a motion command went out since the last stop
+        self._last_target = -float("inf")
+        self.counts = {"targets": 0, "commands": 0, "stops": 0, "gated": 0, "stale": 0, "unusable": 0}
+
+    def default_id(self) -> str:
+        return self.options.robot
+
+    def setup(self) -> None:
+        o = self.options
+        self.cmd_pub = self.publisher("cmd", o.robot)
+        self.own = self.bus.latest("pose" if o.model == "create" else "joints", o.robot)
+        if o.model == "create":
+            if o.leader:
+                self._leaders[o.leader] = self.bus.latest("pose", o.leader)
+            else:
+                self.bus.subscribe("pose", self._on_any_pose, "*")
+        self.bus.subscribe("target", self._on_target, o.robot)
+
+    def _on_any_pose(self, key: str, msg: dict) -> None:
+        entity = key.rsplit("/", 1)[1]
+        holder = self._leaders.get(entity)
+        if holder is None:
+            holder = self._leaders.setdefault(entity, Latest())
+        holder.update(key, msg)
+
+    def _on_target(self, key: str, target: dict) -> None:
+        with self._lock:
+            self.counts["targets"] += 1
+            if self.mode != "play":
+                self.counts["gated"] += 1
+                return
+            self._last_target = time.monotonic()
+            wanted = "planar" if self.options.model == "create" else "joints"
+            if target["kind"] != wanted:
+                self.counts["unusable"] += 1
+                self.bus.reject(key, f"a {target['kind']} target for a {self.options.model} model")
+                return
+            own = self.own.fresh(self.options.stale)
+            leader = None
+            if wanted == "planar":
+                holder = self._leaders.get(self.options.leader or target["leader"])
+                leader = holder.fresh(self.options.stale) if holder else None
+            if own is None or (wanted == "planar" and leader is None):
+                self.counts["stale"] += 1
+                self._stop_once()
+                return
+            if wanted == "planar":
+                v, omega = self.model.command(target, (own["x"], own["y"], own["theta"]),
+                                              (leader["x"], leader["y"], leader["theta"]), self._last_target)
+                cmd = {"t": time.time(), "kind": "drive", "v": v, "omega": omega}
+            else:
+                current = dict(zip(own["name"], own["position"]))
+                missing = [n for n in self.model.profile.names if n not in current]
+                if missing:
+                    self.counts["unusable"] += 1
+                    self.bus.reject(self.own.key, f"joints/{self.options.robot} lacks joint {missing[0]!r}")
+                    return
+                out = self.model.command(target, current)
+                cmd = {"t": time.time(), "kind": "joints", "name": list(out.name), "position": list(out.position),
+                       "velocity": list(out.velocity)}
+            self.cmd_pub.put(cmd)
+            self._commanding = True
+            self.counts["commands"] += 1
+
+    def _stop_once(self) -> None:
+        """One stop after motion, then silence (caller holds the lock)."""
+        if self._commanding:
+            self.cmd_pub.put({"t": time.time(), "kind": "stop"})
+            self.counts["stops"] += 1
+            self._commanding = False
+            if isinstance(self.model, DiffDriveModel):
+                self.model.reset()
+
+    def tick(self, now: float) -> None:
+        with self._lock:
+            if self._commanding and time.monotonic() - self._last_target > self.options.stale:
+                self.counts["stale"] += 1
+                self._stop_once()
+
+    def on_mode(self, old: str, new: str) -> None:
+        if old == "play":
+            with self._lock:
+                self._stop_once()
+
+    def status(self) -> dict:
+        with self._lock:
+            return {"model": self.options.model, "profile": self.model.profile.name, **self.counts}

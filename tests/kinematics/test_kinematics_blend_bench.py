@@ -1,0 +1,69 @@
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from services.kinematics.blend_bench import (
+    Demo,
+    format_table,
+    high_band_energy,
+    plot,
+    run_blend_bench,
+    synthesise_demo,
+    turn_rate,
+)
+from services.kinematics.diff_drive import relative
+
+
+@pytest.fixture(scope="module")
+def demo() -> Demo:
+    return synthesise_demo(seed=0)
+
+
+@pytest.fixture(scope="module")
+def rows(demo):
+    return run_blend_bench(demo, seed=0)
+
+
+def test_synthetic_demo_is_a_textured_performable_follow(demo):
+    assert demo.leader.shape == demo.follower.shape and demo.rate_hz == 40.0
+    assert np.all(np.abs(demo.follower[:, :2]) < 2.8)  # inside the arena
+    w = turn_rate(demo.follower, demo.rate_hz)
+    total = high_band_energy(w, demo.rate_hz, cutoff_hz=0.0)
+    assert high_band_energy(w, demo.rate_hz) > 0.5 * total  # most turning is texture
+    # never sideways: every delta is (nearly) a unicycle motion
+    lateral = [abs(relative(a, b)[1]) for a, b in zip(demo.follower, demo.follower[1:])]
+    assert max(lateral) < 1e-3
+
+
+def test_blend_trade_off(rows):
+    by = {r.ratio_high: r for r in rows}
+    assert list(by) == [0.0, 0.3, 0.5, 0.7, 0.9, 1.0]
+    assert by[1.0].texture > by[0.0].texture
+    assert by[0.0].loc_error_m < by[1.0].loc_error_m
+    textures = [r.texture for r in rows]
+    assert textures == sorted(textures)  # texture rises with the high-frequency share
+    assert by[0.7].loc_error_m < by[1.0].loc_error_m  # the seed's choice keeps the robot localised
+
+
+def test_format_table(rows):
+    table = format_table(rows)
+    assert "ratio_high" in table and "loc_err_m" in table
+    assert len(table.splitlines()) == len(rows) + 1
+
+
+def test_plot(rows, demo, tmp_path: Path):
+    out = tmp_path / "blend.png"
+    wrote = plot(rows, str(out), demo)
+    if importlib.util.find_spec("matplotlib") is None:
+        assert wrote is False and not out.exists()
+    else:
+        assert wrote and out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_demo_validation():
+    with pytest.raises(ValueError, match="leader"):
+        Demo(leader=np.zeros((5, 2)), follower=np.zeros((5, 2)))

@@ -1,0 +1,130 @@
+"""The kinematics service alone on Zenoh: targets in, commands out; gating by mode; stale inputs → one stop."""
+import math
+import time
+
+import msgpack
+import pytest
+
+from support import Collector, wait_for, wait_status
+
+
+def planar_target(**over):
+    msg = {"t": time.time(), "kind": "planar", "leader": "person", "rel": [-1.2, 0.0, 0.0],
+           "delta": [0.01, 0.0, 0.02], "dt": 0.025, "dataset": "d1", "frame": 5, "cost": 0.1}
+    msg.update(over)
+    return msg
+
+
+class Rig:
+    def __init__(self, bus, robot="r1", model="create"):
+        self.bus = bus
+        self.mode = bus.publisher("mode")
+        self.target = bus.publisher("target", robot)
+        self.own_pose = bus.publisher("pose", robot)
+        self.own_joints = bus.publisher("joints", robot)
+        self.leader = bus.publisher("pose", "person")
+        self.cmds = Collector()
+        bus.subscribe("cmd", self.cmds, robot)
+        wait_for(lambda: self.target.matched and self.mode.matched, 10, "kinematics subscribed")
+
+    def set_mode(self, mode):
+        self.mode.put({"t": time.time(), "mode": mode})
+        wait_for(lambda: wait_status(self.bus, "kinematics", "r1")["mode"] == mode, 5, f"mode {mode}")
+
+    def poses(self, robot=(0.0, 0.0, 0.0), leader=(1.0, 0.0, math.pi)):
+        self.own_pose.put({"t": time.time(), "x": robot[0], "y": robot[1], "theta": robot[2]})
+        self.leader.put({"t": time.time(), "x": leader[0], "y": leader[1], "theta": leader[2]})
+
+
+@pytest.fixture
+def create_rig(spawn, buses):
+    proc, endpoint = spawn.service("kinematics", "--robot", "r1", "--model", "create", "--leader", "person")
+    bus = buses([endpoint])
+    wait_status(bus, "kinematics", "r1")
+    return Rig(bus)
+
+
+def test_targets_become_drive_commands_only_in_play(create_rig):
+    rig = create_rig
+    rig.poses()
+    rig.target.put(planar_target())
+    wait_for(lambda: wait_status(rig.bus, "kinematics", "r1")["gated"] == 1, 5, "a gated target in idle")
+    rig.set_mode("play")
+    for _ in range(5):
+        rig.poses()
+        rig.target.put(planar_target())
+    cmds = rig.cmds.wait(5)
+    assert all(c["kind"] == "drive" for c in cmds)
+    assert all(abs(c["v"]) <= 0.5 + 1e-9 for c in cmds)
+    # the leader is 1 m ahead facing us and rel says 1.2 m behind it: the robot should back off or hold,
+    # never charge forward fast; the texture delta turns left
+    assert cmds[-1]["omega"] > 0
+    rig.cmds.clear()
+    rig.set_mode("record")
+    stop = rig.cmds.wait(1)[0]
+    assert stop["kind"] == "stop"  # one stop on leaving play
+    rig.poses()
+    rig.target.put(planar_target())
+    wait_for(lambda: wait_status(rig.bus, "kinematics", "r1")["gated"] == 2, 5, "gated in record")
+    assert len(rig.cmds.messages) == 1
+
+
+def test_stale_inputs_give_one_stop_then_silence(create_rig):
+    rig = create_rig
+    rig.set_mode("play")
+    rig.poses()
+    rig.target.put(planar_target())
+    rig.cmds.wait(1)
+    time.sleep(0.35)  # the poses age past the 0.25 s staleness limit: this wait is the condition under test
+    rig.target.put(planar_target())
+    rig.target.put(planar_target())
+    rig.cmds.wait(2)
+    wait_for(lambda: wait_status(rig.bus, "kinematics", "r1")["targets"] == 3, 5, "three targets seen")
+    kinds = [c["kind"] for c in rig.cmds.messages]
+    assert kinds == ["drive", "stop"]
+    # fresh inputs: commands again
+    rig.poses()
+    rig.target.put(planar_target())
+    assert rig.cmds.wait(3)[-1]["kind"] == "drive"
+
+
+def test_targets_that_stop_coming_stop_the_robot(create_rig):
+    rig = create_rig
+    rig.set_mode("play")
+    rig.poses()
+    rig.target.put(planar_target())
+    rig.cmds.wait(1)
+    # no more targets (the matcher died): the watch in the loop sends one stop
+    assert rig.cmds.wait(2, timeout=2)[-1]["kind"] == "stop"
+
+
+def test_malformed_targets_are_counted_and_ignored(create_rig):
+    rig = create_rig
+    rig.set_mode("play")
+    rig.poses()
+    key = rig.bus.keys.target("r1")
+    bad = [b"\xc1", msgpack.packb(planar_target(rel=[1, 2])), msgpack.packb(planar_target(dt=float("inf"))),
+           msgpack.packb(planar_target(kind="joints")), msgpack.packb({"t": 1.0})]
+    for data in bad:
+        rig.bus.session.put(key, data)
+    status = wait_for(lambda: (s := wait_status(rig.bus, "kinematics", "r1"))["rejected"].get(key) == len(bad) and s,
+                      5, "all rejected")
+    assert status["commands"] == 0 and rig.cmds.messages == []
+
+
+def test_joints_model_applies_the_80_150_rule(spawn, buses):
+    proc, endpoint = spawn.service("kinematics", "--robot", "r1", "--model", "joints")
+    bus = buses([endpoint])
+    wait_status(bus, "kinematics", "r1")
+    rig = Rig(bus)
+    rig.set_mode("play")
+    names = ["head_tilt", "body_roll", "body_pan", "body_tilt"]
+    rig.own_joints.put({"t": time.time(), "name": names, "position": [0.0, 0.0, 0.0, 0.0]})
+    wait_for(lambda: wait_status(bus, "kinematics", "r1")["rates"] is not None)
+    target = {"t": time.time(), "kind": "joints", "name": names, "position": [0.2, -0.2, 0.0, 0.0],
+              "delta": [0.01, 0.01, 0.01, 0.0], "dt": 0.025, "dataset": "d", "frame": 1, "cost": 0.0}
+    rig.target.put(target)
+    (cmd,) = rig.cmds.wait(1)
+    assert cmd["kind"] == "joints" and cmd["name"] == names
+    # toward the target position: ×1.5; away: ×0.8; at the target (pan at 0, target 0): away → ×0.8
+    assert cmd["position"] == pytest.approx([0.015, 0.008, 0.008, 0.0])
