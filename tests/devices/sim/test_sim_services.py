@@ -1,0 +1,147 @@
+"""The simulated devices alone on Zenoh, driven through cmd/<robot> as a real device would be."""
+import math
+import time
+
+import pytest
+
+from support import Collector, wait_for, wait_status
+
+
+def drive_for(pub, seconds, v, omega=0.0, rate=20.0):
+    """Send drive commands at ``rate`` for ``seconds``; returns the wall time of the last one."""
+    end = time.monotonic() + seconds
+    last = 0.0
+    while time.monotonic() < end:
+        last = time.time()
+        pub.put({"t": last, "kind": "drive", "v": v, "omega": omega})
+        time.sleep(1.0 / rate)
+    return last
+
+
+def pose_at(poses, t):
+    """The first pose published at or after wall time ``t``."""
+    return next(p for p in poses if p["t"] >= t)
+
+
+@pytest.fixture
+def create(spawn, buses):
+    def start(*extra):
+        proc, endpoint = spawn.service("device", "--driver", "sim-create", "--robot", "r1", *extra)
+        bus = buses([endpoint])
+        wait_status(bus, "device", "r1")
+        poses = Collector()
+        bus.subscribe("pose", poses, "r1")
+        cmd = bus.publisher("cmd", "r1")
+        wait_for(lambda: cmd.matched, 5, "the device subscribed to cmd/r1")
+        poses.wait(1)
+        return bus, cmd, poses
+    return start
+
+
+def test_publishes_pose_at_40_hz_and_state(create):
+    bus, cmd, poses = create()
+    states = Collector()
+    bus.subscribe("state", states, "r1")
+    states.wait(2)
+    n0 = len(poses.messages)
+    time.sleep(1.0)  # counting what arrives in one second is the measurement
+    rate = len(poses.messages) - n0
+    assert 34 <= rate <= 46, rate
+    assert states.messages[-1]["ok"] is True
+
+
+def test_drives_0_4_m_in_2_s_at_0_2_m_s_and_never_sideways(create):
+    bus, cmd, poses = create()
+    start = time.time()
+    drive_for(cmd, 2.6, 0.2)
+    a, b = pose_at(poses.messages, start + 0.5), pose_at(poses.messages, start + 2.5)
+    forward = b["x"] - a["x"]
+    assert forward == pytest.approx(0.4, rel=0.05)
+    assert max(abs(p["y"]) for p in poses.messages) < 1e-9          # heading 0: sideways is y
+    assert max(abs(p["theta"]) for p in poses.messages) < 1e-9
+
+
+def test_stops_by_itself_within_0_25_s_when_commands_stop(create):
+    bus, cmd, poses = create()
+    last = drive_for(cmd, 1.0, 0.3)
+    poses.wait(where=lambda p: p["t"] > last + 0.6)
+    after = [p for p in poses.messages if p["t"] > last]
+    still_from = next(p["t"] for p, q in zip(after, after[1:]) if q["x"] == p["x"])
+    assert still_from - last <= 0.25 + 0.03  # one pose period of slack
+    assert all(q["x"] == after[-1]["x"] for q in after if q["t"] > last + 0.3)
+
+
+def test_stop_command_stops_at_once(create):
+    bus, cmd, poses = create()
+    drive_for(cmd, 0.6, 0.3)
+    stopped = time.time()
+    cmd.put({"t": stopped, "kind": "stop"})
+    poses.wait(where=lambda p: p["t"] > stopped + 0.2)
+    after = [p["x"] for p in poses.messages if p["t"] > stopped + 0.06]
+    assert max(after) - min(after) < 1e-9
+
+
+def test_walls_hold(create):
+    bus, cmd, poses = create("--x", "2.4")
+    drive_for(cmd, 2.5, 0.5)
+    assert max(p["x"] for p in poses.messages) <= 3.0 - 0.17 + 1e-9
+    states = wait_status(bus, "device", "r1")
+    assert states["pose"][0] == pytest.approx(3.0 - 0.17, abs=0.02)
+
+
+def test_commands_beyond_the_limits_are_clamped(create):
+    bus, cmd, poses = create()
+    start = time.time()
+    drive_for(cmd, 2.0, 5.0)  # 10× the Create's limit
+    a, b = pose_at(poses.messages, start + 1.0), pose_at(poses.messages, start + 1.9)
+    speed = (b["x"] - a["x"]) / (b["t"] - a["t"])
+    assert speed == pytest.approx(0.5, rel=0.1)
+
+
+@pytest.fixture
+def servos(spawn, buses):
+    proc, endpoint = spawn.service("device", "--driver", "sim-servos", "--robot", "s1", "--max-speed", "2.0")
+    bus = buses([endpoint])
+    wait_status(bus, "device", "s1")
+    joints = Collector()
+    bus.subscribe("joints", joints, "s1")
+    cmd = bus.publisher("cmd", "s1")
+    mode = bus.publisher("mode")
+    wait_for(lambda: cmd.matched and mode.matched, 5)
+    joints.wait(1)
+    return bus, cmd, mode, joints
+
+
+NAMES = ["head_tilt", "body_roll", "body_pan", "body_tilt"]
+
+
+def set_mode(bus, mode_pub, mode, robot):
+    mode_pub.put({"t": time.time(), "mode": mode})
+    wait_for(lambda: wait_status(bus, "device", robot)["mode"] == mode, 5)
+
+
+def test_servos_are_limp_and_ignore_commands_outside_play(servos):
+    bus, cmd, mode, joints = servos
+    set_mode(bus, mode, "record", "s1")
+    cmd.put({"t": time.time(), "kind": "joints", "name": NAMES, "position": [1.0, 1.0, 1.0, 1.0]})
+    wait_for(lambda: wait_status(bus, "device", "s1")["ignored"] == 1, 5)
+    joints.clear()
+    joints.wait(10)
+    assert all(p == 0.0 for m in joints.messages for p in m["position"])
+
+
+def test_servos_follow_commands_in_play_within_their_speed_limit(servos):
+    bus, cmd, mode, joints = servos
+    set_mode(bus, mode, "play", "s1")
+    joints.clear()
+    end = time.monotonic() + 1.0
+    while time.monotonic() < end:
+        cmd.put({"t": time.time(), "kind": "joints", "name": NAMES, "position": [1.4, -1.4, 9.0, 0.0]})
+        time.sleep(0.05)
+    msgs = joints.messages
+    for a, b in zip(msgs, msgs[1:]):
+        for pa, pb in zip(a["position"], b["position"]):
+            assert abs(pb - pa) / (b["t"] - a["t"]) <= 2.0 * 1.3  # publish jitter on a loaded machine
+    final = msgs[-1]["position"]
+    assert final[2] <= 1.5 + 1e-9  # clamped to the joint limit
+    assert final[0] > 1.0 and final[1] < -1.0
