@@ -16,6 +16,10 @@ commands:
   router --listen EP        a Zenoh router for a lab network
   status                    live services and their status
   up                        run the graph of compose.yaml as local processes
+  demo                      the whole graph in simulation: teach a style, play it, report
+  data ls|show|export|...   the matcher's datasets
+  record --out FILE         record every message of a session (MCAP)
+  calibrate <what>          camera, color, dynamixel
   bench <name>              benchmarks: bus, matcher, blend, ...
 """
 
@@ -43,10 +47,26 @@ def cmd_run(argv: list[str]) -> int:
     return cls(options).run()
 
 
-def _commands() -> dict[str, Callable[[list[str]], int]]:
-    from sbd import bench, router, status, up
+# command -> "module:function" taking argv and returning the exit code; imported only when used
+COMMANDS = {
+    "router": "sbd.router:main",
+    "status": "sbd.status:main",
+    "up": "sbd.up:main",
+    "bench": "sbd.bench:main",
+    "demo": "sbd.demo:main",
+    "data": "sbd.data:main",
+    "record": "sbd.record:main",
+    "calibrate": "sbd.calibrate:main",
+}
 
-    return {"run": cmd_run, "router": router.main, "status": status.main, "up": up.main, "bench": bench.main}
+
+def _commands() -> dict[str, Callable[[list[str]], int]]:
+    from sbd.registry import load
+
+    table: dict[str, Callable[[list[str]], int]] = {"run": cmd_run}
+    for name, path in COMMANDS.items():
+        table[name] = lambda argv, path=path: load(path)(argv)
+    return table
 
 
 def main(argv: Sequence[str] | None = None) -> int:
