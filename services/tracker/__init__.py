@@ -1,0 +1,1 @@
+"""Tracker service: pose sources (simulated walkers and demonstrators, replay, cameras) for the bus."""
