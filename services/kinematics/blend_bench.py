@@ -271,6 +271,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     profile = load_diff_drive_profile("create")
     demo = synthesise_demo(seed=args.seed, profile=profile)
     rows = run_blend_bench(demo, seed=args.seed)
+    print(f"blend bench: a {len(demo.leader) / demo.rate_hz:.0f} s synthetic demonstration (seed {args.seed}) "
+          "replayed through the Create model with a perfect matcher, in closed loop with a noisy simulated body")
+    print("texture: turn-rate energy above 0.5 Hz relative to the demonstration (baseline = 1.0); "
+          "loc_err: mean distance from leader ⊕ rel; seed 000 chose ratio_high 0.7")
     print(format_table(rows))
     if args.plot:
         plot(rows, args.plot, demo)
