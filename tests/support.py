@@ -37,7 +37,7 @@ class ServiceProcess:
     def __init__(self, argv: list[str], env: dict | None = None) -> None:
         self.argv = argv
         self._log = tempfile.NamedTemporaryFile("w+", prefix="sbd-test-", suffix=".log", delete=False)
-        self.proc = subprocess.Popen([sys.executable, "-m", "sbd", *argv], stdout=self._log,
+        self.proc = subprocess.Popen([sys.executable, "-m", "sbd", *argv], stdin=subprocess.DEVNULL, stdout=self._log,
                                      stderr=subprocess.STDOUT, cwd=REPO,
                                      env={**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})})
 

@@ -1,0 +1,122 @@
+"""``sbd run ui-buttons [--device DEV] [--keyboard]``: the teaching interaction on the bus.
+
+Button presses (``device/DEV/button`` from the Arduino box or the dashboard, or keys with ``--keyboard``) go
+through the pure ``TeachingMachine``; its effects become ``mode`` (owned here and republished every second),
+``ui/event`` and ``device/DEV/led`` messages. A ``mode`` published by someone else is followed.
+"""
+from __future__ import annotations
+
+import os
+import sys
+import threading
+import time
+from dataclasses import dataclass
+
+from common.config import CommonOptions, ConfigError, option
+from common.keys import check_id
+from common.service import Service
+from services.ui_buttons.keyboard import KeyboardInput
+from services.ui_buttons.machine import Event, MachineConfig, SetLed, SetMode, TeachingMachine
+
+
+@dataclass
+class UiButtonsOptions(CommonOptions):
+    device: str = option("box", "the button box whose device/<device>/button this follows and whose LEDs it drives")
+    keyboard: bool = option(False, "also take the buttons from this terminal's keys (t, a, d, u, h, s, r r, q)")
+    rate: float = option(40.0, "Hz of the machine's timers (holds, chords, blinking)")
+
+    def validate(self) -> None:
+        super().validate()
+        check_id(self.device, "device")
+        if not self.rate > 0:
+            raise ConfigError("option 'rate': must be > 0")
+
+
+class UiButtonsService(Service):
+    """Owns the session's mode; turns button presses into modes, events and lights (seeds 000, 001)."""
+
+    name = "ui-buttons"
+    Options = UiButtonsOptions
+
+    def __init__(self, options: UiButtonsOptions) -> None:
+        self.rate_hz = options.rate
+        super().__init__(options)
+        self.machine = TeachingMachine(MachineConfig())
+        self._lock = threading.Lock()  # the machine is fed from Zenoh's thread and the loop
+        self._last_mode_t = -float("inf")
+        self.keyboard: KeyboardInput | None = None
+        self.counts = {"buttons": 0, "events": 0, "modes": 0, "leds": 0}
+
+    def default_id(self) -> str:
+        return self.options.device
+
+    def setup(self) -> None:
+        dev = self.options.device
+        self.mode_pub = self.publisher("mode")
+        self.event_pub = self.publisher("ui/event")
+        self.led_pub = self.publisher("device/led", dev)
+        self.bus.subscribe("device/button", self._on_button, dev)
+        if self.options.keyboard:
+            if not os.isatty(sys.stdin.fileno()):
+                raise ConfigError("option 'keyboard': standard input is not a terminal")
+            self.keyboard = KeyboardInput(sys.stdin.fileno(), machine=self.machine.config, out=sys.stderr)
+            self.keyboard.start()
+        with self._lock:
+            self._apply(self.machine.start(time.monotonic()))
+
+    def _on_button(self, key: str, msg: dict) -> None:
+        with self._lock:
+            self.counts["buttons"] += 1
+            self._apply(self.machine.button(msg["button"], msg["pressed"], time.monotonic()))
+
+    def _on_mode_message(self, key: str, msg: dict) -> None:
+        if msg["t"] <= self._last_mode_t:
+            return  # our own echo, or older than what we said last
+        super()._on_mode_message(key, msg)
+
+    def on_mode(self, old: str, new: str) -> None:
+        with self._lock:
+            self._apply(self.machine.follow(new, time.monotonic()))
+
+    def tick(self, now: float) -> None:
+        mono = time.monotonic()
+        if self.keyboard is not None:
+            events = self.keyboard.read_events(0.0)
+            with self._lock:
+                for event in events:
+                    self.counts["buttons"] += 1
+                    self._apply(self.machine.handle(event))
+            if self.keyboard.quit:
+                self.stop()
+        with self._lock:
+            self._apply(self.machine.tick(mono) + self.machine.republish(mono))
+
+    def _apply(self, effects: list) -> None:
+        """Publish the machine's effects (caller holds the lock)."""
+        for effect in effects:
+            t = time.time()
+            if isinstance(effect, SetMode):
+                self.mode = effect.mode
+                self._last_mode_t = t
+                self.mode_pub.put({"t": t, "mode": effect.mode})
+                self.counts["modes"] += 1
+            elif isinstance(effect, Event):
+                msg = {"t": t, "event": effect.event}
+                if effect.action is not None:
+                    msg["action"] = effect.action
+                self.event_pub.put(msg)
+                self.counts["events"] += 1
+            elif isinstance(effect, SetLed):
+                msg = {"t": t, "led": effect.led, "state": effect.state}
+                if effect.period_s is not None:
+                    msg["period"] = effect.period_s
+                self.led_pub.put(msg)
+                self.counts["leds"] += 1
+
+    def teardown(self) -> None:
+        if self.keyboard is not None:
+            self.keyboard.close()
+
+    def status(self) -> dict:
+        with self._lock:
+            return {"device": self.options.device, "held": sorted(self.machine.held), **self.counts}
