@@ -196,7 +196,7 @@ class Bus:
             with query:
                 try:
                     payload = query.payload.to_bytes() if query.payload is not None else b""
-                    request = messages.unpack(payload) if payload else {}
+                    request = messages.unpack(payload, messages.MAX_QUERY_PAYLOAD) if payload else {}
                     if not isinstance(request, dict):
                         raise messages.MessageError("<payload>", "request must be a map")
                     reply = handler(request)
@@ -286,7 +286,7 @@ class Bus:
 
 def _unpack_reply(data: bytes) -> dict:
     try:
-        value = messages.unpack(data)
+        value = messages.unpack(data, messages.MAX_QUERY_PAYLOAD)
     except messages.MessageError as exc:
         return {"error": str(exc)}
     return value if isinstance(value, dict) else {"error": f"reply is not a map: {value!r}"}

@@ -12,7 +12,8 @@ from typing import Any, Callable
 
 import msgpack
 
-MAX_PAYLOAD = 64 * 1024
+MAX_PAYLOAD = 64 * 1024          # a published message (WIRE.md)
+MAX_QUERY_PAYLOAD = 64 * 1024 * 1024  # a query request or reply (a whole dataset travels in export/import)
 MODES = ("idle", "record", "play")
 UI_EVENTS = ("approve", "disapprove", "undo", "reset", "action")
 LED_STATES = ("on", "off", "blink")
@@ -198,10 +199,11 @@ def pack(msg: dict) -> bytes:
     return _packer.pack(msg)
 
 
-def unpack(data: bytes) -> Any:
-    """Decode MessagePack bytes; ``MessageError`` for anything that is not one whole MessagePack value."""
-    if len(data) > MAX_PAYLOAD:
-        raise MessageError("<payload>", f"{len(data)} bytes is over the 64 KiB limit")
+def unpack(data: bytes, max_size: int = MAX_PAYLOAD) -> Any:
+    """Decode MessagePack bytes; ``MessageError`` for anything that is not one whole MessagePack value or is
+    larger than ``max_size``."""
+    if len(data) > max_size:
+        raise MessageError("<payload>", f"{len(data)} bytes is over the {max_size // 1024} KiB limit")
     try:
         return msgpack.unpackb(data, raw=False, strict_map_key=False)
     except Exception as exc:  # msgpack raises several unrelated types for garbage

@@ -1,0 +1,305 @@
+"""Matcher algorithms, chosen by name (``--algorithm``, the ``swap`` queryable).
+
+Every algorithm has the same interface (``MatcherAlgorithm``): it picks a global training frame from the cost
+vector each tick and may filter the output values. Datasets, search state and reinforcement weights live in
+the engine, so swapping algorithms between two ticks keeps them.
+
+Built in:
+
+- ``dancer`` (default, seed 001): reinforcement weights, sticky patches, short-term blacklist; no smoothing.
+- ``master`` (seed 000): the plain best match (no sticky patches, no blacklist, no weights) with its output
+  heavily smoothed (exponential smoothing of the target values).
+- ``random-patches`` (seed 001's non-interactive baseline): random 2 s patches of training data, ignoring the
+  leader, with smoothed transitions (the jump in output decays linearly over ``blend_s``); seeded.
+
+Third-party algorithms: a package declares an entry point in group ``sbd.matcher_algorithms`` whose value is
+``"module:Class"`` (a ``MatcherAlgorithm`` subclass), or code calls ``register(name, cls)``. The lookup is the
+project's registry helper (``sbd.registry``), the way python-can finds its interfaces.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, Mapping
+
+import numpy as np
+
+from common.fidelity import wrap_angle
+from sbd.registry import Choice, UnknownName, load
+
+from .search import DataIndex
+from .selection import PatchSelector, SelectionConfig
+
+
+class AlgorithmError(ValueError):
+    """Unknown algorithm or bad algorithm option; the message names it."""
+
+
+class MatcherAlgorithm:
+    """Base class: choose a frame per tick, optionally filter the output values."""
+
+    name: ClassVar[str] = ""
+    Config: ClassVar[type] = type(None)
+
+    def __init__(self, config: Any = None, rng: np.random.Generator | int | None = None) -> None:
+        self.config = config if config is not None else self.Config()
+        self.rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
+        self.index = DataIndex.empty()
+
+    def set_data(self, index: DataIndex) -> None:
+        """The datasets changed (new global frame numbering); forget per-play state."""
+        self.index = index
+        self.reset()
+
+    def reset(self) -> None:
+        """A new play session starts (or the live window was lost)."""
+
+    def choose(self, now: float, costs: np.ndarray, inv_weights: np.ndarray) -> int | None:
+        """The global frame to play at ``now``, or None."""
+        raise NotImplementedError
+
+    def output(self, now: float, values: np.ndarray, angles: np.ndarray, jumped: bool) -> np.ndarray:
+        """Filter of the target values (``angles`` marks entries that wrap); identity by default.
+        ``jumped``: this tick's frame does not continue last tick's."""
+        return values
+
+    def status(self) -> dict:
+        return {"algorithm": self.name}
+
+
+# -- output filters ---------------------------------------------------------------------------------------------
+class ExponentialOutput:
+    """``y += alpha·(x - y)`` per entry (angle entries by their wrapped difference)."""
+
+    def __init__(self, alpha: float) -> None:
+        self.alpha = alpha
+        self.y: np.ndarray | None = None
+
+    def reset(self) -> None:
+        self.y = None
+
+    def __call__(self, x: np.ndarray, angles: np.ndarray) -> np.ndarray:
+        if self.y is None or self.y.shape != x.shape:
+            self.y = np.array(x, dtype=np.float64)
+            return self.y.copy()
+        d = x - self.y
+        d[angles] = wrap_angle(d[angles])
+        self.y = self.y + self.alpha * d
+        self.y[angles] = wrap_angle(self.y[angles])
+        return self.y.copy()
+
+
+class CrossfadeOutput:
+    """At a jump, the output keeps last tick's value and the difference decays linearly to 0 over
+    ``blend_s`` (an offset blend, as in motion matching); between jumps the values pass through."""
+
+    def __init__(self, blend_s: float) -> None:
+        self.blend_s = blend_s
+        self.reset()
+
+    def reset(self) -> None:
+        self.last: np.ndarray | None = None
+        self.offset: np.ndarray | None = None
+        self.t0 = 0.0
+
+    def __call__(self, now: float, x: np.ndarray, angles: np.ndarray, jumped: bool) -> np.ndarray:
+        if self.last is not None and self.last.shape == x.shape and jumped and self.blend_s > 0:
+            off = self.last - x
+            off[angles] = wrap_angle(off[angles])
+            self.offset, self.t0 = off, now  # ``last`` already carries any blend in progress
+        y = np.array(x, dtype=np.float64)
+        if self.offset is not None and self.offset.shape == x.shape:
+            k = max(0.0, 1.0 - (now - self.t0) / self.blend_s) if self.blend_s > 0 else 0.0
+            if k > 0:
+                y += k * self.offset
+                y[angles] = wrap_angle(y[angles])
+            else:
+                self.offset = None
+        self.last = y.copy()
+        return y
+
+
+# -- built-in algorithms ----------------------------------------------------------------------------------------
+@dataclass
+class DancerConfig:
+    selection: SelectionConfig = field(default_factory=SelectionConfig)  # sticky + blacklist + weights (001)
+
+
+class Dancer(MatcherAlgorithm):
+    """Puppet Dancer (seed 001): sticky patches, blacklist, reinforcement weights; output unfiltered."""
+
+    name = "dancer"
+    Config = DancerConfig
+
+    def __init__(self, config: DancerConfig | None = None, rng: np.random.Generator | int | None = None) -> None:
+        super().__init__(config, rng)
+        self.selector = PatchSelector(self.config.selection)
+
+    def set_data(self, index: DataIndex) -> None:
+        self.index = index
+        self.selector.set_data(index)
+        self.reset()
+
+    def reset(self) -> None:
+        self.selector.reset()
+
+    def choose(self, now: float, costs: np.ndarray, inv_weights: np.ndarray) -> int | None:
+        return self.selector.choose(now, costs, inv_weights)
+
+    def status(self) -> dict:
+        return {"algorithm": self.name, "blacklist_entries": len(self.selector._black)}
+
+
+def _master_selection() -> SelectionConfig:
+    return SelectionConfig(sticky=False, blacklist=False, use_weights=False)
+
+
+@dataclass
+class MasterConfig:
+    selection: SelectionConfig = field(default_factory=_master_selection)  # plain best match (seed 000)
+    output_alpha: float = 0.2  # exponential smoothing of the target values per tick; ours (000: "heavy")
+
+
+class Master(MatcherAlgorithm):
+    """The original Puppet Master (seed 000): best match every tick, output smoothed."""
+
+    name = "master"
+    Config = MasterConfig
+
+    def __init__(self, config: MasterConfig | None = None, rng: np.random.Generator | int | None = None) -> None:
+        super().__init__(config, rng)
+        if not 0 < self.config.output_alpha <= 1:
+            raise AlgorithmError(f"output_alpha: must be in (0, 1], got {self.config.output_alpha!r}")
+        self.selector = PatchSelector(self.config.selection)
+        self.smoother = ExponentialOutput(self.config.output_alpha)
+
+    def set_data(self, index: DataIndex) -> None:
+        self.index = index
+        self.selector.set_data(index)
+        self.reset()
+
+    def reset(self) -> None:
+        self.selector.reset()
+        self.smoother.reset()
+
+    def choose(self, now: float, costs: np.ndarray, inv_weights: np.ndarray) -> int | None:
+        return self.selector.choose(now, costs, inv_weights)
+
+    def output(self, now: float, values: np.ndarray, angles: np.ndarray, jumped: bool) -> np.ndarray:
+        return self.smoother(values, angles)
+
+
+@dataclass
+class RandomPatchesConfig:
+    patch_s: float = 2.0   # length of a random patch, s (seed 001)
+    blend_s: float = 0.25  # transition blend at a patch change, s; ours (001: "smoothed transitions")
+
+
+class RandomPatches(MatcherAlgorithm):
+    """Seed 001's non-interactive baseline: random patches of training data, ignoring the leader."""
+
+    name = "random-patches"
+    Config = RandomPatchesConfig
+
+    def __init__(self, config: RandomPatchesConfig | None = None,
+                 rng: np.random.Generator | int | None = None) -> None:
+        super().__init__(config, rng)
+        if not self.config.patch_s > 0:
+            raise AlgorithmError(f"patch_s: must be > 0, got {self.config.patch_s!r}")
+        self.blender = CrossfadeOutput(self.config.blend_s)
+        self._playable = np.zeros(0, dtype=np.int64)
+        self.reset()
+
+    def set_data(self, index: DataIndex) -> None:
+        self.index = index
+        ok = np.ones(index.n, dtype=bool)
+        ok[index.last_frames] = False
+        self._playable = np.flatnonzero(ok)
+        self.reset()
+
+    def reset(self) -> None:
+        self.prev: int | None = None
+        self.t0 = -math.inf
+        self.blender.reset()
+
+    def choose(self, now: float, costs: np.ndarray, inv_weights: np.ndarray) -> int | None:
+        if self._playable.size == 0:
+            return None
+        if self.prev is not None and now - self.t0 < self.config.patch_s:
+            c = self.prev + 1
+            idx = self.index
+            if c < idx.n and idx.same_dataset(self.prev, c) and idx.pos[c] + 1 < idx.lengths[idx.dataset[c]]:
+                self.prev = c
+                return c
+        self.prev = int(self._playable[self.rng.integers(self._playable.size)])
+        self.t0 = now
+        return self.prev
+
+    def output(self, now: float, values: np.ndarray, angles: np.ndarray, jumped: bool) -> np.ndarray:
+        return self.blender(now, values, angles, jumped)
+
+
+# -- registry ---------------------------------------------------------------------------------------------------
+ALGORITHMS = Choice("algorithm", "sbd.matcher_algorithms", {
+    "dancer": "services.matcher.algorithms:Dancer",
+    "master": "services.matcher.algorithms:Master",
+    "random-patches": "services.matcher.algorithms:RandomPatches",
+})
+DEFAULT = "dancer"
+_registered: dict[str, type[MatcherAlgorithm]] = {}
+
+
+def register(name: str, cls: type[MatcherAlgorithm]) -> None:
+    """Add (or replace) an algorithm at run time."""
+    if not isinstance(cls, type) or not issubclass(cls, MatcherAlgorithm):
+        raise AlgorithmError(f"{name}: {cls!r} is not a MatcherAlgorithm subclass")
+    _registered[name] = cls
+
+
+def names() -> list[str]:
+    return sorted(set(ALGORITHMS.names()) | set(_registered))
+
+
+def get(name: str) -> type[MatcherAlgorithm]:
+    """The class registered as ``name``."""
+    if name in _registered:
+        return _registered[name]
+    found = ALGORITHMS.names()
+    if name not in found:
+        raise AlgorithmError(f"algorithm: unknown {name!r}; known: {', '.join(names())}")
+    try:
+        cls = load(found[name])
+    except (ImportError, AttributeError, UnknownName) as exc:
+        raise AlgorithmError(f"algorithm: {name!r} cannot be loaded ({exc})") from None
+    if not isinstance(cls, type) or not issubclass(cls, MatcherAlgorithm):
+        raise AlgorithmError(f"algorithm: {name!r} is not a MatcherAlgorithm subclass")
+    return cls
+
+
+def _apply_options(cls: type, base: Any, options: Mapping[str, Any]) -> Any:
+    known = {f.name: f for f in dataclasses.fields(cls)}
+    changes = {}
+    for key, value in options.items():
+        if key not in known:
+            raise AlgorithmError(f"algorithm option {key!r}: unknown; expected one of {', '.join(known)}")
+        current = getattr(base, key)
+        if dataclasses.is_dataclass(current) and isinstance(value, Mapping):
+            value = _apply_options(type(current), current, value)
+        changes[key] = value
+    return dataclasses.replace(base, **changes)
+
+
+def create(name: str, options: Mapping[str, Any] | None = None,
+           rng: np.random.Generator | int | None = None) -> MatcherAlgorithm:
+    """A new instance of algorithm ``name``; ``options`` override fields of its config dataclass (nested
+    dataclasses by nested maps, e.g. ``{"selection": {"sticky_s": 1.0}}``)."""
+    cls = get(name)
+    config = None
+    if dataclasses.is_dataclass(cls.Config):
+        config = cls.Config()
+        if options:
+            config = _apply_options(cls.Config, config, options)
+    elif options:
+        raise AlgorithmError(f"algorithm {name!r} takes no options")
+    return cls(config, rng)

@@ -1,0 +1,162 @@
+"""``sbd bench matcher``: per-tick time of the incremental windowed search with selection, beside the naive
+``O(N·W·F)`` windowed search on the same synthetic training data in the same run.
+
+Training data: ``minutes`` of random-walk features at ``rate`` Hz split into several datasets of different
+lengths. Live input: a stretch of training data with noise, so the costs look like play. One incremental tick is
+``WindowedSearch.update`` + ``PatchSelector.choose`` (dancer: weights, sticky patches, blacklist) +
+``Reinforcement.note_used``; one naive tick is ``naive_costs`` (direct differences, the reference the tests
+compare against) + the same selection. A second baseline, ``naive_expanded``, is the same ``O(N·W·F)`` sum done
+the fast way (one BLAS matrix-vector product per window term, as the incremental search does per tick): the
+strongest naive implementation, so the honest lower bound of the speed-up. The naive searches are slow, so they
+run fewer ticks (``naive_ticks``); the report says how many of each.
+"""
+from __future__ import annotations
+
+import argparse
+import time
+from typing import Sequence
+
+import numpy as np
+
+from common.timing import percentiles_ms
+
+from .search import DataIndex, SearchConfig, WindowedSearch, naive_costs
+from .selection import PatchSelector, Reinforcement, SelectionConfig
+
+
+def synthetic_data(frames: int, features: int, rng: np.random.Generator, datasets: int = 8) \
+        -> tuple[np.ndarray, DataIndex]:
+    """Random-walk features (normalised per feature) in ``datasets`` recordings of different lengths."""
+    cuts = np.sort(rng.choice(np.arange(1, frames), size=max(0, datasets - 1), replace=False))
+    lengths = np.diff(np.concatenate([[0], cuts, [frames]]))
+    X = np.cumsum(rng.standard_normal((frames, features)) * 0.1, axis=0)
+    starts = np.concatenate([[0], np.cumsum(lengths)[:-1]])
+    for s, n in zip(starts, lengths):  # each dataset is its own walk
+        X[s:s + n] -= X[s]
+    X = (X - X.mean(axis=0)) / X.std(axis=0)
+    return X, DataIndex([f"d{k}" for k in range(len(lengths))], lengths.tolist())
+
+
+def naive_expanded(X: np.ndarray, xx: np.ndarray, index: DataIndex, live: np.ndarray) -> np.ndarray:
+    """``naive_costs`` computed as ``sum_w (||x||^2 - 2 x·q + ||q||^2)``, one matrix-vector product per term."""
+    n, L = index.n, live.shape[0]
+    acc = np.zeros(n)
+    for w in range(min(L, n)):
+        q = live[L - 1 - w]
+        e = X[:n - w] @ (-2.0 * q)
+        e += xx[:n - w]
+        e += q @ q
+        acc[w:] += e
+    acc[index.pos < L - 1] = np.inf
+    return acc
+
+
+def run_bench(minutes: float = 60.0, features: int = 8, rate: float = 40.0, ticks: int = 2000,
+              seed: int = 0, window: int | None = None, naive_ticks: int = 40, datasets: int = 8,
+              recompute_s: float = 5.0) -> dict:
+    """Measure; returns ``{frames, features, window, datasets, rate, incremental: {p50_ms, p99_ms, ticks},
+    naive: {...}, naive_expanded: {...}, ratio_p50, ratio_p50_expanded, max_rel_error, refreshes, dtype}``."""
+    rng = np.random.default_rng(seed)
+    W = window if window is not None else max(1, int(round(rate)))
+    N = int(round(minutes * 60 * rate))
+    X, index = synthetic_data(N, features, rng, datasets)
+    search = WindowedSearch(SearchConfig(window=W, recompute_s=recompute_s))
+    search.set_data(X, index)
+    selector = PatchSelector(SelectionConfig(region_frames=W))
+    selector.set_data(index)
+    reinforcement = Reinforcement()
+    reinforcement.set_data(index)
+    # live input: a training stretch with noise, jumping elsewhere every 10 s
+    total = W + ticks
+    src = np.empty(total, dtype=np.int64)
+    for k in range(0, total, int(10 * rate)):
+        src[k:k + int(10 * rate)] = rng.integers(0, max(1, N - int(10 * rate))) + np.arange(
+            min(int(10 * rate), total - k))
+    live = X[np.clip(src, 0, N - 1)] + rng.standard_normal((total, features)) * 0.05
+
+    dt = 1.0 / rate
+    times = []
+    for k in range(total):
+        now = k * dt
+        t0 = time.perf_counter()
+        costs = search.update(live[k], now)
+        i = selector.choose(now, costs, reinforcement.inv_weights)
+        if i is not None:
+            reinforcement.note_used(now, i)
+        t1 = time.perf_counter()
+        if k >= W:  # the first W ticks (growing window) are warm-up
+            times.append(t1 - t0)
+
+    # naive, on the same data: the last naive_ticks windows of the same live input
+    naive_sel = PatchSelector(SelectionConfig(region_frames=W))
+    naive_sel.set_data(index)
+    naive_times, expanded_times = [], []
+    xx = np.einsum("ij,ij->i", X, X)
+    errs = []
+    check = WindowedSearch(SearchConfig(window=W, recompute_s=recompute_s))
+    check.set_data(X, index)
+    start = total - naive_ticks
+    for k in range(total):
+        c_inc = check.update(live[k], k * dt)
+        if k < start:
+            continue
+        window_live = live[max(0, k - W + 1):k + 1]
+        t0 = time.perf_counter()
+        c_naive = naive_costs(X, index, window_live, W)
+        naive_sel.choose(k * dt, c_naive, reinforcement.inv_weights)
+        naive_times.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        c_exp = naive_expanded(X, xx, index, window_live)
+        naive_sel.choose(k * dt, c_exp, reinforcement.inv_weights)
+        expanded_times.append(time.perf_counter() - t0)
+        fin = np.isfinite(c_naive)
+        errs.append(float(np.max(np.abs(c_inc[fin] - c_naive[fin]) / np.maximum(np.abs(c_naive[fin]), 1e-300))))
+    inc = {**percentiles_ms(times), "ticks": len(times)}
+    nai = {**percentiles_ms(naive_times), "ticks": len(naive_times)}
+    exp = {**percentiles_ms(expanded_times), "ticks": len(expanded_times)}
+
+    def ratio(base: dict) -> float:
+        return round(base["p50_ms"] / inc["p50_ms"], 1) if inc["p50_ms"] > 0 else float("inf")
+
+    return {"frames": N, "features": features, "window": W, "datasets": len(index.names), "rate": rate,
+            "incremental": inc, "naive": nai, "naive_expanded": exp,
+            "ratio_p50": ratio(nai), "ratio_p50_expanded": ratio(exp),
+            "max_rel_error": max(errs) if errs else float("nan"), "refreshes": search.refreshes,
+            "dtype": "float64"}
+
+
+def format_report(result: dict) -> str:
+    """Human-readable lines of a ``run_bench`` result."""
+    r = result
+    inc, nai = r["incremental"], r["naive"]
+    minutes = r["frames"] / r["rate"] / 60
+    return "\n".join([
+        f"matcher search: {r['frames']} frames ({minutes:.1f} min at {r['rate']:g} Hz, {r['datasets']} datasets), "
+        f"{r['features']} features, window {r['window']}, {r['dtype']}",
+        f"  incremental + dancer selection: p50 {inc['p50_ms']:.3f} ms  p99 {inc['p99_ms']:.3f} ms  "
+        f"({inc['ticks']} ticks, {r['refreshes']} exact refreshes)",
+        f"  naive windowed search + selection: p50 {nai['p50_ms']:.3f} ms  p99 {nai['p99_ms']:.3f} ms  "
+        f"({nai['ticks']} ticks only: it is slow)",
+        f"  naive, expanded (one BLAS product per window term): p50 {r['naive_expanded']['p50_ms']:.3f} ms  "
+        f"p99 {r['naive_expanded']['p99_ms']:.3f} ms  ({r['naive_expanded']['ticks']} ticks)",
+        f"  speed-up at p50: {r['ratio_p50']}x over naive, {r['ratio_p50_expanded']}x over naive expanded; "
+        f"max relative cost difference incremental vs naive: {r['max_rel_error']:.2e}",
+    ])
+
+
+def main(argv: Sequence[str] = ()) -> int:
+    p = argparse.ArgumentParser(prog="sbd bench matcher", description=__doc__.split("\n\n")[0])
+    p.add_argument("--minutes", type=float, default=60.0, help="minutes of training data (default 60)")
+    p.add_argument("--features", type=int, default=8, help="features per frame (default 8)")
+    p.add_argument("--rate", type=float, default=40.0, help="tick rate, Hz (default 40)")
+    p.add_argument("--ticks", type=int, default=2000, help="incremental ticks timed (default 2000)")
+    p.add_argument("--naive-ticks", type=int, default=40, help="naive ticks timed (default 40)")
+    p.add_argument("--seed", type=int, default=0)
+    a = p.parse_args(list(argv))
+    print(format_report(run_bench(a.minutes, a.features, a.rate, a.ticks, a.seed, naive_ticks=a.naive_ticks)))
+    return 0
+
+
+if __name__ == "__main__":
+    import sys
+    raise SystemExit(main(sys.argv[1:]))

@@ -1,0 +1,214 @@
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from common import messages
+from matcher_synth import FOLLOWER_JOINTS, LEADER_JOINTS, RATE, joints_demo, joints_state, planar_demo
+from services.matcher.datasets import DatasetError, DatasetStore
+from services.matcher.engine import EngineError, MatcherConfig, MatcherEngine
+from services.matcher.features import FeatureError
+
+DT = 1.0 / RATE
+NOW = 1_700_000_000.0
+
+
+def _record_planar(engine: MatcherEngine, n: int = 1200, seed: int = 0, actions: dict | None = None,
+                   t0: float = NOW):
+    t, lead, fol = planar_demo(n, seed=seed, t0=t0)
+    engine.start_recording(t[0])
+    for k in range(n):
+        engine.record_tick(t[k], tuple(lead[k]), tuple(fol[k]), (actions or {}).get(k, ()))
+    return engine.commit_recording(t[-1] + DT), t, lead, fol
+
+
+def _play(engine: MatcherEngine, lead, fol, frames, t0: float):
+    out, acts = [], []
+    for j, k in enumerate(frames):
+        tg = engine.play_tick(t0 + j * DT, tuple(lead[k]), tuple(fol[k]))
+        out.append(tg)
+        acts.extend((k, a) for a in engine.pop_actions())
+    return out, acts
+
+
+def test_replaying_a_stretch_gives_targets_from_that_stretch():
+    engine = MatcherEngine(MatcherConfig(leader="person"))
+    name, t, lead, fol = _record_planar(engine)
+    engine.start_play(NOW + 100)
+    stretch = range(400, 700)
+    targets, _ = _play(engine, lead, fol, stretch, NOW + 100)
+    assert all(tg is not None for tg in targets)
+    for tg in targets:
+        messages.validate("target", dict(tg))  # a valid wire payload
+    frames = np.array([tg["frame"] for tg in targets])
+    assert np.all((frames >= 400) & (frames < 700)) or np.mean((frames >= 400) & (frames < 700)) > 0.9
+    settled = frames[60:] - np.arange(460, 700)
+    assert np.all(settled == 0)  # once the window is full of the stretch: exactly the frame being replayed
+    tg = targets[-1]
+    i = tg["frame"]
+    assert tg["kind"] == "planar" and tg["leader"] == "person" and tg["dataset"] == name
+    assert tg["cost"] == pytest.approx(0.0, abs=1e-9)
+    # rel: the follower in the leader's frame at i; delta: the follower's motion i -> i+1 in its own frame
+    L, F, F1 = lead[i], fol[i], fol[i + 1]
+    c, s = math.cos(L[2]), math.sin(L[2])
+    assert tg["rel"][:2] == pytest.approx([c * (F[0] - L[0]) + s * (F[1] - L[1]),
+                                           -s * (F[0] - L[0]) + c * (F[1] - L[1])])
+    assert tg["rel"][:2] == pytest.approx([-0.8, 0.5], abs=1e-9)  # the style: behind-left
+    c, s = math.cos(F[2]), math.sin(F[2])
+    assert tg["delta"] == pytest.approx([c * (F1[0] - F[0]) + s * (F1[1] - F[1]),
+                                         -s * (F1[0] - F[0]) + c * (F1[1] - F[1]), F1[2] - F[2]])
+    assert tg["dt"] == pytest.approx(DT, abs=1e-6)  # recorded times near 1.7e9 s: float resolution 2e-7
+    st = engine.status(NOW + 200)
+    assert st["datasets"] == 1 and st["frames"] == 1200 and st["match"]["dataset"] == name
+    assert st["match"]["frame"] == 699 and st["seconds"] == pytest.approx(1199 * DT)
+
+
+def test_actions_are_emitted_once_per_pass():
+    engine = MatcherEngine(MatcherConfig())
+    _, t, lead, fol = _record_planar(engine, actions={500: ["happy"], 600: ["sad", "happy"]})
+    engine.start_play(NOW + 100)
+    _, acts = _play(engine, lead, fol, range(400, 700), NOW + 100)
+    assert acts == [(499, "happy"), (599, "sad"), (599, "happy")]  # with the frame before (target i, action i+1)
+    # a second pass over the same stretch emits them again, once each
+    _, acts2 = _play(engine, lead, fol, range(450, 650), NOW + 100 + 300 * DT)
+    assert acts2 == [(499, "happy"), (599, "sad"), (599, "happy")]
+    # standing still on the action frame does not repeat it every tick
+    engine.start_play(NOW + 500)
+    _, acts3 = _play(engine, lead, fol, list(range(460, 499)) + [499] * 80, NOW + 500)
+    assert [a for _, a in acts3].count("happy") <= 1
+
+
+def test_joints_targets_and_status():
+    engine = MatcherEngine(MatcherConfig(features="joints"))
+    t, lead, fol = joints_demo(800, seed=2)
+    engine.start_recording(t[0])
+    for k in range(800):
+        engine.record_tick(t[k], joints_state(LEADER_JOINTS, lead[k]), joints_state(FOLLOWER_JOINTS, fol[k]))
+    name = engine.commit_recording()
+    engine.start_play(0.0)
+    for j, k in enumerate(range(300, 420)):
+        tg = engine.play_tick(j * DT, joints_state(LEADER_JOINTS, lead[k]), joints_state(FOLLOWER_JOINTS, fol[k]))
+    messages.validate("target", dict(tg))
+    assert tg["kind"] == "joints" and tg["name"] == FOLLOWER_JOINTS and tg["dataset"] == name
+    i = tg["frame"]
+    assert i == 419
+    assert tg["position"] == pytest.approx(list(fol[i]))
+    assert tg["delta"] == pytest.approx(list(fol[i + 1] - fol[i]))
+    with pytest.raises(FeatureError, match="follower"):
+        engine.play_tick(200 * DT, joints_state(LEADER_JOINTS, lead[0]), {"name": ["x"], "position": [0.0]})
+
+
+def test_no_data_no_target_and_bad_calls():
+    engine = MatcherEngine()
+    engine.start_play(0.0)
+    assert engine.play_tick(0.0, (0, 0, 0), (1, 0, 0)) is None
+    with pytest.raises(EngineError, match="record_tick"):
+        engine.record_tick(0.0, (0, 0, 0), (0, 0, 0))
+    engine.start_recording(1.0)
+    with pytest.raises(DatasetError, match="leader"):
+        engine.record_tick(1.0, (0, 0), (0, 0, 0))
+    engine.record_tick(1.0, (0, 0, 0), (0, 0, 0))
+    with pytest.raises(DatasetError, match="t"):
+        engine.record_tick(1.0, (0, 0, 0), (0, 0, 0))
+    assert engine.commit_recording() is not None
+    assert engine.commit_recording() is None
+    assert engine.play_tick(2.0, (0, 0, 0), (1, 0, 0)) is None  # one frame: nothing with a successor
+
+
+def test_store_backed_engine_reloads_weights_and_swaps_keep_them(tmp_path):
+    store = DatasetStore(tmp_path)
+    engine = MatcherEngine(MatcherConfig(), store)
+    assert engine.load_from_store(NOW) == []
+    name, t, lead, fol = _record_planar(engine, n=600)
+    assert store.list() == [name]
+    engine.start_play(NOW + 100)
+    _play(engine, lead, fol, range(200, 300), NOW + 100)
+    assert engine.approve(NOW + 100 + 99 * DT) == [name]
+    w = store.load(name).weights
+    assert w is not None and np.count_nonzero(w != 1.0) == 40
+    for alg in ("master", "random-patches", "dancer"):
+        engine.swap(alg)
+        assert engine.status()["algorithm"] == alg and engine.status()["frames"] == 600
+        np.testing.assert_array_equal(engine.reinforcement.weights, w)
+        tg = engine.play_tick(NOW + 100 + 100 * DT, tuple(lead[300]), tuple(fol[300]))
+        assert tg is not None
+    engine.undo(NOW + 105)
+    assert np.all(store.load(name).weights == 1.0)
+    # a fresh engine on the same store finds the dataset and its weights
+    assert engine.approve(NOW + 105) == []  # nothing was played during the last second
+    fresh = MatcherEngine(MatcherConfig(), store)
+    fresh.load_from_store(NOW + 200)
+    assert fresh.status()["datasets"] == 1
+    np.testing.assert_array_equal(fresh.reinforcement.weights, engine.reinforcement.weights)
+    # reset moves it aside; restore brings it back into the training data
+    folder = fresh.reset(NOW + 300)
+    assert fresh.status()["datasets"] == 0 and store.list() == []
+    fresh.restore(name, folder)
+    assert fresh.status()["datasets"] == 1
+    exported = fresh.export(name)
+    new = fresh.import_(exported, NOW + 400)
+    assert new != name and fresh.status()["datasets"] == 2
+    fresh.remove(new, NOW + 500)
+    assert fresh.status()["datasets"] == 1 and store.list() == [name]
+
+
+def test_crashed_recording_is_recovered_at_start_up(tmp_path):
+    store = DatasetStore(tmp_path)
+    engine = MatcherEngine(MatcherConfig(), store)
+    t, lead, fol = planar_demo(300)
+    engine.start_recording(t[0])
+    for k in range(300):
+        engine.record_tick(t[k], tuple(lead[k]), tuple(fol[k]))
+    engine.flush()  # the process dies here: no commit
+    fresh = MatcherEngine(MatcherConfig(), store)
+    reports = fresh.load_from_store(NOW)
+    assert fresh.status()["datasets"] == 1 and fresh.status()["frames"] == 300
+    assert any(r.complete for r in reports)
+
+
+def _raw_values(lead, fol, i):
+    L, F, F1 = lead[i], fol[i], fol[i + 1]
+    c, s = math.cos(L[2]), math.sin(L[2])
+    rel = [c * (F[0] - L[0]) + s * (F[1] - L[1]), -s * (F[0] - L[0]) + c * (F[1] - L[1]), F[2] - L[2]]
+    c, s = math.cos(F[2]), math.sin(F[2])
+    delta = [c * (F1[0] - F[0]) + s * (F1[1] - F[1]), -s * (F1[0] - F[0]) + c * (F1[1] - F[1]), F1[2] - F[2]]
+    return np.array(rel + delta)
+
+
+def test_long_gap_restarts_the_live_window():
+    engine = MatcherEngine(MatcherConfig())
+    _, t, lead, fol = _record_planar(engine, n=600)
+    engine.start_play(0.0)
+    _play(engine, lead, fol, range(100, 200), 0.0)
+    assert engine.status()["live_frames"] == 40
+    engine.play_tick(100.0, tuple(lead[300]), tuple(fol[300]))  # 97 s later
+    assert engine.status()["live_frames"] == 1
+
+
+def test_master_output_is_exponentially_smoothed():
+    engine = MatcherEngine(MatcherConfig(algorithm="master"))
+    _, t, lead, fol = _record_planar(engine, n=600)
+    engine.start_play(0.0)
+    targets, _ = _play(engine, lead, fol, list(range(100, 160)) + list(range(400, 460)), 0.0)
+    alpha = engine.algorithm.config.output_alpha
+    y = None
+    for tg in targets:
+        x = _raw_values(lead, fol, tg["frame"])
+        y = x if y is None else y + alpha * (x - y)
+        assert np.concatenate([tg["rel"], tg["delta"]]) == pytest.approx(y, abs=1e-9)
+    after_jump = targets[62]  # the live input jumped at tick 60: the output lags behind the raw frame
+    assert not np.allclose(_raw_values(lead, fol, after_jump["frame"]),
+                           np.concatenate([after_jump["rel"], after_jump["delta"]]), atol=1e-3)
+
+
+def test_group_weights_renormalise():
+    engine = MatcherEngine(MatcherConfig())
+    _, t, lead, fol = _record_planar(engine, n=400)
+    before = engine.normaliser.scale.copy()
+    engine.set_group_weights({"look": 0.0, "leader_motion": 2.0})
+    after = engine.normaliser.scale
+    assert np.all(after[8:] == 0.0) and np.allclose(after[2:4], 2 * before[2:4])
+    with pytest.raises(FeatureError, match="group_weights"):
+        engine.set_group_weights({"nope": 1.0})

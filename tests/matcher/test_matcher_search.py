@@ -1,0 +1,142 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from matcher_synth import planar_demo
+from services.matcher.features import Normaliser, PLANAR_GROUPS, batch_features
+from services.matcher.search import DataIndex, SearchConfig, SearchError, WindowedSearch, naive_costs
+
+
+def _compare(search: WindowedSearch, X: np.ndarray, index: DataIndex, live: list, costs: np.ndarray) -> float:
+    """Assert incremental == naive at this tick; return the worst relative difference on finite entries."""
+    ref = naive_costs(X, index, np.array(live), search.W)
+    assert np.array_equal(np.isinf(costs), np.isinf(ref)), "inf pattern differs"
+    fin = np.isfinite(ref)
+    if not fin.any():
+        return 0.0
+    assert int(np.argmin(costs)) == int(np.argmin(ref)), "best frame differs"
+    rel = np.abs(costs[fin] - ref[fin]) / np.maximum(np.abs(ref[fin]), 1e-9)
+    np.testing.assert_allclose(costs[fin], ref[fin], rtol=1e-6, atol=1e-9)
+    return float(rel.max())
+
+
+@pytest.mark.parametrize("amortised", [True, False])
+def test_incremental_equals_naive_on_random_data(amortised):
+    rng = np.random.default_rng(1)
+    lengths = [57, 200, 3, 0, 413, 40, 39, 41]  # shorter than W, empty, exactly W, W±1
+    index = DataIndex([f"d{k}" for k in range(len(lengths))], lengths)
+    X = rng.standard_normal((index.n, 5))
+    W = 40
+    search = WindowedSearch(SearchConfig(window=W, recompute_s=1.0, amortised_refresh=amortised))
+    search.set_data(X, index)
+    live, worst = [], 0.0
+    for t in range(700):  # 17.5 s: many refreshes, and many ticks between them
+        q = X[(t * 7) % index.n] + rng.standard_normal(5) * (0.01 if t % 5 else 1.0)
+        live.append(q)
+        costs = search.update(q, t / 40)
+        worst = max(worst, _compare(search, X, index, live[-W:], costs))
+    assert search.refreshes >= 10
+    print(f"random data (amortised={amortised}): worst relative difference {worst:.2e}, "
+          f"{search.refreshes} refreshes")
+
+
+def test_incremental_equals_naive_on_realistic_recordings():
+    """Planar features of several recordings of different lengths; live play replays stretches with noise,
+    long enough for several refreshes (checked at every tick, so between refreshes too)."""
+    demos = [planar_demo(n, seed=s) for n, s in ((900, 1), (260, 2), (1500, 3), (45, 4))]
+    raws = [batch_features("planar", t, lead, fol) for t, lead, fol in demos]
+    norm = Normaliser.fit(raws, PLANAR_GROUPS)
+    X = np.concatenate([norm.apply(r) for r in raws])
+    index = DataIndex(["a", "b", "c", "d"], [len(r) for r in raws])
+    rng = np.random.default_rng(5)
+    search = WindowedSearch(SearchConfig(window=40, recompute_s=2.0))
+    search.set_data(X, index)
+    live, worst, t = [], 0.0, 0
+    for src, start, length in ((0, 100, 300), (2, 700, 400), (1, 0, 200), (2, 50, 100)):
+        raw_live = raws[src][start:start + length] + rng.normal(0, 0.02, (length, X.shape[1]))
+        for r in raw_live:
+            q = norm.apply(r)
+            live.append(q)
+            costs = search.update(q, 10.0 + t / 40)
+            worst = max(worst, _compare(search, X, index, live[-40:], costs))
+            t += 1
+    assert search.refreshes >= 10
+    print(f"realistic recordings: worst relative difference {worst:.2e} over {t} ticks")
+
+
+def test_set_data_and_reset_live_recompute_exactly():
+    rng = np.random.default_rng(2)
+    index = DataIndex(["a", "b"], [300, 200])
+    X = rng.standard_normal((500, 4))
+    search = WindowedSearch(SearchConfig(window=20))
+    search.set_data(X, index)
+    live = []
+    for t in range(50):
+        live.append(rng.standard_normal(4))
+        search.update(live[-1], t / 40)
+    # new data (one more dataset): the live window is kept and D recomputed from it
+    index2 = DataIndex(["a", "b", "c"], [300, 200, 100])
+    X2 = np.concatenate([X, rng.standard_normal((100, 4))])
+    search.set_data(X2, index2)
+    np.testing.assert_allclose(search.costs(), naive_costs(X2, index2, np.array(live[-20:])), rtol=1e-9)
+    live.append(rng.standard_normal(4))
+    _compare(search, X2, index2, live[-20:], search.update(live[-1], 2.0))
+    search.reset_live()
+    assert np.all(np.isinf(search.costs()))
+    q = rng.standard_normal(4)
+    _compare(search, X2, index2, [q], search.update(q, 3.0))
+
+
+def test_short_window_and_boundaries():
+    index = DataIndex(["a", "b"], [5, 3])
+    X = np.arange(16, dtype=float).reshape(8, 2)
+    search = WindowedSearch(SearchConfig(window=4))
+    search.set_data(X, index)
+    c = search.update(X[0], 0.0)
+    assert np.all(np.isfinite(c)) and c[0] == 0.0           # one live frame: every frame has a window
+    c = search.update(X[1], 0.025)
+    assert np.isinf(c[0]) and np.isinf(c[5]) and c[1] == 0.0  # the first frame of each dataset drops out
+    for k in (2, 3, 4):
+        c = search.update(X[k], 0.025 * k)
+    assert np.isinf(c[:3]).all() and np.isinf(c[5:]).all()   # dataset b (3 frames) is shorter than W = 4
+    assert c[4] == 0.0 and c[3] > 0
+
+
+def test_window_of_one_and_errors():
+    index = DataIndex(["a"], [10])
+    X = np.random.default_rng(0).standard_normal((10, 3))
+    search = WindowedSearch(SearchConfig(window=1, recompute_s=0.01))
+    search.set_data(X, index)
+    for t in range(30):
+        q = X[t % 10]
+        c = search.update(q, t * 0.025)
+        assert int(np.argmin(c)) == t % 10
+    with pytest.raises(SearchError, match="q"):
+        search.update(np.zeros(2), 1.0)
+    with pytest.raises(SearchError, match="X"):
+        search.set_data(np.zeros((9, 3)), index)
+    with pytest.raises(SearchError, match="window"):
+        WindowedSearch(SearchConfig(window=0))
+    with pytest.raises(SearchError, match="X"):
+        search.set_data(np.full((10, 3), np.nan), index)
+
+
+@settings(max_examples=25, deadline=None)
+@given(lengths=st.lists(st.integers(0, 30), min_size=1, max_size=5), W=st.integers(1, 8),
+       F=st.integers(1, 4), ticks=st.integers(1, 40), seed=st.integers(0, 1000))
+def test_incremental_equals_naive_property(lengths, W, F, ticks, seed):
+    rng = np.random.default_rng(seed)
+    index = DataIndex([f"d{k}" for k in range(len(lengths))], lengths)
+    X = rng.standard_normal((index.n, F))
+    search = WindowedSearch(SearchConfig(window=W, recompute_s=0.1))
+    search.set_data(X, index)
+    live = []
+    for t in range(ticks):
+        live.append(rng.standard_normal(F))
+        c = search.update(live[-1], t * 0.025)
+        ref = naive_costs(X, index, np.array(live[-W:]))
+        assert np.array_equal(np.isinf(c), np.isinf(ref))
+        fin = np.isfinite(ref)
+        np.testing.assert_allclose(c[fin], ref[fin], rtol=1e-6, atol=1e-9)
