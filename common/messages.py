@@ -33,9 +33,9 @@ Check = Callable[[str, Any], Any]  # (field name, value) -> normalised value, or
 
 
 def number(name: str, value: Any) -> float:
-    if type(value) is float:
+    if isinstance(value, float):  # numpy's float64 too (a float subclass); bool is not a float
         if math.isfinite(value):
-            return value
+            return float(value)
         raise MessageError(name, "non-finite number")
     if type(value) is int:
         return float(value)
@@ -77,7 +77,7 @@ def _array(name: str, value: Any) -> list:
 
 def numbers(name: str, value: Any) -> list[float]:
     items = _array(name, value)
-    out = [float(v) for v in items if type(v) is float or type(v) is int]
+    out = [float(v) for v in items if isinstance(v, float) or type(v) is int]
     if len(out) != len(items):
         raise MessageError(name, "expected an array of numbers")
     if not all(map(math.isfinite, out)):

@@ -24,6 +24,7 @@ import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
+from common.bus import Latest
 from common.config import CommonOptions, ConfigError, option
 from common.keys import check_id
 from common.service import Service
@@ -108,7 +109,7 @@ class MatcherService(Service):
     def setup(self) -> None:
         o = self.options
         channel = "pose" if o.features == "planar" else "joints"
-        self.leader = self.bus.latest(channel, o.leader)
+        self.leader = Latest()
         self.bus.subscribe(channel, self._on_leader, o.leader)
         self.teacher_state = self.bus.latest(channel, self.teacher) if self.teacher != o.robot else None
         self.own_state = self.bus.latest(channel, o.robot)
@@ -140,6 +141,7 @@ class MatcherService(Service):
             self.bus.alive_token(self.name, instance)
 
     def _on_leader(self, key: str, msg: dict) -> None:
+        self.leader.update(key, msg)
         # tick now, unless a tick ran less than 3/4 of a period ago (a faster tracker must not speed us up)
         if time.monotonic() - self._last_tick >= 0.75 * self.loop.period:
             self.wake.set()
