@@ -89,7 +89,11 @@ class UiButtonsService(Service):
             if self.keyboard.quit:
                 self.stop()
         with self._lock:
-            self._apply(self.machine.tick(mono) + self.machine.republish(mono))
+            effects = self.machine.tick(mono)
+            republish = self.machine.republish(mono)
+            if republish:  # once a second: the mode, and every light (a restarted box service gets them back)
+                effects += republish + self.machine.leds()
+            self._apply(effects)
 
     def _apply(self, effects: list) -> None:
         """Publish the machine's effects (caller holds the lock)."""
