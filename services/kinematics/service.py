@@ -116,6 +116,8 @@ class KinematicsService(Service):
                 out = self.model.command(target, current)
                 cmd = {"t": time.time(), "kind": "joints", "name": list(out.name), "position": list(out.position),
                        "velocity": list(out.velocity)}
+            if "cause_t" in target:  # pass on what caused it (for end-to-end latency, WIRE-EXTENSIONS)
+                cmd["cause_t"] = target["cause_t"]
             self.cmd_pub.put(cmd)
             self._commanding = True
             self.counts["commands"] += 1

@@ -220,6 +220,7 @@ class MatcherService(Service):
         if target is None:
             return
         target["t"] = time.time()
+        target["cause_t"] = self.leader.msg["t"]  # the leader state this answers (for latency, WIRE-EXTENSIONS)
         self.target_pub.put(target)
         self.counts["targets"] += 1
         for action in self.engine.pop_actions():
