@@ -4,7 +4,6 @@ backoff); stops them all cleanly on Ctrl-C or when a service without a restart p
 from __future__ import annotations
 
 import argparse
-import os
 import signal
 import socket
 import subprocess
@@ -15,6 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from sbd import compose
+from sbd.procs import start_sbd, terminate
 
 DEFAULT_COMPOSE = Path(__file__).resolve().parent.parent / "compose.yaml"
 
@@ -77,29 +77,18 @@ class Supervisor:
             self.say(child.spec.name, raw.rstrip("\n"))
 
     def start(self, child: Child) -> None:
-        cmd = [sys.executable, "-m", "sbd", *child.argv]
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
-        child.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                      env=env, start_new_session=True)
+        child.proc = start_sbd(child.argv)
         child.started = time.monotonic()
         child.pump = threading.Thread(target=self._pump, args=(child,), daemon=True)
         child.pump.start()
         self.say("up", f"started {child.spec.name} (pid {child.proc.pid}): sbd {' '.join(child.argv)}")
 
     def stop_all(self, grace_s: float = 5.0) -> None:
-        running = [c for c in self.children if c.proc and c.proc.poll() is None]
+        names = {id(c.proc): c.spec.name for c in self.children if c.proc}
+        kill = lambda p: self.say("up", f"{names[id(p)]} did not stop in {grace_s} s: killing it")  # noqa: E731
         # services first, the router last, so that they can say goodbye over it
-        for group in ([c for c in running if not c.spec.is_router], [c for c in running if c.spec.is_router]):
-            for c in group:
-                c.proc.send_signal(signal.SIGTERM)
-            deadline = time.monotonic() + grace_s
-            for c in group:
-                try:
-                    c.proc.wait(max(0.0, deadline - time.monotonic()))
-                except subprocess.TimeoutExpired:
-                    self.say("up", f"{c.spec.name} did not stop in {grace_s} s: killing it")
-                    c.proc.kill()
-                    c.proc.wait()
+        terminate([c.proc for c in self.children if c.proc and not c.spec.is_router], grace_s, kill)
+        terminate([c.proc for c in self.children if c.proc and c.spec.is_router], grace_s, kill)
         for c in self.children:
             if c.pump:
                 c.pump.join(1.0)

@@ -274,3 +274,21 @@ def test_model_accepts_message_maps_and_names_bad_fields():
             model.command(bad, (0, 0, 0), (0, 0, 0), now=1.0)
     with pytest.raises(ValueError, match="ratio_high"):
         DiffDriveModel(CREATE, ratio_high=-0.1)
+
+
+def test_pursuit_reference_settles_one_metre_from_a_still_leader():
+    from services.devices.sim.diff_drive_body import DiffDriveBody, DiffDriveBodyConfig
+    from services.kinematics.profiles import load_diff_drive_profile
+    from services.kinematics.pursuit import Pursuit
+
+    profile = load_diff_drive_profile("create")
+    body = DiffDriveBody(DiffDriveBodyConfig(initial_pose=(-2.0, 1.0, 0.0)))
+    pursuit = Pursuit(profile)
+    leader = (1.0, 0.0, 0.0)
+    dt = 0.025
+    for k in range(40 * 20):
+        body.step(k * dt)
+        v, omega = pursuit.command(body.pose, leader, dt)
+        body.command(v, omega, k * dt)
+    x, y, _ = body.pose
+    assert math.hypot(x - leader[0], y - leader[1]) == pytest.approx(1.0, abs=0.06)
