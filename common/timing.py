@@ -21,11 +21,14 @@ class RateLoop:
     """Calls come at a fixed rate on a monotonic schedule; a tick that is late by a whole period is counted
     as missed and skipped instead of being run in a burst (a robot wants the newest tick, not a backlog)."""
 
-    def __init__(self, rate_hz: float, history: int = 2000) -> None:
+    def __init__(self, rate_hz: float, history: int = 2000, fallback: float = 1.0) -> None:
         if rate_hz <= 0:
             raise ValueError(f"rate must be > 0 Hz, got {rate_hz}")
         self.period = 1.0 / rate_hz
         self.rate_hz = rate_hz
+        # after a tick run by ``wake``, the next timed tick comes ``fallback`` periods later: > 1 makes the
+        # inputs pace the loop (no phase-locking of the timer just ahead of them), the timer only a fallback
+        self.fallback = fallback
         self.ticks = 0
         self.missed = 0
         self.durations: deque[float] = deque(maxlen=history)
@@ -43,7 +46,9 @@ class RateLoop:
             elif wake.wait(self._next - now):
                 self._next = time.monotonic()
             now = time.monotonic()
+        woken = False
         if wake is not None:
+            woken = wake.is_set()
             wake.clear()
         late = now - self._next
         if late >= self.period:
@@ -52,7 +57,7 @@ class RateLoop:
             self._next += skipped * self.period
             late -= skipped * self.period
         self.lateness.append(late)
-        self._next += self.period
+        self._next += self.period * (self.fallback if woken else 1.0)
         self._tick_start = now
         return time.time()
 

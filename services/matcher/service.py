@@ -81,6 +81,7 @@ class MatcherService(Service):
     def __init__(self, options: MatcherOptions) -> None:
         self.rate_hz = options.rate
         super().__init__(options)
+        self.loop.fallback = 1.5  # leader states pace the ticks; the timer only catches a silent leader
         o = options
         self.active = not o.standby
         self.teacher = o.teacher or o.robot
@@ -142,8 +143,8 @@ class MatcherService(Service):
 
     def _on_leader(self, key: str, msg: dict) -> None:
         self.leader.update(key, msg)
-        # tick now, unless a tick ran less than 3/4 of a period ago (a faster tracker must not speed us up)
-        if time.monotonic() - self._last_tick >= 0.75 * self.loop.period:
+        # tick now, unless a tick ran less than half a period ago (a faster tracker must not speed us up)
+        if time.monotonic() - self._last_tick >= 0.5 * self.loop.period:
             self.wake.set()
 
     def _on_event(self, key: str, msg: dict) -> None:

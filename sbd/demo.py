@@ -1,0 +1,414 @@
+"""``sbd demo``: the whole graph in simulation, as separate processes over Zenoh — teach a style, play it
+against a person the matcher has never seen, and report how well the style came across.
+
+1. record: a simulated person walks (seed S) and a scripted teacher acts out the style with the broomstick
+   robot; the demo presses *training* on the (virtual) button box, the matcher records.
+2. play: *training* again; the person walks a new path (seed S + 1000) and the robot reacts through
+   matcher → kinematics → simulated Create. With ``--compare`` the same path is played again with the
+   ``master`` and ``random-patches`` algorithms and with the pursuit reference (follow at 1 m).
+3. report: ``report.json`` (fidelity per algorithm, latency, ticks) and ``report.png`` in ``--out``; with
+   ``--style all`` one folder per style plus the confusion table.
+
+Fidelity is ``common.fidelity``: the 1-D Wasserstein distance between the demonstration's and the
+generation's style signature, per feature, over the demonstration's spread (lower is better).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from common import fidelity
+from common.bus import Bus, BusConfig
+from common.timing import RateLoop, percentiles_ms
+from sbd.procs import start_sbd, terminate
+from sbd.up import free_port, wait_port
+
+STYLES = ("polite", "stalker", "happy", "burglar")
+ALGORITHMS = ("dancer", "master", "random-patches")
+RATE = 40.0
+ROBOT, PERSON, BROOM = "robot1", "person", "broom"
+
+
+class DemoError(RuntimeError):
+    pass
+
+
+@dataclass
+class Run:
+    """What one phase sampled: leader and follower poses at 40 Hz, command latencies, matcher figures."""
+
+    leader: list = field(default_factory=list)
+    follower: list = field(default_factory=list)
+    latencies: list = field(default_factory=list)
+    ticks: int = 0
+    missed: int = 0
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        return np.asarray(self.leader, dtype=float), np.asarray(self.follower, dtype=float)
+
+
+class Progress:
+    """A one-line progress bar on a terminal; a line every 10 s otherwise."""
+
+    def __init__(self, label: str, total_s: float) -> None:
+        self.label, self.total = label, total_s
+        self.tty = sys.stderr.isatty()
+        self.last = -1
+
+    def show(self, done_s: float) -> None:
+        if self.tty:
+            width = 30
+            filled = int(width * min(1.0, done_s / self.total))
+            sys.stderr.write(f"\r  {self.label:<22} [{'#' * filled}{'.' * (width - filled)}] "
+                             f"{done_s:5.1f}/{self.total:.0f} s")
+            sys.stderr.flush()
+        elif int(done_s // 10) != self.last:
+            self.last = int(done_s // 10)
+            print(f"  {self.label}: {done_s:.0f}/{self.total:.0f} s", flush=True)
+
+    def end(self) -> None:
+        if self.tty:
+            sys.stderr.write("\n")
+
+
+class Graph:
+    """The router and the services as child processes; their output goes to ``logs/<name>.log``."""
+
+    def __init__(self, out: Path, session: str) -> None:
+        self.port = free_port()
+        self.router = f"tcp/127.0.0.1:{self.port}"
+        self.session = session
+        self.logs = out / "logs"
+        self.logs.mkdir(parents=True, exist_ok=True)
+        self.procs: dict[str, subprocess.Popen] = {}
+        self._files: list = []
+
+    def start(self, name: str, *argv: str) -> None:
+        log = open(self.logs / f"{name}.log", "a")
+        self._files.append(log)
+        if argv[0] == "router":
+            self.procs[name] = start_sbd(["router", "--listen", self.router], log)
+            if not wait_port(self.port, 10):
+                raise DemoError("the router did not start (see logs/router.log)")
+            return
+        self.procs[name] = start_sbd([*argv, "--mode", "client", "--connect", self.router,
+                                      "--session", self.session], log)
+
+    def stop(self, *names: str) -> None:
+        terminate([self.procs.pop(n) for n in names if n in self.procs])
+
+    def check(self) -> None:
+        for name, proc in self.procs.items():
+            if proc.poll() is not None:
+                raise DemoError(f"{name} exited with code {proc.returncode} (see logs/{name}.log)")
+
+    def close(self) -> None:
+        services = [n for n in self.procs if n != "router"]
+        self.stop(*services)
+        self.stop("router")
+        for f in self._files:
+            f.close()
+
+
+class Demo:
+    def __init__(self, args: argparse.Namespace, out: Path, style: str) -> None:
+        self.args, self.out, self.style = args, out, style
+        self.graph = Graph(out, args.session)
+        self.bus: Bus | None = None
+
+    # -- the bus side of the demo ------------------------------------------------------------------------
+    def connect(self) -> None:
+        self.bus = Bus(BusConfig(session=self.args.session, mode="client", connect=[self.graph.router]))
+        self.latest = {e: self.bus.latest("pose", e) for e in (PERSON, BROOM, ROBOT)}
+        self.mode_pub = self.bus.publisher("mode")
+        self.button_pub = self.bus.publisher("device/button", "box")
+        self.cmd_pub = self.bus.publisher("cmd", ROBOT)
+        self._latencies: list[float] | None = None
+        self.bus.subscribe("cmd", self._on_cmd, ROBOT)
+
+    def _on_cmd(self, key: str, msg: dict) -> None:
+        if self._latencies is not None and "cause_t" in msg:
+            self._latencies.append(time.time() - msg["cause_t"])
+
+    def wait_alive(self, services: set[tuple[str, str]], timeout: float = 30.0) -> None:
+        deadline = time.monotonic() + timeout
+        while not services <= set(self.bus.alive(timeout=0.5)):
+            self.graph.check()
+            if time.monotonic() > deadline:
+                missing = services - set(self.bus.alive(timeout=0.5))
+                raise DemoError(f"services did not come up: {sorted(missing)}")
+            time.sleep(0.1)
+
+    def matcher(self, op: str = "status", request: dict | None = None) -> dict:
+        return self.bus.call(self.bus.keys.srv("matcher", ROBOT, op), request, timeout=5.0)
+
+    def wait_mode(self, mode: str) -> None:
+        deadline = time.monotonic() + 10
+        while self.matcher()["mode"] != mode:
+            if time.monotonic() > deadline:
+                raise DemoError(f"the matcher did not enter {mode}")
+            time.sleep(0.05)
+
+    def press(self, button: str) -> None:
+        """A tap on the teaching box, as the person teaching would do it."""
+        for pressed in (True, False):
+            self.button_pub.put({"t": time.time(), "button": button, "pressed": pressed})
+
+    def set_mode(self, mode: str) -> None:
+        self.mode_pub.put({"t": time.time(), "mode": mode})
+        self.wait_mode(mode)
+
+    def sample(self, label: str, seconds: float, follower: str, pursuit=None) -> Run:
+        """Sample the leader and ``follower`` poses at 40 Hz for ``seconds`` (once both are live)."""
+        run = Run()
+        self._latencies = run.latencies
+        loop = RateLoop(RATE)
+        progress = Progress(label, seconds)
+        start_status = self.matcher()
+        started = None
+        while True:
+            now = loop.wait()
+            lead, fol = self.latest[PERSON].fresh(0.25), self.latest[follower].fresh(0.25)
+            if lead is None or fol is None:
+                if started is None:
+                    self.graph.check()
+                    continue
+            else:
+                if started is None:
+                    started = time.monotonic()
+                run.leader.append((lead["x"], lead["y"], lead["theta"]))
+                run.follower.append((fol["x"], fol["y"], fol["theta"]))
+                if pursuit is not None:
+                    v, omega = pursuit.command(run.follower[-1], run.leader[-1], 1 / RATE)
+                    self.cmd_pub.put({"t": now, "kind": "drive", "v": v, "omega": omega, "cause_t": lead["t"]})
+            elapsed = time.monotonic() - started if started else 0.0
+            progress.show(elapsed)
+            if started is not None and elapsed >= seconds:
+                break
+        progress.end()
+        self._latencies = None
+        end_status = self.matcher()
+        run.ticks = end_status["counts"]["ticks"] - start_status["counts"]["ticks"]
+        run.missed = end_status["loop"]["missed"] - start_status["loop"]["missed"]
+        return run
+
+    # -- the phases ----------------------------------------------------------------------------------------
+    def start_graph(self) -> None:
+        a, g = self.args, self.graph
+        data = self.out / "data"
+        if data.exists():
+            shutil.rmtree(data)  # the demo's own recordings of its previous run
+        g.start("router", "router")
+        g.start("robot", "run", "device", "--driver", "sim-create", "--robot", ROBOT, "--y", "-1.5")
+        g.start("matcher", "run", "matcher", "--robot", ROBOT, "--leader", PERSON, "--teacher", BROOM,
+                "--features", "planar", "--data-dir", str(data), "--seed", str(a.seed))
+        g.start("kinematics", "run", "kinematics", "--robot", ROBOT, "--model", "create", "--leader", PERSON)
+        g.start("ui", "run", "ui-buttons", "--device", "box")
+        if not a.headless:
+            http = f"127.0.0.1:{a.http_port or free_port()}"
+            g.start("dashboard", "run", "dashboard", "--http", http)
+            print(f"  dashboard at http://{http}/", flush=True)
+        self.connect()
+        self.wait_alive({("device", ROBOT), ("matcher", ROBOT), ("kinematics", ROBOT), ("ui-buttons", "box")})
+
+    def record(self) -> Run:
+        a, g = self.args, self.graph
+        g.start("walker", "run", "tracker", "--source", "sim-walker", "--entity", PERSON, "--seed", str(a.seed))
+        g.start("teacher", "run", "tracker", "--source", "sim-demonstrator", "--style", self.style,
+                "--entity", BROOM, "--leader", PERSON, "--seed", str(a.seed))
+        self.wait_alive({("tracker", PERSON), ("tracker", BROOM)})
+        self.press("training")  # idle -> record
+        self.wait_mode("record")
+        run = self.sample(f"{self.style}: record", a.record_s, BROOM)
+        g.stop("walker", "teacher")
+        return run
+
+    def play(self, algorithm: str, first: bool) -> Run:
+        """Play the unseen path with ``algorithm`` (or the pursuit reference) from the same start."""
+        a, g = self.args, self.graph
+        if first:
+            self.press("training")  # record -> play: the recording is committed
+            self.wait_mode("play")
+        else:
+            self.set_mode("idle")
+        g.stop("robot", "walker")
+        pursuit = None
+        if algorithm == "pursuit":
+            from services.kinematics.profiles import load_diff_drive_profile
+            from services.kinematics.pursuit import Pursuit
+            pursuit = Pursuit(load_diff_drive_profile("create"))
+        else:
+            self.matcher("swap", {"algorithm": algorithm})
+        g.start("robot", "run", "device", "--driver", "sim-create", "--robot", ROBOT, "--y", "-1.5")
+        g.start("walker", "run", "tracker", "--source", "sim-walker", "--entity", PERSON,
+                "--seed", str(a.seed + 1000))
+        self.wait_alive({("device", ROBOT), ("tracker", PERSON)})
+        if not first and pursuit is None:
+            self.set_mode("play")
+        return self.sample(f"{self.style}: play {algorithm}", a.play_s, ROBOT, pursuit)
+
+    def run(self) -> dict:
+        try:
+            self.start_graph()
+            demo = self.record()
+            plays = {}
+            algorithms = [*ALGORITHMS, "pursuit"] if self.args.compare else ["dancer"]
+            for k, algorithm in enumerate(algorithms):
+                plays[algorithm] = self.play(algorithm, first=(k == 0))
+            datasets = self.matcher("datasets")["datasets"]
+        finally:
+            if self.bus is not None:
+                self.bus.close()
+            self.graph.close()
+        return report(self.style, self.args, demo, plays, datasets, self.out)
+
+
+def report(style: str, args: argparse.Namespace, demo: Run, plays: dict[str, Run], datasets: list,
+           out: Path) -> dict:
+    demo_sig = fidelity.signature(*demo.arrays(), RATE)
+    fid, sigs = {}, {}
+    for name in (*ALGORITHMS, "pursuit"):
+        if name in plays and len(plays[name].leader) > 2:
+            sigs[name] = fidelity.signature(*plays[name].arrays(), RATE)
+            fid[name] = round(fidelity.fidelity(demo_sig, sigs[name]), 4)
+        else:
+            fid[name] = None
+    dancer = plays["dancer"]
+    lat = percentiles_ms(dancer.latencies)
+    result = {
+        "style": style, "record_s": args.record_s, "play_s": args.play_s, "ticks": dancer.ticks,
+        "missed_ticks": dancer.missed, "latency_ms": {"p50": lat["p50_ms"], "p99": lat["p99_ms"]},
+        "fidelity": fid, "confusion": {},
+        "demonstration": fidelity.summary(demo_sig),
+        "generation": {k: fidelity.summary(v) for k, v in sigs.items()},
+        "datasets": datasets, "seed": args.seed,
+    }
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "report.json").write_text(json.dumps(result, indent=2, default=float))
+    plot(out / "report.png", style, demo, plays, demo_sig, sigs)
+    np.savez_compressed(out / "runs.npz", demo_leader=demo.arrays()[0], demo_follower=demo.arrays()[1],
+                        **{f"{k}_leader": v.arrays()[0] for k, v in plays.items()},
+                        **{f"{k}_follower": v.arrays()[1] for k, v in plays.items()})
+    result["_signatures"] = {"demo": demo_sig, "dancer": sigs.get("dancer")}
+    return result
+
+
+def plot(path: Path, style: str, demo: Run, plays: dict[str, Run], demo_sig: dict, sigs: dict) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(fidelity.FEATURES)
+    fig = plt.figure(figsize=(15, 8))
+    grid = fig.add_gridspec(2, len(names))
+    ax = fig.add_subplot(grid[0, :2])
+    lead, fol = demo.arrays()
+    ax.plot(lead[:, 0], lead[:, 1], color="0.6", lw=1, label="person")
+    ax.plot(fol[:, 0], fol[:, 1], color="k", lw=1.2, label="teacher (broom)")
+    ax.set_title(f"{style}: demonstration")
+    ax2 = fig.add_subplot(grid[0, 2:4])
+    for name, run in plays.items():
+        lead, fol = run.arrays()
+        if name == "dancer":
+            ax2.plot(lead[:, 0], lead[:, 1], color="0.6", lw=1, label="person (unseen path)")
+        ax2.plot(fol[:, 0], fol[:, 1], lw=1.2, label=f"robot: {name}")
+    ax2.set_title(f"{style}: generation")
+    for a in (ax, ax2):
+        a.set_xlim(-3, 3)
+        a.set_ylim(-3, 3)
+        a.set_aspect("equal")
+        a.legend(fontsize=7, loc="upper right")
+    for k, feat in enumerate(names):
+        a = fig.add_subplot(grid[1, k])
+        a.hist(demo_sig[feat], bins=30, density=True, alpha=0.5, color="k", label="demonstrated")
+        if "dancer" in sigs:
+            a.hist(sigs["dancer"][feat], bins=30, density=True, alpha=0.5, color="tab:blue", label="generated")
+        a.set_title(feat, fontsize=9)
+        if k == 0:
+            a.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def summary(result: dict) -> str:
+    f = result["fidelity"]
+    lines = [f"style {result['style']}: recorded {result['record_s']:.0f} s, played {result['play_s']:.0f} s, "
+             f"{result['ticks']} ticks, {result['missed_ticks']} missed, "
+             f"latency p50 {result['latency_ms']['p50']:.2f} ms p99 {result['latency_ms']['p99']:.2f} ms",
+             "  fidelity (lower is better): " + ", ".join(f"{k} {v:.3f}" for k, v in f.items() if v is not None)]
+    d, g = result["demonstration"], result["generation"].get("dancer", {})
+    lines.append(f"  {'':14}{'distance m':>11}{'speed m/s':>11}{'still':>8}{'turn rad/s':>12}")
+    for label, s in (("demonstrated", d), ("dancer", g)):
+        if s:
+            lines.append(f"  {label:14}{s['mean_distance']:>11.2f}{s['mean_speed']:>11.2f}"
+                         f"{s['still_share']:>8.2f}{s['mean_turn_rate']:>12.2f}")
+    return "\n".join(lines)
+
+
+def confusion_table(table: dict) -> str:
+    styles = list(table)
+    lines = ["confusion (generation of row, scored against the demonstration of column; lower is better)",
+             f"  {'':10}" + "".join(f"{s:>10}" for s in styles)]
+    for g in styles:
+        row = table[g]
+        best = min(row, key=row.get)
+        lines.append(f"  {g:10}" + "".join(f"{row[d]:>9.3f}{'*' if d == best else ' '}" for d in styles))
+    own = sum(min(table[g], key=table[g].get) == g for g in styles)
+    lines.append(f"  closest to its own demonstration: {own} of {len(styles)}")
+    return "\n".join(lines)
+
+
+def main(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(prog="sbd demo", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--style", default="happy", choices=[*STYLES, "all"])
+    parser.add_argument("--dance", action="store_true", help="the puppet and spines (not yet: see the README)")
+    parser.add_argument("--record-s", type=float, default=60.0, help="seconds of demonstration (default 60)")
+    parser.add_argument("--play-s", type=float, default=60.0, help="seconds of play per algorithm (default 60)")
+    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--compare", action="store_true", help="also play master, random-patches and pursuit")
+    parser.add_argument("--headless", action="store_true", help="no dashboard")
+    parser.add_argument("--http-port", type=int, default=8080, help="dashboard port (0: a free one)")
+    parser.add_argument("--session", default="demo")
+    parser.add_argument("--out", default="out/demo")
+    args = parser.parse_args(argv)
+    if args.dance:
+        print("sbd demo: --dance is not implemented yet", file=sys.stderr)
+        return 2
+    if args.record_s <= 2 or args.play_s <= 2:
+        print("sbd demo: --record-s and --play-s must be over 2 s", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    styles = list(STYLES) if args.style == "all" else [args.style]
+    results = {}
+    started = time.monotonic()
+    for style in styles:
+        folder = out / style if args.style == "all" else out
+        print(f"sbd demo: {style} (logs in {folder / 'logs'})", flush=True)
+        try:
+            results[style] = Demo(args, folder, style).run()
+        except DemoError as exc:
+            print(f"sbd demo: {exc}", file=sys.stderr)
+            return 1
+        print(summary(results[style]), flush=True)
+    if len(styles) > 1:
+        demos = {s: r["_signatures"]["demo"] for s, r in results.items()}
+        gens = {s: r["_signatures"]["dancer"] for s, r in results.items()}
+        table = fidelity.confusion(gens, demos)
+        for style, r in results.items():
+            r["confusion"] = table[style]
+            (out / style / "report.json").write_text(json.dumps({k: v for k, v in r.items() if k != "_signatures"},
+                                                                indent=2, default=float))
+        (out / "confusion.json").write_text(json.dumps(table, indent=2))
+        print(confusion_table(table))
+    print(f"sbd demo: done in {time.monotonic() - started:.0f} s; reports in {out}/")
+    return 0
