@@ -31,7 +31,7 @@ from common.keys import check_id
 from common.log import RateLimitedLog
 from common.service import Service
 from services.devices.create.odometry import Odometry
-from services.devices.create.service import Backoff, CommandWatchdog, wake_before
+from services.devices.safety import Backoff, CommandWatchdog, wake_before
 from services.devices.odrive import cansimple as cs
 from services.devices.odrive.driver import INTERFACES, OdriveConnectionError, OdriveDriver, OdriveDriverConfig
 from services.devices.odrive.supervisor import AxisSupervisor, GeometryError, WheelGeometry

@@ -15,8 +15,8 @@ from common.config import ConfigError, parse
 from services.devices.create import protocol as oi
 from services.devices.create.emulator import RESET_BANNER, CreateEmulator, EmulatorConfig
 from services.devices.create.profiles import CREATE2
-from services.devices.create.service import (Backoff, CommandWatchdog, CreateOptions, PassiveGuard,
-                                             parse_song)
+from services.devices.create.service import CreateOptions, PassiveGuard, parse_song
+from services.devices.safety import Backoff, CommandWatchdog
 from support import Collector, ServiceProcess, wait_for, wait_status
 
 STOP = bytes([145, 0, 0, 0, 0])

@@ -1,0 +1,408 @@
+"""``sbd run device --driver dynamixel``: a chain of Dynamixel servos (Protocol 1.0 or 2.0) on the bus.
+
+- Publishes ``joints/<robot>`` at ``--rate`` (40 Hz) in radians: ``joint = direction · (servo − offset)`` from the
+  profile, clamped to the profile's limits. Servos that do not answer are left out of the message.
+- ``--role leader`` (a puppet moved by hand): torque off always, only read; commands are ignored.
+- ``--role follower``: limp (torque off) in ``idle`` and ``record``. In ``play`` a ``cmd/<robot>`` joints command
+  engages it (goal = present position first, then torque on: torque on drives to the stored goal) and its
+  positions, clamped to the limits, go out in one SYNC WRITE (optional ``velocity`` → moving speed, capped by
+  the profile's ``max_speed``); between commands it holds its last goal; ``stop`` holds where it is; after
+  ``--watchdog`` (0.25 s) without a joints command it goes limp again (WIRE.md).
+- ``state/<robot>`` at 10 Hz: ``ok``, ``connected``, ``limp``, ``missing`` ids and per-servo temperature, load,
+  voltage and errors (docs/WIRE-EXTENSIONS.md). Telemetry is read for one servo per tick (Protocol 1.0 has no
+  sync read), so the whole chain is refreshed every N ticks.
+- A servo that stops answering is marked missing by the bus and re-probed once per ``--reprobe`` s with one
+  ``--timeout`` (fits in one tick: the loop keeps its rate). A lost port (unplugged adapter) → ``ok: false``,
+  the port is reopened with backoff; the service never exits for it.
+
+Every bus transaction happens on the loop's thread; the Zenoh callbacks only store the newest command.
+"""
+from __future__ import annotations
+
+import dataclasses
+import termios
+import threading
+import time
+from dataclasses import dataclass
+
+from common.config import CommonOptions, ConfigError, option
+from common.keys import check_id
+from common.service import Service
+from common.timing import RateLoop
+from services.devices.dynamixel.bus import BusStats, DynamixelBus, DynamixelBusConfig, Telemetry
+from services.devices.dynamixel.control_tables import DEFAULT_TABLE, ControlTable, table_for
+from services.devices.dynamixel.profile import DxlJoint, DxlProfile, ProfileError, default_profile, load_profile
+
+STATE_EVERY = 4  # ticks between state/<robot> messages: 10 Hz at 40 Hz (our choice; WIRE.md asks for telemetry)
+BACKOFF_FIRST_S = 0.25  # first wait before reopening a lost port (our choice)
+BACKOFF_MAX_S = 2.0  # longest wait between attempts (our choice: an adapter plugged back is found within 2 s)
+PORT_ERRORS = (OSError, termios.error)  # what a vanished port raises (serial.SerialException is an OSError)
+OPEN_ERRORS = PORT_ERRORS + (ValueError,)  # what opening can raise (pyserial: ValueError for a URL it cannot parse)
+
+
+@dataclass
+class DynamixelOptions(CommonOptions):
+    driver: str = option("dynamixel", "device driver")
+    robot: str = option("robot1", "robot id: publishes joints/<robot> and state/<robot>, subscribes cmd/<robot>")
+    port: str | None = option(None, "serial device path or pyserial URL (required)", metavar="URL")
+    protocol: int = option(1, "Dynamixel protocol: 1 (AX-12A, seed 001) or 2 (X series)")
+    baud: int = option(1_000_000, "bit/s (AX-12A factory default; X series ship at 57600)")
+    ids: list[int] = option([], "servo ids in joint order (default: the profile's)")
+    joints: list[str] = option([], "joint names, one per id (default: the profile's)")
+    role: str = option("leader", "leader: always limp, only read; follower: actuated in play",
+                       choices=("leader", "follower"))
+    profile: str | None = option(None, "joint profile TOML (offset, direction, limits; sbd calibrate dynamixel)",
+                                 metavar="FILE")
+    rate: float = option(40.0, "joints rate, Hz (seed 001)")
+    watchdog: float = option(0.25, "s without a command in play before going limp (WIRE.md)")
+    timeout: float = option(0.01, "s of silence that ends a wait for a reply (our choice: a re-probe of a missing "
+                                  "servo fits in one 25 ms tick; needs the adapter's latency timer at 1 ms)")
+    retries: int = option(1, "extra attempts after a failed transaction (our choice)")
+    reprobe: float = option(1.0, "s between re-probes of a missing servo (our choice)")
+
+    def validate(self) -> None:
+        super().validate()
+        check_id(self.robot, "robot")
+        if not self.port:
+            raise ConfigError("option 'port': required (a device path such as /dev/ttyUSB0, or a pyserial URL)")
+        if self.protocol not in (1, 2):
+            raise ConfigError(f"option 'protocol': must be 1 or 2, got {self.protocol}")
+        for name in ("baud", "rate", "watchdog", "timeout", "reprobe"):
+            if not getattr(self, name) > 0:
+                raise ConfigError(f"option {name!r}: must be > 0")
+        if self.retries < 0:
+            raise ConfigError("option 'retries': must be ≥ 0")
+        if self.ids and self.joints and len(self.ids) != len(self.joints):
+            raise ConfigError(f"option 'joints': {len(self.joints)} names for {len(self.ids)} ids")
+        if self.profile is None and not (self.ids and self.joints):
+            raise ConfigError("options 'ids' and 'joints': both needed without --profile")
+        for key, values in (("ids", self.ids), ("joints", self.joints)):
+            if len(set(values)) != len(values):
+                raise ConfigError(f"option {key!r}: duplicates in {values}")
+        for i in self.ids:
+            if not 0 <= i <= 252:
+                raise ConfigError(f"option 'ids': {i} is not a servo id (0..252)")
+
+
+def chain_profile(options: DynamixelOptions) -> tuple[DxlProfile, ControlTable]:
+    """The joints this service drives and their control table, from ``--profile`` / ``--ids`` / ``--joints``."""
+    try:
+        if options.profile is None:
+            table = DEFAULT_TABLE[options.protocol]
+            return default_profile(options.ids, options.joints, table), table
+        profile = load_profile(options.profile)
+        if options.joints:
+            profile = profile.select(options.joints)
+        if options.ids and list(options.ids) != profile.ids:
+            raise ConfigError(f"option 'ids': {options.ids} but the profile has ids {profile.ids} "
+                              f"for joints {profile.names}")
+        table = table_for(profile.model) if profile.model else DEFAULT_TABLE[options.protocol]
+    except ProfileError as exc:
+        raise ConfigError(f"option 'profile': {exc}") from None
+    if table.protocol != options.protocol:
+        raise ConfigError(f"option 'protocol': {options.protocol}, but the profile's {table.model} speaks "
+                          f"Protocol {table.protocol}")
+    return profile, table
+
+
+class DynamixelService(Service):
+    """A Dynamixel servo chain: a leader puppet read by hand, or a follower driven by cmd/<robot>."""
+
+    name = "device"
+    Options = DynamixelOptions
+
+    def __init__(self, options: DynamixelOptions) -> None:
+        self.rate_hz = options.rate
+        super().__init__(options)
+        self.profile, self.table = chain_profile(options)
+        self.joints: list[DxlJoint] = list(self.profile.joints)
+        self.ids = self.profile.ids
+        self.by_name = {j.name: j for j in self.joints}
+        self.follower = options.role == "follower"
+        self.bus_config = DynamixelBusConfig(baud=options.baud, timeout_s=options.timeout, retries=options.retries,
+                                             reprobe_s=options.reprobe)
+        self.dxl: DynamixelBus | None = None
+        self._lock = threading.Lock()  # guards what the cmd callback and the status query share with the loop
+        self._pending: dict | None = None  # newest command not yet applied
+        self._last_cmd = -float("inf")  # monotonic time of the last joints command accepted
+        self._force_limp = False  # set by on_mode: go limp at the next tick
+        self.active = False  # follower: torque on (engaged) rather than limp
+        self._engaged: set[int] = set()  # servos that acknowledged torque on
+        self._goals: dict[int, int] = {}  # last goal written per servo, ticks
+        self._speeds: dict[int, int] = {}  # last moving speed written per servo, raw
+        self._positions: dict[int, int] = {}  # last positions read, ticks (this tick's answering servos)
+        self._telemetry: dict[int, Telemetry] = {}
+        self._missing: frozenset[int] = frozenset()
+        self._tele_next = 0  # round-robin index of the next servo whose telemetry is read
+        self._next_connect = 0.0
+        self._backoff = BACKOFF_FIRST_S
+        self._stats_closed = BusStats()  # counters of the buses closed after a lost port
+        self.connects = 0
+        self.port_errors = 0
+        self.commands = 0
+        self.stops = 0
+        self.ignored = 0
+        self.clamped = 0
+        self.watchdog_trips = 0
+        self._view: dict = {"connected": False, "limp": True, "engaged": [], "missing": []}
+
+    def default_id(self) -> str:
+        return self.options.robot
+
+    # -- set-up ------------------------------------------------------------------------------------------
+    def setup(self) -> None:
+        robot = self.options.robot
+        self.joints_pub = self.publisher("joints", robot)
+        self.state_pub = self.publisher("state", robot)
+        self.bus.subscribe("cmd", self._on_cmd, robot)
+        self._try_connect(time.monotonic())
+        self.log.info("%s on %s (Protocol %d, %s): %s", self.options.role, self.options.port, self.options.protocol,
+                      self.table.model, ", ".join(f"{j.name}={j.id}" for j in self.joints))
+        # The schedule starts now: the Zenoh session and the port took their time before the first tick, and that
+        # is not a missed tick.
+        self.loop = RateLoop(self.rate_hz)
+
+    def _try_connect(self, mono: float) -> None:
+        if mono < self._next_connect:
+            return
+        dxl = None
+        try:
+            dxl = DynamixelBus(self.options.port, self.options.protocol, config=self.bus_config, table=self.table)
+            dxl.set_torque(self.ids, False)  # start limp: a leader always is, a follower until play and commands
+        except OPEN_ERRORS as exc:
+            if dxl is not None:
+                _close_quietly(dxl)
+            self._next_connect = mono + self._backoff
+            self.log.warning("cannot open %s (%s); next try in %.2f s", self.options.port, exc, self._backoff)
+            self._backoff = min(self._backoff * 2, BACKOFF_MAX_S)
+            return
+        self.dxl = dxl
+        self._backoff = BACKOFF_FIRST_S
+        self._missing = frozenset()
+        self.connects += 1
+        if self.connects > 1:
+            self.log.info("port %s back", self.options.port)
+
+    def _lost(self, exc: BaseException, mono: float) -> None:
+        """The port failed under us: drop the bus, forget the servos' state, reopen later."""
+        self.port_errors += 1
+        self.log.warning("port %s lost (%r); reopening in %.2f s", self.options.port, exc, self._backoff)
+        if self.dxl is not None:
+            _add_stats(self._stats_closed, self.dxl.stats)
+            _close_quietly(self.dxl)
+        self.dxl = None
+        self._positions = {}
+        self._telemetry = {}
+        self._disengaged()
+        self._next_connect = mono + self._backoff
+        self._backoff = min(self._backoff * 2, BACKOFF_MAX_S)
+
+    # -- inputs (Zenoh's threads) ------------------------------------------------------------------------
+    def _on_cmd(self, key: str, msg: dict) -> None:
+        kind = msg["kind"]
+        if kind not in ("joints", "stop"):
+            return  # a drive command means nothing to a servo chain
+        with self._lock:
+            if not self.follower or self.mode != "play":
+                self.ignored += 1
+                return
+            self._pending = msg
+            if kind == "joints":
+                self._last_cmd = time.monotonic()
+                self.commands += 1
+            else:
+                self.stops += 1
+
+    def on_mode(self, old: str, new: str) -> None:
+        with self._lock:
+            self._pending = None
+            self._force_limp = True
+
+    # -- the loop ------------------------------------------------------------------------------------------
+    def tick(self, now: float) -> None:
+        mono = time.monotonic()
+        if self.dxl is None:
+            self._try_connect(mono)
+        if self.dxl is not None:
+            try:
+                self._cycle(mono)
+            except PORT_ERRORS as exc:
+                self._lost(exc, mono)
+        if self.dxl is not None and self._positions:
+            names, positions = [], []
+            for j in self.joints:
+                if j.id in self._positions:
+                    names.append(j.name)
+                    positions.append(j.clamp(j.to_rad(self.table, self._positions[j.id])))
+            self.joints_pub.put({"t": now, "name": names, "position": positions})
+        if self.loop.ticks % STATE_EVERY == 0:
+            self.state_pub.put(self._state(now))
+        with self._lock:  # what the status query reports, taken here so that it never reads a set being changed
+            self._view = {"connected": self.dxl is not None, "limp": not self.active,
+                          "engaged": sorted(self._engaged), "missing": sorted(self._missing)}
+
+    def _cycle(self, mono: float) -> None:
+        dxl = self.dxl
+        assert dxl is not None
+        self._positions = dxl.read_positions(self.ids)
+        missing = dxl.missing
+        returned = self._missing - missing
+        self._missing = missing
+        self._engaged -= missing
+        if returned and not self.active:
+            dxl.set_torque(sorted(returned), False)  # it may have kept its torque through a flaky link
+        if self.follower:
+            self._follow(mono)
+        self._read_telemetry()
+
+    def _follow(self, mono: float) -> None:
+        dxl = self.dxl
+        assert dxl is not None
+        with self._lock:
+            cmd, self._pending = self._pending, None
+            force_limp, self._force_limp = self._force_limp, False
+            last_cmd = self._last_cmd
+        if self.mode != "play" or force_limp:
+            if self.active or force_limp:
+                self._go_limp()
+            if self.mode != "play":
+                return
+        if cmd is not None and cmd["kind"] == "joints" and mono - last_cmd <= self.options.watchdog:
+            self._engage()
+            self._command(cmd)
+        elif cmd is not None and cmd["kind"] == "stop" and self.active:
+            hold = {i: t for i, t in self._positions.items() if i in self._engaged}
+            dxl.write_goal_positions(hold)
+            self._goals.update(hold)
+        elif self.active:
+            self._engage()  # servos that came back since the last command
+        if self.active and mono - last_cmd > self.options.watchdog:
+            self.watchdog_trips += 1
+            self.log.info("no command for %.2f s: limp", self.options.watchdog)
+            self._go_limp()
+
+    def _engage(self) -> None:
+        """Torque on for the answering servos not yet engaged, each first told to hold where it is."""
+        dxl = self.dxl
+        assert dxl is not None
+        self.active = True
+        todo = {i: t for i, t in self._positions.items() if i not in self._engaged}
+        if not todo:
+            return
+        dxl.write_goal_positions(todo)  # torque on drives to the stored goal: make it the present position
+        self._goals.update(todo)
+        self._write_speeds({i: self._speed_raw(self._joint(i), None) for i in todo})
+        self._engaged |= dxl.set_torque(sorted(todo), True)
+
+    def _command(self, cmd: dict) -> None:
+        dxl = self.dxl
+        assert dxl is not None
+        velocity = cmd.get("velocity")
+        goals: dict[int, int] = {}
+        speeds: dict[int, int] = {}
+        for k, (name, rad) in enumerate(zip(cmd["name"], cmd["position"])):
+            joint = self.by_name.get(name)
+            if joint is None or joint.id not in self._engaged:
+                continue
+            if joint.clamp(rad) != rad:
+                self.clamped += 1
+            goals[joint.id] = joint.to_ticks(self.table, rad)
+            speeds[joint.id] = self._speed_raw(joint, None if velocity is None else abs(velocity[k]))
+        self._write_speeds(speeds)
+        changed = {i: t for i, t in goals.items() if self._goals.get(i) != t}
+        dxl.write_goal_positions(changed)
+        self._goals.update(changed)
+
+    def _speed_raw(self, joint: DxlJoint, rad_s: float | None) -> int:
+        """Moving speed register value: the command's limit capped by the profile's; 0 = the servo's maximum."""
+        limits = [v for v in (rad_s, joint.max_speed) if v is not None]
+        return self.table.rad_s_to_moving_speed(min(limits)) if limits else 0
+
+    def _write_speeds(self, speeds: dict[int, int]) -> None:
+        changed = {i: raw for i, raw in speeds.items() if self._speeds.get(i) != raw}
+        if not changed:
+            return
+        reg = self.table.speed_register
+        address, size = self.table.register(reg)
+        assert self.dxl is not None
+        self.dxl.sync_write(address, size, {i: self.table.encode(reg, raw) for i, raw in changed.items()})
+        self._speeds.update(changed)
+
+    def _go_limp(self) -> None:
+        assert self.dxl is not None
+        self._disengaged()
+        self.dxl.set_torque(self.ids, False)
+
+    def _disengaged(self) -> None:
+        self.active = False
+        self._engaged.clear()
+        self._goals.clear()
+        self._speeds.clear()
+
+    def _read_telemetry(self) -> None:
+        """One servo per tick (Protocol 1.0 reads servo by servo): the chain is refreshed every len(ids) ticks."""
+        assert self.dxl is not None
+        sid = self.ids[self._tele_next % len(self.ids)]
+        self._tele_next += 1
+        got = self.dxl.read_telemetry([sid])
+        if sid in got:
+            self._telemetry[sid] = got[sid]
+        elif sid in self.dxl.missing:
+            self._telemetry.pop(sid, None)
+
+    def _joint(self, servo_id: int) -> DxlJoint:
+        return next(j for j in self.joints if j.id == servo_id)
+
+    # -- outputs -------------------------------------------------------------------------------------------
+    def _state(self, now: float) -> dict:
+        connected = self.dxl is not None
+        missing = sorted(self._missing) if connected else list(self.ids)
+        servos = []
+        for j in self.joints:
+            entry: dict = {"id": j.id, "name": j.name}
+            tele = self._telemetry.get(j.id) if connected and j.id not in missing else None
+            if tele is not None:
+                entry.update(temperature=tele.temperature_c, load=round(tele.load, 4), voltage=tele.voltage_v)
+            entry["errors"] = ["missing"] if j.id in missing else (list(tele.errors) if tele else [])
+            entry["ok"] = not entry["errors"]
+            servos.append(entry)
+        ok = connected and all(s["ok"] for s in servos)
+        return {"t": now, "ok": ok, "connected": connected, "role": self.options.role,
+                "limp": not self.active, "missing": missing, "servos": servos}
+
+    def status(self) -> dict:
+        total = BusStats(**vars(self._stats_closed))
+        dxl = self.dxl
+        if dxl is not None:
+            _add_stats(total, dxl.stats)
+        with self._lock:
+            counters = {"commands": self.commands, "stops": self.stops, "ignored": self.ignored, **self._view}
+        return {"driver": "dynamixel", "role": self.options.role, "port": self.options.port,
+                "protocol": self.options.protocol, "model": self.table.model, "joints": [j.name for j in self.joints], "ids": list(self.ids), **counters,
+                "clamped": self.clamped, "watchdog_trips": self.watchdog_trips,
+                "reconnects": max(0, self.connects - 1), "port_errors": self.port_errors,
+                "bus": dataclasses.asdict(total)}
+
+    def teardown(self) -> None:
+        if self.dxl is None:
+            return
+        try:
+            if self.follower:
+                self.dxl.set_torque(self.ids, False)  # limp on the way out: nobody will command it any more
+        except PORT_ERRORS:
+            pass
+        finally:
+            _close_quietly(self.dxl)
+            self.dxl = None
+
+
+def _close_quietly(dxl: DynamixelBus) -> None:
+    try:
+        dxl.close()
+    except PORT_ERRORS:
+        pass
+
+
+def _add_stats(total: BusStats, more: BusStats) -> None:
+    for f in dataclasses.fields(BusStats):
+        setattr(total, f.name, getattr(total, f.name) + getattr(more, f.name))
