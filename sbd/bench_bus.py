@@ -14,7 +14,6 @@ import threading
 import time
 
 import numpy as np
-import zenoh
 
 from common import messages
 from common.bus import Bus, BusConfig

@@ -290,8 +290,12 @@ class DiffDriveModel:
         """The drive command ``(v, omega)`` for this tick."""
         tgt = PlanarTarget.coerce(target)
         p = self.profile
-        high = high_frequency_command(tgt.delta, tgt.dt)
-        low = low_frequency_command(robot_pose, leader_pose, tgt.rel, p.horizon_s, p.allow_reverse)
+        # each command is first made one the body can perform (curvature kept), so that the blend mixes two
+        # feasible motions: unclamped, a far-away goal gives a low-frequency speed of metres per second that
+        # swamps the texture whatever the ratio
+        high = clamp_wheels(*high_frequency_command(tgt.delta, tgt.dt), p.wheel_base, p.max_wheel_speed)
+        low = clamp_wheels(*low_frequency_command(robot_pose, leader_pose, tgt.rel, p.horizon_s, p.allow_reverse),
+                           p.wheel_base, p.max_wheel_speed)
         self.last_high, self.last_low = high, low
         v, omega = blend(high, low, self.ratio_high)
         if self._last_t is None or now - self._last_t >= self.stale_after_s:

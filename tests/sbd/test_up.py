@@ -4,7 +4,6 @@ import subprocess
 import sys
 import textwrap
 import threading
-import time
 
 from common.bus import Bus, BusConfig
 from support import REPO, free_port, wait_for

@@ -1,5 +1,4 @@
 """The simulated devices alone on Zenoh, driven through cmd/<robot> as a real device would be."""
-import math
 import time
 
 import pytest

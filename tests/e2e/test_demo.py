@@ -1,0 +1,25 @@
+"""``sbd demo --headless`` end to end, at short durations: the whole graph as processes over Zenoh."""
+import json
+import subprocess
+import sys
+
+from support import REPO
+
+
+def test_demo_records_plays_and_reports(tmp_path):
+    out = tmp_path / "demo"
+    proc = subprocess.run([sys.executable, "-m", "sbd", "demo", "--style", "polite", "--record-s", "12",
+                           "--play-s", "6", "--headless", "--out", str(out)],
+                          cwd=REPO, capture_output=True, text=True, timeout=180)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    report = json.loads((out / "report.json").read_text())
+    for key in ("style", "record_s", "play_s", "ticks", "missed_ticks", "latency_ms", "fidelity", "confusion"):
+        assert key in report, key
+    assert report["style"] == "polite"
+    assert set(report["fidelity"]) == {"dancer", "master", "random-patches", "pursuit"}
+    assert report["fidelity"]["dancer"] is not None and report["fidelity"]["dancer"] >= 0
+    assert report["ticks"] > 6 * 40 * 0.8           # the matcher played nearly every tick
+    assert 0 < report["latency_ms"]["p50"] < 50     # pose → command through matcher and kinematics
+    assert len(report["datasets"]) == 1 and report["datasets"][0]["seconds"] > 10
+    assert (out / "report.png").stat().st_size > 10_000
+    assert "fidelity" in proc.stdout and "done in" in proc.stdout
