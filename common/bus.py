@@ -56,6 +56,9 @@ def zenoh_config(cfg: BusConfig) -> zenoh.Config:
     conf.insert_json5("scouting/multicast/enabled", json.dumps(cfg.multicast_scouting))
     if cfg.mode != "client":
         conf.insert_json5("scouting/gossip/enabled", json.dumps(cfg.gossip))
+    # a state stream (DROP) waits up to 10 ms for room in a full queue before it drops (Zenoh's default is
+    # 1 ms, which loses poses whenever a loaded 2-core machine is slow to drain the queue for a moment)
+    conf.insert_json5("transport/link/tx/queue/congestion_control/drop/wait_before_drop", "10000")
     if cfg.connect:
         conf.insert_json5("connect/endpoints", json.dumps(cfg.connect))
     if cfg.listen:

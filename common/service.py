@@ -7,6 +7,7 @@ A service subclasses ``Service``, sets ``name`` and ``Options``, and fills in ``
 """
 from __future__ import annotations
 
+import os
 import signal
 import threading
 import time
@@ -87,7 +88,7 @@ class Service:
         assert self.bus is not None
         counters = self.bus.counters()
         rates = {pub.key: pub.rate.rate() for pub in self.bus._entities if isinstance(pub, Publisher)}
-        reply = {"service": self.name, "id": self.id, "version": VERSION,
+        reply = {"service": self.name, "id": self.id, "version": VERSION, "pid": os.getpid(),
                  "uptime": round(time.monotonic() - self.started, 3), "mode": self.mode, "rates": rates,
                  "rejected": counters["rejected"], "errors": counters["errors"], "loop": self.loop.stats()}
         reply.update(self.status())
@@ -122,10 +123,11 @@ class Service:
             self.bus.queryable(self.bus.keys.srv(self.name, self.id, "status"), lambda req: self.status_reply())
             self.bus.alive_token(self.name, self.id)
             self.log.info("running (session %s)", self.options.session)
+            self.loop.restart()  # the time setup took is not a backlog of missed ticks
             while not self._stopping.is_set():
                 now = self.loop.wait(self.wake)
-                self._apply_mode()
                 try:
+                    self._apply_mode()
                     self.tick(now)
                 except Exception as exc:
                     self.bus.error("tick", exc)

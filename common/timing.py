@@ -36,6 +36,10 @@ class RateLoop:
         self._next = time.monotonic()
         self._tick_start = 0.0
 
+    def restart(self) -> None:
+        """Start the schedule from now."""
+        self._next = time.monotonic()
+
     def wait(self, wake: threading.Event | None = None) -> float:
         """Sleep until the next tick, or until ``wake`` is set (then the tick runs now and the schedule
         restarts from it); returns the tick's wall-clock time (``time.time()``)."""

@@ -7,6 +7,9 @@ BENCHES = {
     "bus": "sbd.bench_bus:main",
     "matcher": "services.matcher.bench:main",
     "blend": "services.kinematics.blend_bench:main",
+    "tracker": "services.tracker.bench:main",
+    "latency": "sbd.bench_latency:main",
+    "scale": "sbd.bench_scale:main",
 }
 
 

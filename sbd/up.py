@@ -43,7 +43,7 @@ class Child:
     proc: subprocess.Popen | None = None
     restarts: int = 0
     started: float = 0.0
-    backoff: float = 0.5
+    backoff: float = 0.0
     next_start: float = 0.0
     pump: threading.Thread | None = field(default=None, repr=False)
 
@@ -125,12 +125,13 @@ class Supervisor:
                         c.pump.join(1.0)
                     if self._policy_restarts(c, rc):
                         if time.monotonic() - c.started > self.STABLE_S:
-                            c.backoff = 0.5
+                            c.backoff = 0.0
                         c.restarts += 1
                         c.next_start = time.monotonic() + c.backoff
                         self.say("up", f"{c.spec.name} exited with code {rc}; restart {c.restarts} "
                                        f"in {c.backoff:.1f} s")
-                        c.backoff = min(c.backoff * 2, self.MAX_BACKOFF)
+                        # at once the first time (a robot is waiting), then 0.5 s doubling to MAX_BACKOFF
+                        c.backoff = min(max(c.backoff * 2, 0.5), self.MAX_BACKOFF)
                         c.proc = None
                         continue
                     self.say("up", f"{c.spec.name} exited with code {rc}: stopping everything")

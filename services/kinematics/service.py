@@ -27,15 +27,18 @@ class KinematicsOptions(CommonOptions):
     leader: str | None = option(None, "leader entity (default: the target's 'leader' field)")
     profile: str | None = option(None, "robot profile: a shipped name (create, create2, spine) or a TOML file "
                                        "(default: create for --model create, spine for --model joints)")
-    stale: float = option(0.25, "s after which an input is stale (WIRE.md)")
+    stale: float = option(0.2, "s after which a pose is too old to steer by (stricter than WIRE.md's 0.25 s, so "
+                               "that the robot has stopped by then)")
+    target_timeout: float = option(0.1, "s without a target (the matcher stopped) before the robot is stopped")
 
     def validate(self) -> None:
         super().validate()
         check_id(self.robot, "robot")
         if self.leader is not None:
             check_id(self.leader, "leader")
-        if not self.stale > 0:
-            raise ConfigError("option 'stale': must be > 0")
+        for name in ("stale", "target_timeout"):
+            if not getattr(self, name) > 0:
+                raise ConfigError(f"option {name!r}: must be > 0")
 
 
 class KinematicsService(Service):
@@ -43,7 +46,7 @@ class KinematicsService(Service):
 
     name = "kinematics"
     Options = KinematicsOptions
-    rate_hz = 20.0  # only watches for stale targets; commands are made on arrival
+    rate_hz = 40.0  # watches for stale inputs; commands are made on arrival
 
     def __init__(self, options: KinematicsOptions) -> None:
         super().__init__(options)
@@ -58,6 +61,7 @@ class KinematicsService(Service):
         self._leaders: dict[str, Latest] = {}
         self._commanding = False   # a motion command went out since the last stop
         self._last_target = -float("inf")
+        self._leader_for_ticks: Latest | None = None  # the leader of the last planar target
         self.counts = {"targets": 0, "commands": 0, "stops": 0, "gated": 0, "stale": 0, "unusable": 0}
 
     def default_id(self) -> str:
@@ -98,6 +102,7 @@ class KinematicsService(Service):
             if wanted == "planar":
                 holder = self._leaders.get(self.options.leader or target["leader"])
                 leader = holder.fresh(self.options.stale) if holder else None
+            self._leader_for_ticks = holder if wanted == "planar" else None
             if own is None or (wanted == "planar" and leader is None):
                 self.counts["stale"] += 1
                 self._stop_once()
@@ -132,8 +137,15 @@ class KinematicsService(Service):
                 self.model.reset()
 
     def tick(self, now: float) -> None:
+        """Stop a moving robot as soon as what steers it goes quiet: the targets, its own pose or the leader's."""
         with self._lock:
-            if self._commanding and time.monotonic() - self._last_target > self.options.stale:
+            if not self._commanding:
+                return
+            o = self.options
+            quiet = time.monotonic() - self._last_target > o.target_timeout or self.own.fresh(o.stale) is None
+            if not quiet and self._leader_for_ticks is not None:
+                quiet = self._leader_for_ticks.fresh(o.stale) is None
+            if quiet:
                 self.counts["stale"] += 1
                 self._stop_once()
 

@@ -32,6 +32,7 @@ from __future__ import annotations
 import itertools
 import json
 import math
+import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
@@ -214,8 +215,6 @@ def _rms(residuals: np.ndarray) -> float:
 # -- files ----------------------------------------------------------------------------------------------------
 def load_calibration(path: str | Path) -> Calibration:
     """Read a calibration file (JSON or TOML by its suffix; anything else is tried as JSON, then TOML)."""
-    import tomllib
-
     p = Path(path)
     try:
         text = p.read_bytes()

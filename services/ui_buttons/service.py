@@ -61,8 +61,19 @@ class UiButtonsService(Service):
                 raise ConfigError("option 'keyboard': standard input is not a terminal")
             self.keyboard = KeyboardInput(sys.stdin.fileno(), machine=self.machine.config, out=sys.stderr)
             self.keyboard.start()
+        running = self._running_mode()
         with self._lock:
+            if running is not None:  # restarted mid-session: carry on in the session's mode, do not reset it
+                self.machine.follow(running, time.monotonic())
+                self.log.info("the session is in %s: keeping it", running)
             self._apply(self.machine.start(time.monotonic()))
+
+    def _running_mode(self) -> str | None:
+        """The mode the other services of the session are in (the most common one), if any is not idle."""
+        modes = [reply.get("mode") for key, reply in self.bus.query(self.bus.keys.channel_key("srv", "*", "*", "status", wildcards=True),
+                                                                    timeout=0.5) if key]
+        modes = [m for m in modes if m in ("record", "play")]
+        return max(set(modes), key=modes.count) if modes else None
 
     def _on_button(self, key: str, msg: dict) -> None:
         with self._lock:

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import termios
 import threading
 import time
 from collections.abc import Mapping, Sequence
@@ -226,7 +227,7 @@ def main(argv: list[str]) -> int:
     except (CalibrationError, ProfileError, RegisterError) as exc:
         print(f"sbd calibrate dynamixel: {exc}; nothing written", file=err)
         return 1
-    except OSError as exc:
+    except (OSError, termios.error) as exc:
         print(f"sbd calibrate dynamixel: port {args.port}: {exc}", file=err)
         return 1
     finally:

@@ -7,7 +7,8 @@
   engages it (goal = present position first, then torque on: torque on drives to the stored goal) and its
   positions, clamped to the limits, go out in one SYNC WRITE (optional ``velocity`` → moving speed, capped by
   the profile's ``max_speed``); between commands it holds its last goal; ``stop`` holds where it is; after
-  ``--watchdog`` (0.25 s) without a joints command it goes limp again (WIRE.md).
+  ``--watchdog`` (0.25 s) without a joints command it goes limp again (WIRE.md; ``safety.CommandWatchdog``, the
+  loop woken at the deadline itself).
 - ``state/<robot>`` at 10 Hz: ``ok``, ``connected``, ``limp``, ``missing`` ids and per-servo temperature, load,
   voltage and errors (docs/WIRE-EXTENSIONS.md). Telemetry is read for one servo per tick (Protocol 1.0 has no
   sync read), so the whole chain is refreshed every N ticks.
@@ -32,6 +33,7 @@ from common.timing import RateLoop
 from services.devices.dynamixel.bus import BusStats, DynamixelBus, DynamixelBusConfig, Telemetry
 from services.devices.dynamixel.control_tables import DEFAULT_TABLE, ControlTable, table_for
 from services.devices.dynamixel.profile import DxlJoint, DxlProfile, ProfileError, default_profile, load_profile
+from services.devices.safety import Backoff, CommandWatchdog, wake_before
 
 STATE_EVERY = 4  # ticks between state/<robot> messages: 10 Hz at 40 Hz (our choice; WIRE.md asks for telemetry)
 BACKOFF_FIRST_S = 0.25  # first wait before reopening a lost port (our choice)
@@ -124,8 +126,10 @@ class DynamixelService(Service):
         self.dxl: DynamixelBus | None = None
         self._lock = threading.Lock()  # guards what the cmd callback and the status query share with the loop
         self._pending: dict | None = None  # newest command not yet applied
-        self._last_cmd = -float("inf")  # monotonic time of the last joints command accepted
+        self._pending_at = 0.0  # its arrival (monotonic)
         self._force_limp = False  # set by on_mode: go limp at the next tick
+        self.watchdog = CommandWatchdog(options.watchdog)  # fed by joints commands; a stop does not feed it
+        self._wake_scheduled: list[float] = []
         self.active = False  # follower: torque on (engaged) rather than limp
         self._engaged: set[int] = set()  # servos that acknowledged torque on
         self._goals: dict[int, int] = {}  # last goal written per servo, ticks
@@ -135,7 +139,7 @@ class DynamixelService(Service):
         self._missing: frozenset[int] = frozenset()
         self._tele_next = 0  # round-robin index of the next servo whose telemetry is read
         self._next_connect = 0.0
-        self._backoff = BACKOFF_FIRST_S
+        self._backoff = Backoff(BACKOFF_FIRST_S, BACKOFF_MAX_S)
         self._stats_closed = BusStats()  # counters of the buses closed after a lost port
         self.connects = 0
         self.port_errors = 0
@@ -143,7 +147,6 @@ class DynamixelService(Service):
         self.stops = 0
         self.ignored = 0
         self.clamped = 0
-        self.watchdog_trips = 0
         self._view: dict = {"connected": False, "limp": True, "engaged": [], "missing": []}
 
     def default_id(self) -> str:
@@ -172,12 +175,12 @@ class DynamixelService(Service):
         except OPEN_ERRORS as exc:
             if dxl is not None:
                 _close_quietly(dxl)
-            self._next_connect = mono + self._backoff
-            self.log.warning("cannot open %s (%s); next try in %.2f s", self.options.port, exc, self._backoff)
-            self._backoff = min(self._backoff * 2, BACKOFF_MAX_S)
+            delay = self._backoff.next()
+            self._next_connect = mono + delay
+            self.log.warning("cannot open %s (%s); next try in %.2f s", self.options.port, exc, delay)
             return
         self.dxl = dxl
-        self._backoff = BACKOFF_FIRST_S
+        self._backoff.reset()
         self._missing = frozenset()
         self.connects += 1
         if self.connects > 1:
@@ -186,7 +189,8 @@ class DynamixelService(Service):
     def _lost(self, exc: BaseException, mono: float) -> None:
         """The port failed under us: drop the bus, forget the servos' state, reopen later."""
         self.port_errors += 1
-        self.log.warning("port %s lost (%r); reopening in %.2f s", self.options.port, exc, self._backoff)
+        delay = self._backoff.next()
+        self.log.warning("port %s lost (%r); reopening in %.2f s", self.options.port, exc, delay)
         if self.dxl is not None:
             _add_stats(self._stats_closed, self.dxl.stats)
             _close_quietly(self.dxl)
@@ -194,8 +198,7 @@ class DynamixelService(Service):
         self._positions = {}
         self._telemetry = {}
         self._disengaged()
-        self._next_connect = mono + self._backoff
-        self._backoff = min(self._backoff * 2, BACKOFF_MAX_S)
+        self._next_connect = mono + delay
 
     # -- inputs (Zenoh's threads) ------------------------------------------------------------------------
     def _on_cmd(self, key: str, msg: dict) -> None:
@@ -206,9 +209,8 @@ class DynamixelService(Service):
             if not self.follower or self.mode != "play":
                 self.ignored += 1
                 return
-            self._pending = msg
+            self._pending, self._pending_at = msg, time.monotonic()
             if kind == "joints":
-                self._last_cmd = time.monotonic()
                 self.commands += 1
             else:
                 self.stops += 1
@@ -228,6 +230,8 @@ class DynamixelService(Service):
                 self._cycle(mono)
             except PORT_ERRORS as exc:
                 self._lost(exc, mono)
+        # wake the loop at the watchdog's deadline itself, not up to a period after it
+        wake_before(self.watchdog.deadline, mono, self.loop.period, self.wake, self._wake_scheduled)
         if self.dxl is not None and self._positions:
             names, positions = [], []
             for j in self.joints:
@@ -259,15 +263,15 @@ class DynamixelService(Service):
         dxl = self.dxl
         assert dxl is not None
         with self._lock:
-            cmd, self._pending = self._pending, None
+            cmd, cmd_at, self._pending = self._pending, self._pending_at, None
             force_limp, self._force_limp = self._force_limp, False
-            last_cmd = self._last_cmd
         if self.mode != "play" or force_limp:
             if self.active or force_limp:
                 self._go_limp()
             if self.mode != "play":
                 return
-        if cmd is not None and cmd["kind"] == "joints" and mono - last_cmd <= self.options.watchdog:
+        if cmd is not None and cmd["kind"] == "joints" and mono - cmd_at < self.watchdog.timeout_s:
+            self.watchdog.feed(cmd_at)
             self._engage()
             self._command(cmd)
         elif cmd is not None and cmd["kind"] == "stop" and self.active:
@@ -276,9 +280,8 @@ class DynamixelService(Service):
             self._goals.update(hold)
         elif self.active:
             self._engage()  # servos that came back since the last command
-        if self.active and mono - last_cmd > self.options.watchdog:
-            self.watchdog_trips += 1
-            self.log.info("no command for %.2f s: limp", self.options.watchdog)
+        if self.active and self.watchdog.expired(mono):
+            self.log.info("no command for %.2f s: limp", self.watchdog.timeout_s)
             self._go_limp()
 
     def _engage(self) -> None:
@@ -291,6 +294,8 @@ class DynamixelService(Service):
             return
         dxl.write_goal_positions(todo)  # torque on drives to the stored goal: make it the present position
         self._goals.update(todo)
+        for i in todo:
+            self._speeds.pop(i, None)  # a servo back from missing may have been power-cycled: write its speed again
         self._write_speeds({i: self._speed_raw(self._joint(i), None) for i in todo})
         self._engaged |= dxl.set_torque(sorted(todo), True)
 
@@ -334,6 +339,7 @@ class DynamixelService(Service):
         self.dxl.set_torque(self.ids, False)
 
     def _disengaged(self) -> None:
+        self.watchdog.disarm()
         self.active = False
         self._engaged.clear()
         self._goals.clear()
@@ -378,8 +384,9 @@ class DynamixelService(Service):
         with self._lock:
             counters = {"commands": self.commands, "stops": self.stops, "ignored": self.ignored, **self._view}
         return {"driver": "dynamixel", "role": self.options.role, "port": self.options.port,
-                "protocol": self.options.protocol, "model": self.table.model, "joints": [j.name for j in self.joints], "ids": list(self.ids), **counters,
-                "clamped": self.clamped, "watchdog_trips": self.watchdog_trips,
+                "protocol": self.options.protocol, "model": self.table.model,
+                "joints": [j.name for j in self.joints], "ids": list(self.ids), **counters,
+                "clamped": self.clamped, "watchdog_trips": self.watchdog.trips,
                 "reconnects": max(0, self.connects - 1), "port_errors": self.port_errors,
                 "bus": dataclasses.asdict(total)}
 

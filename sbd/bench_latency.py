@@ -1,0 +1,327 @@
+"""``sbd bench latency [--seconds 20] [--json]``: pose → command latency through the matcher and kinematics,
+beside a bare two-hop zenoh-python relay measured in the same run, on the same router, from the same poses.
+
+The graph: a router, a simulated walker (``person``, 40 Hz), a matcher for ``robot1`` pre-trained on a few
+minutes of synthetic demonstrations (``polite``, written into a temporary data directory before it starts),
+kinematics and a simulated Create, every one an ``sbd run … --mode client --connect <router>`` process; the
+bench publishes ``mode play`` (once a second, as a mode owner must) and measures ``time.time() − cause_t`` of
+every ``cmd/robot1`` on its own client session (WIRE-EXTENSIONS.md, ``cause_t``).
+
+The baseline: two relay processes forward the same ``pose/person`` samples, raw bytes with no decoding,
+``pose → relay1 → relay2 → bench`` through the same router — three passes through the router, as in the graph
+(walker → matcher → kinematics → bench) — with the QoS of ``target`` and ``cmd``; the bench measures
+``time.time() − t`` of the pose that comes back. Both paths run at the same time, so machine noise hits both.
+
+The helpers here (training data, process CPU/memory, machine load) are shared with ``sbd bench scale``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import shutil
+import sys
+import tempfile
+import threading
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from common import messages
+from common.bus import QOS, Bus, BusConfig, open_session
+from common.service import install_signal_handlers
+from common.timing import percentiles_ms
+from sbd.demo import DemoError, Graph
+
+RATE = 40.0              # Hz: the walker's and the matcher's rate (defaults of both services)
+CHUNK_S = 120.0          # s per pre-written dataset (training arrives as several recordings; our choice)
+WARMUP_S = 1.0           # s of flowing commands discarded before measuring (routes, caches; our choice)
+CLK_TCK = os.sysconf("SC_CLK_TCK")
+
+
+# -- training data ---------------------------------------------------------------------------------------------
+def write_training(data_dir: Path, minutes: float, seed: int, style: str = "polite") -> int:
+    """``minutes`` of simulated ``style`` demonstrations (a SimWalker person and the scripted teacher), saved
+    as planar datasets of at most ``CHUNK_S`` s each in ``data_dir``; returns the number of frames."""
+    from services.matcher.datasets import Dataset, DatasetStore
+    from services.tracker.sim_demonstrator import run_demonstration
+
+    store = DatasetStore(data_dir)
+    total_s = minutes * 60.0
+    frames = 0
+    now = time.time()
+    k = 0
+    while total_s - frames / RATE > 0.5 / RATE:
+        chunk = min(CHUNK_S, total_s - frames / RATE)
+        t, leader, robot = run_demonstration(style, duration=chunk, rate=RATE, seed=seed * 1000 + k)
+        start = now - total_s + frames / RATE  # recorded back to back, ending now
+        ds = Dataset(name="bench", kind="planar", rate=RATE, created=start, t=start + t, leader=leader,
+                     follower=robot, meta={"source": "sbd bench", "style": style, "seed": seed * 1000 + k})
+        store.save(ds, start + chunk)
+        frames += len(t)
+        k += 1
+    return frames
+
+
+# -- process and machine figures -------------------------------------------------------------------------------
+def cpu_seconds(pid: int) -> float | None:
+    """utime + stime of a process (all its threads), s; None when it is gone."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / CLK_TCK  # fields 14 and 15 of proc(5)
+
+
+def memory_mb(pid: int) -> dict[str, float]:
+    """``{rss, hwm}``: resident set now and its peak (VmRSS, VmHWM), MB; NaN when the process is gone."""
+    out = {"rss": float("nan"), "hwm": float("nan")}
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            for line in f:
+                if line.startswith(("VmRSS:", "VmHWM:")):
+                    out["rss" if line.startswith("VmRSS") else "hwm"] = round(int(line.split()[1]) / 1024, 1)
+    except OSError:
+        pass
+    return out
+
+
+def machine_jiffies() -> tuple[int, int]:
+    """(busy, total) jiffies of all cores since boot (/proc/stat)."""
+    with open("/proc/stat") as f:
+        values = [int(v) for v in f.readline().split()[1:]]
+    idle = values[3] + (values[4] if len(values) > 4 else 0)  # idle + iowait
+    total = sum(values[:8])  # guest time is already in user
+    return total - idle, total
+
+
+class CpuMeter:
+    """CPU use of a set of processes and of the whole machine between ``start()`` and ``stop()``."""
+
+    def __init__(self, pids: dict[str, int]) -> None:
+        self.pids = pids
+
+    def start(self) -> None:
+        self._t0 = time.monotonic()
+        self._cpu0 = {n: cpu_seconds(p) for n, p in self.pids.items()}
+        self._m0 = machine_jiffies()
+        self._load0 = os.getloadavg()
+
+    def stop(self) -> dict:
+        """``{procs: {name: {cpu_pct, rss_mb, hwm_mb}}, machine: {...}}``; cpu_pct is % of one core."""
+        wall = time.monotonic() - self._t0
+        m1 = machine_jiffies()
+        procs = {}
+        for name, pid in self.pids.items():
+            c0, c1 = self._cpu0.get(name), cpu_seconds(pid)
+            mem = memory_mb(pid)
+            cpu = round(100.0 * (c1 - c0) / wall, 2) if c0 is not None and c1 is not None else float("nan")
+            procs[name] = {"cpu_pct": cpu, "rss_mb": mem["rss"], "hwm_mb": mem["hwm"]}
+        busy, total = m1[0] - self._m0[0], m1[1] - self._m0[1]
+        cores = os.cpu_count() or 1
+        busy_pct = round(100.0 * cores * busy / total, 1) if total > 0 else float("nan")
+        ours = round(sum(p["cpu_pct"] for p in procs.values() if math.isfinite(p["cpu_pct"])), 1)
+        return {"procs": procs, "machine": {
+            "cores": cores, "busy_pct": busy_pct, "ours_pct": ours,
+            "others_pct": round(max(0.0, busy_pct - ours), 1) if math.isfinite(busy_pct) else float("nan"),
+            "loadavg_1m": [round(self._load0[0], 2), round(os.getloadavg()[0], 2)], "seconds": round(wall, 2)}}
+
+
+def machine_line(m: dict) -> str:
+    return (f"machine: {m['cores']} cores, busy {m['busy_pct']:.0f}% of {100 * m['cores']}% over the run "
+            f"(this bench's processes {m['ours_pct']:.0f}%, others {m['others_pct']:.0f}%), "
+            f"load average (1 min) {m['loadavg_1m'][0]:.1f} → {m['loadavg_1m'][1]:.1f}")
+
+
+# -- latency samples -------------------------------------------------------------------------------------------
+class LatencyTap:
+    """Raw subscribers that take ``time.time() − msg[field]`` of every sample, by a label of its key. Samples
+    count only while ``recording``; ``seen`` counts them always (to tell that a stream flows)."""
+
+    def __init__(self, session) -> None:
+        self.session = session
+        self.samples: dict[str, list[float]] = defaultdict(list)
+        self.seen: dict[str, int] = defaultdict(int)
+        self.recording = False
+        self._subs = []
+
+    def tap(self, key_expr: str, field: str, label=lambda key: key) -> None:
+        def on_sample(sample) -> None:
+            now = time.time()  # first: what follows is the bench's own work
+            try:
+                t = messages.unpack(sample.payload.to_bytes()).get(field)
+            except Exception:  # never raise into Zenoh's thread
+                return
+            if not isinstance(t, float):
+                return  # e.g. a stop command (it has no cause)
+            name = label(str(sample.key_expr))
+            self.seen[name] += 1
+            if self.recording:
+                self.samples[name].append(now - t)
+
+        self._subs.append(self.session.declare_subscriber(key_expr, on_sample))
+
+    def close(self) -> None:
+        for sub in self._subs:
+            try:
+                sub.undeclare()
+            except Exception:
+                pass
+
+
+def stats(samples: list[float]) -> dict:
+    return {**percentiles_ms(samples), "n": len(samples)}
+
+
+def wait_until(predicate, timeout: float, what: str, graph: Graph | None = None, every=None) -> None:
+    """Poll ``predicate`` (calling ``every()`` between polls, and checking that the graph's processes live)."""
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if graph is not None:
+            graph.check()
+        if time.monotonic() > deadline:
+            raise DemoError(f"timed out after {timeout:.0f} s waiting for {what}")
+        if every is not None:
+            every()
+        time.sleep(0.05)
+
+
+class ModeOwner:
+    """Publishes ``mode`` at least once a second (WIRE.md: the owner republishes latched state)."""
+
+    def __init__(self, bus: Bus, mode: str) -> None:
+        self.pub, self.mode, self.last = bus.publisher("mode"), mode, 0.0
+
+    def __call__(self) -> None:
+        if time.monotonic() - self.last >= 0.5:
+            self.pub.put({"t": time.time(), "mode": self.mode})
+            self.last = time.monotonic()
+
+
+def keep_logs(tmp: Path, exc: BaseException) -> None:
+    print(f"sbd bench: {exc}; logs kept in {tmp / 'logs'}", file=sys.stderr)
+
+
+# -- the relay ---------------------------------------------------------------------------------------------
+def relay(src: str, dst: str, channel: str, connect: list[str]) -> int:
+    """Forward every sample of ``src`` to ``dst`` as it is (no decoding), with the QoS of ``channel``."""
+    install_signal_handlers()
+    session = open_session(BusConfig(mode="client", connect=connect))
+    try:
+        pub = session.declare_publisher(dst, **QOS[channel])
+        session.declare_subscriber(src, lambda s: pub.put(s.payload.to_bytes()))
+        threading.Event().wait()
+    finally:
+        session.close()
+    return 0
+
+
+# -- the benchmark -------------------------------------------------------------------------------------------
+def measure(seconds: float, minutes_training: float = 2.0, seed: int = 1, session: str | None = None,
+            progress=print) -> dict:
+    session = session or f"bench-latency-{os.getpid()}"
+    tmp = Path(tempfile.mkdtemp(prefix="sbd-bench-latency-"))
+    graph = Graph(tmp, session)
+    bus = tap = None
+    try:
+        frames = write_training(tmp / "data", minutes_training, seed)
+        progress(f"  {frames} training frames ({minutes_training:g} min) written; starting the graph")
+        graph.start("router", "router")
+        bus = Bus(BusConfig(session=session, mode="client", connect=[graph.router]))
+        tap = LatencyTap(bus.session)
+        tap.tap(bus.keys.cmd("robot1"), "cause_t", lambda key: "graph")
+        relay_out = f"bench/{session}/relay2"
+        tap.tap(relay_out, "t", lambda key: "relay")
+        tap.tap(bus.keys.pose("person"), "t", lambda key: "direct")
+        graph.start("walker", "run", "tracker", "--source", "sim-walker", "--entity", "person", "--seed", str(seed))
+        graph.start("device", "run", "device", "--driver", "sim-create", "--robot", "robot1", "--y", "-1.5")
+        graph.start("matcher", "run", "matcher", "--robot", "robot1", "--leader", "person", "--features", "planar",
+                    "--data-dir", str(tmp / "data"), "--seed", str(seed))
+        graph.start("kinematics", "run", "kinematics", "--robot", "robot1", "--model", "create", "--leader", "person")
+        graph.start("relay1", "bench", "latency", "--relay", bus.keys.pose("person"), f"bench/{session}/relay1",
+                    "target")
+        graph.start("relay2", "bench", "latency", "--relay", f"bench/{session}/relay1", relay_out, "cmd")
+        mode = ModeOwner(bus, "play")
+        wait_until(lambda: tap.seen["graph"] > 0 and tap.seen["relay"] > 0, 60, "commands and relayed poses",
+                   graph, mode)
+        end = time.monotonic() + WARMUP_S
+        wait_until(lambda: time.monotonic() >= end, WARMUP_S + 5, "the warm-up", graph, mode)
+        pids = {name: p.pid for name, p in graph.procs.items()}
+        meter = CpuMeter({**pids, "bench": os.getpid()})
+        meter.start()
+        tap.recording = True
+        progress(f"  measuring for {seconds:g} s")
+        end = time.monotonic() + seconds
+        wait_until(lambda: time.monotonic() >= end, seconds + 5, "the end of the run", graph, mode)
+        tap.recording = False
+        load = meter.stop()
+        graph.check()
+    except BaseException as exc:
+        keep_logs(tmp, exc)
+        tmp = None
+        raise
+    finally:
+        if tap is not None:
+            tap.close()
+        if bus is not None:
+            bus.close()
+        graph.close()
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
+    result = {"graph": stats(tap.samples["graph"]), "relay": stats(tap.samples["relay"]),
+              "direct": stats(tap.samples["direct"])}
+    g, r = result["graph"]["p50_ms"], result["relay"]["p50_ms"]
+    result["ratio_p50"] = round(g / r, 2) if r > 0 else float("inf")
+    result.update({"seconds": seconds, "training_frames": frames, "rate_hz": RATE, "cpu": load["procs"],
+                   "machine": load["machine"]})
+    return result
+
+
+def report(result: dict) -> str:
+    g, r, d = result["graph"], result["relay"], result["direct"]
+    lines = [f"pose → command latency, {RATE:.0f} Hz walker, {result['seconds']:g} s, matcher trained on "
+             f"{result['training_frames']} frames; both paths through one router, at the same time",
+             f"  {'path':<42}{'p50 ms':>9}{'p99 ms':>9}{'n':>7}",
+             f"  {'bare relay: pose → relay1 → relay2 → bench':<42}{r['p50_ms']:>9.3f}{r['p99_ms']:>9.3f}{r['n']:>7}"
+             "   (baseline)",
+             f"  {'one hop: pose → bench':<42}{d['p50_ms']:>9.3f}{d['p99_ms']:>9.3f}{d['n']:>7}",
+             f"  {'graph: pose → matcher → kinematics → bench':<42}{g['p50_ms']:>9.3f}{g['p99_ms']:>9.3f}{g['n']:>7}",
+             f"  ratio p50 {result['ratio_p50']:.2f}",
+             "  CPU % of one core: " + ", ".join(f"{n} {v['cpu_pct']:.1f}" for n, v in result["cpu"].items()),
+             "  " + machine_line(result["machine"])]
+    return "\n".join(lines)
+
+
+def main(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(prog="sbd bench latency", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--seconds", type=float, default=20.0, help="measured seconds (default 20)")
+    parser.add_argument("--minutes-training", type=float, default=2.0,
+                        help="minutes of training data pre-written for the matcher (default 2)")
+    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--session", help="sbd session (default: bench-latency-<pid>)")
+    parser.add_argument("--json", action="store_true")
+    parser.add_argument("--relay", nargs=3, metavar=("SRC", "DST", "QOS"), help=argparse.SUPPRESS)
+    parser.add_argument("--mode", help=argparse.SUPPRESS)  # the relay is started like a service
+    parser.add_argument("--connect", action="append", default=[], help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.relay:
+        return relay(*args.relay, args.connect)
+    if not args.seconds > 0 or not args.minutes_training > 0:
+        print("sbd bench latency: --seconds and --minutes-training must be > 0", file=sys.stderr)
+        return 2
+    progress = (lambda line: print(line, file=sys.stderr, flush=True)) if args.json else \
+        (lambda line: print(line, flush=True))
+    try:
+        result = measure(args.seconds, args.minutes_training, args.seed, args.session, progress)
+    except DemoError:
+        return 1
+    print(json.dumps(result) if args.json else report(result))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

@@ -1,0 +1,267 @@
+"""``sbd run dashboard [--http 127.0.0.1:8080] [--arena 6]``: the session's live web page.
+
+Follows ``pose/*``, ``joints/*``, ``mode`` and the liveliness tokens ``alive/**``; polls ``srv/matcher/*/status``
+(``--poll`` Hz) and ``srv/matcher/<robot>/datasets`` (every 2 s, and at once when a matcher's datasets change) on its
+own thread; serves the page and its SSE stream (``server``) and sends it a ``live`` frame every tick (``--fps``)
+and a ``status`` event after every poll and on every liveliness change.
+
+The page's controls go to the bus as a real box's would: the teaching buttons are presses of the virtual box
+``device/<--device>/button`` (ui-buttons decides chords, holds and modes exactly as for the Arduino box; undo is
+the approve+disapprove chord), and a dragged marker is published as ``pose/<entity>``. Buttons a page holds are
+released when its stream ends (closed tab, lost network) and when the dashboard stops.
+"""
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass
+
+from common.bus import Publisher
+from common.config import CommonOptions, ConfigError, option
+from common.keys import InvalidIdError, check_id
+from common.service import Service
+from services.dashboard.server import DashboardServer
+from services.dashboard.state import DashboardConfig, DashboardState
+from services.ui_buttons.machine import MachineConfig
+
+DATASETS_EVERY_S = 2.0  # the datasets list is refreshed at least this often (our choice)
+MODE_SILENT_S = 2.5     # no mode message for this long: the page says nobody owns the mode (WIRE.md: ≥1 Hz)
+
+
+def parse_http(value: str) -> tuple[str, int]:
+    """``HOST:PORT`` (``[::1]:8080`` for IPv6; port 0: any free port) → (host, port); ConfigError otherwise."""
+    host, sep, port_text = value.rpartition(":")
+    host = host[1:-1] if host.startswith("[") and host.endswith("]") else host
+    try:
+        port = int(port_text)
+    except ValueError:
+        port = -1
+    if not sep or not host or not 0 <= port <= 65535:
+        raise ConfigError(f"option 'http': expected HOST:PORT such as 127.0.0.1:8080, got {value!r}")
+    return host, port
+
+
+@dataclass
+class DashboardOptions(CommonOptions):
+    http: str = option("127.0.0.1:8080", "HOST:PORT to serve the page on (port 0: any free port)",
+                       metavar="HOST:PORT")
+    arena: float = option(6.0, "side of the square arena centred on the origin, m")
+    device: str = option("box", "the button box the on-screen buttons press (device/<device>/button)")
+    puppets: list[str] = option(["person", "robot1"],
+                                "entities the page offers to drag before any pose of theirs is heard")
+    fps: float = option(25.0, "Hz of the live frames sent to the page")
+    poll: float = option(2.0, "Hz of the matcher status polls")
+
+    def validate(self) -> None:
+        super().validate()
+        parse_http(self.http)
+        for name in ("arena", "fps", "poll"):
+            if not getattr(self, name) > 0:
+                raise ConfigError(f"option {name!r}: must be > 0")
+        for name, values in (("device", [self.device]), ("puppets", self.puppets)):
+            try:
+                for value in values:
+                    check_id(value, name)
+            except InvalidIdError as exc:
+                raise ConfigError(f"option {name!r}: {exc}") from None
+
+
+class DashboardService(Service):
+    """The live web page of a session (issue 11); see the module docstring."""
+
+    name = "dashboard"
+    Options = DashboardOptions
+
+    def __init__(self, options: DashboardOptions) -> None:
+        self.rate_hz = options.fps
+        super().__init__(options)
+        self.state = DashboardState(DashboardConfig(arena_m=options.arena))
+        self.server: DashboardServer | None = None
+        mc = MachineConfig()
+        self.buttons = (mc.training_button, mc.reset_button, mc.approve_button, mc.disapprove_button,
+                        *mc.action_buttons)
+        self.chord = (mc.approve_button, mc.disapprove_button)
+        self._pose_pubs: dict[str, Publisher] = {}
+        self._held: dict[str, set[str]] = {}  # page (client id, "" for none) -> buttons it holds down
+        self._lock = threading.Lock()
+        self._quit = threading.Event()
+        self._poll_now = threading.Event()  # a liveliness change: poll and send the status at once
+        self._poller: threading.Thread | None = None
+        self._ds_signature: dict[str, tuple] = {}
+        self.counts = {"poses": 0, "presses": 0, "released": 0, "polls": 0, "poll_errors": 0, "refused": 0}
+
+    def setup(self) -> None:
+        assert self.bus is not None
+        self.button_pub = self.publisher("device/button", self.options.device)
+        self.bus.subscribe("pose", lambda key, msg: self.state.on_pose(key.rsplit("/", 1)[1], msg, time.time()),
+                           "*")
+        self.bus.subscribe("joints",
+                           lambda key, msg: self.state.on_joints(key.rsplit("/", 1)[1], msg, time.time()), "*")
+        self.mode_heard = self.bus.latest("mode")
+        self.bus.watch_alive(self._on_alive)
+        host, port = parse_http(self.options.http)
+        try:
+            self.server = DashboardServer(host, port, self)
+        except OSError as exc:
+            raise ConfigError(f"option 'http': cannot serve on {self.options.http}: {exc.strerror or exc}") from None
+        self.server.start()
+        self._poller = threading.Thread(target=self._poll_loop, name="dashboard-poll", daemon=True)
+        self._poller.start()
+        self.log.info("dashboard at %s", self.server.url)
+        print(f"dashboard at {self.server.url}", flush=True)
+
+    def tick(self, now: float) -> None:
+        if self.server is not None and self.server.client_count():
+            self.server.broadcast("live", self.state.live(now, self.mode))
+
+    def teardown(self) -> None:
+        self._quit.set()
+        self._poll_now.set()
+        if self.server is not None:
+            self.server.close()  # ends every stream: their held buttons are released on the way
+        with self._lock:
+            clients = list(self._held)
+        for client in clients:
+            self.release(client)
+        if self._poller is not None:
+            self._poller.join(2.0)
+
+    def status(self) -> dict:
+        server = self.server
+        return {"http": server.url if server else None, "clients": server.client_count() if server else 0,
+                "device": self.options.device, "sse_served": server.served if server else 0,
+                "sse_dropped": server.dropped if server else 0, **self.counts}
+
+    # -- the bus side --------------------------------------------------------------------------------------
+    def _on_alive(self, service: str, instance: str, present: bool) -> None:
+        self.state.on_alive(service, instance, present, time.time())
+        self._poll_now.set()
+
+    def _poll_loop(self) -> None:
+        """Poll the matchers and send the status, ``--poll`` times a second, until the service stops."""
+        period = 1.0 / self.options.poll
+        datasets_due = 0.0
+        while not self._quit.is_set():
+            started = time.monotonic()
+            self._poll_now.clear()
+            try:
+                changed = self._poll_matchers(timeout=min(period * 0.8, 1.0))
+                if changed or started >= datasets_due:
+                    self._poll_datasets(timeout=min(period * 0.8, 1.0))
+                    datasets_due = started + DATASETS_EVERY_S
+            except Exception as exc:  # a poll must never end the loop (the bus may be between routers)
+                self.counts["poll_errors"] += 1
+                self.bus.error("matcher poll", exc)
+            if self.server is not None and not self._quit.is_set():
+                self.server.broadcast("status", self._status_event())
+            self._poll_now.wait(max(0.0, period - (time.monotonic() - started)))
+
+    def _poll_matchers(self, timeout: float) -> bool:
+        """Ask every matcher for its status; True when one's datasets changed (ask for them at once)."""
+        self.counts["polls"] += 1
+        changed = False
+        selector = f"{self.bus.keys.prefix}/srv/matcher/*/status"
+        for key, reply in self.bus.query(selector, timeout=timeout):
+            if not key or "error" in reply:
+                continue
+            # A queryable replies on the query's key expression (the wildcard), so the id comes from the reply.
+            instance = key.split("/")[-2]
+            instance = str(reply.get("id") or "") if instance == "*" else instance
+            if not instance:
+                continue
+            self.state.on_matcher_status(instance, reply, time.time())
+            robot = str(reply.get("robot") or instance)
+            signature = (reply.get("datasets"), reply.get("frames"), str(reply.get("recording")))
+            if self._ds_signature.get(robot) != signature:
+                self._ds_signature[robot] = signature
+                changed = True
+        return changed
+
+    def _poll_datasets(self, timeout: float) -> None:
+        """The datasets of every robot a matcher answered for (its active matcher answers under the robot)."""
+        for robot in self.state.robots():
+            replies = self.bus.query(self.bus.keys.srv("matcher", robot, "datasets"), timeout=timeout)
+            for key, reply in replies[:1]:
+                if key and "error" not in reply:
+                    self.state.on_datasets(robot, reply, time.time())
+
+    def _mode_age(self) -> float | None:
+        if self.mode_heard.msg is None:
+            return None
+        return round(time.monotonic() - self.mode_heard.received, 3)
+
+    def _status_event(self) -> dict:
+        status = self.state.status(time.time())
+        age = self._mode_age()
+        status.update({"mode": self.mode, "mode_age": age, "mode_owned": age is not None and age <= MODE_SILENT_S,
+                       "clients": self.server.client_count() if self.server else 0})
+        return status
+
+    # -- the page's side (Handlers of the server; called on HTTP threads) ----------------------------------
+    def snapshot(self) -> dict:
+        snap = self.state.snapshot(time.time(), self.mode)
+        snap["status"].update(self._status_event())
+        c = self.state.config
+        snap["config"] = {"session": self.options.session, "arena_m": c.arena_m, "trail_s": c.trail_s,
+                          "joints_s": c.joints_s, "stale_s": c.stale_s, "device": self.options.device,
+                          "puppets": list(self.options.puppets), "buttons": list(self.buttons),
+                          "http": self.server.url if self.server else None}
+        return snap
+
+    def press(self, client: str | None, button: str, pressed: bool | None) -> dict:
+        """A press of the virtual box: ``pressed`` True/False mirrors the page's button going down/up, None is
+        a tap (down then up); ``undo`` is the approve+disapprove chord (a tap)."""
+        if self._quit.is_set():
+            raise ValueError("the dashboard is stopping")
+        if button == "undo":
+            if pressed is False:
+                return {"ok": True, "published": []}
+            a, d = self.chord
+            changes = [(a, True), (d, True), (a, False), (d, False)]
+        elif button in self.buttons:
+            changes = [(button, True), (button, False)] if pressed is None else [(button, pressed)]
+        else:
+            raise ValueError(f"field 'button': unknown button {button!r}; known: {', '.join(self.buttons)}, undo")
+        owner = client or ""
+        with self._lock:
+            held = self._held.setdefault(owner, set())
+            for name, down in changes:
+                (held.add if down else held.discard)(name)
+                self.button_pub.put({"t": time.time(), "button": name, "pressed": down})
+                self.counts["presses"] += 1
+            if not held:
+                self._held.pop(owner, None)
+        return {"ok": True, "published": [{"button": n, "pressed": p} for n, p in changes]}
+
+    def release(self, client: str) -> dict:
+        """Let go of every button the page ``client`` holds (it went away)."""
+        with self._lock:
+            held = sorted(self._held.pop(client, set()))
+            for name in held:
+                self.button_pub.put({"t": time.time(), "button": name, "pressed": False})
+                self.counts["released"] += 1
+        if held:
+            self.log.info("page %s went away holding %s: released", client or "(anonymous)", ", ".join(held))
+        return {"ok": True, "released": held}
+
+    def client_gone(self, client: str) -> None:
+        self.release(client)  # the bus is still open: teardown closes the server first
+
+    def pose(self, client: str | None, entity: str, x: float, y: float, theta: float | None, end: bool) -> dict:
+        """A dragged marker: publish ``pose/<entity>`` (heading from the drag direction unless ``theta``)."""
+        if self._quit.is_set():
+            raise ValueError("the dashboard is stopping")
+        check_id(entity, "entity")
+        if self.mode == "play" and entity in self.state.robots():
+            self.counts["refused"] += 1
+            raise ValueError(f"field 'entity': {entity!r} is driven by its matcher in play; drag its leader")
+        msg = self.state.drag(entity, x, y, time.time(), theta)
+        with self._lock:
+            pub = self._pose_pubs.get(entity)
+            if pub is None:
+                pub = self._pose_pubs[entity] = self.publisher("pose", entity)
+            pub.put(msg)
+            self.counts["poses"] += 1
+        if end:
+            self.state.end_drag(entity)
+        return {"ok": True, "pose": msg}

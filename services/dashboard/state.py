@@ -1,0 +1,261 @@
+"""What the dashboard shows, kept from bus messages and status replies. Pure: no Zenoh, no HTTP; time injected.
+
+Every ``now`` here is the dashboard's own clock (``time.time()`` in the service), never a sender's ``t``: trails,
+ages and the patch timeline then never mix the clocks of different machines. The methods are called from Zenoh's
+threads, the poller and the HTTP threads at once, so one lock guards everything.
+
+The shapes handed to the page (JSON, see ``live``, ``status`` and ``snapshot``) are documented in
+``services/dashboard/README.md``.
+"""
+from __future__ import annotations
+
+import math
+import threading
+from collections import deque
+from dataclasses import dataclass, fields
+from typing import Any
+
+# Fields of a matcher's status reply that the page shows (WIRE-EXTENSIONS / the matcher's status).
+MATCHER_FIELDS = ("robot", "role", "mode", "match", "patch_switches", "datasets", "frames", "seconds",
+                  "recording", "playing", "algorithm", "features", "problems")
+
+
+@dataclass(frozen=True)
+class DashboardConfig:
+    arena_m: float = 6.0            # side of the square arena centred on the origin, m (brief: 6×6 m)
+    trail_s: float = 5.0            # pose trails cover this many seconds (brief: ~5 s)
+    trail_step_s: float = 0.04      # at most one trail point per this many seconds (our choice: the page's 25 Hz)
+    joints_s: float = 10.0          # joint plots cover this many seconds (our choice)
+    joints_step_s: float = 0.04     # at most one joint plot point per this many seconds (our choice)
+    stale_s: float = 1.0            # a pose/joints older than this is drawn as stale (our choice: trackers run ≥10 Hz)
+    forget_s: float = 300.0         # an entity silent this long leaves the page (our choice)
+    matcher_silent_s: float = 1.5   # a matcher silent this long is shown as not answering (our choice: 3 polls)
+    timeline_len: int = 200         # patch switches kept for the timeline (our choice)
+    drag_step_m: float = 0.02       # a drag must move this far before its direction is the heading (our choice)
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"DashboardConfig.{f.name} must be a positive number, got {value!r}")
+
+
+class _Track:
+    """One entity's newest pose and its trail of ``(now, x, y)``."""
+
+    __slots__ = ("msg", "received", "count", "trail")
+
+    def __init__(self) -> None:
+        self.msg: dict = {}
+        self.received = -math.inf
+        self.count = 0
+        self.trail: deque[tuple[float, float, float]] = deque()
+
+
+class _JointTrack:
+    """One entity's newest joints and their history ``(now, positions)`` for the plot."""
+
+    __slots__ = ("msg", "received", "count", "names", "history")
+
+    def __init__(self) -> None:
+        self.msg: dict = {}
+        self.received = -math.inf
+        self.count = 0
+        self.names: list[str] = []
+        self.history: deque[tuple[float, list[float]]] = deque()
+
+
+def _r(value: float, digits: int = 4) -> float:
+    return round(float(value), digits)
+
+
+def clean(value: Any) -> Any:
+    """``value`` with every non-finite float replaced by None (JSON has no NaN) and tuples made lists."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {str(k): clean(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [clean(v) for v in value]
+    return value
+
+
+class DashboardState:
+    """See the module docstring."""
+
+    def __init__(self, config: DashboardConfig | None = None) -> None:
+        self.config = config or DashboardConfig()
+        self._lock = threading.Lock()
+        self._poses: dict[str, _Track] = {}
+        self._joints: dict[str, _JointTrack] = {}
+        self._matchers: dict[str, dict] = {}     # id -> kept status fields + "answered" (now)
+        self._switches: dict[str, int] = {}       # id -> patch_switches last seen
+        self._datasets: dict[str, dict] = {}      # id -> {"datasets": [...], "recording": ...}
+        self._timeline: deque[dict] = deque(maxlen=int(self.config.timeline_len))
+        self._services: dict[tuple[str, str], dict] = {}
+        self._anchors: dict[str, tuple[float, float]] = {}  # entity -> where its drag heading was last set
+        self._drag_theta: dict[str, float] = {}
+
+    # -- inputs --------------------------------------------------------------------------------------------
+    def on_pose(self, entity: str, msg: dict, now: float) -> None:
+        """A valid ``pose/<entity>`` message arrived."""
+        with self._lock:
+            track = self._poses.setdefault(entity, _Track())
+            track.msg, track.received = msg, now
+            track.count += 1
+            if not track.trail or now - track.trail[-1][0] >= self.config.trail_step_s:
+                track.trail.append((now, msg["x"], msg["y"]))
+            self._trim(track.trail, now - self.config.trail_s)
+
+    def on_joints(self, entity: str, msg: dict, now: float) -> None:
+        """A valid ``joints/<entity>`` message arrived; a change of joint names restarts its plot."""
+        with self._lock:
+            track = self._joints.setdefault(entity, _JointTrack())
+            if list(msg["name"]) != track.names:
+                track.names = list(msg["name"])
+                track.history.clear()
+            track.msg, track.received = msg, now
+            track.count += 1
+            if not track.history or now - track.history[-1][0] >= self.config.joints_step_s:
+                track.history.append((now, list(msg["position"])))
+            self._trim(track.history, now - self.config.joints_s)
+
+    def on_alive(self, service: str, instance: str, present: bool, now: float) -> None:
+        """A liveliness token ``alive/<service>/<id>`` appeared (``present``) or went away."""
+        with self._lock:
+            entry = self._services.get((service, instance))
+            if entry is None:
+                entry = self._services[(service, instance)] = {"service": service, "id": instance,
+                                                               "alive": present, "since": now, "first_seen": now}
+            elif entry["alive"] != present:
+                entry["alive"], entry["since"] = present, now
+
+    def on_matcher_status(self, instance: str, reply: dict, now: float) -> bool:
+        """A status reply of ``matcher/<instance>``; True when it shows new patch switches (a timeline entry).
+        Several switches between two polls make one entry with their ``count``; a counter that went back
+        (the matcher restarted) only becomes the new baseline."""
+        with self._lock:
+            kept = {k: reply.get(k) for k in MATCHER_FIELDS if k in reply}
+            kept["answered"] = now
+            self._matchers[instance] = kept
+            switches = reply.get("patch_switches")
+            if not isinstance(switches, int):
+                return False
+            before = self._switches.get(instance)
+            self._switches[instance] = switches
+            if before is None or switches <= before:
+                return False
+            match = reply.get("match") or {}
+            self._timeline.append({"t": now, "matcher": instance, "robot": reply.get("robot", instance),
+                                   "dataset": match.get("dataset"), "frame": match.get("frame"),
+                                   "cost": match.get("cost"), "count": switches - before})
+            return True
+
+    def on_datasets(self, instance: str, reply: dict, now: float) -> None:
+        """A ``datasets`` reply of ``matcher/<instance>``."""
+        with self._lock:
+            self._datasets[instance] = {"datasets": list(reply.get("datasets") or []),
+                                        "recording": reply.get("recording"), "answered": now}
+
+    def drag(self, entity: str, x: float, y: float, now: float, theta: float | None = None) -> dict:
+        """The pose to publish for a marker dragged to ``(x, y)``: clamped inside the arena's walls; heading
+        ``theta`` if given, else the drag's direction once it moved ``drag_step_m`` (mouse jitter keeps the
+        last heading; a new drag starts from the entity's last known heading)."""
+        half = self.config.arena_m / 2
+        x, y = min(max(float(x), -half), half), min(max(float(y), -half), half)
+        with self._lock:
+            if theta is None:
+                anchor = self._anchors.get(entity)
+                if entity not in self._drag_theta:
+                    track = self._poses.get(entity)
+                    self._drag_theta[entity] = float(track.msg["theta"]) if track and track.msg else 0.0
+                if anchor is None:
+                    self._anchors[entity] = (x, y)
+                elif math.hypot(x - anchor[0], y - anchor[1]) >= self.config.drag_step_m:
+                    self._drag_theta[entity] = math.atan2(y - anchor[1], x - anchor[0])
+                    self._anchors[entity] = (x, y)
+                theta = self._drag_theta[entity]
+            else:
+                self._drag_theta[entity] = float(theta)
+                self._anchors[entity] = (x, y)
+        return {"t": now, "x": x, "y": y, "theta": float(theta)}
+
+    def end_drag(self, entity: str) -> None:
+        """The drag of ``entity`` ended: the next one starts from its last pose's heading."""
+        with self._lock:
+            self._anchors.pop(entity, None)
+            self._drag_theta.pop(entity, None)
+
+    # -- outputs -------------------------------------------------------------------------------------------
+    def robots(self) -> list[str]:
+        """The robots that matchers drive (not draggable in play: the robot reacts on its own)."""
+        with self._lock:
+            return sorted({str(m["robot"]) for m in self._matchers.values() if m.get("robot")})
+
+    def live(self, now: float, mode: str) -> dict:
+        """The fast-changing part, sent to the page at its frame rate."""
+        with self._lock:
+            return self._live(now, mode)
+
+    def status(self, now: float) -> dict:
+        """The slow part (matchers, timeline, datasets, services), sent about twice a second."""
+        with self._lock:
+            return self._status(now)
+
+    def snapshot(self, now: float, mode: str) -> dict:
+        """Everything, with the trails and joint histories: what a page gets when it (re)connects."""
+        with self._lock:
+            trails, history = {}, {}
+            for entity, track in self._poses.items():
+                self._trim(track.trail, now - self.config.trail_s)
+                trails[entity] = [[_r(t, 3), _r(x), _r(y)] for t, x, y in track.trail]
+            for entity, jt in self._joints.items():
+                self._trim(jt.history, now - self.config.joints_s)
+                history[entity] = {"name": list(jt.names), "t": [_r(t, 3) for t, _ in jt.history],
+                                   "position": [[_r(p) for p in pos] for _, pos in jt.history]}
+            return {"live": self._live(now, mode), "status": self._status(now), "trails": trails,
+                    "joint_history": history}
+
+    # -- internals -----------------------------------------------------------------------------------------
+    @staticmethod
+    def _trim(items: deque, oldest: float) -> None:
+        while items and items[0][0] < oldest:
+            items.popleft()
+
+    def _live(self, now: float, mode: str) -> dict:
+        c = self.config
+        poses = {}
+        for entity, track in list(self._poses.items()):
+            age = now - track.received
+            if age > c.forget_s:
+                del self._poses[entity]
+                continue
+            m = track.msg
+            poses[entity] = {"x": _r(m["x"]), "y": _r(m["y"]), "theta": _r(m["theta"]), "t": m["t"],
+                             "age": _r(age, 3), "stale": age > c.stale_s, "n": track.count}
+        joints = {}
+        for entity, jt in list(self._joints.items()):
+            age = now - jt.received
+            if age > c.forget_s:
+                del self._joints[entity]
+                continue
+            joints[entity] = {"name": list(jt.names), "position": [_r(p) for p in jt.msg["position"]],
+                              "age": _r(age, 3), "stale": age > c.stale_s, "n": jt.count}
+        return {"now": _r(now, 3), "mode": mode, "poses": poses, "joints": joints}
+
+    def _status(self, now: float) -> dict:
+        c = self.config
+        matchers = {}
+        for instance, kept in sorted(self._matchers.items()):
+            entry = {k: v for k, v in kept.items() if k != "answered"}
+            entry["answered_age"] = _r(now - kept["answered"], 3)
+            entry["answering"] = now - kept["answered"] <= c.matcher_silent_s
+            matchers[instance] = entry
+        datasets = {instance: {"datasets": d["datasets"], "recording": d["recording"]}
+                    for instance, d in sorted(self._datasets.items())}
+        services = sorted(({**s, "since": _r(s["since"], 3), "first_seen": _r(s["first_seen"], 3)}
+                           for s in self._services.values()),
+                          key=lambda s: (not s["alive"], s["service"], s["id"]))
+        robots = sorted({str(m["robot"]) for m in self._matchers.values() if m.get("robot")})
+        return clean({"now": _r(now, 3), "matchers": matchers, "timeline": list(self._timeline),
+                      "datasets": datasets, "services": services, "robots": robots})

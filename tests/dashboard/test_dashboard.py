@@ -1,0 +1,321 @@
+"""The dashboard service on Zenoh: its HTTP/SSE server read with urllib, then the page in a real headless
+Chromium (Playwright) with a real ui-buttons service behind the on-screen buttons. Screenshots go to
+out/test-artifacts/."""
+import json
+import math
+import os
+import threading
+import time
+import urllib.error
+import urllib.request
+
+import pytest
+
+from support import REPO, Collector, free_port, wait_for, wait_status
+
+ARTIFACTS = REPO / "out" / "test-artifacts"
+CHROMIUM = os.environ.get("SBD_CHROMIUM", "/usr/bin/chromium")  # Debian's chromium package
+CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                 "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+
+
+class Dash:
+    """A running dashboard, a test bus beside it, and helpers for its HTTP side."""
+
+    def __init__(self, spawn, buses, port=None):
+        self.port = port or free_port()
+        self.url = f"http://127.0.0.1:{self.port}/"
+        self.proc, self.endpoint = spawn.service("dashboard", "--http", f"127.0.0.1:{self.port}")
+        self.bus = buses([self.endpoint])
+        wait_status(self.bus, "dashboard", "dashboard")
+        wait_for(lambda: "dashboard at http://127.0.0.1:" in self.proc.output(), 5, "the URL printed")
+
+    def status(self):
+        return wait_status(self.bus, "dashboard", "dashboard")
+
+    def post(self, path, body):
+        """(HTTP status, JSON reply) of a POST; ``body`` bytes are sent as they are."""
+        data = body if isinstance(body, bytes) else json.dumps(body).encode()
+        req = urllib.request.Request(self.url + path.lstrip("/"), data=data,
+                                     headers={"Content-Type": "application/json"})
+        try:
+            with urllib.request.urlopen(req, timeout=5) as resp:
+                return resp.status, json.loads(resp.read())
+        except urllib.error.HTTPError as exc:
+            return exc.code, json.loads(exc.read())
+
+
+class Stream:
+    """The SSE stream of /events read with urllib: ``next(event, where)`` returns the next matching event."""
+
+    def __init__(self, url):
+        self.resp = urllib.request.urlopen(url + "events", timeout=5)
+        assert self.resp.headers["Content-Type"] == "text/event-stream"
+
+    def next(self, event, where=lambda data: True, timeout=5.0):
+        deadline = time.monotonic() + timeout
+        name, data = None, []
+        while time.monotonic() < deadline:
+            line = self.resp.readline().decode().rstrip("\n")
+            if line.startswith("event: "):
+                name = line[7:]
+            elif line.startswith("data: "):
+                data.append(line[6:])
+            elif not line and data:
+                value = json.loads("\n".join(data))
+                if name == event and where(value):
+                    return value
+                name, data = None, []
+        raise AssertionError(f"no matching {event!r} event in {timeout} s")
+
+    def close(self):
+        self.resp.close()
+
+
+class Mover:
+    """Publishes ``pose/<entity>`` going round a circle at 40 Hz until stopped (a live tracker)."""
+
+    def __init__(self, bus, entity="cat", radius=1.5):
+        self.pub = bus.publisher("pose", entity)
+        self.radius = radius
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self):
+        start = time.monotonic()
+        while not self._stop.wait(0.025):  # the motion is the input under test: a 40 Hz stream
+            a = 0.8 * (time.monotonic() - start)
+            self.pub.put({"t": time.time(), "x": self.radius * math.cos(a), "y": self.radius * math.sin(a),
+                          "theta": a + math.pi / 2})
+
+    def stop(self):
+        self._stop.set()
+        self._thread.join(2)
+
+
+@pytest.fixture
+def dash(spawn, buses):
+    return Dash(spawn, buses)
+
+
+@pytest.fixture
+def mover(dash):
+    m = Mover(dash.bus)
+    yield m
+    m.stop()
+
+
+# -- the server, without a browser -------------------------------------------------------------------------
+def test_the_stream_carries_live_poses_and_the_controls_reach_the_bus(dash, mover):
+    buttons, poses = Collector(), Collector()
+    dash.bus.subscribe("device/button", buttons, "box")
+    dash.bus.subscribe("pose", poses, "person")
+    with urllib.request.urlopen(dash.url, timeout=5) as resp:
+        assert b'src="/static/dashboard.js"' in resp.read()
+    stream = Stream(dash.url)
+    try:
+        snap = stream.next("snapshot")
+        assert snap["client"].startswith("c")
+        assert snap["config"]["arena_m"] == 6.0 and snap["config"]["puppets"] == ["person", "robot1"]
+        assert snap["config"]["http"] == dash.url
+        first = stream.next("live", lambda d: "cat" in d["poses"])["poses"]["cat"]
+        later = stream.next("live", lambda d: abs(d["poses"]["cat"]["x"] - first["x"]) > 0.05)["poses"]["cat"]
+        assert later["n"] > first["n"] and math.hypot(later["x"], later["y"]) == pytest.approx(1.5, abs=1e-3)
+        status = stream.next("status", lambda d: any(s["service"] == "dashboard" for s in d["services"]))
+        assert status["clients"] == 1 and status["mode"] == "idle"
+        reply = dash.status()
+        assert reply["http"] == dash.url and reply["clients"] == 1
+
+        assert dash.post("/api/press", {"button": "training"})[0] == 200  # a tap: down, then up
+        got = buttons.wait(2)
+        assert [(m["button"], m["pressed"]) for m in got] == [("training", True), ("training", False)]
+        buttons.clear()
+        assert dash.post("/api/press", {"button": "undo"})[0] == 200  # the approve+disapprove chord
+        assert [(m["button"], m["pressed"]) for m in buttons.wait(4)] == [
+            ("approve", True), ("disapprove", True), ("approve", False), ("disapprove", False)]
+
+        code, body = dash.post("/api/pose", {"entity": "person", "x": 1.0, "y": 0.5})
+        assert code == 200 and body["pose"]["x"] == 1.0
+        msg = poses.wait(1)[0]
+        assert (msg["x"], msg["y"]) == (1.0, 0.5)
+        assert dash.post("/api/pose", {"entity": "person", "x": 9.0, "y": 0.0})[1]["pose"]["x"] == 3.0  # walls
+
+        code, body = dash.post("/api/press", {"button": "nope"})
+        assert code == 400 and "'button'" in body["error"]
+        code, body = dash.post("/api/pose", {"entity": "Not An Id", "x": 0, "y": 0})
+        assert code == 400 and "entity" in body["error"]
+        code, body = dash.post("/api/pose", {"entity": "person", "x": "1", "y": 0})
+        assert code == 400 and "'x'" in body["error"]
+        assert dash.post("/api/press", b"{not json")[0] == 400
+    finally:
+        stream.close()
+    wait_for(lambda: dash.status()["clients"] == 0, 5, "the closed stream dropped")
+    stream = Stream(dash.url)  # and the next page is served as the first was
+    try:
+        assert stream.next("snapshot")["client"] != snap["client"]
+    finally:
+        stream.close()
+
+
+def test_a_page_that_goes_away_lets_go_of_the_buttons_it_holds(dash):
+    buttons = Collector()
+    dash.bus.subscribe("device/button", buttons, "box")
+    stream = Stream(dash.url)
+    client = stream.next("snapshot")["client"]
+    assert dash.post("/api/press", {"button": "reset", "pressed": True, "client": client})[0] == 200
+    buttons.wait(1)
+    stream.close()  # the tab closed while holding reset
+    released = buttons.wait(2)[1]
+    assert (released["button"], released["pressed"]) == ("reset", False)
+    assert dash.post("/api/press", {"button": "approve", "pressed": True, "client": "tab"})[0] == 200
+    assert dash.post("/api/release", {"client": "tab"})[1]["released"] == ["approve"]  # sendBeacon on pagehide
+    assert buttons.wait(4)[3]["pressed"] is False
+
+
+def test_matchers_timeline_datasets_and_missing_services(dash):
+    """A stand-in matcher on the test bus (the same status/datasets replies and liveliness as the real one)."""
+    status = {"id": "robot1", "service": "matcher", "robot": "robot1", "role": "active", "mode": "play",
+              "datasets": 1, "frames": 400, "recording": None, "patch_switches": 3,
+              "match": {"dataset": "walk-1", "frame": 120, "cost": 0.125, "patch_age_s": 0.5}}
+    dash.bus.queryable(dash.bus.keys.srv("matcher", "robot1", "status"), lambda req: dict(status))
+    dash.bus.queryable(dash.bus.keys.srv("matcher", "robot1", "datasets"), lambda req: {
+        "datasets": [{"name": "walk-1", "features": "planar", "frames": 400, "seconds": 10.0}], "recording": None})
+    token = dash.bus.alive_token("matcher", "robot1")
+    stream = Stream(dash.url)
+    try:
+        st = stream.next("status", lambda d: "robot1" in d["matchers"] and "robot1" in d["datasets"])
+        assert st["matchers"]["robot1"]["match"] == status["match"] and st["robots"] == ["robot1"]
+        assert [d["name"] for d in st["datasets"]["robot1"]["datasets"]] == ["walk-1"]
+        status.update(patch_switches=5, match={"dataset": "walk-1", "frame": 7, "cost": 0.5, "patch_age_s": 0.0})
+        st = stream.next("status", lambda d: d["timeline"])
+        assert [(e["matcher"], e["frame"], e["count"]) for e in st["timeline"]] == [("robot1", 7, 2)]
+
+        dash.bus.publisher("mode").put({"t": time.time(), "mode": "play"})
+        wait_for(lambda: dash.status()["mode"] == "play", 5, "the dashboard following the mode")
+        code, body = dash.post("/api/pose", {"entity": "robot1", "x": 0, "y": 0})
+        assert code == 400 and "play" in body["error"]  # in play the robot reacts; only its leader is dragged
+        assert dash.post("/api/pose", {"entity": "person", "x": 0, "y": 0})[0] == 200
+
+        token.undeclare()
+        st = stream.next("status", lambda d: any(s["id"] == "robot1" and not s["alive"] for s in d["services"]))
+        assert any(s["service"] == "dashboard" and s["alive"] for s in st["services"])
+    finally:
+        stream.close()
+
+
+# -- the page, in a real browser ---------------------------------------------------------------------------
+def unavailable(reason):
+    """No browser here: a failure in CI (it must install one), a skip elsewhere."""
+    if os.environ.get("CI"):
+        pytest.fail(f"the dashboard's browser test cannot run: {reason}. .ci/run must install it.", pytrace=False)
+    pytest.skip(reason)
+
+
+@pytest.fixture
+def browser():
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        unavailable("Python Playwright is not installed (pip install playwright; the browser is Debian's "
+                    "chromium, never `playwright install`)")
+    if not os.path.exists(CHROMIUM):
+        unavailable(f"no Chromium at {CHROMIUM} (apt-get install chromium)")
+    with sync_playwright() as pw:
+        b = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        try:
+            yield b
+        finally:
+            b.close()
+
+
+def screenshot(page, name):
+    ARTIFACTS.mkdir(parents=True, exist_ok=True)
+    page.screenshot(path=str(ARTIFACTS / name))
+
+
+def test_the_page_shows_live_poses_teaches_with_buttons_and_drags_markers(spawn, buses, browser, request):
+    dash = Dash(spawn, buses)
+    ui, _ = spawn.service("ui-buttons", "--device", "box", "--connect", dash.endpoint)
+    wait_status(dash.bus, "ui-buttons", "box")
+    modes, events, person = Collector(), Collector(), Collector()
+    dash.bus.subscribe("mode", modes)
+    dash.bus.subscribe("ui/event", events)
+    dash.bus.subscribe("pose", person, "person")
+    mover = Mover(dash.bus)
+    page = browser.new_page(viewport={"width": 1280, "height": 900})
+    page.set_default_timeout(10_000)
+    errors = []
+    page.on("pageerror", lambda exc: errors.append(str(exc)))
+    try:
+        page.goto(dash.url)
+        page.wait_for_function("window.sbd && sbd.connected && sbd.frames > 3")
+        assert page.title() == "SBD dashboard"
+
+        # live poses move on the page, with a trail
+        x0 = page.wait_for_function("sbd.poses.cat && sbd.poses.cat.x").json_value()
+        page.wait_for_function("x0 => Math.abs(sbd.poses.cat.x - x0) > 0.1 && sbd.trails.cat.length > 10", arg=x0)
+        page.wait_for_selector('#services li[data-service="ui-buttons/box"][data-alive="true"]')
+        screenshot(page, "dashboard-live.png")
+
+        # training: a press of the virtual box; ui-buttons changes the mode
+        page.click('button[data-button="training"]')
+        modes.wait(where=lambda m: m["mode"] == "record")
+        page.wait_for_selector('#mode[data-mode="record"]')
+
+        # drag the person: its poses are published at ~40 Hz, heading along the drag
+        box = page.locator("#arena").bounding_box()
+        sx, sy = page.evaluate("sbd.toScreen(sbd.markers().person.x, sbd.markers().person.y)")
+        tx, ty = page.evaluate("sbd.toScreen(0.5, 1.2)")
+        person.clear()
+        page.mouse.move(box["x"] + sx, box["y"] + sy)
+        page.mouse.down()
+        for k in range(1, 21):  # a hand moving over about half a second
+            page.mouse.move(box["x"] + sx + (tx - sx) * k / 20, box["y"] + sy + (ty - sy) * k / 20)
+            time.sleep(0.025)
+        time.sleep(0.2)  # resting, still held: the poses keep coming
+        page.mouse.up()
+        got = person.wait(12)
+        time.sleep(0.1)
+        got = person.messages
+        span = got[-1]["t"] - got[0]["t"]
+        assert span > 0.4 and len(got) / span > 20, (len(got), span)
+        start = (got[0]["x"], got[0]["y"])
+        assert start == pytest.approx((-0.75, 0.0), abs=0.1)  # where the page drew the waiting puppet
+        assert (got[-1]["x"], got[-1]["y"]) == pytest.approx((0.5, 1.2), abs=0.05)
+        heading = math.atan2(1.2 - start[1], 0.5 - start[0])
+        assert got[-1]["theta"] == pytest.approx(heading, abs=0.2)
+        page.wait_for_function("sbd.poses.person && Math.abs(sbd.poses.person.x - 0.5) < 0.05")
+        screenshot(page, "dashboard-drag.png")
+
+        # hold to reset, approve, undo (the chord), happy
+        page.hover('button[data-button="reset"]')
+        page.mouse.down()
+        events.wait(where=lambda m: m["event"] == "reset", timeout=3)
+        page.mouse.up()
+        page.click('button[data-button="approve"]')
+        events.wait(where=lambda m: m["event"] == "approve")
+        page.click('button[data-button="undo"]')
+        events.wait(where=lambda m: m["event"] == "undo")
+        page.click('button[data-button="happy"]')
+        events.wait(where=lambda m: m.get("action") == "happy")
+
+        # a service that goes away is marked missing
+        ui.stop()
+        page.wait_for_selector('#services li[data-service="ui-buttons/box"][data-alive="false"]')
+        assert "no ui-buttons" in page.inner_text("#buttons-note")
+
+        # the dashboard restarts on the same port: the page reconnects by itself
+        dash.proc.stop()
+        page.wait_for_function("!sbd.connected")
+        Dash(spawn, buses, port=dash.port)
+        page.wait_for_function("sbd.connected && sbd.snapshots >= 2 && sbd.frames > 3")
+        screenshot(page, "dashboard-reconnected.png")
+        assert not errors, errors
+    except BaseException:
+        if request.node:
+            screenshot(page, "dashboard-failure.png")
+        raise
+    finally:
+        mover.stop()
+        page.close()
