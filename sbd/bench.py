@@ -8,6 +8,7 @@ BENCHES = {
     "matcher": "services.matcher.bench:main",
     "blend": "services.kinematics.blend_bench:main",
     "tracker": "services.tracker.bench:main",
+    "faults": "sbd.bench_faults:main",
     "latency": "sbd.bench_latency:main",
     "scale": "sbd.bench_scale:main",
 }

@@ -28,7 +28,6 @@ import time
 from collections import defaultdict
 from pathlib import Path
 
-import numpy as np
 
 from common import messages
 from common.bus import QOS, Bus, BusConfig, open_session

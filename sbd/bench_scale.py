@@ -33,7 +33,7 @@ import time
 from pathlib import Path
 
 from common.bus import Bus, BusConfig
-from sbd.bench_latency import (RATE, CpuMeter, LatencyTap, ModeOwner, keep_logs, machine_line, stats, wait_until,
+from sbd.bench_latency import (CpuMeter, LatencyTap, ModeOwner, keep_logs, machine_line, stats, wait_until,
                                write_training)
 from sbd.demo import DemoError, Graph
 

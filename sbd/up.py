@@ -134,6 +134,10 @@ class Supervisor:
                         c.backoff = min(max(c.backoff * 2, 0.5), self.MAX_BACKOFF)
                         c.proc = None
                         continue
+                    if rc == 0 and self.restart and c.spec.restart == "on-failure":
+                        self.say("up", f"{c.spec.name} finished (code 0); not restarted")
+                        c.proc, c.next_start = None, float("inf")
+                        continue
                     self.say("up", f"{c.spec.name} exited with code {rc}: stopping everything")
                     if rc != 0:
                         self.failed.append(c.spec.name)

@@ -61,6 +61,8 @@ class UiButtonsService(Service):
                 raise ConfigError("option 'keyboard': standard input is not a terminal")
             self.keyboard = KeyboardInput(sys.stdin.fileno(), machine=self.machine.config, out=sys.stderr)
             self.keyboard.start()
+        self._joined = threading.Event()  # a service came up: tell it the mode now, not within a second
+        self.bus.watch_alive(lambda service, instance, present: present and self._joined.set())
         running = self._running_mode()
         with self._lock:
             if running is not None:  # restarted mid-session: carry on in the session's mode, do not reset it
@@ -102,6 +104,9 @@ class UiButtonsService(Service):
         with self._lock:
             effects = self.machine.tick(mono)
             republish = self.machine.republish(mono)
+            if self._joined.is_set():
+                self._joined.clear()
+                republish = [SetMode(self.machine.mode)]
             if republish:  # once a second: the mode, and every light (a restarted box service gets them back)
                 effects += republish + self.machine.leds()
             self._apply(effects)

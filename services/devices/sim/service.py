@@ -92,8 +92,13 @@ class SimCreateService(Service):
 
     def status(self) -> dict:
         with self._lock:
+            stopped_at = None
+            if self.body.watchdog_tripped and self.body._last_cmd_t is not None:
+                # wall time at which the watchdog stopped the robot (the body runs on the monotonic clock)
+                deadline = self.body._last_cmd_t + self.body.config.watchdog_s
+                stopped_at = time.time() - (time.monotonic() - deadline)
             return {"driver": "sim-create", "pose": list(self.body.pose), "commands": self.commands,
-                    "bump": self.body.bump, "watchdog": self.body.watchdog_tripped}
+                    "bump": self.body.bump, "watchdog": self.body.watchdog_tripped, "stopped_at": stopped_at}
 
 
 @dataclass
