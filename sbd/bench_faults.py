@@ -187,7 +187,8 @@ def kill_cases(graph: Graph, watch: Watch, bus: Bus, rows: list[Row]) -> None:
         resumed = time.monotonic() - killed if back else math.inf
         if name == "router":  # no pose crosses a dead router: the robot says afterwards when it stopped
             state = wait_until(lambda: bus.call(bus.keys.srv("device", ROBOT, "status"), timeout=1), 5)
-            stop_s = state["stopped_at"] - killed_wall if state and state.get("stopped_at") else math.inf
+            stopped = state.get("last_watchdog_stop") if state else None
+            stop_s = stopped - killed_wall if stopped and stopped > killed_wall - 0.25 else math.inf
         else:
             stop = watch.stopped_since(killed)
             stop_s = stop - killed if stop is not None else math.inf

@@ -105,6 +105,11 @@ class DiffDriveBody:
         return self._t
 
     @property
+    def last_command_t(self) -> float | None:
+        """Clock time of the last command (drive or stop): the watchdog fires ``watchdog_s`` after it."""
+        return self._last_cmd_t
+
+    @property
     def pose(self) -> Pose:
         """True pose (what a tracker sees)."""
         return self._pose

@@ -60,6 +60,8 @@ class SimCreateService(Service):
             odom_noise=options.odom_noise, seed=options.seed))
         self._lock = threading.Lock()  # the body is stepped by the loop and commanded from Zenoh's thread
         self.commands = 0
+        self.watchdog_stops = 0
+        self.last_watchdog_stop: float | None = None  # wall time the watchdog last stopped the robot
 
     def default_id(self) -> str:
         return self.options.robot
@@ -83,7 +85,12 @@ class SimCreateService(Service):
 
     def tick(self, now: float) -> None:
         with self._lock:
-            self.body.step(time.monotonic())
+            mono = time.monotonic()
+            tripped = self.body.watchdog_tripped
+            self.body.step(mono)
+            if self.body.watchdog_tripped and not tripped:  # wall time it stopped (the body's clock is monotonic)
+                self.watchdog_stops += 1
+                self.last_watchdog_stop = time.time() - (mono - self.body.last_command_t - self.body.config.watchdog_s)
             x, y, theta = self.body.pose
             state = self.body.state() if self.loop.ticks % STATE_EVERY == 0 else None
         self.pose_pub.put({"t": now, "x": x, "y": y, "theta": theta})
@@ -92,13 +99,9 @@ class SimCreateService(Service):
 
     def status(self) -> dict:
         with self._lock:
-            stopped_at = None
-            if self.body.watchdog_tripped and self.body._last_cmd_t is not None:
-                # wall time at which the watchdog stopped the robot (the body runs on the monotonic clock)
-                deadline = self.body._last_cmd_t + self.body.config.watchdog_s
-                stopped_at = time.time() - (time.monotonic() - deadline)
             return {"driver": "sim-create", "pose": list(self.body.pose), "commands": self.commands,
-                    "bump": self.body.bump, "watchdog": self.body.watchdog_tripped, "stopped_at": stopped_at}
+                    "bump": self.body.bump, "watchdog": self.body.watchdog_tripped,
+                    "watchdog_stops": self.watchdog_stops, "last_watchdog_stop": self.last_watchdog_stop}
 
 
 @dataclass
