@@ -228,3 +228,21 @@ def confusion(generations: Mapping[str, Mapping[str, object]],
         raise SignatureError("demos: empty")
     return {g: {d: fidelity(demo, gen, features, mirror) for d, demo in demos.items()}
             for g, gen in generations.items()}
+
+
+def joints_signature(leader: np.ndarray, follower: np.ndarray, rate: float,
+                     names: tuple[str, ...] | list[str]) -> Signature:
+    """The dance's style signature (seed 001), per tick, from leader and follower joint positions (N×J each):
+    per joint the follower's position, its speed, and where it stands relative to the leader's same joint
+    (``follower − leader``: a mirror dancer has it at twice the leader's roll, a copying one at zero)."""
+    leader, follower = np.asarray(leader, dtype=float), np.asarray(follower, dtype=float)
+    if leader.shape != follower.shape or leader.ndim != 2 or leader.shape[1] != len(names) or len(leader) < 2:
+        raise SignatureError(f"joints: expected two N×{len(names)} arrays with N >= 2, got "
+                             f"{leader.shape} and {follower.shape}")
+    speed = np.abs(np.diff(follower, axis=0)) * rate
+    sig: dict[str, np.ndarray] = {}
+    for j, name in enumerate(names):
+        sig[f"{name}"] = follower[1:, j]
+        sig[f"{name}_speed"] = speed[:, j]
+        sig[f"{name}_rel"] = follower[1:, j] - leader[1:, j]
+    return sig

@@ -32,9 +32,46 @@ from sbd.procs import start_sbd, terminate
 from sbd.up import free_port, wait_port
 
 STYLES = ("polite", "stalker", "happy", "burglar")
+DANCE_STYLES = ("mirror", "counter", "sway")
 ALGORITHMS = ("dancer", "master", "random-patches")
 RATE = 40.0
-ROBOT, PERSON, BROOM = "robot1", "person", "broom"
+ROBOT = "robot1"
+JOINTS = ("head_tilt", "body_roll", "body_pan", "body_tilt")
+
+
+@dataclass(frozen=True)
+class World:
+    """What a demo kind runs: the leader, the teacher, what the matcher matches and which robot body."""
+
+    channel: str          # pose | joints
+    leader: str           # the entity the robot reacts to
+    teacher: str          # the entity acting out the style while recording
+    features: str         # the matcher's --features
+    model: str            # the kinematics' --model
+    robot: tuple[str, ...]  # the device service's arguments after `run device`
+
+    def leader_source(self, seed: int) -> list[str]:
+        if self.channel == "pose":
+            return ["run", "tracker", "--source", "sim-walker", "--entity", self.leader, "--seed", str(seed)]
+        return ["run", "tracker", "--source", "sim-puppet", "--entity", self.leader, "--seed", str(seed)]
+
+    def teacher_source(self, style: str, seed: int) -> list[str]:
+        return ["run", "tracker", "--source", "sim-demonstrator", "--features", self.features, "--style", style,
+                "--entity", self.teacher, "--leader", self.leader, "--seed", str(seed)]
+
+    def state(self, msg: dict) -> tuple:
+        return (msg["x"], msg["y"], msg["theta"]) if self.channel == "pose" else tuple(msg["position"])
+
+    def signature(self, leader: np.ndarray, follower: np.ndarray) -> dict:
+        if self.channel == "pose":
+            return fidelity.signature(leader, follower, RATE)
+        return fidelity.joints_signature(leader, follower, RATE, JOINTS)
+
+
+PLANAR = World("pose", "person", "broom", "planar", "create",
+               ("--driver", "sim-create", "--robot", ROBOT, "--y", "-1.5"))
+DANCE = World("joints", "cat", "dog", "joints", "joints",
+              ("--driver", "sim-servos", "--robot", ROBOT, "--joints", ",".join(JOINTS)))
 
 
 class DemoError(RuntimeError):
@@ -119,15 +156,16 @@ class Graph:
 
 
 class Demo:
-    def __init__(self, args: argparse.Namespace, out: Path, style: str) -> None:
-        self.args, self.out, self.style = args, out, style
+    def __init__(self, args: argparse.Namespace, out: Path, style: str, world: World) -> None:
+        self.args, self.out, self.style, self.world = args, out, style, world
         self.graph = Graph(out, args.session)
         self.bus: Bus | None = None
 
     # -- the bus side of the demo ------------------------------------------------------------------------
     def connect(self) -> None:
         self.bus = Bus(BusConfig(session=self.args.session, mode="client", connect=[self.graph.router]))
-        self.latest = {e: self.bus.latest("pose", e) for e in (PERSON, BROOM, ROBOT)}
+        w = self.world
+        self.latest = {e: self.bus.latest(w.channel, e) for e in (w.leader, w.teacher, ROBOT)}
         self.mode_pub = self.bus.publisher("mode")
         self.button_pub = self.bus.publisher("device/button", "box")
         self.cmd_pub = self.bus.publisher("cmd", ROBOT)
@@ -176,7 +214,7 @@ class Demo:
         started = None
         while True:
             now = loop.wait()
-            lead, fol = self.latest[PERSON].fresh(0.25), self.latest[follower].fresh(0.25)
+            lead, fol = self.latest[self.world.leader].fresh(0.25), self.latest[follower].fresh(0.25)
             if lead is None or fol is None:
                 if started is None:
                     self.graph.check()
@@ -184,8 +222,8 @@ class Demo:
             else:
                 if started is None:
                     started = time.monotonic()
-                run.leader.append((lead["x"], lead["y"], lead["theta"]))
-                run.follower.append((fol["x"], fol["y"], fol["theta"]))
+                run.leader.append(self.world.state(lead))
+                run.follower.append(self.world.state(fol))
                 if pursuit is not None:
                     v, omega = pursuit.command(run.follower[-1], run.leader[-1], 1 / RATE)
                     self.cmd_pub.put({"t": now, "kind": "drive", "v": v, "omega": omega, "cause_t": lead["t"]})
@@ -206,11 +244,12 @@ class Demo:
         data = self.out / "data"
         if data.exists():
             shutil.rmtree(data)  # the demo's own recordings of its previous run
+        w = self.world
         g.start("router", "router")
-        g.start("robot", "run", "device", "--driver", "sim-create", "--robot", ROBOT, "--y", "-1.5")
-        g.start("matcher", "run", "matcher", "--robot", ROBOT, "--leader", PERSON, "--teacher", BROOM,
-                "--features", "planar", "--data-dir", str(data), "--seed", str(a.seed))
-        g.start("kinematics", "run", "kinematics", "--robot", ROBOT, "--model", "create", "--leader", PERSON)
+        g.start("robot", "run", "device", *w.robot)
+        g.start("matcher", "run", "matcher", "--robot", ROBOT, "--leader", w.leader, "--teacher", w.teacher,
+                "--features", w.features, "--data-dir", str(data), "--seed", str(a.seed))
+        g.start("kinematics", "run", "kinematics", "--robot", ROBOT, "--model", w.model, "--leader", w.leader)
         g.start("ui", "run", "ui-buttons", "--device", "box")
         if not a.headless:
             http = f"127.0.0.1:{a.http_port or free_port()}"
@@ -221,14 +260,14 @@ class Demo:
 
     def record(self) -> Run:
         a, g = self.args, self.graph
-        g.start("walker", "run", "tracker", "--source", "sim-walker", "--entity", PERSON, "--seed", str(a.seed))
-        g.start("teacher", "run", "tracker", "--source", "sim-demonstrator", "--style", self.style,
-                "--entity", BROOM, "--leader", PERSON, "--seed", str(a.seed))
-        self.wait_alive({("tracker", PERSON), ("tracker", BROOM)})
+        w = self.world
+        g.start("leader", *w.leader_source(a.seed))
+        g.start("teacher", *w.teacher_source(self.style, a.seed))
+        self.wait_alive({("tracker", w.leader), ("tracker", w.teacher)})
         self.press("training")  # idle -> record
         self.wait_mode("record")
-        run = self.sample(f"{self.style}: record", a.record_s, BROOM)
-        g.stop("walker", "teacher")
+        run = self.sample(f"{self.style}: record", a.record_s, w.teacher)
+        g.stop("leader", "teacher")
         return run
 
     def play(self, algorithm: str, first: bool) -> Run:
@@ -239,7 +278,8 @@ class Demo:
             self.wait_mode("play")
         else:
             self.set_mode("idle")
-        g.stop("robot", "walker")
+        w = self.world
+        g.stop("robot", "leader")
         pursuit = None
         if algorithm == "pursuit":
             from services.kinematics.profiles import load_diff_drive_profile
@@ -247,10 +287,9 @@ class Demo:
             pursuit = Pursuit(load_diff_drive_profile("create"))
         else:
             self.matcher("swap", {"algorithm": algorithm})
-        g.start("robot", "run", "device", "--driver", "sim-create", "--robot", ROBOT, "--y", "-1.5")
-        g.start("walker", "run", "tracker", "--source", "sim-walker", "--entity", PERSON,
-                "--seed", str(a.seed + 1000))
-        self.wait_alive({("device", ROBOT), ("tracker", PERSON)})
+        g.start("robot", "run", "device", *w.robot)
+        g.start("leader", *w.leader_source(a.seed + 1000))
+        self.wait_alive({("device", ROBOT), ("tracker", w.leader)})
         if not first and pursuit is None:
             self.set_mode("play")
         return self.sample(f"{self.style}: play {algorithm}", a.play_s, ROBOT, pursuit)
@@ -260,7 +299,9 @@ class Demo:
             self.start_graph()
             demo = self.record()
             plays = {}
-            algorithms = [*ALGORITHMS, "pursuit"] if self.args.compare else ["dancer"]
+            algorithms = ["dancer"]
+            if self.args.compare:
+                algorithms = [*ALGORITHMS, "pursuit"] if self.world is PLANAR else list(ALGORITHMS)
             for k, algorithm in enumerate(algorithms):
                 plays[algorithm] = self.play(algorithm, first=(k == 0))
             datasets = self.matcher("datasets")["datasets"]
@@ -268,17 +309,17 @@ class Demo:
             if self.bus is not None:
                 self.bus.close()
             self.graph.close()
-        return report(self.style, self.args, demo, plays, datasets, self.out)
+        return report(self.style, self.args, self.world, demo, plays, datasets, self.out)
 
 
-def report(style: str, args: argparse.Namespace, demo: Run, plays: dict[str, Run], datasets: list,
+def report(style: str, args: argparse.Namespace, world: World, demo: Run, plays: dict[str, Run], datasets: list,
            out: Path) -> dict:
-    demo_sig = fidelity.signature(*demo.arrays(), RATE)
+    demo_sig = world.signature(*demo.arrays())
     fid, sigs = {}, {}
     for name in (*ALGORITHMS, "pursuit"):
         if name in plays and len(plays[name].leader) > 2:
-            sigs[name] = fidelity.signature(*plays[name].arrays(), RATE)
-            fid[name] = round(fidelity.fidelity(demo_sig, sigs[name]), 4)
+            sigs[name] = world.signature(*plays[name].arrays())
+            fid[name] = round(fidelity.fidelity(demo_sig, sigs[name], mirror=world is PLANAR), 4)
         else:
             fid[name] = None
     dancer = plays["dancer"]
@@ -287,13 +328,13 @@ def report(style: str, args: argparse.Namespace, demo: Run, plays: dict[str, Run
         "style": style, "record_s": args.record_s, "play_s": args.play_s, "ticks": dancer.ticks,
         "missed_ticks": dancer.missed, "latency_ms": {"p50": lat["p50_ms"], "p99": lat["p99_ms"]},
         "fidelity": fid, "confusion": {},
-        "demonstration": fidelity.summary(demo_sig),
-        "generation": {k: fidelity.summary(v) for k, v in sigs.items()},
+        "demonstration": world_summary(world, demo_sig),
+        "generation": {k: world_summary(world, v) for k, v in sigs.items()},
         "datasets": datasets, "seed": args.seed,
     }
     out.mkdir(parents=True, exist_ok=True)
     (out / "report.json").write_text(json.dumps(result, indent=2, default=float))
-    plot(out / "report.png", style, demo, plays, demo_sig, sigs)
+    plot(out / "report.png", style, world, demo, plays, demo_sig, sigs)
     np.savez_compressed(out / "runs.npz", demo_leader=demo.arrays()[0], demo_follower=demo.arrays()[1],
                         **{f"{k}_leader": v.arrays()[0] for k, v in plays.items()},
                         **{f"{k}_follower": v.arrays()[1] for k, v in plays.items()})
@@ -301,12 +342,21 @@ def report(style: str, args: argparse.Namespace, demo: Run, plays: dict[str, Run
     return result
 
 
-def plot(path: Path, style: str, demo: Run, plays: dict[str, Run], demo_sig: dict, sigs: dict) -> None:
+def world_summary(world: World, sig: dict) -> dict:
+    if world is PLANAR:
+        return fidelity.summary(sig)
+    return {k: round(float(np.mean(np.abs(v))), 4) for k, v in sig.items()}
+
+
+def plot(path: Path, style: str, world: World, demo: Run, plays: dict[str, Run], demo_sig: dict,
+         sigs: dict) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    if world is not PLANAR:
+        return plot_dance(plt, path, style, demo, plays, demo_sig, sigs)
     names = list(fidelity.FEATURES)
     fig = plt.figure(figsize=(15, 8))
     grid = fig.add_gridspec(2, len(names))
@@ -340,6 +390,30 @@ def plot(path: Path, style: str, demo: Run, plays: dict[str, Run], demo_sig: dic
     plt.close(fig)
 
 
+def plot_dance(plt, path: Path, style: str, demo: Run, plays: dict[str, Run], demo_sig: dict, sigs: dict) -> None:
+    """Joint traces (demonstration and generation) and the distributions of follower − leader per joint."""
+    fig, axes = plt.subplots(3, len(JOINTS), figsize=(15, 9))
+    for j, name in enumerate(JOINTS):
+        for row, (label, run) in enumerate((("demonstration", demo), ("generation (dancer)", plays["dancer"]))):
+            lead, fol = run.arrays()
+            n = min(len(lead), int(10 * RATE))
+            t = np.arange(n) / RATE
+            axes[row, j].plot(t, lead[:n, j], color="0.6", lw=1, label="leader (puppet)")
+            axes[row, j].plot(t, fol[:n, j], color="k" if row == 0 else "tab:blue", lw=1.2, label="follower")
+            axes[row, j].set_title(f"{name}: {label}", fontsize=9)
+        axes[2, j].hist(demo_sig[f"{name}_rel"], bins=30, density=True, alpha=0.5, color="k", label="demonstrated")
+        if "dancer" in sigs:
+            axes[2, j].hist(sigs["dancer"][f"{name}_rel"], bins=30, density=True, alpha=0.5, color="tab:blue",
+                            label="generated")
+        axes[2, j].set_title(f"{name}: follower − leader", fontsize=9)
+    axes[0, 0].legend(fontsize=7)
+    axes[2, 0].legend(fontsize=7)
+    fig.suptitle(f"dance, style {style}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
 def summary(result: dict) -> str:
     f = result["fidelity"]
     lines = [f"style {result['style']}: recorded {result['record_s']:.0f} s, played {result['play_s']:.0f} s, "
@@ -347,6 +421,8 @@ def summary(result: dict) -> str:
              f"latency p50 {result['latency_ms']['p50']:.2f} ms p99 {result['latency_ms']['p99']:.2f} ms",
              "  fidelity (lower is better): " + ", ".join(f"{k} {v:.3f}" for k, v in f.items() if v is not None)]
     d, g = result["demonstration"], result["generation"].get("dancer", {})
+    if "mean_distance" not in d:
+        return "\n".join(lines)
     lines.append(f"  {'':14}{'distance m':>11}{'speed m/s':>11}{'still':>8}{'turn rad/s':>12}")
     for label, s in (("demonstrated", d), ("dancer", g)):
         if s:
@@ -370,8 +446,10 @@ def confusion_table(table: dict) -> str:
 
 def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="sbd demo", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--style", default="happy", choices=[*STYLES, "all"])
-    parser.add_argument("--dance", action="store_true", help="the puppet and spines (not yet: see the README)")
+    parser.add_argument("--style", choices=[*STYLES, *DANCE_STYLES, "all"],
+                        help=f"planar: {', '.join(STYLES)} (default happy); with --dance: "
+                             f"{', '.join(DANCE_STYLES)} (default mirror); or all")
+    parser.add_argument("--dance", action="store_true", help="the dancing puppet and servo spines (seed 001)")
     parser.add_argument("--record-s", type=float, default=60.0, help="seconds of demonstration (default 60)")
     parser.add_argument("--play-s", type=float, default=60.0, help="seconds of play per algorithm (default 60)")
     parser.add_argument("--seed", type=int, default=1)
@@ -381,21 +459,25 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--session", default="demo")
     parser.add_argument("--out", default="out/demo")
     args = parser.parse_args(argv)
-    if args.dance:
-        print("sbd demo: --dance is not implemented yet", file=sys.stderr)
+    world = DANCE if args.dance else PLANAR
+    known = DANCE_STYLES if args.dance else STYLES
+    args.style = args.style or known[0 if args.dance else 2]
+    if args.style not in (*known, "all"):
+        print(f"sbd demo: style {args.style!r} is not a {'dance' if args.dance else 'planar'} style: "
+              f"{', '.join(known)}", file=sys.stderr)
         return 2
     if args.record_s <= 2 or args.play_s <= 2:
         print("sbd demo: --record-s and --play-s must be over 2 s", file=sys.stderr)
         return 2
     out = Path(args.out)
-    styles = list(STYLES) if args.style == "all" else [args.style]
+    styles = list(known) if args.style == "all" else [args.style]
     results = {}
     started = time.monotonic()
     for style in styles:
         folder = out / style if args.style == "all" else out
         print(f"sbd demo: {style} (logs in {folder / 'logs'})", flush=True)
         try:
-            results[style] = Demo(args, folder, style).run()
+            results[style] = Demo(args, folder, style, world).run()
         except DemoError as exc:
             print(f"sbd demo: {exc}", file=sys.stderr)
             return 1

@@ -23,3 +23,22 @@ def test_demo_records_plays_and_reports(tmp_path):
     assert len(report["datasets"]) == 1 and report["datasets"][0]["seconds"] > 10
     assert (out / "report.png").stat().st_size > 10_000
     assert "fidelity" in proc.stdout and "done in" in proc.stdout
+
+
+def test_dance_demo_records_plays_and_reports(tmp_path):
+    out = tmp_path / "dance"
+    proc = subprocess.run([sys.executable, "-m", "sbd", "demo", "--dance", "--style", "mirror", "--record-s", "8",
+                           "--play-s", "4", "--headless", "--out", str(out)],
+                          cwd=REPO, capture_output=True, text=True, timeout=180)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    report = json.loads((out / "report.json").read_text())
+    assert report["style"] == "mirror" and report["fidelity"]["dancer"] is not None
+    assert report["ticks"] > 4 * 40 * 0.8
+    assert "body_roll_rel" in report["demonstration"]
+    assert (out / "report.png").stat().st_size > 10_000
+
+
+def test_unknown_demo_style_is_refused():
+    proc = subprocess.run([sys.executable, "-m", "sbd", "demo", "--dance", "--style", "happy"], cwd=REPO,
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and "mirror" in proc.stderr
