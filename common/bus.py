@@ -203,7 +203,8 @@ class Bus:
                     if not isinstance(request, dict):
                         raise messages.MessageError("<payload>", "request must be a map")
                     reply = handler(request)
-                    query.reply(query.key_expr, messages.pack(reply), encoding=ENCODING)
+                    # on our own key, so that a wildcard query (srv/*/*/status) tells who answered
+                    query.reply(key, messages.pack(reply), encoding=ENCODING)
                 except Exception as exc:
                     if not isinstance(exc, (ValueError, KeyError)):
                         self.error(f"queryable {key}", exc)

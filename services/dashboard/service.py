@@ -2,13 +2,14 @@
 
 Follows ``pose/*``, ``joints/*``, ``mode`` and the liveliness tokens ``alive/**``; polls ``srv/matcher/*/status``
 (``--poll`` Hz) and ``srv/matcher/<robot>/datasets`` (every 2 s, and at once when a matcher's datasets change) on its
-own thread; serves the page and its SSE stream (``server``) and sends it a ``live`` frame every tick (``--fps``)
-and a ``status`` event after every poll and on every liveliness change.
+own thread; serves the page and its SSE stream (``server``) and sends it a ``live`` frame ``--fps`` times a
+second and a ``status`` event after every poll and on every liveliness change.
 
 The page's controls go to the bus as a real box's would: the teaching buttons are presses of the virtual box
 ``device/<--device>/button`` (ui-buttons decides chords, holds and modes exactly as for the Arduino box; undo is
-the approve+disapprove chord), and a dragged marker is published as ``pose/<entity>``. Buttons a page holds are
-released when its stream ends (closed tab, lost network) and when the dashboard stops.
+the approve+disapprove chord), and a dragged marker is published as ``pose/<entity>`` by the service's loop at a
+steady ``--drag-rate`` (40 Hz) while the drag lasts, whatever rate the page manages to send at. Buttons a page
+holds are released when its stream ends (closed tab, lost network) and when the dashboard stops.
 """
 from __future__ import annotations
 
@@ -25,6 +26,8 @@ from services.dashboard.state import DashboardConfig, DashboardState
 from services.ui_buttons.machine import MachineConfig
 
 DATASETS_EVERY_S = 2.0  # the datasets list is refreshed at least this often (our choice)
+DRAG_TIMEOUT_S = 0.5    # a drag the page stopped updating (closed, frozen) ends after this long (our choice; the
+                        # page sends at least every 0.2 s while the mouse is held still)
 MODE_SILENT_S = 2.5     # no mode message for this long: the page says nobody owns the mode (WIRE.md: ≥1 Hz)
 
 
@@ -50,12 +53,13 @@ class DashboardOptions(CommonOptions):
     puppets: list[str] = option(["person", "robot1"],
                                 "entities the page offers to drag before any pose of theirs is heard")
     fps: float = option(25.0, "Hz of the live frames sent to the page")
+    drag_rate: float = option(40.0, "Hz of the poses of a dragged marker (seed 000's motion capture ran at 40 Hz)")
     poll: float = option(2.0, "Hz of the matcher status polls")
 
     def validate(self) -> None:
         super().validate()
         parse_http(self.http)
-        for name in ("arena", "fps", "poll"):
+        for name in ("arena", "fps", "drag_rate", "poll"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"option {name!r}: must be > 0")
         for name, values in (("device", [self.device]), ("puppets", self.puppets)):
@@ -73,7 +77,7 @@ class DashboardService(Service):
     Options = DashboardOptions
 
     def __init__(self, options: DashboardOptions) -> None:
-        self.rate_hz = options.fps
+        self.rate_hz = options.drag_rate  # the loop publishes drags; live frames go out every few ticks
         super().__init__(options)
         self.state = DashboardState(DashboardConfig(arena_m=options.arena))
         self.server: DashboardServer | None = None
@@ -82,8 +86,10 @@ class DashboardService(Service):
                         *mc.action_buttons)
         self.chord = (mc.approve_button, mc.disapprove_button)
         self._pose_pubs: dict[str, Publisher] = {}
+        self._drags: dict[str, tuple[dict, float]] = {}  # entity -> (pose to publish, monotonic time of its update)
+        self._next_frame = 0.0
         self._held: dict[str, set[str]] = {}  # page (client id, "" for none) -> buttons it holds down
-        self._lock = threading.Lock()
+        self._lock = threading.RLock()  # held buttons, drags and publishers: HTTP threads and the loop
         self._quit = threading.Event()
         self._poll_now = threading.Event()  # a liveliness change: poll and send the status at once
         self._poller: threading.Thread | None = None
@@ -111,8 +117,22 @@ class DashboardService(Service):
         print(f"dashboard at {self.server.url}", flush=True)
 
     def tick(self, now: float) -> None:
-        if self.server is not None and self.server.client_count():
-            self.server.broadcast("live", self.state.live(now, self.mode))
+        self._publish_drags(now)
+        mono = time.monotonic()
+        if mono >= self._next_frame:
+            self._next_frame = max(self._next_frame + 1.0 / self.options.fps, mono)
+            if self.server is not None and self.server.client_count():
+                self.server.broadcast("live", self.state.live(now, self.mode))
+
+    def _publish_drags(self, now: float) -> None:
+        """Every marker being dragged, at the loop's rate; a drag not updated for DRAG_TIMEOUT_S ends."""
+        robots = self.state.robots() if self.mode == "play" else []
+        with self._lock:  # held throughout, so that a drag's last pose (from its `end`) is never followed by one
+            for entity, (msg, updated) in list(self._drags.items()):
+                if time.monotonic() - updated > DRAG_TIMEOUT_S or entity in robots:
+                    self._end_drag(entity)
+                else:
+                    self._put_pose(entity, {**msg, "t": now})
 
     def teardown(self) -> None:
         self._quit.set()
@@ -128,8 +148,10 @@ class DashboardService(Service):
 
     def status(self) -> dict:
         server = self.server
+        with self._lock:
+            dragging = sorted(self._drags)
         return {"http": server.url if server else None, "clients": server.client_count() if server else 0,
-                "device": self.options.device, "sse_served": server.served if server else 0,
+                "device": self.options.device, "dragging": dragging, "sse_served": server.served if server else 0,
                 "sse_dropped": server.dropped if server else 0, **self.counts}
 
     # -- the bus side --------------------------------------------------------------------------------------
@@ -248,20 +270,35 @@ class DashboardService(Service):
         self.release(client)  # the bus is still open: teardown closes the server first
 
     def pose(self, client: str | None, entity: str, x: float, y: float, theta: float | None, end: bool) -> dict:
-        """A dragged marker: publish ``pose/<entity>`` (heading from the drag direction unless ``theta``)."""
+        """A dragged marker at ``(x, y)``: published at once, then by the loop at ``--drag-rate`` until the drag
+        ends (``end``, or no update for DRAG_TIMEOUT_S). Heading from the drag direction unless ``theta``."""
         if self._quit.is_set():
             raise ValueError("the dashboard is stopping")
         check_id(entity, "entity")
         if self.mode == "play" and entity in self.state.robots():
             self.counts["refused"] += 1
             raise ValueError(f"field 'entity': {entity!r} is driven by its matcher in play; drag its leader")
-        msg = self.state.drag(entity, x, y, time.time(), theta)
+        now = time.time()
+        msg = self.state.drag(entity, x, y, now, theta)
+        with self._lock:
+            new = entity not in self._drags
+            if not end:
+                self._drags[entity] = (msg, time.monotonic())
+            if new or end:  # a drag's first and last poses go out at once; the loop keeps the rate in between
+                self._put_pose(entity, msg)
+            if end:
+                self._end_drag(entity)
+        return {"ok": True, "pose": msg}
+
+    def _put_pose(self, entity: str, msg: dict) -> None:
         with self._lock:
             pub = self._pose_pubs.get(entity)
             if pub is None:
                 pub = self._pose_pubs[entity] = self.publisher("pose", entity)
             pub.put(msg)
             self.counts["poses"] += 1
-        if end:
-            self.state.end_drag(entity)
-        return {"ok": True, "pose": msg}
+
+    def _end_drag(self, entity: str) -> None:
+        with self._lock:
+            self._drags.pop(entity, None)
+        self.state.end_drag(entity)

@@ -27,7 +27,7 @@ class DashboardConfig:
     trail_step_s: float = 0.04      # at most one trail point per this many seconds (our choice: the page's 25 Hz)
     joints_s: float = 10.0          # joint plots cover this many seconds (our choice)
     joints_step_s: float = 0.04     # at most one joint plot point per this many seconds (our choice)
-    stale_s: float = 1.0            # a pose/joints older than this is drawn as stale (our choice: trackers run ≥10 Hz)
+    stale_s: float = 1.0            # a pose/joints older than this is drawn stale (our choice: trackers run ≥10 Hz)
     forget_s: float = 300.0         # an entity silent this long leaves the page (our choice)
     matcher_silent_s: float = 1.5   # a matcher silent this long is shown as not answering (our choice: 3 polls)
     timeline_len: int = 200         # patch switches kept for the timeline (our choice)

@@ -139,7 +139,15 @@ def test_the_stream_carries_live_poses_and_the_controls_reach_the_bus(dash, move
         assert code == 200 and body["pose"]["x"] == 1.0
         msg = poses.wait(1)[0]
         assert (msg["x"], msg["y"]) == (1.0, 0.5)
-        assert dash.post("/api/pose", {"entity": "person", "x": 9.0, "y": 0.0})[1]["pose"]["x"] == 3.0  # walls
+        # the drag goes on at 40 Hz without more requests, and ends when the page stops updating it
+        assert "person" in dash.status()["dragging"]
+        wait_for(lambda: not dash.status()["dragging"], 3, "the unattended drag to end")
+        times = [m["t"] for m in poses.messages]
+        assert 0.45 <= times[-1] - times[0] <= 0.7 and 30 <= (len(times) - 1) / (times[-1] - times[0]) <= 45
+        assert all(m == {**msg, "t": m["t"]} for m in poses.messages)
+        code, body = dash.post("/api/pose", {"entity": "person", "x": 9.0, "y": 0.0, "end": True})
+        assert body["pose"]["x"] == 3.0  # inside the walls
+        assert not dash.status()["dragging"]
 
         code, body = dash.post("/api/press", {"button": "nope"})
         assert code == 400 and "'button'" in body["error"]
@@ -279,7 +287,7 @@ def test_the_page_shows_live_poses_teaches_with_buttons_and_drags_markers(spawn,
         time.sleep(0.1)
         got = person.messages
         span = got[-1]["t"] - got[0]["t"]
-        assert span > 0.4 and len(got) / span > 20, (len(got), span)
+        assert span > 0.4 and len(got) / span > 25, (len(got), span)  # the dashboard publishes at 40 Hz
         start = (got[0]["x"], got[0]["y"])
         assert start == pytest.approx((-0.75, 0.0), abs=0.1)  # where the page drew the waiting puppet
         assert (got[-1]["x"], got[-1]["y"]) == pytest.approx((0.5, 1.2), abs=0.05)

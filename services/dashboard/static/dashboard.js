@@ -95,10 +95,10 @@ const arena = $("#arena");
 const MARGIN_M = 0.3;
 const PALETTE = ["#1565c0", "#c62828", "#2e7d32", "#6a1b9a", "#ef6c00", "#00838f", "#ad1457", "#4e342e"];
 
+const colours = {};  // name -> colour, in the order names first appear (stable for the page's life)
 function colour(name) {
-  let h = 0;
-  for (const ch of name) h = (h * 31 + ch.charCodeAt(0)) >>> 0;
-  return PALETTE[h % PALETTE.length];
+  if (!(name in colours)) colours[name] = PALETTE[Object.keys(colours).length % PALETTE.length];
+  return colours[name];
 }
 
 function view() {
@@ -211,8 +211,10 @@ function drawMarker(g, v, e, m) {
 }
 
 // ---- dragging -------------------------------------------------------------------------------------------
-const DRAG_PERIOD_MS = 25;  // 40 Hz, the trackers' rate (brief)
-let dragTimer = null, posting = false;
+// The page sends where the marker is; the dashboard publishes it at a steady 40 Hz while the drag lasts, and ends
+// a drag it has not heard of for 0.5 s (so the page repeats itself while the mouse rests).
+const DRAG_PERIOD_MS = 25, DRAG_KEEPALIVE_MS = 200;
+let dragTimer = null, posting = false, lastSent = { x: NaN, y: NaN, at: 0 };
 
 function eventWorld(ev) {
   const r = arena.getBoundingClientRect();
@@ -222,10 +224,13 @@ function eventWorld(ev) {
 }
 
 function sendDrag(end) {
-  if (!sbd.drag || (posting && !end)) return;  // one request in flight at a time; the end always goes
+  const d = sbd.drag;
+  if (!d || (posting && !end)) return;  // one request in flight at a time; the end always goes
+  const moved = d.x !== lastSent.x || d.y !== lastSent.y;
+  if (!end && !moved && performance.now() - lastSent.at < DRAG_KEEPALIVE_MS) return;
+  lastSent = { x: d.x, y: d.y, at: performance.now() };
   posting = true;
-  const body = { client: sbd.client, entity: sbd.drag.entity, x: sbd.drag.x, y: sbd.drag.y, end };
-  post("/api/pose", body).then((reply) => {
+  post("/api/pose", { client: sbd.client, entity: d.entity, x: d.x, y: d.y, end }).then((reply) => {
     if (reply && reply.error) $("#drag-note").textContent = reply.error;
   }).finally(() => { posting = false; });
 }
@@ -245,7 +250,7 @@ arena.addEventListener("pointerdown", (ev) => {
   arena.setPointerCapture(ev.pointerId);
   arena.classList.add("dragging");
   sendDrag(false);
-  dragTimer = setInterval(() => sendDrag(false), DRAG_PERIOD_MS);  // keeps 40 Hz while the mouse rests
+  dragTimer = setInterval(() => sendDrag(false), DRAG_PERIOD_MS);
 });
 
 arena.addEventListener("pointermove", (ev) => {
@@ -304,6 +309,10 @@ for (const btn of document.querySelectorAll("button[data-button]")) {
   btn.addEventListener("pointerup", up);
   btn.addEventListener("pointercancel", up);
   btn.addEventListener("lostpointercapture", up);
+  // Enter or Space on a focused button: a tap (a click with no pointer behind it)
+  btn.addEventListener("click", (ev) => {
+    if (ev.detail === 0) post("/api/press", { client: sbd.client, button: name });
+  });
 }
 
 // A page that goes away lets go of what it holds (the server also does when the stream ends).
@@ -330,8 +339,9 @@ function renderMatchers(st) {
   const rows = Object.entries(st.matchers).map(([id, m]) => {
     const match = m.match || {};
     const mode = `${m.mode || "?"}${m.role && m.role !== "active" ? " (" + m.role + ")" : ""}`;
-    return `<tr data-matcher="${esc(id)}" data-answering="${m.answering}"><td>${esc(id)}${m.robot && m.robot !== id ? " → " + esc(m.robot) : ""}</td>
-      <td>${esc(mode)}</td><td>${esc(fmt(match.dataset))}</td><td class="num">${fmt(match.frame, 0)}</td>
+    const who = esc(id) + (m.robot && m.robot !== id ? " → " + esc(m.robot) : "");
+    return `<tr data-matcher="${esc(id)}" data-answering="${m.answering}"><td>${who}</td>
+      <td>${esc(mode)}</td><td class="ds">${esc(fmt(match.dataset))}</td><td class="num">${fmt(match.frame, 0)}</td>
       <td class="num">${fmt(match.cost, 3)}</td><td class="num">${fmt(match.patch_age_s, 1)} s</td>
       <td class="num">${fmt(m.patch_switches, 0)}</td></tr>`;
   });
@@ -387,7 +397,10 @@ function renderServices(st) {
 function drawJoints() {
   const box = $("#joints");
   const names = Object.keys(sbd.joints);
-  if (!names.length) { if (!box.querySelector(".dim")) box.innerHTML = '<span class="dim">no joints/* heard</span>'; return; }
+  if (!names.length) {
+    if (!box.querySelector(".dim")) box.innerHTML = '<span class="dim">no joints/* heard</span>';
+    return;
+  }
   box.querySelector(":scope > .dim")?.remove();
   for (const el of box.querySelectorAll(".plot")) if (!sbd.joints[el.dataset.entity]) el.remove();
   for (const e of names) {
@@ -404,7 +417,9 @@ function drawJoints() {
 
 function drawPlot(c, h) {
   const r = c.getBoundingClientRect(), dpr = window.devicePixelRatio || 1;
-  if (c.width !== Math.round(r.width * dpr)) { c.width = Math.round(r.width * dpr); c.height = Math.round(r.height * dpr); }
+  if (c.width !== Math.round(r.width * dpr)) {
+    c.width = Math.round(r.width * dpr); c.height = Math.round(r.height * dpr);
+  }
   const g = c.getContext("2d");
   g.setTransform(dpr, 0, 0, dpr, 0, 0);
   g.clearRect(0, 0, r.width, r.height);
