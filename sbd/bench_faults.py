@@ -185,13 +185,17 @@ def kill_cases(graph: Graph, watch: Watch, bus: Bus, rows: list[Row]) -> None:
             back = wait_until(lambda: graph.pid(name) != pid and watch.fresh(signal_of_life, killed + 0.3)
                               and watch.moving(), 8)
         resumed = time.monotonic() - killed if back else math.inf
-        if name == "router":  # no pose crosses a dead router: the robot says afterwards when it stopped
+        # when did the robot come to rest? The simulated Create says (a dead router carries no poses, and a
+        # quick restart leaves only a short still spell); the poses seen here are the cross-check
+        stop_s = math.inf
+        if name != "robot":
             state = wait_until(lambda: bus.call(bus.keys.srv("device", ROBOT, "status"), timeout=1), 5)
-            stopped = state.get("last_watchdog_stop") if state else None
-            stop_s = stopped - killed_wall if stopped and stopped > killed_wall - 0.25 else math.inf
-        else:
-            stop = watch.stopped_since(killed)
-            stop_s = stop - killed if stop is not None else math.inf
+            stopped = state.get("last_stopped_at") if state else None
+            if stopped and stopped > killed_wall:
+                stop_s = stopped - killed_wall
+        seen = watch.stopped_since(killed)
+        if seen is not None:
+            stop_s = min(stop_s, seen - killed)
         if must_stop:
             figure = f"stopped after {stop_s:.3f} s, resumed after {resumed:.2f} s"
             ok = stop_s <= 0.25 and resumed <= resume_goal

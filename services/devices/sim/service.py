@@ -61,7 +61,7 @@ class SimCreateService(Service):
         self._lock = threading.Lock()  # the body is stepped by the loop and commanded from Zenoh's thread
         self.commands = 0
         self.watchdog_stops = 0
-        self.last_watchdog_stop: float | None = None  # wall time the watchdog last stopped the robot
+        self.last_stopped_at: float | None = None  # wall time the robot was last brought to rest (stop or watchdog)
 
     def default_id(self) -> str:
         return self.options.robot
@@ -78,6 +78,8 @@ class SimCreateService(Service):
             if msg["kind"] == "drive":
                 self.body.command(msg["v"], msg["omega"], now)
             elif msg["kind"] == "stop":
+                if self.body.moving:
+                    self.last_stopped_at = time.time()
                 self.body.stop(now)
             else:
                 return  # a joints command means nothing to a wheeled base
@@ -90,7 +92,7 @@ class SimCreateService(Service):
             self.body.step(mono)
             if self.body.watchdog_tripped and not tripped:  # wall time it stopped (the body's clock is monotonic)
                 self.watchdog_stops += 1
-                self.last_watchdog_stop = time.time() - (mono - self.body.last_command_t - self.body.config.watchdog_s)
+                self.last_stopped_at = time.time() - (mono - self.body.last_command_t - self.body.config.watchdog_s)
             x, y, theta = self.body.pose
             state = self.body.state() if self.loop.ticks % STATE_EVERY == 0 else None
         self.pose_pub.put({"t": now, "x": x, "y": y, "theta": theta})
@@ -101,7 +103,7 @@ class SimCreateService(Service):
         with self._lock:
             return {"driver": "sim-create", "pose": list(self.body.pose), "commands": self.commands,
                     "bump": self.body.bump, "watchdog": self.body.watchdog_tripped,
-                    "watchdog_stops": self.watchdog_stops, "last_watchdog_stop": self.last_watchdog_stop}
+                    "watchdog_stops": self.watchdog_stops, "last_stopped_at": self.last_stopped_at}
 
 
 @dataclass
