@@ -113,3 +113,30 @@ def test_dry_run_shows_local_commands():
     assert "walker: sbd run tracker --source sim-walker" in out.stdout
     assert "--mode client --connect tcp/127.0.0.1:7999" in out.stdout
     assert "create:" not in out.stdout
+
+
+def test_the_real_compose_sim_profile_starts_and_stops_cleanly(tmp_path):
+    """``sbd up --profile sim`` on the repository's compose.yaml: every service comes up, Ctrl-C stops all."""
+    port = free_port()
+    router = f"tcp/127.0.0.1:{port}"
+    proc = subprocess.Popen([sys.executable, "-m", "sbd", "up", "--profile", "sim", "--port", str(port)],
+                            cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env={**__import__("os").environ, "PYTHONPATH": str(REPO)})
+    lines = []
+    reader = threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True)
+    reader.start()
+    try:
+        expected = {"person", "broom", "robot1", "box"}
+        wait_for(lambda: expected <= alive_ids(router), 40, f"{expected} alive")
+        with Bus(BusConfig(mode="client", connect=[router])) as bus:
+            services = {s for s, _ in bus.alive(timeout=0.5)}
+        assert {"tracker", "device", "matcher", "kinematics", "ui-buttons"} <= services
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(20) == 0
+        reader.join(5)
+        assert not [line for line in lines if "Traceback" in line], "".join(lines)
+        assert (tmp_path / "data" / "robot1").is_dir()  # the matcher's data dir, relative to where up runs
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
