@@ -155,3 +155,18 @@ def _partial_header_len(buf: bytearray, pos: int, header: bytes) -> int:
         if buf.endswith(header[:k]):
             return k
     return 0
+
+
+def decode_one(data: bytes | bytearray, header: bytes, decode_frame: FrameDecoder, kind: Kind) -> Packet:
+    """Decode exactly one packet of either protocol; raise `PacketError` naming the byte at fault."""
+    if data[:len(header)] != header:
+        raise PacketError(f"bytes 0-{len(header) - 1}: header {bytes(data[:len(header)]).hex(' ')}, "
+                          f"expected {header.hex(' ')}")
+    frame = decode_frame(data, 0, kind)
+    if frame.status is FrameStatus.NEED_MORE:
+        raise PacketError(f"truncated packet: {len(data)} bytes")
+    if frame.status is FrameStatus.BAD:
+        raise PacketError(frame.reason)
+    if frame.end != len(data):
+        raise PacketError(f"byte {frame.end}: {len(data) - frame.end} bytes after the packet")
+    return frame.packet  # type: ignore[return-value]  # OK frames carry a packet

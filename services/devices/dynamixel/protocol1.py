@@ -17,6 +17,7 @@ from .packets import (
     Packet,
     PacketError,
     PacketParser,
+    decode_one,
     StatusPacket,
 )
 
@@ -206,16 +207,7 @@ def decode_frame(buf: bytes | bytearray, start: int, kind: Kind) -> Frame:
 
 def decode(data: bytes | bytearray, kind: Kind = "status") -> Packet:
     """Decode exactly one packet; raise `PacketError` naming the byte at fault."""
-    if data[:2] != HEADER:
-        raise PacketError(f"bytes 0-1: header {bytes(data[:2]).hex(' ')}, expected ff ff")
-    frame = decode_frame(data, 0, kind)
-    if frame.status is FrameStatus.NEED_MORE:
-        raise PacketError(f"truncated packet: {len(data)} bytes")
-    if frame.status is FrameStatus.BAD:
-        raise PacketError(frame.reason)
-    if frame.end != len(data):
-        raise PacketError(f"byte {frame.end}: {len(data) - frame.end} bytes after the packet")
-    return frame.packet  # type: ignore[return-value]  # OK frames carry a packet
+    return decode_one(data, HEADER, decode_frame, kind)
 
 
 def parser(kind: Kind = "status", on_bad: Callable[[str, int | None], None] | None = None) -> PacketParser:

@@ -19,6 +19,7 @@ from .packets import (
     Packet,
     PacketError,
     PacketParser,
+    decode_one,
     StatusPacket,
 )
 
@@ -307,16 +308,7 @@ def decode_frame(buf: bytes | bytearray, start: int, kind: Kind) -> Frame:
 
 def decode(data: bytes | bytearray, kind: Kind = "status") -> Packet:
     """Decode exactly one packet; raise `PacketError` naming the byte at fault."""
-    if data[:4] != HEADER:
-        raise PacketError(f"bytes 0-3: header {bytes(data[:4]).hex(' ')}, expected ff ff fd 00")
-    frame = decode_frame(data, 0, kind)
-    if frame.status is FrameStatus.NEED_MORE:
-        raise PacketError(f"truncated packet: {len(data)} bytes")
-    if frame.status is FrameStatus.BAD:
-        raise PacketError(frame.reason)
-    if frame.end != len(data):
-        raise PacketError(f"byte {frame.end}: {len(data) - frame.end} bytes after the packet")
-    return frame.packet  # type: ignore[return-value]  # OK frames carry a packet
+    return decode_one(data, HEADER, decode_frame, kind)
 
 
 def parser(kind: Kind = "status", on_bad: Callable[[str, int | None], None] | None = None) -> PacketParser:
