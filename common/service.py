@@ -100,8 +100,9 @@ class Service:
         self.wake.set()
 
     def _on_mode_message(self, key: str, msg: dict) -> None:
-        self._pending_mode = msg["mode"]
-        self.wake.set()
+        if msg["mode"] != self.mode:  # the owner republishes every second: only a change is news
+            self._pending_mode = msg["mode"]
+            self.wake.set()
 
     def _apply_mode(self) -> None:
         pending = self._pending_mode

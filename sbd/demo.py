@@ -170,10 +170,13 @@ class Demo:
         self.button_pub = self.bus.publisher("device/button", "box")
         self.cmd_pub = self.bus.publisher("cmd", ROBOT)
         self._latencies: list[float] | None = None
+        self._last_cause = None
         self.bus.subscribe("cmd", self._on_cmd, ROBOT)
 
     def _on_cmd(self, key: str, msg: dict) -> None:
-        if self._latencies is not None and "cause_t" in msg:
+        # the latency of a pose is that of the first command it caused (a later tick may answer it again)
+        if self._latencies is not None and "cause_t" in msg and msg["cause_t"] != self._last_cause:
+            self._last_cause = msg["cause_t"]
             self._latencies.append(time.time() - msg["cause_t"])
 
     def wait_alive(self, services: set[tuple[str, str]], timeout: float = 30.0) -> None:

@@ -110,10 +110,14 @@ def low_frequency_command(
     rel: Sequence[float],
     horizon_s: float,
     allow_reverse: bool = True,
+    deadband_m: float = 0.0,
 ) -> Command:
-    """Localisation: arc to where the follower should be now, ``leader_pose ⊕ rel``, seen from the robot."""
+    """Localisation: arc to where the follower should be now, ``leader_pose ⊕ rel``, seen from the robot; no
+    command at all within ``deadband_m`` of it."""
     goal = compose(leader_pose, rel)
     gx, gy, _ = relative(robot_pose, goal)
+    if math.hypot(gx, gy) < deadband_m:
+        return (0.0, 0.0)
     return arc_to_point(gx, gy, horizon_s, allow_reverse)
 
 
@@ -294,8 +298,8 @@ class DiffDriveModel:
         # feasible motions: unclamped, a far-away goal gives a low-frequency speed of metres per second that
         # swamps the texture whatever the ratio
         high = clamp_wheels(*high_frequency_command(tgt.delta, tgt.dt), p.wheel_base, p.max_wheel_speed)
-        low = clamp_wheels(*low_frequency_command(robot_pose, leader_pose, tgt.rel, p.horizon_s, p.allow_reverse),
-                           p.wheel_base, p.max_wheel_speed)
+        low = clamp_wheels(*low_frequency_command(robot_pose, leader_pose, tgt.rel, p.horizon_s, p.allow_reverse,
+                                                  p.deadband_m), p.wheel_base, p.max_wheel_speed)
         self.last_high, self.last_low = high, low
         v, omega = blend(high, low, self.ratio_high)
         if self._last_t is None or now - self._last_t >= self.stale_after_s:

@@ -33,9 +33,13 @@ class DiffDriveProfile:
     blend_high: float = 0.7  # share of the high-frequency (texture) command in the blend; seed 000's 70/30
     horizon_s: float = 0.5  # s to reach the low-frequency goal along one arc; our choice (ALGORITHMS.md §2)
     allow_reverse: bool = True  # may drive backwards to reach a goal behind; ALGORITHMS.md §2 (reverse allowed)
+    deadband_m: float = 0.15  # m; closer than this to its goal the robot is not steered there (stillness stays
+    #                           still: a polite robot that has stopped does not creep); our choice
 
     def __post_init__(self) -> None:
         _positive(self, "wheel_base", "max_wheel_speed", "max_accel", "horizon_s")
+        if not self.deadband_m >= 0.0:
+            raise ProfileError(f"deadband_m must be >= 0, got {self.deadband_m!r}")
         if not 0.0 <= self.blend_high <= 1.0:
             raise ProfileError(f"blend_high must be within [0, 1], got {self.blend_high!r}")
 

@@ -98,7 +98,8 @@ class MatcherService(Service):
         self._lock = threading.RLock()  # the engine is used by the loop and by queryables
         self._events: list[dict] = []    # ui/event messages, applied on the loop thread
         self._actions: list[str] = []    # action presses since the last recorded tick
-        self._last_tick = 0.0
+        self._last_answer = 0.0  # when a tick last used a new leader state
+        self._answered = 0       # the leader's message count at that tick
         self.counts = {"ticks": 0, "recorded": 0, "targets": 0, "actions": 0, "skipped": 0, "bad_state": 0}
         self.skip_reasons: dict[str, int] = {}
         self.synced: dict[str, int] = {}  # standby: dataset name -> crc of the export it came from
@@ -143,8 +144,9 @@ class MatcherService(Service):
 
     def _on_leader(self, key: str, msg: dict) -> None:
         self.leader.update(key, msg)
-        # tick now, unless a tick ran less than half a period ago (a faster tracker must not speed us up)
-        if time.monotonic() - self._last_tick >= 0.5 * self.loop.period:
+        # answer a new leader state at once, unless the last answer to one was less than half a period ago
+        # (a faster tracker must not speed the matcher up); timer ticks do not count here
+        if time.monotonic() - self._last_answer >= 0.5 * self.loop.period:
             self.wake.set()
 
     def _on_event(self, key: str, msg: dict) -> None:
@@ -168,7 +170,9 @@ class MatcherService(Service):
                 self.engine.start_play(now)
 
     def tick(self, now: float) -> None:
-        self._last_tick = time.monotonic()
+        if self.leader.count != self._answered:  # this tick answers a new leader state
+            self._answered = self.leader.count
+            self._last_answer = time.monotonic()
         if not self.active:
             self._standby_tick()
             return
