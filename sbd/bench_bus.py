@@ -16,7 +16,7 @@ import time
 import numpy as np
 
 from common import messages
-from common.bus import Bus, BusConfig
+from common.bus import QOS, Bus, BusConfig
 from sbd.up import free_port
 
 RAW_PING, RAW_PONG = "bench/raw/ping", "bench/raw/pong"
@@ -35,7 +35,7 @@ def echo(endpoint: str) -> int:
     """The child: answers raw pings with raw pongs, and common-layer pings with common-layer pongs."""
     bus = Bus(BusConfig(session=SESSION, mode="peer", connect=[endpoint]))
     try:
-        raw_pong = bus.session.declare_publisher(RAW_PONG, express=True)
+        raw_pong = bus.session.declare_publisher(RAW_PONG, **QOS["pose"])  # the same QoS as the layer's
         bus.session.declare_subscriber(RAW_PING, lambda s: raw_pong.put(s.payload.to_bytes()))
         pong = bus.publisher("pose", "bench-pong")
         bus.subscribe("pose", lambda key, msg: pong.put(msg), "bench-ping")
@@ -56,7 +56,7 @@ def measure(n: int, block: int = 200) -> dict:
         if child.stdout.readline().strip() != "ready":
             raise RuntimeError("the echo process did not start")
         got = threading.Event()
-        raw_pub = bus.session.declare_publisher(RAW_PING, express=True)
+        raw_pub = bus.session.declare_publisher(RAW_PING, **QOS["pose"])
         bus.session.declare_subscriber(RAW_PONG, lambda s: (s.payload.to_bytes(), got.set()))
         pub = bus.publisher("pose", "bench-ping")
         bus.subscribe("pose", lambda key, msg: got.set(), "bench-pong")

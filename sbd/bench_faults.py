@@ -32,6 +32,7 @@ import msgpack
 
 from common import messages
 from common.bus import Bus, BusConfig
+from sbd.bench_latency import write_training
 from sbd.procs import start_sbd, terminate
 from sbd.up import free_port, wait_port
 
@@ -57,18 +58,6 @@ def wait_until(predicate, timeout: float, interval: float = 0.005):
             return value
         time.sleep(interval)
     return None
-
-
-def train(data_dir: Path, seconds: float) -> None:
-    """Write a demonstration into the matcher's data directory (a polite teacher and a walking person)."""
-    import numpy as np
-
-    from services.matcher.datasets import Dataset, DatasetStore
-    from services.tracker.sim_demonstrator import run_demonstration
-
-    t, leader, follower = run_demonstration("polite", duration=seconds, rate=40.0, seed=7)
-    DatasetStore(data_dir).save(Dataset(name="train", kind="planar", rate=40.0, created=time.time(),
-                                        t=np.asarray(t, dtype=float), leader=leader, follower=follower), time.time())
 
 
 COMPOSE = """services:
@@ -409,7 +398,7 @@ def run(n_hostile: int, train_s: float, work_dir: str | None = None) -> list[Row
         work = Path(work_dir or tmp)
         work.mkdir(parents=True, exist_ok=True)
         data = work / "data"
-        train(data, train_s)
+        write_training(data, train_s / 60.0, seed=7)  # a polite teacher and a walking person
         graph = Graph(work, data)
         bus = None
         try:

@@ -11,6 +11,11 @@ The baseline: two relay processes forward the same ``pose/person`` samples, raw 
 ``pose → relay1 → relay2 → bench`` through the same router — three passes through the router, as in the graph
 (walker → matcher → kinematics → bench) — with the QoS of ``target`` and ``cmd``; the bench measures
 ``time.time() − t`` of the pose that comes back. Both paths run at the same time, so machine noise hits both.
+The bench also takes the walker's poses directly (one pass through the router: the transport's floor).
+
+A command whose ``cause_t`` was already seen answers a pose a second time (a matcher tick that no new pose
+woke: a ``mode`` message, or the loop's fallback timer when a pose is late); the report counts these
+``repeats``, gives the latency of first answers alone, and the share of the walker's poses that got a command.
 
 The helpers here (training data, process CPU/memory, machine load) are shared with ``sbd bench scale``.
 """
@@ -25,7 +30,7 @@ import sys
 import tempfile
 import threading
 import time
-from collections import defaultdict
+from collections import defaultdict, deque
 from pathlib import Path
 
 
@@ -37,6 +42,7 @@ from sbd.demo import DemoError, Graph
 
 RATE = 40.0              # Hz: the walker's and the matcher's rate (defaults of both services)
 CHUNK_S = 120.0          # s per pre-written dataset (training arrives as several recordings; our choice)
+MODE_PERIOD_S = 1.0      # s between mode messages (WIRE.md: at least once a second; ui-buttons' period)
 WARMUP_S = 1.0           # s of flowing commands discarded before measuring (routes, caches; our choice)
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 
@@ -98,6 +104,15 @@ def machine_jiffies() -> tuple[int, int]:
     return total - idle, total
 
 
+def cpu_pressure_us() -> float:
+    """Total µs during which some task waited for a CPU (Linux PSI, /proc/pressure/cpu); NaN without PSI."""
+    try:
+        with open("/proc/pressure/cpu") as f:
+            return float(f.readline().rsplit("total=", 1)[1])
+    except (OSError, IndexError, ValueError):
+        return float("nan")
+
+
 class CpuMeter:
     """CPU use of a set of processes and of the whole machine between ``start()`` and ``stop()``."""
 
@@ -108,6 +123,7 @@ class CpuMeter:
         self._t0 = time.monotonic()
         self._cpu0 = {n: cpu_seconds(p) for n, p in self.pids.items()}
         self._m0 = machine_jiffies()
+        self._psi0 = cpu_pressure_us()
         self._load0 = os.getloadavg()
 
     def stop(self) -> dict:
@@ -123,29 +139,39 @@ class CpuMeter:
         busy, total = m1[0] - self._m0[0], m1[1] - self._m0[1]
         cores = os.cpu_count() or 1
         busy_pct = round(100.0 * cores * busy / total, 1) if total > 0 else float("nan")
+        stall = round((cpu_pressure_us() - self._psi0) / (wall * 1e4), 1)  # % of the run some task waited
         ours = round(sum(p["cpu_pct"] for p in procs.values() if math.isfinite(p["cpu_pct"])), 1)
         return {"procs": procs, "machine": {
             "cores": cores, "busy_pct": busy_pct, "ours_pct": ours,
             "others_pct": round(max(0.0, busy_pct - ours), 1) if math.isfinite(busy_pct) else float("nan"),
+            "cpu_wait_pct": stall if math.isfinite(stall) else float("nan"),
             "loadavg_1m": [round(self._load0[0], 2), round(os.getloadavg()[0], 2)], "seconds": round(wall, 2)}}
 
 
 def machine_line(m: dict) -> str:
     return (f"machine: {m['cores']} cores, busy {m['busy_pct']:.0f}% of {100 * m['cores']}% over the run "
-            f"(this bench's processes {m['ours_pct']:.0f}%, others {m['others_pct']:.0f}%), "
-            f"load average (1 min) {m['loadavg_1m'][0]:.1f} → {m['loadavg_1m'][1]:.1f}")
+            f"(this bench's processes {m['ours_pct']:.0f}%, others {m['others_pct']:.0f}%), some task waiting "
+            f"for a CPU {m['cpu_wait_pct']:.0f}% of the time (PSI), load average (1 min) "
+            f"{m['loadavg_1m'][0]:.1f} → {m['loadavg_1m'][1]:.1f}")
 
 
 # -- latency samples -------------------------------------------------------------------------------------------
 class LatencyTap:
     """Raw subscribers that take ``time.time() − msg[field]`` of every sample, by a label of its key. Samples
-    count only while ``recording``; ``seen`` counts them always (to tell that a stream flows)."""
+    count only while ``recording``; ``seen`` counts them always (to tell that a stream flows).
+
+    A sample whose ``field`` value came before on the same label is a *repeat* (a command answering a pose that
+    was already answered); ``first`` holds the latencies of the others only, ``causes`` the distinct values."""
 
     def __init__(self, session) -> None:
         self.session = session
         self.samples: dict[str, list[float]] = defaultdict(list)
+        self.first: dict[str, list[float]] = defaultdict(list)
+        self.repeats: dict[str, int] = defaultdict(int)
+        self.causes: dict[str, int] = defaultdict(int)
         self.seen: dict[str, int] = defaultdict(int)
         self.recording = False
+        self._last: dict[str, deque[float]] = defaultdict(lambda: deque(maxlen=64))  # answers come in order
         self._subs = []
 
     def tap(self, key_expr: str, field: str, label=lambda key: key) -> None:
@@ -159,8 +185,17 @@ class LatencyTap:
                 return  # e.g. a stop command (it has no cause)
             name = label(str(sample.key_expr))
             self.seen[name] += 1
+            known = self._last[name]
+            repeat = t in known
+            if not repeat:
+                known.append(t)
             if self.recording:
                 self.samples[name].append(now - t)
+                if repeat:
+                    self.repeats[name] += 1
+                else:
+                    self.first[name].append(now - t)
+                    self.causes[name] += 1
 
         self._subs.append(self.session.declare_subscriber(key_expr, on_sample))
 
@@ -196,7 +231,7 @@ class ModeOwner:
         self.pub, self.mode, self.last = bus.publisher("mode"), mode, 0.0
 
     def __call__(self) -> None:
-        if time.monotonic() - self.last >= 0.5:
+        if time.monotonic() - self.last >= MODE_PERIOD_S:
             self.pub.put({"t": time.time(), "mode": self.mode})
             self.last = time.monotonic()
 
@@ -271,8 +306,11 @@ def measure(seconds: float, minutes_training: float = 2.0, seed: int = 1, sessio
         graph.close()
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)
-    result = {"graph": stats(tap.samples["graph"]), "relay": stats(tap.samples["relay"]),
-              "direct": stats(tap.samples["direct"])}
+    poses = len(tap.samples["direct"])
+    result = {"graph": {**stats(tap.samples["graph"]), "repeats": tap.repeats["graph"],
+                        "first": stats(tap.first["graph"]),
+                        "answered_pct": round(100.0 * tap.causes["graph"] / poses, 2) if poses else float("nan")},
+              "relay": stats(tap.samples["relay"]), "direct": stats(tap.samples["direct"])}
     g, r = result["graph"]["p50_ms"], result["relay"]["p50_ms"]
     result["ratio_p50"] = round(g / r, 2) if r > 0 else float("inf")
     result.update({"seconds": seconds, "training_frames": frames, "rate_hz": RATE, "cpu": load["procs"],
@@ -290,6 +328,9 @@ def report(result: dict) -> str:
              f"  {'one hop: pose → bench':<42}{d['p50_ms']:>9.3f}{d['p99_ms']:>9.3f}{d['n']:>7}",
              f"  {'graph: pose → matcher → kinematics → bench':<42}{g['p50_ms']:>9.3f}{g['p99_ms']:>9.3f}{g['n']:>7}",
              f"  ratio p50 {result['ratio_p50']:.2f}",
+             f"  graph: {g['repeats']} commands answered a pose already answered (a tick not woken by a pose); "
+             f"first answers only p50 {g['first']['p50_ms']:.3f} ms, p99 {g['first']['p99_ms']:.3f} ms; "
+             f"{g['answered_pct']:.1f}% of the {d['n']} poses answered",
              "  CPU % of one core: " + ", ".join(f"{n} {v['cpu_pct']:.1f}" for n, v in result["cpu"].items()),
              "  " + machine_line(result["machine"])]
     return "\n".join(lines)

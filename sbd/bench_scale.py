@@ -10,7 +10,8 @@ synthetic demonstrations pre-written into its own data directory, kinematics ``r
   ticks late by a whole period, skipped) and stale skips (``counts.skipped``: ticks with a stale input),
   ``missed %`` = (missed + skipped) / (ticks + missed); tick time p50/p99 (``loop.tick``, the loop's last
   2000 ticks); pose → command latency p50/p99 (``time.time() − cause_t`` of ``cmd/robotK`` on the bench's own
-  client session);
+  client session), and of first answers alone (``repeats``: commands answering a pose already answered, by a
+  matcher tick no new pose woke); ``answered %``: the walker's poses (its status ``steps``) that got a command;
 - per process: CPU % of one core over the run (``/proc/<pid>/stat`` utime + stime) and memory
   (``/proc/<pid>/status`` VmRSS, VmHWM), summed up by service kind; the machine's busy time beside it (the
   machine is shared: what the others used is part of the figure).
@@ -62,8 +63,11 @@ class TrainingCache:
         return self.frames[k]
 
 
-def matcher_status(bus: Bus, robot: str) -> dict:
-    return bus.call(bus.keys.srv("matcher", robot, "status"), timeout=5.0)
+def pair_status(bus: Bus, k: int) -> dict:
+    """The status replies of pair ``k``'s matcher and walker."""
+    person, robot = pair_ids(k)
+    return {"matcher": bus.call(bus.keys.srv("matcher", robot, "status"), timeout=5.0),
+            "walker": bus.call(bus.keys.srv("tracker", person, "status"), timeout=5.0)}
 
 
 def run_pairs(n: int, seconds: float, cache: TrainingCache, session: str | None = None, progress=print) -> dict:
@@ -97,7 +101,7 @@ def run_pairs(n: int, seconds: float, cache: TrainingCache, session: str | None 
         end = time.monotonic() + SETTLE_S
         wait_until(lambda: time.monotonic() >= end, SETTLE_S + 5, "the settling time", graph, mode)
         meter = CpuMeter({**{name: p.pid for name, p in graph.procs.items()}, "bench": os.getpid()})
-        before = {r: matcher_status(bus, r) for r in robots}
+        before = {k: pair_status(bus, k) for k in range(1, n + 1)}
         mode()
         meter.start()
         tap.recording = True
@@ -106,7 +110,7 @@ def run_pairs(n: int, seconds: float, cache: TrainingCache, session: str | None 
         wait_until(lambda: time.monotonic() >= end, seconds + 5, "the end of the run", graph, mode)
         tap.recording = False
         load = meter.stop()
-        after = {r: matcher_status(bus, r) for r in robots}
+        after = {k: pair_status(bus, k) for k in range(1, n + 1)}
         graph.check()
     except BaseException as exc:
         keep_logs(tmp, exc)
@@ -120,21 +124,26 @@ def run_pairs(n: int, seconds: float, cache: TrainingCache, session: str | None 
         graph.close()
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)
-    per_pair = [pair_figures(k, before[r], after[r], tap.samples[r]) for k, r in enumerate(robots, start=1)]
+    per_pair = [pair_figures(k, before[k], after[k], tap) for k in range(1, n + 1)]
     return summarise(n, seconds, per_pair, load, frames)
 
 
-def pair_figures(k: int, before: dict, after: dict, latencies: list[float]) -> dict:
+def pair_figures(k: int, before_all: dict, after_all: dict, tap: LatencyTap) -> dict:
+    robot = pair_ids(k)[1]
+    before, after = before_all["matcher"], after_all["matcher"]
+    poses = after_all["walker"]["steps"] - before_all["walker"]["steps"]
     ticks = after["loop"]["ticks"] - before["loop"]["ticks"]
     missed = after["loop"]["missed"] - before["loop"]["missed"]
     skipped = after["counts"]["skipped"] - before["counts"]["skipped"]
     reasons = {why: n - before["skip_reasons"].get(why, 0) for why, n in after["skip_reasons"].items()
                if n - before["skip_reasons"].get(why, 0)}
     due = ticks + missed
-    return {"pair": k, "robot": pair_ids(k)[1], "ticks": ticks, "play_ticks": after["counts"]["ticks"] -
+    return {"pair": k, "robot": robot, "ticks": ticks, "play_ticks": after["counts"]["ticks"] -
             before["counts"]["ticks"], "missed": missed, "skipped": skipped, "skip_reasons": reasons,
             "missed_pct": round(100.0 * (missed + skipped) / due, 4) if due else float("nan"),
-            "tick": dict(after["loop"]["tick"]), "latency": stats(latencies)}
+            "tick": dict(after["loop"]["tick"]), "latency": stats(tap.samples[robot]),
+            "latency_first": stats(tap.first[robot]), "repeats": tap.repeats[robot], "poses": poses,
+            "answered_pct": round(100.0 * tap.causes[robot] / poses, 2) if poses else float("nan")}
 
 
 def kind_of(name: str) -> str:
@@ -221,11 +230,15 @@ def report(result: dict) -> str:
     lines = [f"{n} robot pairs (walker, matcher with {result['training_frames_per_pair']} training frames, "
              f"kinematics, sim-create) on one router, {result['seconds']:g} s",
              f"  {'pair':<8}{'ticks':>7}{'missed':>8}{'stale':>7}{'missed %':>10}{'tick p50':>10}{'tick p99':>10}"
-             f"{'lat p50':>9}{'lat p99':>9}{'n':>7}   (ms)"]
+             f"{'lat p50':>9}{'lat p99':>9}{'cmds':>7}{'repeats':>9}{'1st p99':>9}{'answered %':>12}",
+             f"  {'':<8}{'':>7}{'':>8}{'':>7}{'':>10}{'ms':>10}{'ms':>10}{'ms':>9}{'ms':>9}{'':>7}{'':>9}{'ms':>9}"]
     for p in result["per_pair"]:
         lines.append(f"  {p['robot']:<8}{p['ticks']:>7}{p['missed']:>8}{p['skipped']:>7}{p['missed_pct']:>10.3f}"
                      f"{p['tick']['p50_ms']:>10.3f}{p['tick']['p99_ms']:>10.3f}{p['latency']['p50_ms']:>9.2f}"
-                     f"{p['latency']['p99_ms']:>9.2f}{p['latency']['n']:>7}")
+                     f"{p['latency']['p99_ms']:>9.2f}{p['latency']['n']:>7}{p['repeats']:>9}"
+                     f"{p['latency_first']['p99_ms']:>9.2f}{p['answered_pct']:>12.1f}")
+    lines.append("  (repeats: commands answering a pose already answered, by a tick no pose woke; 1st: the first "
+                 "answer to each pose only; answered: poses of the walker that got a command)")
     lines.append(f"  {'service':<12}{'n':>4}{'CPU % mean':>12}{'max':>8}{'total':>8}{'RSS MB mean':>13}{'max':>8}"
                  f"{'total':>8}")
     for kind, s in result["services"].items():
