@@ -126,11 +126,14 @@ def test_the_real_compose_sim_profile_starts_and_stops_cleanly(tmp_path):
     reader = threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True)
     reader.start()
     try:
-        expected = {"person", "broom", "robot1", "box"}
-        wait_for(lambda: expected <= alive_ids(router), 40, f"{expected} alive")
-        with Bus(BusConfig(mode="client", connect=[router])) as bus:
-            services = {s for s, _ in bus.alive(timeout=0.5)}
-        assert {"tracker", "device", "matcher", "kinematics", "ui-buttons"} <= services
+        expected = {("tracker", "person"), ("tracker", "broom"), ("device", "robot1"), ("matcher", "robot1"),
+                    ("kinematics", "robot1"), ("ui-buttons", "box")}
+
+        def alive():
+            with Bus(BusConfig(mode="client", connect=[router])) as bus:
+                return set(bus.alive(timeout=0.5))
+
+        wait_for(lambda: expected <= alive(), 40, f"{expected} alive")
         proc.send_signal(signal.SIGINT)
         assert proc.wait(20) == 0
         reader.join(5)
