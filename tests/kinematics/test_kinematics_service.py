@@ -50,9 +50,11 @@ def test_targets_become_drive_commands_only_in_play(create_rig):
     rig.target.put(planar_target())
     wait_for(lambda: wait_status(rig.bus, "kinematics", "r1")["gated"] == 1, 5, "a gated target in idle")
     rig.set_mode("play")
-    for _ in range(5):
+    deadline = time.monotonic() + 5
+    while len(rig.cmds.messages) < 5 and time.monotonic() < deadline:  # inputs keep coming, as live ones do
         rig.poses()
         rig.target.put(planar_target())
+        time.sleep(0.025)
     cmds = rig.cmds.wait(5)
     assert all(c["kind"] == "drive" for c in cmds)
     assert all(abs(c["v"]) <= 0.5 + 1e-9 for c in cmds)
@@ -72,20 +74,28 @@ def test_targets_become_drive_commands_only_in_play(create_rig):
 def test_stale_inputs_give_one_stop_then_silence(create_rig):
     rig = create_rig
     rig.set_mode("play")
-    rig.poses()
-    rig.target.put(planar_target())
-    rig.cmds.wait(1)
+    sent = 0
+    while not rig.cmds.messages:
+        rig.poses()
+        rig.target.put(planar_target())
+        sent += 1
+        time.sleep(0.025)
+    wait_for(lambda: wait_status(rig.bus, "kinematics", "r1")["targets"] == sent, 5, "the targets seen")
     time.sleep(0.35)  # the poses age past the 0.25 s staleness limit: this wait is the condition under test
     rig.target.put(planar_target())
     rig.target.put(planar_target())
-    rig.cmds.wait(2)
-    wait_for(lambda: wait_status(rig.bus, "kinematics", "r1")["targets"] == 3, 5, "three targets seen")
+    wait_for(lambda: wait_status(rig.bus, "kinematics", "r1")["targets"] == sent + 2, 5, "two more targets")
     kinds = [c["kind"] for c in rig.cmds.messages]
-    assert kinds == ["drive", "stop"]
-    # fresh inputs: commands again
-    rig.poses()
-    rig.target.put(planar_target())
-    assert rig.cmds.wait(3)[-1]["kind"] == "drive"
+    assert kinds[-1] == "stop" and kinds.count("stop") == 1 and set(kinds[:-1]) == {"drive"}
+    # fresh inputs: commands again (poses and targets are separate streams: a target may overtake the pose
+    # sent just before it, so keep the inputs coming as a tracker and a matcher would)
+    before = len(kinds)
+    deadline = time.monotonic() + 5
+    while len(rig.cmds.messages) <= before and time.monotonic() < deadline:
+        rig.poses()
+        rig.target.put(planar_target())
+        time.sleep(0.025)
+    assert rig.cmds.wait(before + 1)[before]["kind"] == "drive"
 
 
 def test_targets_that_stop_coming_stop_the_robot(create_rig):
