@@ -133,10 +133,13 @@ def test_odometry_follows_the_encoder_estimates(rig):
     r.stop()
     assert r.fake.wait_until(lambda f: f.axis(0)["velocity"] == 0.0, 1.0)
     travelled = r.fake.axis(0)["position"] * TURN
-    # the two axes get their setpoints in two CAN frames, a moment apart on a loaded machine
-    assert r.fake.axis(1)["position"] * TURN == pytest.approx(-travelled, rel=2e-3)
-    s = r.next_state(lambda m: m["odometry"][0] == pytest.approx(travelled, rel=1e-3))
-    assert travelled > 0.2 and abs(s["odometry"][1]) < 1e-4 and abs(s["odometry"][2]) < 1e-4
+    right = -r.fake.axis(1)["position"] * TURN  # the right motor is mounted mirrored
+    # the two axes get their setpoints in two CAN frames, a moment apart on a loaded machine: the wheels may
+    # differ a little, and the odometry must turn by exactly that difference
+    assert right == pytest.approx(travelled, rel=2e-3)
+    s = r.next_state(lambda m: m["odometry"][0] == pytest.approx((travelled + right) / 2, rel=1e-3))
+    assert travelled > 0.2 and abs(s["odometry"][1]) < 1e-3
+    assert s["odometry"][2] == pytest.approx((right - travelled) / 0.40, abs=1e-5)
     assert s["wheels"] == [0.0, 0.0]
 
 
