@@ -78,6 +78,20 @@ class DemoError(RuntimeError):
     pass
 
 
+def port_or_free(port: int) -> int:
+    """``port`` if nothing listens there (0: any), else a free one: a busy 8080 must not stop the demo."""
+    import socket
+
+    if port:
+        with socket.socket() as s:
+            try:
+                s.bind(("127.0.0.1", port))
+                return port
+            except OSError:
+                pass
+    return free_port()
+
+
 @dataclass
 class Run:
     """What one phase sampled: leader and follower poses at 40 Hz, command latencies, matcher figures."""
@@ -255,7 +269,7 @@ class Demo:
         g.start("kinematics", "run", "kinematics", "--robot", ROBOT, "--model", w.model, "--leader", w.leader)
         g.start("ui", "run", "ui-buttons", "--device", "box")
         if not a.headless:
-            http = f"127.0.0.1:{a.http_port or free_port()}"
+            http = f"127.0.0.1:{port_or_free(a.http_port)}"
             g.start("dashboard", "run", "dashboard", "--http", http)
             print(f"  dashboard at http://{http}/", flush=True)
         self.connect()
