@@ -155,9 +155,10 @@ class Bus:
         """Subscribe to ``channel`` (ids may be ``*``); ``callback(key, msg)`` gets only valid messages.
         Invalid ones are counted in ``rejected[key]`` and logged at most once a second per key."""
         key = self.keys.channel_key(channel, *ids, wildcards=True)
+        exact = "*" not in key  # then every sample's key is this one: no conversion per message
 
         def on_sample(sample: zenoh.Sample) -> None:
-            sample_key = str(sample.key_expr)
+            sample_key = key if exact else str(sample.key_expr)
             try:
                 msg = messages.decode(channel, sample.payload.to_bytes())
             except messages.MessageError as exc:

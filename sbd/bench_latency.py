@@ -31,6 +31,7 @@ import tempfile
 import threading
 import time
 from collections import defaultdict, deque
+from contextlib import contextmanager
 from pathlib import Path
 
 
@@ -240,6 +241,27 @@ def keep_logs(tmp: Path, exc: BaseException) -> None:
     print(f"sbd bench: {exc}; logs kept in {tmp / 'logs'}", file=sys.stderr)
 
 
+@contextmanager
+def bench_graph(prefix: str, session: str):
+    """A temporary folder and a ``Graph`` in it; ``held`` collects what must be closed (in reverse order) before
+    the graph stops. The folder is removed afterwards, or kept with its logs when the run failed."""
+    tmp = Path(tempfile.mkdtemp(prefix=prefix))
+    graph = Graph(tmp, session)
+    held: list = []
+    try:
+        yield tmp, graph, held
+    except BaseException as exc:
+        keep_logs(tmp, exc)
+        tmp = None
+        raise
+    finally:
+        for thing in reversed(held):
+            thing.close()
+        graph.close()
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
 # -- the relay ---------------------------------------------------------------------------------------------
 def relay(src: str, dst: str, channel: str, connect: list[str]) -> int:
     """Forward every sample of ``src`` to ``dst`` as it is (no decoding), with the QoS of ``channel``."""
@@ -258,15 +280,14 @@ def relay(src: str, dst: str, channel: str, connect: list[str]) -> int:
 def measure(seconds: float, minutes_training: float = 2.0, seed: int = 1, session: str | None = None,
             progress=print) -> dict:
     session = session or f"bench-latency-{os.getpid()}"
-    tmp = Path(tempfile.mkdtemp(prefix="sbd-bench-latency-"))
-    graph = Graph(tmp, session)
-    bus = tap = None
-    try:
+    with bench_graph("sbd-bench-latency-", session) as (tmp, graph, held):
         frames = write_training(tmp / "data", minutes_training, seed)
         progress(f"  {frames} training frames ({minutes_training:g} min) written; starting the graph")
         graph.start("router", "router")
         bus = Bus(BusConfig(session=session, mode="client", connect=[graph.router]))
+        held.append(bus)
         tap = LatencyTap(bus.session)
+        held.append(tap)
         tap.tap(bus.keys.cmd("robot1"), "cause_t", lambda key: "graph")
         relay_out = f"bench/{session}/relay2"
         tap.tap(relay_out, "t", lambda key: "relay")
@@ -294,18 +315,6 @@ def measure(seconds: float, minutes_training: float = 2.0, seed: int = 1, sessio
         tap.recording = False
         load = meter.stop()
         graph.check()
-    except BaseException as exc:
-        keep_logs(tmp, exc)
-        tmp = None
-        raise
-    finally:
-        if tap is not None:
-            tap.close()
-        if bus is not None:
-            bus.close()
-        graph.close()
-        if tmp is not None:
-            shutil.rmtree(tmp, ignore_errors=True)
     poses = len(tap.samples["direct"])
     result = {"graph": {**stats(tap.samples["graph"]), "repeats": tap.repeats["graph"],
                         "first": stats(tap.first["graph"]),

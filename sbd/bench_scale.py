@@ -34,9 +34,9 @@ import time
 from pathlib import Path
 
 from common.bus import Bus, BusConfig
-from sbd.bench_latency import (CpuMeter, LatencyTap, ModeOwner, keep_logs, machine_line, stats, wait_until,
+from sbd.bench_latency import (CpuMeter, LatencyTap, ModeOwner, bench_graph, machine_line, stats, wait_until,
                                write_training)
-from sbd.demo import DemoError, Graph
+from sbd.demo import DemoError
 
 GOAL_MISSED_PCT = 0.1    # % of ticks (issue 10)
 GOAL_P99_MS = 10.0       # pose → command latency p99, ms (issue 10)
@@ -73,17 +73,16 @@ def pair_status(bus: Bus, k: int) -> dict:
 def run_pairs(n: int, seconds: float, cache: TrainingCache, session: str | None = None, progress=print) -> dict:
     """One fresh graph of ``n`` pairs, measured for ``seconds``; returns the figures (see the module doc)."""
     session = session or f"bench-scale-{os.getpid()}-{n}"
-    tmp = Path(tempfile.mkdtemp(prefix="sbd-bench-scale-"))
-    graph = Graph(tmp, session)
-    bus = tap = None
     started = time.monotonic()
-    try:
+    with bench_graph("sbd-bench-scale-", session) as (tmp, graph, held):
         frames = [cache.copy_to(k, tmp / "data" / f"robot{k}") for k in range(1, n + 1)]
         progress(f"  {n} pairs: {frames[0]} training frames per pair ({cache.minutes:g} min); "
                  f"starting {4 * n + 1} processes")
         graph.start("router", "router")
         bus = Bus(BusConfig(session=session, mode="client", connect=[graph.router]))
+        held.append(bus)
         tap = LatencyTap(bus.session)
+        held.append(tap)
         tap.tap(bus.keys.channel_key("cmd", "*", wildcards=True), "cause_t", lambda key: key.rsplit("/", 1)[1])
         for k in range(1, n + 1):
             person, robot = pair_ids(k)
@@ -112,18 +111,6 @@ def run_pairs(n: int, seconds: float, cache: TrainingCache, session: str | None 
         load = meter.stop()
         after = {k: pair_status(bus, k) for k in range(1, n + 1)}
         graph.check()
-    except BaseException as exc:
-        keep_logs(tmp, exc)
-        tmp = None
-        raise
-    finally:
-        if tap is not None:
-            tap.close()
-        if bus is not None:
-            bus.close()
-        graph.close()
-        if tmp is not None:
-            shutil.rmtree(tmp, ignore_errors=True)
     per_pair = [pair_figures(k, before[k], after[k], tap) for k in range(1, n + 1)]
     return summarise(n, seconds, per_pair, load, frames)
 
