@@ -11,6 +11,7 @@ BENCHES = {
     "faults": "sbd.bench_faults:main",
     "latency": "sbd.bench_latency:main",
     "scale": "sbd.bench_scale:main",
+    "style": "sbd.bench_style:main",
 }
 
 

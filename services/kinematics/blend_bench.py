@@ -75,8 +75,24 @@ class BenchConfig:
     """The simulated robot the bench drives."""
 
     profile: str = "create"  # kinematics profile name; seed 000's robot
+    blend: str | None = None  # None: the profile's; "average": seed 000's weighted average (with AVERAGE_SETTINGS)
     wheel_scale_std: float = 0.03  # each wheel's fixed speed error, relative: a worn or mis-sized wheel; our choice
     wheel_noise: float = 0.10  # per-sub-step wheel speed noise, relative (floor, slip); our choice
+
+
+# seed 000's plain weighted average needs a small deadband and a short horizon to localise at all (the settings
+# the Create profile had while it used that blend)
+AVERAGE_SETTINGS = {"blend": "average", "horizon_s": 0.5, "deadband_m": 0.15}
+
+
+def bench_profile(config: BenchConfig) -> DiffDriveProfile:
+    """The profile the bench drives: the named one, switched to the seed's average blend if asked."""
+    profile = load_diff_drive_profile(config.profile)
+    if config.blend is None or config.blend == profile.blend:
+        return profile
+    if config.blend == "average":
+        return replace(profile, **AVERAGE_SETTINGS)
+    return replace(profile, blend=config.blend)
 
 
 # ------------------------------------------------------------------------------------------------ demo
@@ -198,7 +214,7 @@ def run_blend_bench(
 ) -> list[BenchRow]:
     """One row per ratio; the same demonstration and the same body noise (``seed``) for every ratio."""
     cfg = config or BenchConfig()
-    profile = load_diff_drive_profile(cfg.profile)
+    profile = bench_profile(cfg)
     if demo is None:
         demo = synthesise_demo(seed=seed, profile=profile)
     body_cfg = DiffDriveBodyConfig(
@@ -270,12 +286,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     profile = load_diff_drive_profile("create")
     demo = synthesise_demo(seed=args.seed, profile=profile)
-    rows = run_blend_bench(demo, seed=args.seed)
     print(f"blend bench: a {len(demo.leader) / demo.rate_hz:.0f} s synthetic demonstration (seed {args.seed}) "
           "replayed through the Create model with a perfect matcher, in closed loop with a noisy simulated body")
     print("texture: turn-rate energy above 0.5 Hz relative to the demonstration (baseline = 1.0); "
           "loc_err: mean distance from leader ⊕ rel; seed 000 chose ratio_high 0.7")
-    print(format_table(rows))
+    rows = []
+    for blend, label in (("average", f"seed 000's weighted average ({AVERAGE_SETTINGS})"),
+                         (profile.blend, f"the shipped profile: blend {profile.blend!r}, horizon "
+                                         f"{profile.horizon_s} s, deadband {profile.deadband_m} m")):
+        rows = run_blend_bench(demo, seed=args.seed, config=BenchConfig(blend=blend))
+        print(f"\n{label}")
+        print(format_table(rows))
     if args.plot:
         plot(rows, args.plot, demo)
     return 0

@@ -8,7 +8,18 @@ slowly), and split the wanted motion in two, both expressed as robot commands ``
 * high frequency (texture): reproduce the target's ``delta`` over its ``dt`` (`high_frequency_command`);
 
 then blend them, 70% high and 30% low by default (`blend`), and clamp to what the body can do
-(`clamp_to_profile`). `DiffDriveModel` does the whole chain for one robot and remembers its last command for
+(`clamp_to_profile`).
+
+How the two are mixed is the profile's ``blend``:
+
+* ``average`` (seed 000, word for word): the weighted average of the two commands. Near its goal the low
+  command is small, so the average also scales the texture down to 70%: a weave, a wiggle or a turn toward the
+  person comes out at 70% of its size, and a goal that jumps with every patch switch drags the robot about.
+* ``correction`` (ours, the seed's intuition made exact: "movements already directed toward the target are
+  generally unchanged"): the low command is the texture *plus* a correction toward the goal
+  (`localisation_correction`), which fades in beyond ``deadband_m``; the blend then gives the texture untouched
+  plus 30% of the correction. Measured with ``sbd bench style`` (10 seeds, 4 styles), it brings the mean
+  fidelity from 0.40 to 0.32 (see the README). `DiffDriveModel` does the whole chain for one robot and remembers its last command for
 the acceleration limit. Everything here is pure: poses are ``(x, y, theta)`` tuples in metres and radians,
 time is passed in.
 """
@@ -119,6 +130,27 @@ def low_frequency_command(
     if math.hypot(gx, gy) < deadband_m:
         return (0.0, 0.0)
     return arc_to_point(gx, gy, horizon_s, allow_reverse)
+
+
+def localisation_correction(
+    robot_pose: Sequence[float],
+    leader_pose: Sequence[float],
+    rel: Sequence[float],
+    horizon_s: float,
+    allow_reverse: bool = True,
+    deadband_m: float = 0.0,
+) -> Command:
+    """The ``correction`` blend's pull toward ``leader_pose ⊕ rel``: the arc command to it, scaled by
+    ``(e - deadband_m) / e`` for a goal ``e`` metres away, zero within the deadband. It fades in instead of
+    switching on: a goal that wanders around the deadband's edge does not jerk the robot."""
+    goal = compose(leader_pose, rel)
+    gx, gy, _ = relative(robot_pose, goal)
+    e = math.hypot(gx, gy)
+    if e <= deadband_m:
+        return (0.0, 0.0)
+    v, omega = arc_to_point(gx, gy, horizon_s, allow_reverse)
+    k = (e - deadband_m) / e
+    return (v * k, omega * k)
 
 
 def high_frequency_command(delta: Sequence[float], dt: float) -> Command:
@@ -298,8 +330,13 @@ class DiffDriveModel:
         # feasible motions: unclamped, a far-away goal gives a low-frequency speed of metres per second that
         # swamps the texture whatever the ratio
         high = clamp_wheels(*high_frequency_command(tgt.delta, tgt.dt), p.wheel_base, p.max_wheel_speed)
-        low = clamp_wheels(*low_frequency_command(robot_pose, leader_pose, tgt.rel, p.horizon_s, p.allow_reverse,
-                                                  p.deadband_m), p.wheel_base, p.max_wheel_speed)
+        if p.blend == "correction":
+            cv, cw = localisation_correction(robot_pose, leader_pose, tgt.rel, p.horizon_s, p.allow_reverse,
+                                             p.deadband_m)
+            low = clamp_wheels(high[0] + cv, high[1] + cw, p.wheel_base, p.max_wheel_speed)
+        else:
+            low = clamp_wheels(*low_frequency_command(robot_pose, leader_pose, tgt.rel, p.horizon_s,
+                                                      p.allow_reverse, p.deadband_m), p.wheel_base, p.max_wheel_speed)
         self.last_high, self.last_low = high, low
         v, omega = blend(high, low, self.ratio_high)
         if self._last_t is None or now - self._last_t >= self.stale_after_s:

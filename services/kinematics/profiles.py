@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any, Mapping, Union
 
 PROFILE_DIR = Path(__file__).with_name("profiles")
+BLENDS = ("average", "correction")  # how a differential drive mixes texture and localisation (diff_drive.py)
 
 
 class ProfileError(ValueError):
@@ -31,15 +32,21 @@ class DiffDriveProfile:
     max_wheel_speed: float = 0.5  # m/s per wheel, either sign; Create OI limit ±500 mm/s (seed 000, DEVICES.md)
     max_accel: float = 1.0  # m/s² per wheel; seed 000 only says "accelerates slowly": our choice
     blend_high: float = 0.7  # share of the high-frequency (texture) command in the blend; seed 000's 70/30
-    horizon_s: float = 0.5  # s to reach the low-frequency goal along one arc; our choice (ALGORITHMS.md §2)
+    horizon_s: float = 1.0  # s to reach the low-frequency goal along one arc; our choice (ALGORITHMS.md §2)
     allow_reverse: bool = True  # may drive backwards to reach a goal behind; ALGORITHMS.md §2 (reverse allowed)
-    deadband_m: float = 0.15  # m; closer than this to its goal the robot is not steered there (stillness stays
-    #                           still: a polite robot that has stopped does not creep); our choice
+    deadband_m: float = 1.0  # m; closer than this to its goal the robot is not steered there; our choice: the
+    #                          matcher's goal wanders ~0.7 m (median) around the robot, a pull toward each wobble
+    #                          costs style (sbd bench style)
+    blend: str = "correction"  # "correction" (ours): the texture kept whole plus the low-frequency share of a
+    #                            correction toward the goal; "average": seed 000's weighted average of the two
+    #                            commands (diff_drive.py)
 
     def __post_init__(self) -> None:
         _positive(self, "wheel_base", "max_wheel_speed", "max_accel", "horizon_s")
         if not self.deadband_m >= 0.0:
             raise ProfileError(f"deadband_m must be >= 0, got {self.deadband_m!r}")
+        if self.blend not in BLENDS:
+            raise ProfileError(f"blend: expected one of {', '.join(BLENDS)}, got {self.blend!r}")
         if not 0.0 <= self.blend_high <= 1.0:
             raise ProfileError(f"blend_high must be within [0, 1], got {self.blend_high!r}")
 

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from services.kinematics.blend_bench import (
+    BenchConfig,
     Demo,
     format_table,
     high_band_energy,
@@ -25,6 +26,11 @@ def demo() -> Demo:
 
 @pytest.fixture(scope="module")
 def rows(demo):
+    return run_blend_bench(demo, seed=0, config=BenchConfig(blend="average"))
+
+
+@pytest.fixture(scope="module")
+def shipped_rows(demo):
     return run_blend_bench(demo, seed=0)
 
 
@@ -47,6 +53,14 @@ def test_blend_trade_off(rows):
     textures = [r.texture for r in rows]
     assert textures == sorted(textures)  # texture rises with the high-frequency share
     assert by[0.7].loc_error_m < by[1.0].loc_error_m  # the seed's choice keeps the robot localised
+
+
+def test_correction_blend_keeps_the_texture_at_the_seed_ratio(rows, shipped_rows):
+    average, shipped = {r.ratio_high: r for r in rows}, {r.ratio_high: r for r in shipped_rows}
+    # the texture survives whole (within the body's noise), where the average keeps only part of it
+    assert shipped[0.7].texture > 0.9 and shipped[0.7].texture > average[0.7].texture
+    # and the robot stays near its goal: the correction holds it to about its 1 m deadband
+    assert shipped[0.7].max_error_m < 1.5
 
 
 def test_format_table(rows):

@@ -19,6 +19,7 @@ from services.kinematics.diff_drive import (
     compose,
     high_frequency_command,
     integrate_arc,
+    localisation_correction,
     low_frequency_command,
     relative,
     wheel_speeds,
@@ -237,8 +238,11 @@ def test_acceleration_limit_example_and_no_reverse():
 # ---------------------------------------------------------------------------------------- the model
 
 
+AVERAGE = replace(CREATE, blend="average", horizon_s=0.5, deadband_m=0.0)  # seed 000's blend, word for word
+
+
 def test_model_blends_then_clamps_and_remembers():
-    model = DiffDriveModel(CREATE)
+    model = DiffDriveModel(AVERAGE)
     assert model.ratio_high == 0.7
     target = PlanarTarget(rel=(-0.8, 0.0, 0.0), delta=(0.01, 0.0, 0.0), dt=TICK)
     leader, robot = (1.0, 0.0, 0.0), (0.0, 0.0, 0.0)
@@ -256,6 +260,37 @@ def test_model_blends_then_clamps_and_remembers():
     assert v == pytest.approx(CREATE.max_accel * TICK)
     model.reset()
     assert model.last_command == (0.0, 0.0)
+
+
+def settled(model: DiffDriveModel, target: PlanarTarget, robot, leader, ticks: int = 80):
+    for k in range(ticks):
+        model.command(target, robot, leader, now=10.0 + k * TICK)
+    return model.last_command
+
+
+def test_correction_blend_keeps_the_texture_whole_near_the_goal():
+    weave = PlanarTarget(rel=(-0.8, 0.3, 0.0), delta=(0.005, 0.0, 0.02), dt=TICK)  # 0.2 m/s, 0.8 rad/s
+    leader = (1.0, 0.0, 0.0)
+    robot = (0.4, 0.0, 0.0)  # 0.36 m from the goal (0.2, 0.3): inside the 1 m deadband
+    high = high_frequency_command(weave.delta, TICK)
+    assert settled(DiffDriveModel(CREATE), weave, robot, leader) == pytest.approx(high)
+    # seed 000's average scales the same texture down toward a near-zero pull
+    v, w = settled(DiffDriveModel(replace(CREATE, blend="average", deadband_m=0.15)), weave, robot, leader)
+    assert abs(w) < 0.75 * high[1]
+
+
+def test_correction_blend_pulls_toward_a_far_goal_and_fades_in():
+    still = PlanarTarget(rel=(-0.8, 0.0, 0.0), delta=(0.0, 0.0, 0.0), dt=TICK)
+    leader = (3.0, 0.0, 0.0)  # goal (2.2, 0, 0): straight ahead of the robot
+    near = settled(DiffDriveModel(CREATE), still, (1.1, 0.0, 0.0), leader)  # 1.1 m off: just past the deadband
+    far = settled(DiffDriveModel(CREATE), still, (0.2, 0.0, 0.0), leader)  # 2.0 m off
+    assert 0.0 < near[0] < far[0]
+    # the correction: the 1 s arc's 2 m/s faded by (2.0 - 1.0) / 2.0 to 1 m/s, capped by the wheels at 0.5 m/s;
+    # the blend passes 30% of it
+    assert far == pytest.approx((0.3 * CREATE.max_wheel_speed, 0.0))
+    cv, _ = localisation_correction((0.2, 0.0, 0.0), leader, still.rel, 1.0, True, 1.0)
+    assert cv == pytest.approx(1.0)
+    assert localisation_correction((1.5, 0.0, 0.0), leader, still.rel, 1.0, True, 1.0) == (0.0, 0.0)
 
 
 def test_model_accepts_message_maps_and_names_bad_fields():

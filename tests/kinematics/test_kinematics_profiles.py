@@ -39,7 +39,8 @@ def test_shipped_profiles_load_with_the_seed_values():
     assert {"create", "create2", "spine"} <= set(available_profiles())
     create = load_diff_drive_profile("create")
     assert (create.wheel_base, create.max_wheel_speed, create.blend_high) == (0.26, 0.5, 0.7)
-    assert create.horizon_s == 0.5 and create.allow_reverse is True and create.max_accel == 1.0
+    assert create.allow_reverse is True and create.max_accel == 1.0
+    assert (create.horizon_s, create.deadband_m, create.blend) == (1.0, 1.0, "correction")  # ours, measured
     assert load_diff_drive_profile("create2").wheel_base == 0.235
     spine = load_spine_profile("spine")
     assert spine.names == ("head_tilt", "body_roll", "body_pan", "body_tilt")
@@ -71,6 +72,8 @@ def test_ints_are_accepted_for_floats():
         ({"blend_high": 1.5}, "blend_high"),
         ({"max_accel": -1.0}, "max_accel"),
         ({"horizon_s": 0}, "horizon_s"),
+        ({"blend": "median"}, "blend"),
+        ({"blend": 1}, "blend"),
         ({"name": 3}, "name"),
         ({"kind": "hovercraft"}, "kind"),
     ],
