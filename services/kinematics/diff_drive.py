@@ -19,8 +19,9 @@ How the two are mixed is the profile's ``blend``:
   generally unchanged"): the low command is the texture *plus* a correction toward the goal
   (`localisation_correction`), which fades in beyond ``deadband_m``; the blend then gives the texture untouched
   plus 30% of the correction. Measured with ``sbd bench style`` (10 seeds, 4 styles), it brings the mean
-  fidelity from 0.40 to 0.32 (see the README). `DiffDriveModel` does the whole chain for one robot and remembers its last command for
-the acceleration limit. Everything here is pure: poses are ``(x, y, theta)`` tuples in metres and radians,
+  fidelity from 0.47 to 0.32 (see the README).
+
+`DiffDriveModel` does the whole chain for one robot and remembers its last command for the acceleration limit. Everything here is pure: poses are ``(x, y, theta)`` tuples in metres and radians,
 time is passed in.
 """
 
@@ -125,11 +126,17 @@ def low_frequency_command(
 ) -> Command:
     """Localisation: arc to where the follower should be now, ``leader_pose ⊕ rel``, seen from the robot; no
     command at all within ``deadband_m`` of it."""
-    goal = compose(leader_pose, rel)
-    gx, gy, _ = relative(robot_pose, goal)
+    gx, gy = goal_seen_from(robot_pose, leader_pose, rel)
     if math.hypot(gx, gy) < deadband_m:
         return (0.0, 0.0)
     return arc_to_point(gx, gy, horizon_s, allow_reverse)
+
+
+def goal_seen_from(robot_pose: Sequence[float], leader_pose: Sequence[float], rel: Sequence[float]) \
+        -> tuple[float, float]:
+    """Where the follower should be now, ``leader_pose ⊕ rel``, in the robot's frame."""
+    gx, gy, _ = relative(robot_pose, compose(leader_pose, rel))
+    return gx, gy
 
 
 def localisation_correction(
@@ -143,8 +150,7 @@ def localisation_correction(
     """The ``correction`` blend's pull toward ``leader_pose ⊕ rel``: the arc command to it, scaled by
     ``(e - deadband_m) / e`` for a goal ``e`` metres away, zero within the deadband. It fades in instead of
     switching on: a goal that wanders around the deadband's edge does not jerk the robot."""
-    goal = compose(leader_pose, rel)
-    gx, gy, _ = relative(robot_pose, goal)
+    gx, gy = goal_seen_from(robot_pose, leader_pose, rel)
     e = math.hypot(gx, gy)
     if e <= deadband_m:
         return (0.0, 0.0)
