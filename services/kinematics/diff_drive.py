@@ -17,8 +17,9 @@ How the two are mixed is the profile's ``blend``:
   person comes out at 70% of its size, and a goal that jumps with every patch switch drags the robot about.
 * ``correction`` (ours, the seed's intuition made exact: "movements already directed toward the target are
   generally unchanged"): the low command is the texture *plus* a correction toward the goal
-  (`localisation_correction`), which fades in beyond ``deadband_m``; the blend then gives the texture untouched
-  plus 30% of the correction. Measured with ``sbd bench style`` (10 seeds, 4 styles), it brings the mean
+  (`localisation_correction`), which fades in beyond ``deadband_m``, and a turn of ``look_gain`` rad/s per rad
+  of `look_error` (the leader should appear where the teacher saw it); the blend then gives the texture
+  untouched plus 30% of the correction. Measured with ``sbd bench style`` (10 seeds, 4 styles), it brings the mean
   fidelity from 0.47 to 0.32 (see the README).
 
 `DiffDriveModel` does the whole chain for one robot and remembers its last command for the acceleration limit. Everything here is pure: poses are ``(x, y, theta)`` tuples in metres and radians,
@@ -157,6 +158,19 @@ def localisation_correction(
     v, omega = arc_to_point(gx, gy, horizon_s, allow_reverse)
     k = (e - deadband_m) / e
     return (v * k, omega * k)
+
+
+def look_error(robot_pose: Sequence[float], leader_pose: Sequence[float], rel: Sequence[float],
+               min_range_m: float = 0.1) -> float:
+    """Bearing of the leader seen from the robot minus its bearing seen from the follower at ``rel`` (rad): how
+    far the robot must turn (left positive) for the leader to appear where the teacher saw it. 0 when either is
+    within ``min_range_m``, where a bearing means nothing. Unlike the goal's position, this holds when the robot
+    stands elsewhere than the teacher did: a polite robot 0.5 m off its spot still faces the person."""
+    wx, wy, _ = relative(rel, (0.0, 0.0, 0.0))  # the leader in the follower's frame at the matched frame
+    hx, hy, _ = relative(robot_pose, leader_pose)  # the leader in the robot's frame now
+    if math.hypot(wx, wy) < min_range_m or math.hypot(hx, hy) < min_range_m:
+        return 0.0
+    return wrap_angle(math.atan2(hy, hx) - math.atan2(wy, wx))
 
 
 def high_frequency_command(delta: Sequence[float], dt: float) -> Command:
@@ -339,6 +353,7 @@ class DiffDriveModel:
         if p.blend == "correction":
             cv, cw = localisation_correction(robot_pose, leader_pose, tgt.rel, p.horizon_s, p.allow_reverse,
                                              p.deadband_m)
+            cw += p.look_gain * look_error(robot_pose, leader_pose, tgt.rel)
             low = clamp_wheels(high[0] + cv, high[1] + cw, p.wheel_base, p.max_wheel_speed)
         else:
             low = clamp_wheels(*low_frequency_command(robot_pose, leader_pose, tgt.rel, p.horizon_s,

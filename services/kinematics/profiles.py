@@ -40,11 +40,14 @@ class DiffDriveProfile:
     blend: str = "correction"  # "correction" (ours): the texture kept whole plus the low-frequency share of a
     #                            correction toward the goal; "average": seed 000's weighted average of the two
     #                            commands (diff_drive.py)
+    look_gain: float = 2.0  # rad/s per rad; the correction blend also turns the robot so that the leader appears
+    #                         where the teacher saw it in the matched frame (0: off); ours (sbd bench style)
 
     def __post_init__(self) -> None:
         _positive(self, "wheel_base", "max_wheel_speed", "max_accel", "horizon_s")
-        if not self.deadband_m >= 0.0:
-            raise ProfileError(f"deadband_m must be >= 0, got {self.deadband_m!r}")
+        for name in ("deadband_m", "look_gain"):
+            if not getattr(self, name) >= 0.0:
+                raise ProfileError(f"{name} must be >= 0, got {getattr(self, name)!r}")
         if self.blend not in BLENDS:
             raise ProfileError(f"blend: expected one of {', '.join(BLENDS)}, got {self.blend!r}")
         if not 0.0 <= self.blend_high <= 1.0:

@@ -20,6 +20,7 @@ from services.kinematics.diff_drive import (
     high_frequency_command,
     integrate_arc,
     localisation_correction,
+    look_error,
     low_frequency_command,
     relative,
     wheel_speeds,
@@ -271,7 +272,9 @@ def settled(model: DiffDriveModel, target: PlanarTarget, robot, leader, ticks: i
 def test_correction_blend_keeps_the_texture_whole_near_the_goal():
     weave = PlanarTarget(rel=(-0.8, 0.3, 0.0), delta=(0.005, 0.0, 0.02), dt=TICK)  # 0.2 m/s, 0.8 rad/s
     leader = (1.0, 0.0, 0.0)
-    robot = (0.4, 0.0, 0.0)  # 0.36 m from the goal (0.2, 0.3): inside the 1 m deadband
+    # 0.36 m from the goal (0.2, 0.3): inside the 1 m deadband; turned so that it sees the leader at the bearing
+    # the teacher saw it (no look correction either)
+    robot = (0.4, 0.0, math.atan2(0.3, 0.8))
     high = high_frequency_command(weave.delta, TICK)
     assert settled(DiffDriveModel(CREATE), weave, robot, leader) == pytest.approx(high)
     # seed 000's average scales the same texture down toward a near-zero pull
@@ -291,6 +294,29 @@ def test_correction_blend_pulls_toward_a_far_goal_and_fades_in():
     cv, _ = localisation_correction((0.2, 0.0, 0.0), leader, still.rel, 1.0, True, 1.0)
     assert cv == pytest.approx(1.0)
     assert localisation_correction((1.5, 0.0, 0.0), leader, still.rel, 1.0, True, 1.0) == (0.0, 0.0)
+
+
+def test_look_error_is_the_turn_that_shows_the_leader_where_the_teacher_saw_it():
+    leader = (2.0, 0.0, math.pi)
+    # the teacher stood 1 m in front of the leader, facing it: the leader straight ahead
+    facing = (1.0, 0.0, math.pi)
+    assert look_error((0.0, 0.0, 0.0), leader, facing) == pytest.approx(0.0)
+    # the robot looks 0.5 rad to the left of the leader: turn right
+    assert look_error((0.0, 0.0, 0.5), leader, facing) == pytest.approx(-0.5)
+    # it holds off the teacher's spot too: 0.6 m to the side, the robot still has to face the leader
+    assert look_error((0.0, 0.6, math.atan2(-0.6, 2.0)), leader, facing) == pytest.approx(0.0, abs=1e-12)
+    # no bearing on top of the leader
+    assert look_error((2.0, 0.05, 1.0), leader, facing) == 0.0
+
+
+def test_correction_blend_turns_toward_the_leader_with_a_still_texture():
+    still = PlanarTarget(rel=(1.0, 0.0, math.pi), delta=(0.0, 0.0, 0.0), dt=TICK)  # facing the leader, 1 m
+    leader = (2.0, 0.0, math.pi)
+    robot = (1.0, 0.0, 0.5)  # on its spot, looking 0.5 rad left of the leader
+    v, w = settled(DiffDriveModel(CREATE), still, robot, leader)
+    assert v == pytest.approx(0.0, abs=1e-9)
+    assert w == pytest.approx(0.3 * CREATE.look_gain * -0.5)
+    assert settled(DiffDriveModel(replace(CREATE, look_gain=0.0)), still, robot, leader) == pytest.approx((0, 0))
 
 
 def test_model_accepts_message_maps_and_names_bad_fields():

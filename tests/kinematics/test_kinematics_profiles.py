@@ -40,7 +40,7 @@ def test_shipped_profiles_load_with_the_seed_values():
     create = load_diff_drive_profile("create")
     assert (create.wheel_base, create.max_wheel_speed, create.blend_high) == (0.26, 0.5, 0.7)
     assert create.allow_reverse is True and create.max_accel == 1.0
-    assert (create.horizon_s, create.deadband_m, create.blend) == (1.0, 1.0, "correction")  # ours, measured
+    assert (create.horizon_s, create.deadband_m, create.blend, create.look_gain) == (1.0, 1.0, "correction", 2.0)
     assert load_diff_drive_profile("create2").wheel_base == 0.235
     spine = load_spine_profile("spine")
     assert spine.names == ("head_tilt", "body_roll", "body_pan", "body_tilt")
@@ -74,6 +74,7 @@ def test_ints_are_accepted_for_floats():
         ({"horizon_s": 0}, "horizon_s"),
         ({"blend": "median"}, "blend"),
         ({"blend": 1}, "blend"),
+        ({"look_gain": -1.0}, "look_gain"),
         ({"name": 3}, "name"),
         ({"kind": "hovercraft"}, "kind"),
     ],
