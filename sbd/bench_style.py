@@ -9,7 +9,8 @@ close to, not equal to, the demo's; ``sbd demo --compare`` stays the reference.
 
 Baseline: the pursuit reference (follow at 1 m), scored on the same unseen walks.
 
-Run: ``sbd bench style [--style all] [--seeds 1,2,3] [--record-s 60] [--play-s 60]``.
+Run: ``sbd bench style [--style all] [--seeds 1,2,3] [--record-s 60] [--play-s 60] [--profile create|FILE]
+[--blend average|correction] [--wheel-error 0.05]``.
 """
 from __future__ import annotations
 
@@ -25,7 +26,7 @@ from common import fidelity
 from services.devices.sim.diff_drive_body import DiffDriveBody, DiffDriveBodyConfig
 from services.kinematics.diff_drive import DiffDriveModel
 from services.kinematics.blend_bench import BenchConfig, bench_profile
-from services.kinematics.profiles import BLENDS, DiffDriveProfile, load_diff_drive_profile
+from services.kinematics.profiles import BLENDS, DiffDriveProfile, ProfileError, load_diff_drive_profile
 from services.kinematics.pursuit import Pursuit
 from services.matcher.engine import MatcherConfig, MatcherEngine
 from services.tracker.sim_demonstrator import Demonstrator
@@ -130,7 +131,9 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--play-s", type=float, default=60.0)
     parser.add_argument("--options", default="{}", help="JSON overrides of the matcher config (e.g. "
                                                         "'{\"group_weights\": {\"follower_motion\": 2}}')")
-    parser.add_argument("--blend", choices=BLENDS, help="the Create profile's blend (default: the profile's own; "
+    parser.add_argument("--profile", default="create", help="kinematics profile, a shipped name or a TOML file "
+                                                            "(default create)")
+    parser.add_argument("--blend", choices=BLENDS, help="the profile's blend (default: the profile's own; "
                                                        "average: seed 000's, for comparison)")
     parser.add_argument("--wheel-error", type=float, default=0.0,
                         help="relative wheel speed error of the simulated body, fixed and per step (default 0: "
@@ -140,13 +143,16 @@ def main(argv: list[str]) -> int:
     seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
     styles = list(STYLES) if args.style == "all" else [args.style]
     options = json.loads(args.options)
-    profile = bench_profile(BenchConfig(blend=args.blend))
+    try:
+        profile = bench_profile(BenchConfig(profile=args.profile, blend=args.blend))
+    except ProfileError as exc:
+        parser.error(str(exc))
     started = time.monotonic()
     table: dict[str, dict[str, list[float]]] = {}
     confusion_hits = []
     print(f"sbd bench style: record {args.record_s:.0f} s, play {args.play_s:.0f} s on the unseen walk "
           f"(seed + {PLAY_SEED_OFFSET}), seeds {seeds}; fidelity, lower is better; baseline: pursuit")
-    print(f"  Create profile: blend {profile.blend!r}, ratio {profile.blend_high}, horizon {profile.horizon_s} s, "
+    print(f"  profile {profile.name}: blend {profile.blend!r}, ratio {profile.blend_high}, horizon {profile.horizon_s} s, "
           f"deadband {profile.deadband_m} m; wheel error {args.wheel_error}")
     pairs = won = 0
     for seed in seeds:
