@@ -106,6 +106,7 @@ class MatcherEngine:
         self._reset_play_state()
         self.play_ticks = 0
         self.patch_switches = 0
+        self.holds = 0
         self.playing = False
 
     # -- training data ----------------------------------------------------------------------------------------
@@ -344,6 +345,8 @@ class MatcherEngine:
         jumped = prev is None or i != prev + 1
         if prev is None:
             self._patch_t0 = now
+        elif i == prev:
+            self.holds += 1  # the same frame again: the generation waits on it, the patch goes on
         elif jumped:
             self.patch_switches += 1
             self._patch_t0 = now
@@ -517,7 +520,7 @@ class MatcherEngine:
             "seconds": round(sum(d.seconds for d in self._datasets), 3),
             "recording": rec, "playing": self.playing, "play_ticks": self.play_ticks,
             "live_frames": self.search.n_live, "window": self.W, "match": match,
-            "patch_switches": self.patch_switches, "refreshes": self.search.refreshes,
+            "patch_switches": self.patch_switches, "holds": self.holds, "refreshes": self.search.refreshes,
             "reinforcement": dict(self.reinforcement.presses, undo_available=self.reinforcement.undo_available),
             "algorithm_status": self.algorithm.status(), "problems": list(self.problems),
         }

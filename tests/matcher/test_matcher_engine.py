@@ -212,3 +212,33 @@ def test_group_weights_renormalise():
     assert np.all(after[8:] == 0.0) and np.allclose(after[2:4], 2 * before[2:4])
     with pytest.raises(FeatureError, match="group_weights"):
         engine.set_group_weights({"nope": 1.0})
+
+
+def test_a_hold_on_the_same_frame_is_not_a_patch_switch():
+    from services.matcher import algorithms
+
+    class Scripted(algorithms.MatcherAlgorithm):
+        """Chooses the frames it is given, in order (a plug-in, as a lab would write one)."""
+        name = "scripted"
+        script = [100, 101, 101, 101, 102, 400, 401, 300]
+
+        def reset(self) -> None:
+            self.k = 0
+
+        def choose(self, now, costs, inv_weights):
+            i = self.script[min(self.k, len(self.script) - 1)]
+            self.k += 1
+            return i
+
+    algorithms.register("scripted", Scripted)
+    try:
+        engine = MatcherEngine(MatcherConfig(algorithm="scripted"))
+        _, t, lead, fol = _record_planar(engine)
+        engine.start_play(NOW + 100)
+        targets, _ = _play(engine, lead, fol, range(8), NOW + 100)
+        assert [tg["frame"] for tg in targets] == Scripted.script
+        status = engine.status(NOW + 100 + 7 * DT)
+        assert (status["holds"], status["patch_switches"]) == (2, 2)  # 101 twice again; to 400 and to 300
+        assert status["match"]["frame"] == 300 and status["match"]["patch_age_s"] == 0.0
+    finally:
+        algorithms._registered.pop("scripted", None)
