@@ -20,7 +20,7 @@ How the two are mixed is the profile's ``blend``:
   (`localisation_correction`), which fades in beyond ``deadband_m``, and a turn of ``look_gain`` rad/s per rad
   of `look_error` (the leader should appear where the teacher saw it); the blend then gives the texture
   untouched plus 30% of the correction. Measured with ``sbd bench style`` (10 seeds, 4 styles), it brings the mean
-  fidelity from 0.47 to 0.32 (see the README).
+  fidelity from 0.47 to 0.27 (see the README).
 
 `DiffDriveModel` does the whole chain for one robot and remembers its last command for the acceleration limit. Everything here is pure: poses are ``(x, y, theta)`` tuples in metres and radians,
 time is passed in.

@@ -59,8 +59,8 @@ def test_correction_blend_keeps_the_texture_at_the_seed_ratio(rows, shipped_rows
     average, shipped = {r.ratio_high: r for r in rows}, {r.ratio_high: r for r in shipped_rows}
     # the texture survives whole (within the body's noise), where the average keeps only part of it
     assert shipped[0.7].texture > 0.9 and shipped[0.7].texture > average[0.7].texture
-    # and the robot stays near its goal: the correction holds it to about its 1 m deadband
-    assert shipped[0.7].max_error_m < 1.5
+    # and it stays nearer its goal than the average does: the look correction keeps the pair's geometry
+    assert shipped[0.7].loc_error_m < average[0.7].loc_error_m and shipped[0.7].max_error_m < 0.3
 
 
 def test_format_table(rows):
