@@ -75,6 +75,7 @@ class SimCreateService(Service):
     def _on_cmd(self, key: str, msg: dict) -> None:
         now = time.monotonic()
         with self._lock:
+            self._step_body(now)  # a watchdog stop since the last tick is noted before a command clears it
             if msg["kind"] == "drive":
                 self.body.command(msg["v"], msg["omega"], now)
             elif msg["kind"] == "stop":
@@ -85,14 +86,18 @@ class SimCreateService(Service):
                 return  # a joints command means nothing to a wheeled base
             self.commands += 1
 
+    def _step_body(self, mono: float) -> None:
+        """Integrate the body up to ``mono`` and count a watchdog stop that happened meanwhile (caller holds the
+        lock)."""
+        tripped = self.body.watchdog_tripped
+        self.body.step(mono)
+        if self.body.watchdog_tripped and not tripped:  # wall time it stopped (the body's clock is monotonic)
+            self.watchdog_stops += 1
+            self.last_stopped_at = time.time() - (mono - self.body.last_command_t - self.body.config.watchdog_s)
+
     def tick(self, now: float) -> None:
         with self._lock:
-            mono = time.monotonic()
-            tripped = self.body.watchdog_tripped
-            self.body.step(mono)
-            if self.body.watchdog_tripped and not tripped:  # wall time it stopped (the body's clock is monotonic)
-                self.watchdog_stops += 1
-                self.last_stopped_at = time.time() - (mono - self.body.last_command_t - self.body.config.watchdog_s)
+            self._step_body(time.monotonic())
             x, y, theta = self.body.pose
             state = self.body.state() if self.loop.ticks % STATE_EVERY == 0 else None
         self.pose_pub.put({"t": now, "x": x, "y": y, "theta": theta})

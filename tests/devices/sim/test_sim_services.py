@@ -144,3 +144,18 @@ def test_servos_follow_commands_in_play_within_their_speed_limit(servos):
     final = msgs[-1]["position"]
     assert final[2] <= 1.5 + 1e-9  # clamped to the joint limit
     assert final[0] > 1.0 and final[1] < -1.0
+
+
+def test_a_watchdog_stop_is_counted_when_the_next_command_beats_the_tick():
+    """A restarted kinematics may send its first command before the device's next tick: the watchdog stop in
+    between must still be reported (the fault bench reads last_stopped_at)."""
+    from services.devices.sim.service import SimCreateOptions, SimCreateService
+
+    device = SimCreateService(SimCreateOptions(robot="r1"))
+    then = time.monotonic() - 1.0
+    device.body.step(then)
+    device.body.command(0.2, 0.0, then)  # driving; its last command came 1 s ago
+    device._on_cmd("cmd/r1", {"t": time.time(), "kind": "drive", "v": 0.2, "omega": 0.0})
+    status = device.status()
+    assert status["watchdog_stops"] == 1
+    assert status["last_stopped_at"] == pytest.approx(time.time() - 1.0 + 0.25, abs=0.05)
