@@ -3,8 +3,9 @@
 The graph (router, walker, pre-trained matcher, kinematics, simulated Create, ui-buttons) runs under
 ``sbd up`` with ``restart: on-failure``, exactly as a lab would run it:
 
-- each process killed with SIGKILL during ``play``: time until the robot stands still (goal 0.25 s) and until
-  its part of the graph works again after ``sbd up`` restarted it (goal 1 s; the router 2 s);
+- each process killed with SIGKILL during ``play``: time until the robot stands still (goal 0.25 s, the device
+  watchdog) — or, when the restarted process commands the robot again within those 0.25 s, that time — and
+  until its part of the graph works again after ``sbd up`` restarted it (goal 1 s; the router 2 s);
 - the matcher killed during ``record``: what is on disk afterwards (goal: every frame older than 1 s);
 - a serial device (a Create emulator on a pty) vanishing and coming back: reported ``ok: false``, recovered;
 - hostile input: N malformed messages on every key the services subscribe (garbage, wrong types, NaN/inf,
