@@ -101,9 +101,13 @@ def test_stale_inputs_give_one_stop_then_silence(create_rig):
 def test_targets_that_stop_coming_stop_the_robot(create_rig):
     rig = create_rig
     rig.set_mode("play")
-    rig.poses()
-    rig.target.put(planar_target())
-    rig.cmds.wait(1)
+    # a target may overtake the pose sent just before it (separate streams): feed both until the robot drives
+    deadline = time.monotonic() + 5
+    while not rig.cmds.messages and time.monotonic() < deadline:
+        rig.poses()
+        rig.target.put(planar_target())
+        time.sleep(0.025)
+    assert rig.cmds.wait(1)[0]["kind"] == "drive"
     # no more targets (the matcher died): the watch in the loop sends one stop
     assert rig.cmds.wait(2, timeout=2)[-1]["kind"] == "stop"
 
