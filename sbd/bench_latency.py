@@ -225,6 +225,24 @@ def wait_until(predicate, timeout: float, what: str, graph: Graph | None = None,
         time.sleep(0.05)
 
 
+def hold(seconds: float, what: str, graph: Graph, mode) -> None:
+    """Let the graph run for ``seconds`` (the mode republished, the processes checked)."""
+    end = time.monotonic() + seconds
+    wait_until(lambda: time.monotonic() >= end, seconds + 5, what, graph, mode)
+
+
+def measure_window(tap, graph: Graph, mode, seconds: float, progress) -> dict:
+    """Record ``tap`` for ``seconds`` while metering the CPU of the graph's processes and this one; returns the
+    meter's figures."""
+    meter = CpuMeter({**{name: p.pid for name, p in graph.procs.items()}, "bench": os.getpid()})
+    meter.start()
+    tap.recording = True
+    progress(f"  measuring for {seconds:g} s")
+    hold(seconds, "the end of the run", graph, mode)
+    tap.recording = False
+    return meter.stop()
+
+
 class ModeOwner:
     """Publishes ``mode`` at least once a second (WIRE.md: the owner republishes latched state)."""
 
@@ -303,17 +321,8 @@ def measure(seconds: float, minutes_training: float = 2.0, seed: int = 1, sessio
         mode = ModeOwner(bus, "play")
         wait_until(lambda: tap.seen["graph"] > 0 and tap.seen["relay"] > 0, 60, "commands and relayed poses",
                    graph, mode)
-        end = time.monotonic() + WARMUP_S
-        wait_until(lambda: time.monotonic() >= end, WARMUP_S + 5, "the warm-up", graph, mode)
-        pids = {name: p.pid for name, p in graph.procs.items()}
-        meter = CpuMeter({**pids, "bench": os.getpid()})
-        meter.start()
-        tap.recording = True
-        progress(f"  measuring for {seconds:g} s")
-        end = time.monotonic() + seconds
-        wait_until(lambda: time.monotonic() >= end, seconds + 5, "the end of the run", graph, mode)
-        tap.recording = False
-        load = meter.stop()
+        hold(WARMUP_S, "the warm-up", graph, mode)
+        load = measure_window(tap, graph, mode, seconds, progress)
         graph.check()
     poses = len(tap.samples["direct"])
     result = {"graph": {**stats(tap.samples["graph"]), "repeats": tap.repeats["graph"],

@@ -34,8 +34,8 @@ import time
 from pathlib import Path
 
 from common.bus import Bus, BusConfig
-from sbd.bench_latency import (CpuMeter, LatencyTap, ModeOwner, bench_graph, machine_line, stats, wait_until,
-                               write_training)
+from sbd.bench_latency import (LatencyTap, ModeOwner, bench_graph, hold, machine_line, measure_window, stats,
+                               wait_until, write_training)
 from sbd.demo import DemoError
 
 GOAL_MISSED_PCT = 0.1    # % of ticks (issue 10)
@@ -97,18 +97,10 @@ def run_pairs(n: int, seconds: float, cache: TrainingCache, session: str | None 
         wait_until(lambda: all(tap.seen[r] > 0 for r in robots), 60 + 6 * n, "commands from every pair", graph,
                    mode)
         progress(f"  every pair commands its robot ({time.monotonic() - started:.0f} s after the start)")
-        end = time.monotonic() + SETTLE_S
-        wait_until(lambda: time.monotonic() >= end, SETTLE_S + 5, "the settling time", graph, mode)
-        meter = CpuMeter({**{name: p.pid for name, p in graph.procs.items()}, "bench": os.getpid()})
+        hold(SETTLE_S, "the settling time", graph, mode)
         before = {k: pair_status(bus, k) for k in range(1, n + 1)}
         mode()
-        meter.start()
-        tap.recording = True
-        progress(f"  measuring for {seconds:g} s")
-        end = time.monotonic() + seconds
-        wait_until(lambda: time.monotonic() >= end, seconds + 5, "the end of the run", graph, mode)
-        tap.recording = False
-        load = meter.stop()
+        load = measure_window(tap, graph, mode, seconds, progress)
         after = {k: pair_status(bus, k) for k in range(1, n + 1)}
         graph.check()
     per_pair = [pair_figures(k, before[k], after[k], tap) for k in range(1, n + 1)]

@@ -100,10 +100,12 @@ def play(engine: MatcherEngine | None, seed: int, seconds: float, algorithm: str
     return Walk(np.asarray(lead, float), np.asarray(fol, float))
 
 
+def signature(walk: Walk) -> fidelity.Signature:
+    return fidelity.signature(walk.leader, walk.follower, RATE)
+
+
 def score(demo: Walk, gen: Walk) -> float:
-    d = fidelity.signature(demo.leader, demo.follower, RATE)
-    g = fidelity.signature(gen.leader, gen.follower, RATE)
-    return fidelity.fidelity(d, g, mirror=True)
+    return fidelity.fidelity(signature(demo), signature(gen), mirror=True)
 
 
 def run_style(style: str, seed: int, record_s: float, play_s: float, options: Mapping[str, Any] | None = None,
@@ -111,13 +113,14 @@ def run_style(style: str, seed: int, record_s: float, play_s: float, options: Ma
               wheel_error: float = 0.0) -> tuple[dict[str, float], Walk, Walk]:
     """Fidelity per algorithm for one style and seed; also the demonstration and dancer's generation."""
     demo = record(style, seed, record_s)
+    demo_sig = signature(demo)
     engine = train(demo, options)
     scores, dancer = {}, None
     for name in algorithms:
         own = (options or {}).get("algorithm_options") if name == "dancer" else None
         gen = play(None if name == "pursuit" else engine, seed + PLAY_SEED_OFFSET, play_s, name, own, profile,
                    wheel_error)
-        scores[name] = score(demo, gen)
+        scores[name] = fidelity.fidelity(demo_sig, signature(gen), mirror=True)
         if name == "dancer":
             dancer = gen
     return scores, demo, dancer
@@ -164,8 +167,7 @@ def main(argv: list[str]) -> int:
             won += scores["dancer"] < min(scores["random-patches"], scores["pursuit"])
             for name, v in scores.items():
                 table.setdefault(style, {}).setdefault(name, []).append(v)
-            demos[style] = fidelity.signature(demo.leader, demo.follower, RATE)
-            gens[style] = fidelity.signature(gen.leader, gen.follower, RATE)
+            demos[style], gens[style] = signature(demo), signature(gen)
             print(f"  seed {seed:>3} {style:<8} " + "  ".join(f"{k} {v:.3f}" for k, v in scores.items()),
                   flush=True)
         if len(styles) > 1:
