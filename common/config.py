@@ -1,12 +1,18 @@
-"""Options of a command: one dataclass gives the CLI flags and the TOML keys, with the same names.
+"""Options of a command, and any other dataclass read from TOML (body descriptions, profiles): one
+dataclass gives the CLI flags and the TOML keys, with the same names.
 
-An unknown key or a value of the wrong type is a ``ConfigError`` that names the key; CLI flags override the
-TOML file, which overrides the defaults.
+Constraints are declared on the field (``option(1.0, "rate", gt=0)``) and checked wherever the object is
+made: ``check_fields`` in ``__post_init__``, ``build`` for command options, ``from_mapping`` for a parsed TOML
+table (nested dataclasses and arrays of tables included). An unknown key, a value of the wrong type or out of
+its range is a ``ConfigError`` that names the key (``joints[2].max_speed``); CLI flags override the TOML
+file, which overrides the defaults.
 """
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
+import re
 import tomllib
 import types
 import typing
@@ -20,14 +26,63 @@ class ConfigError(ValueError):
     """A bad option; the message names the option (and the file when it came from one)."""
 
 
+_BOUNDS = {"gt": (lambda v, b: v > b, ">"), "ge": (lambda v, b: v >= b, ">="),
+           "lt": (lambda v, b: v < b, "<"), "le": (lambda v, b: v <= b, "<=")}
+
+
 def option(default: Any = dataclasses.MISSING, help: str = "", *, repeat: bool = False,
-           choices: Sequence[str] | None = None, metavar: str | None = None) -> Any:
-    """A dataclass field that is also a command-line option. ``repeat``: a list given as repeated flags
-    (``--connect A --connect B``) instead of one comma-separated value (``--ids 1,2,3``)."""
-    meta = {"help": help, "repeat": repeat, "choices": choices, "metavar": metavar}
-    if isinstance(default, list):
-        return field(default_factory=lambda d=default: list(d), metadata=meta)
+           choices: Sequence[str] | None = None, metavar: str | None = None, gt: float | None = None,
+           ge: float | None = None, lt: float | None = None, le: float | None = None) -> Any:
+    """A dataclass field that is also a command-line option and a TOML key. ``repeat``: a list given as
+    repeated flags (``--connect A --connect B``) instead of one comma-separated value (``--ids 1,2,3``).
+    ``choices``, ``gt``/``ge``/``lt``/``le``: the allowed values (each item of a list), checked by
+    ``check_fields``; numbers must also be finite."""
+    bounds = {k: v for k, v in (("gt", gt), ("ge", ge), ("lt", lt), ("le", le)) if v is not None}
+    meta = {"help": help, "repeat": repeat, "choices": choices, "metavar": metavar, "bounds": bounds}
+    if isinstance(default, (list, tuple, dict)) or dataclasses.is_dataclass(default):
+        return field(default_factory=lambda d=default: _copy_default(d), metadata=meta)
     return field(default=default, metadata=meta)
+
+
+def _copy_default(value: Any) -> Any:
+    if isinstance(value, list):
+        return list(value)
+    if isinstance(value, dict):
+        return dict(value)
+    if dataclasses.is_dataclass(value):
+        return dataclasses.replace(value)
+    return value
+
+
+def check_fields(obj: Any, error: type[ValueError] | None = None, label: str = "option {!r}") -> None:
+    """Check the declared constraints of every field of the dataclass instance ``obj`` (call it from
+    ``__post_init__``); raises ``error`` (default ``ConfigError``) naming the first field at fault, as
+    ``label.format(name)``."""
+    error = error or ConfigError
+    for f in dataclasses.fields(obj):
+        meta = f.metadata
+        bounds, choices = meta.get("bounds") or {}, meta.get("choices")
+        if not bounds and not choices:
+            continue
+        value = getattr(obj, f.name)
+        for item in value if isinstance(value, (list, tuple)) else (value,):
+            problem = _violation(item, bounds, choices)
+            if problem:
+                raise error(f"{label.format(f.name)}: {problem}")
+
+
+def _violation(value: Any, bounds: dict[str, float], choices: Sequence[Any] | None) -> str:
+    """Why ``value`` breaks the constraints, or ''."""
+    if choices is not None and value not in choices:
+        return f"expected one of {', '.join(map(str, choices))}, got {value!r}"
+    if bounds and value is not None:
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            return f"expected a finite number, got {value!r}"
+        for kind, bound in bounds.items():
+            ok, sign = _BOUNDS[kind]
+            if not ok(value, bound):
+                return f"must be {sign} {bound:g}, got {value!r}"
+    return ""
 
 
 @dataclass
@@ -44,7 +99,9 @@ class CommonOptions:
     log_level: str = option("INFO", "logging level", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
 
     def validate(self) -> None:
-        """Checks across fields; subclasses extend it (call super)."""
+        """Checks across fields; subclasses extend it (call super). The declared constraints of every
+        field are checked first."""
+        check_fields(self, label="option {!r}")
         _check_id_option("session", self.session)
         if self.id is not None:
             _check_id_option("id", self.id)
@@ -75,13 +132,19 @@ def _convert(name: str, tp: Any, value: Any, source: str) -> Any:
         return None
     where = f" in {source}" if source else ""
     origin = typing.get_origin(tp)
-    if origin is list:
-        (item_tp,) = typing.get_args(tp)
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, dict):
+            raise ConfigError(f"option {name!r}{where}: expected a table, got {type(value).__name__}")
+        return from_mapping(tp, value, source, prefix=f"{name}.")
+    if origin in (list, tuple):
+        item_tp = typing.get_args(tp)[0]
         if isinstance(value, str):
             value = [v.strip() for v in value.split(",") if v.strip()]
         if not isinstance(value, list):
             raise ConfigError(f"option {name!r}{where}: expected a list, got {type(value).__name__}")
-        return [_convert(name, item_tp, v, source) for v in value]
+        items = [_convert(f"{name}[{i}]" if dataclasses.is_dataclass(item_tp) else name, item_tp, v, source)
+                 for i, v in enumerate(value)]
+        return items if origin is list else tuple(items)
     if tp is bool:
         if isinstance(value, bool):
             return value
@@ -93,6 +156,8 @@ def _convert(name: str, tp: Any, value: Any, source: str) -> Any:
             except ValueError:
                 raise ConfigError(f"option {name!r}{where}: expected a number, got {value!r}") from None
         if isinstance(value, (int, float)) and not isinstance(value, bool):
+            if not math.isfinite(value):
+                raise ConfigError(f"option {name!r}{where}: must be finite, got {value!r}")
             return float(value)
         raise ConfigError(f"option {name!r}{where}: expected a number, got {type(value).__name__}")
     if tp is int:
@@ -118,6 +183,56 @@ def _fields(cls: type) -> dict[str, dataclasses.Field]:
         f.type = hints[f.name]
         out[f.name] = f
     return out
+
+
+D = TypeVar("D")
+
+
+def from_mapping(cls: type[D], data: dict[str, Any], source: str = "", prefix: str = "") -> D:
+    """Make the dataclass ``cls`` from a parsed TOML table: every key known and of its field's type (nested
+    dataclasses from tables, tuples/lists of them from arrays of tables), required fields present, declared
+    constraints met. ``prefix`` names where the table sits (``"joints[2]."``) in error messages."""
+    where = f" in {source}" if source else ""
+    fields = _fields(cls)
+    values: dict[str, Any] = {}
+    for key, value in data.items():
+        key = key.replace("-", "_")
+        if key not in fields or not fields[key].init:
+            known = ", ".join(n for n, f in fields.items() if f.init)
+            raise ConfigError(f"unknown option {prefix + key!r}{where}; known: {known}")
+        values[key] = _convert(prefix + key, fields[key].type, value, source)
+    for name, f in fields.items():
+        if f.init and name not in values and f.default is dataclasses.MISSING \
+                and f.default_factory is dataclasses.MISSING:
+            raise ConfigError(f"option {prefix + name!r}{where}: missing")
+    try:
+        obj = cls(**values)
+        check_fields(obj)
+    except ConfigError as exc:
+        raise ConfigError(_located(str(exc), prefix, where)) from None
+    return obj
+
+
+_NAMED = re.compile(r"option '([^']*)'( in [^:;]*)?(.*)", re.S)
+
+
+def _located(message: str, prefix: str, where: str) -> str:
+    """A message ``option 'x': ...`` raised while making a nested table, renamed ``option '<prefix>x' in
+    <file>: ...`` (messages already located pass through)."""
+    m = _NAMED.match(message)
+    if not m:
+        return message
+    name, located, rest = m.groups()
+    if located:
+        return message
+    if not name.startswith(prefix):
+        name = prefix + name
+    return f"option {name!r}{where}{rest}"
+
+
+def load_file(cls: type[D], path: str) -> D:
+    """``from_mapping`` of a TOML file; errors name the file and the key."""
+    return from_mapping(cls, load_toml(path), source=path)
 
 
 def add_arguments(parser: argparse.ArgumentParser, cls: type) -> None:

@@ -64,3 +64,63 @@ def test_missing_and_broken_file(tmp_path):
     f.write_text("rate = = 3")
     with pytest.raises(ConfigError, match="bad.toml"):
         parse(Opts, ["--config", str(f)])
+
+
+# -- declared constraints and nested tables (body descriptions, profiles) -------------------------------------
+from dataclasses import dataclass as _dataclass
+
+from common.config import build, check_fields, from_mapping, option
+
+
+@_dataclass(frozen=True)
+class _Joint:
+    name: str = option()
+    lower: float = option(-1.0, ge=-3.2)
+    max_speed: float = option(1.0, gt=0)
+
+    def __post_init__(self) -> None:
+        check_fields(self)
+
+
+@_dataclass(frozen=True)
+class _Body:
+    kind: str = option("spine", choices=("spine", "diff_drive"))
+    joints: tuple[_Joint, ...] = option(())
+    gain: float = option(0.5, ge=0, le=1)
+
+
+def test_from_mapping_builds_nested_tables():
+    body = from_mapping(_Body, {"joints": [{"name": "a", "lower": -1}, {"name": "b", "max_speed": 2}]})
+    assert body.joints == (_Joint("a", -1.0, 1.0), _Joint("b", -1.0, 2.0))
+    assert isinstance(body.joints, tuple) and body.gain == 0.5
+
+
+@pytest.mark.parametrize("data, message", [
+    ({"joints": [{"name": "a", "max_speed": 0}]}, "option 'joints[0].max_speed' in b.toml: must be > 0"),
+    ({"joints": [{"lower": -1}]}, "option 'joints[0].name' in b.toml: missing"),
+    ({"joints": [{"name": "a", "speed": 1}]}, "unknown option 'joints[0].speed' in b.toml"),
+    ({"gain": 2}, "option 'gain' in b.toml: must be <= 1"),
+    ({"gain": float("nan")}, "option 'gain' in b.toml: must be finite"),
+    ({"gain": True}, "option 'gain' in b.toml: expected a number"),
+    ({"kind": "legs"}, "option 'kind' in b.toml: expected one of spine, diff_drive"),
+    ({"joints": {"name": "a"}}, "option 'joints' in b.toml: expected a list"),
+])
+def test_from_mapping_names_the_key_at_fault(data, message):
+    with pytest.raises(ConfigError) as err:
+        from_mapping(_Body, data, "b.toml")
+    assert str(err.value).startswith(message), str(err.value)
+
+
+def test_constraints_hold_for_objects_made_in_code():
+    with pytest.raises(ConfigError, match="option 'max_speed': must be > 0, got -1"):
+        _Joint("a", -1.0, -1.0)
+
+
+def test_declared_constraint_on_a_command_option():
+    @_dataclass
+    class Rated(CommonOptions):
+        rate: float = option(40.0, "loop rate", gt=0)
+
+    assert build(Rated, {"rate": "10"}).rate == 10.0
+    with pytest.raises(ConfigError, match="option 'rate': must be > 0, got -1.0"):
+        build(Rated, {"rate": "-1"})
