@@ -194,18 +194,28 @@ class Bus:
 
     # -- queries -----------------------------------------------------------------------------------------
     def queryable(self, key: str, handler: Callable[[dict], dict]) -> Any:
-        """Answer queries on ``key``: ``handler(request) -> reply``; an exception → ``reply_err({error})``."""
+        """Answer queries on ``key``: ``handler(request) -> reply``; an exception → ``reply_err({error})``.
+        A request over ``messages.query_limit(key)`` is refused as a message would be dropped (counted in
+        ``rejected[key]``); a reply over it is an error reply (counted in ``errors``)."""
+        limit = messages.query_limit(key)
 
         def on_query(query: zenoh.Query) -> None:
             with query:
                 try:
                     payload = query.payload.to_bytes() if query.payload is not None else b""
-                    request = messages.unpack(payload, messages.MAX_QUERY_PAYLOAD) if payload else {}
-                    if not isinstance(request, dict):
-                        raise messages.MessageError("<payload>", "request must be a map")
-                    reply = handler(request)
+                    try:
+                        request = messages.unpack(payload, limit) if payload else {}
+                        if not isinstance(request, dict):
+                            raise messages.MessageError("<payload>", "request must be a map")
+                    except messages.MessageError as exc:
+                        self.reject(key, f"request: {exc}")
+                        raise
+                    data = messages.pack(handler(request))
+                    if len(data) > limit:
+                        raise RuntimeError(f"reply of {len(data)} bytes is over the "
+                                           f"{messages.size_text(limit)} limit of {key}")
                     # on our own key, so that a wildcard query (srv/*/*/status) tells who answered
-                    query.reply(key, messages.pack(reply), encoding=ENCODING)
+                    query.reply(key, data, encoding=ENCODING)
                 except Exception as exc:
                     if not isinstance(exc, (ValueError, KeyError)):
                         self.error(f"queryable {key}", exc)
@@ -217,14 +227,19 @@ class Bus:
         return q
 
     def query(self, selector: str, request: dict | None = None, timeout: float = 2.0) -> list[tuple[str, dict]]:
-        """All replies to a query as ``(key, map)``; an error reply is ``(key, {"error": ...})``."""
+        """All replies to a query as ``(key, map)``; an error reply is ``(key, {"error": ...})``. A request over
+        ``messages.query_limit(selector)`` raises ``MessageError`` unsent; a reply over it is an error reply."""
+        limit = messages.query_limit(selector)
         payload = messages.pack(request) if request is not None else None
+        if payload is not None and len(payload) > limit:
+            raise messages.MessageError("<payload>", f"request of {len(payload)} bytes is over the "
+                                        f"{messages.size_text(limit)} limit of {selector}")
         out = []
         for reply in self.session.get(selector, payload=payload, timeout=timeout):
             if reply.ok is not None:
-                out.append((str(reply.ok.key_expr), _unpack_reply(reply.ok.payload.to_bytes())))
+                out.append((str(reply.ok.key_expr), _unpack_reply(reply.ok.payload.to_bytes(), limit)))
             else:
-                err = _unpack_reply(reply.err.payload.to_bytes())
+                err = _unpack_reply(reply.err.payload.to_bytes(), limit)
                 out.append(("", err if "error" in err else {"error": str(err)}))
         return out
 
@@ -289,9 +304,9 @@ class Bus:
         self.close()
 
 
-def _unpack_reply(data: bytes) -> dict:
+def _unpack_reply(data: bytes, limit: int) -> dict:
     try:
-        value = messages.unpack(data, messages.MAX_QUERY_PAYLOAD)
+        value = messages.unpack(data, limit)
     except messages.MessageError as exc:
         return {"error": str(exc)}
     return value if isinstance(value, dict) else {"error": f"reply is not a map: {value!r}"}

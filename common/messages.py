@@ -12,8 +12,9 @@ from typing import Any, Callable
 
 import msgpack
 
-MAX_PAYLOAD = 64 * 1024          # a published message (WIRE.md)
-MAX_QUERY_PAYLOAD = 64 * 1024 * 1024  # a query request or reply (a whole dataset travels in export/import)
+MAX_PAYLOAD = 64 * 1024          # a published message, a query's request or reply (docs/WIRE.md §2)
+MAX_DATASET_PAYLOAD = 64 * 1024 * 1024  # the request or reply of a query that carries a whole dataset
+DATASET_OPS = ("export", "import")       # those queries' ops (docs/WIRE.md §5)
 MODES = ("idle", "record", "play")
 UI_EVENTS = ("approve", "disapprove", "undo", "reset", "action")
 LED_STATES = ("on", "off", "blink")
@@ -173,10 +174,11 @@ SCHEMAS: dict[str, Schema | Variant] = {
     "mode": Schema({**T, "mode": enum(*MODES)}),
     "ui/event": Schema({**T, "event": enum(*UI_EVENTS)}, rules=(_action_needs_name,)),
     "target": Variant({
+        # cost is absent when the algorithm has none (docs/WIRE.md §4.1): never a number that reads as a match
         "planar": Schema({**T, "kind": string, "leader": string, "rel": vec3, "delta": vec3, "dt": positive,
-                          "dataset": string, "frame": number, "cost": number}),
+                          "dataset": string, "frame": number}, {"cost": number}),
         "joints": Schema({**T, "kind": string, "name": strings, "position": numbers, "delta": numbers,
-                          "dt": positive, "dataset": string, "frame": number, "cost": number},
+                          "dt": positive, "dataset": string, "frame": number}, {"cost": number},
                          same_length=("name", "position", "delta")),
     }),
     "cmd": Variant({
@@ -203,11 +205,22 @@ def unpack(data: bytes, max_size: int = MAX_PAYLOAD) -> Any:
     """Decode MessagePack bytes; ``MessageError`` for anything that is not one whole MessagePack value or is
     larger than ``max_size``."""
     if len(data) > max_size:
-        raise MessageError("<payload>", f"{len(data)} bytes is over the {max_size // 1024} KiB limit")
+        raise MessageError("<payload>", f"{len(data)} bytes is over the {size_text(max_size)} limit")
     try:
         return msgpack.unpackb(data, raw=False, strict_map_key=False)
     except Exception as exc:  # msgpack raises several unrelated types for garbage
         raise MessageError("<payload>", f"not MessagePack ({type(exc).__name__})") from None
+
+
+def query_limit(key: str) -> int:
+    """The largest request or reply, in bytes, of the queryable ``key`` (``sbd/<s>/srv/<service>/<id>/<op>``,
+    wildcards allowed): ``MAX_PAYLOAD``, or ``MAX_DATASET_PAYLOAD`` for the ops that carry a dataset."""
+    return MAX_DATASET_PAYLOAD if key.rsplit("/", 1)[-1] in DATASET_OPS else MAX_PAYLOAD
+
+
+def size_text(size: int) -> str:
+    """``65536`` → ``"64 KiB"``, ``67108864`` → ``"64 MiB"`` (for the messages that name a limit)."""
+    return f"{size // (1024 * 1024)} MiB" if size >= 1024 * 1024 else f"{size // 1024} KiB"
 
 
 def validate(channel: str, msg: Any) -> dict:

@@ -157,7 +157,7 @@ def main(argv: list[str]) -> int:
                 else:
                     sys.stdout.buffer.write(blob)
         elif args.cmd == "import":
-            data = messages.unpack(Path(args.file).read_bytes(), messages.MAX_QUERY_PAYLOAD)
+            data = messages.unpack(Path(args.file).read_bytes(), messages.MAX_DATASET_PAYLOAD)
             print(store.import_(data))
         elif args.cmd == "rm":
             print(f"moved to the trash: {store.rm(args.name)}")

@@ -384,7 +384,6 @@ class MatcherEngine:
         if not dt > 0:
             dt = 1.0 / self.config.rate
         f0, f1 = self._follower[i], self._follower[i + 1]
-        cost_out = cost if math.isfinite(cost) else -1.0  # -1: no match cost (random-patches, short window)
         name = self.index.names[k]
         if self.config.features == "planar":
             lead = self._leader[i]
@@ -399,14 +398,16 @@ class MatcherEngine:
             values = self.algorithm.output(now, values, angles, jumped)
             target = {"t": now, "kind": "planar", "leader": self.config.leader,
                       "rel": [float(v) for v in values[:3]], "delta": [float(v) for v in values[3:]], "dt": dt,
-                      "dataset": name, "frame": local, "cost": cost_out}
+                      "dataset": name, "frame": local}
         else:
             J = f0.shape[0]
             values = np.concatenate([f0, f1 - f0])
             values = self.algorithm.output(now, values, np.zeros(2 * J, dtype=bool), jumped)
             target = {"t": now, "kind": "joints", "name": list(self.follower_names or ()),
                       "position": [float(v) for v in values[:J]], "delta": [float(v) for v in values[J:]],
-                      "dt": dt, "dataset": name, "frame": local, "cost": cost_out}
+                      "dt": dt, "dataset": name, "frame": local}
+        if math.isfinite(cost):  # absent: no match cost (random-patches, a live window still too short)
+            target["cost"] = cost
         self._last_target = target
         return target
 

@@ -4,6 +4,7 @@ import threading
 import msgpack
 import pytest
 
+from common import messages
 from common.bus import Bus, BusConfig
 from support import Collector, free_port, wait_for
 from test_messages import VALID
@@ -101,6 +102,27 @@ def test_queryable_replies_and_errors(pair):
         b.call("sbd/t/srv/x/1/fail")
     with pytest.raises(RuntimeError, match="no service"):
         b.call("sbd/t/srv/x/1/none", timeout=0.3)
+
+
+def test_queries_keep_the_64_kib_limit_of_messages(pair):
+    """A request over 64 KiB is refused (counted in ``rejected`` like a dropped message), a reply over it is an
+    error reply (counted in ``errors``); only the dataset ops (export, import) carry up to 64 MiB."""
+    a, b = pair
+    a.queryable("sbd/t/srv/x/1/echo", lambda req: {"len": len(req.get("pad", ""))})
+    a.queryable("sbd/t/srv/x/1/big", lambda req: {"pad": "x" * 70000})
+    a.queryable("sbd/t/srv/x/1/import", lambda req: {"len": len(req.get("pad", ""))})
+    wait_for(lambda: b.query("sbd/t/srv/x/1/echo", {}, timeout=0.5), what="queryable")
+    with pytest.raises(messages.MessageError, match="64 KiB limit of sbd/t/srv/x/1/echo"):
+        b.query("sbd/t/srv/x/1/echo", {"pad": "x" * 70000})  # refused unsent
+    # a client that does not check: the queryable refuses it and counts it
+    raw = msgpack.packb({"pad": "x" * 70000})
+    (reply,) = list(b.session.get("sbd/t/srv/x/1/echo", payload=raw, timeout=2.0))
+    assert reply.err is not None and b"64 KiB limit" in reply.err.payload.to_bytes()
+    assert a.counters()["rejected"] == {"sbd/t/srv/x/1/echo": 1}
+    with pytest.raises(RuntimeError, match="reply of .* bytes is over the 64 KiB limit"):
+        b.call("sbd/t/srv/x/1/big")
+    assert a.counters()["errors"] == 1
+    assert b.call("sbd/t/srv/x/1/import", {"pad": "x" * 200_000}, timeout=5.0) == {"len": 200_000}
 
 
 def test_liveliness_appears_and_disappears(pair):

@@ -113,3 +113,12 @@ def test_encode_refuses_what_decode_would_drop():
 def test_every_channel_with_a_payload_has_a_schema():
     from common.keys import CHANNEL_IDS
     assert set(CHANNEL_IDS) - {"srv", "alive"} == set(messages.SCHEMAS)
+
+
+def test_a_target_may_leave_its_cost_out_but_a_given_cost_is_a_number():
+    target = dict(VALID["target"])
+    del target["cost"]
+    assert "cost" not in decode("target", encode("target", target))
+    with pytest.raises(MessageError) as info:
+        decode("target", msgpack.packb({**target, "cost": None}))
+    assert info.value.field == "cost"

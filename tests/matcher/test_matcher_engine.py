@@ -242,3 +242,17 @@ def test_a_hold_on_the_same_frame_is_not_a_patch_switch():
         assert status["match"]["frame"] == 300 and status["match"]["patch_age_s"] == 0.0
     finally:
         algorithms._registered.pop("scripted", None)
+
+
+def test_a_target_without_a_match_cost_leaves_cost_out():
+    """A frame whose window crosses its dataset's start has no match cost (random-patches jumps to such frames):
+    its target leaves ``cost`` out, where a -1 would read as the best match, and is still a valid payload."""
+    engine = MatcherEngine(MatcherConfig(leader="person", algorithm="random-patches"))
+    _, t, lead, fol = _record_planar(engine, n=100)  # 100 frames, of which the first 39 have no whole window
+    engine.start_play(NOW + 100)
+    targets, _ = _play(engine, lead, fol, [k % 100 for k in range(1000)], NOW + 100)
+    without = [tg for tg in targets if tg is not None and "cost" not in tg]
+    assert without and all(tg["frame"] < 39 for tg in without)
+    assert all(tg["cost"] >= 0.0 for tg in targets if tg is not None and "cost" in tg)
+    for tg in without:
+        messages.decode("target", messages.encode("target", tg))
