@@ -24,7 +24,7 @@ from common.timing import RateMeter
 log = get_logger("sbd.bus")
 
 # State streams want the newest value, fast: drop under congestion. Commands and events must arrive.
-STREAMS = {"pose", "joints", "points", "state", "target"}
+STREAMS = {"pose", "joints", "points", "pixels", "state", "target"}
 QOS: dict[str, dict[str, Any]] = {
     **{c: {"congestion_control": zenoh.CongestionControl.DROP, "priority": zenoh.Priority.REAL_TIME,
            "express": True} for c in STREAMS},

@@ -16,6 +16,7 @@ CHANNEL_IDS: dict[str, int] = {
     "pose": 1,
     "joints": 1,
     "points": 1,
+    "pixels": 1,         # body markers in image pixels, before a calibration (docs/WIRE.md §3.3)
     "mode": 0,
     "ui/event": 0,
     "target": 1,

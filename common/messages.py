@@ -171,6 +171,7 @@ SCHEMAS: dict[str, Schema | Variant] = {
                      {"velocity": numbers, "effort": numbers},
                      same_length=("name", "position", "velocity", "effort")),
     "points": Schema({**T, "points": point_map}),
+    "pixels": Schema({**T, "points": point_map}),
     "mode": Schema({**T, "mode": enum(*MODES)}),
     "ui/event": Schema({**T, "event": enum(*UI_EVENTS)}, rules=(_action_needs_name,)),
     "target": Variant({

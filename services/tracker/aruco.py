@@ -1,4 +1,5 @@
-"""``sbd run tracker --source aruco --camera 0|FILE|URL --markers 7+8:person,12:robot1 --calibration FILE``.
+"""``sbd run tracker --source aruco --camera 0|FILE|URL --markers 7+8:person,12:robot1 --calibration FILE``, or
+for one entity ``--markers 12 --entity robot1`` (docs/WIRE.md §6: every tracker source takes ``--entity``).
 
 People and robots wearing ArUco markers, seen by one camera, become ``pose/<entity>`` on the floor (WIRE.md),
 stamped with the frame's capture time. One marker: its centre and the direction its top edge faces; two markers
@@ -27,6 +28,7 @@ class ArucoOptions(CameraOptions):
     markers: list[str] = option([], "who wears which markers: ID:ENTITY, L+R:ENTITY (a person's two shoes), "
                                     "ID:ENTITY@HEIGHT (m above the floor), e.g. 7+8:person,12:robot1",
                                 metavar="SPEC,...")
+    entity: str | None = option(None, "entity of the --markers items that name none (ID, L+R, ID@HEIGHT)")
     dictionary: str = option(DEFAULT_DICTIONARY, "ArUco dictionary", metavar="DICT_...")
     refine: str = option(DEFAULT_REFINE, "corner refinement (contour: the most accurate heading measured here, "
                                     "docs/TRACKERS.md)", choices=tuple(REFINEMENTS))
@@ -43,7 +45,7 @@ class ArucoOptions(CameraOptions):
         if not self.markers:
             raise ConfigError("option 'markers': say who wears which marker, e.g. --markers 7+8:person,12:robot1")
         try:
-            parse_markers(self.markers, dictionary_size(self.dictionary))
+            parse_markers(self.marker_items(), dictionary_size(self.dictionary))
         except MarkerSpecError as exc:
             raise ConfigError(f"option 'markers': {exc}") from None
         if not self.calibration:
@@ -53,6 +55,18 @@ class ArucoOptions(CameraOptions):
             self.track_config().validate()
         except ValueError as exc:
             raise ConfigError(f"option {exc}") from None
+
+    def marker_items(self) -> list[str]:
+        """``--markers`` with ``--entity`` filled in where an item names no entity (``12`` → ``12:robot1``)."""
+        if self.entity is None:
+            return list(self.markers)
+        out = []
+        for item in self.markers:
+            if ":" not in item:
+                ids, at, height = item.strip().partition("@")
+                item = f"{ids}:{self.entity}{at}{height}"
+            out.append(item)
+        return out
 
     def track_config(self) -> TrackConfig:
         return TrackConfig(max_gap=self.max_gap, heading_window=self.heading_window,
@@ -66,7 +80,7 @@ class ArucoTracker(CameraTracker):
 
     def __init__(self, options: ArucoOptions) -> None:
         super().__init__(options)
-        self.specs = parse_markers(options.markers, dictionary_size(options.dictionary))
+        self.specs = parse_markers(options.marker_items(), dictionary_size(options.dictionary))
         assert self.calibration is not None
         for spec in self.specs:
             if spec.height and not self.calibration.supports_height:
@@ -79,7 +93,7 @@ class ArucoTracker(CameraTracker):
         self.other_ids: set[int] = set()  # ids seen that are neither tracked nor reference markers
 
     def default_id(self) -> str:
-        return "aruco"
+        return self.options.entity or "aruco"
 
     def setup_outputs(self) -> None:
         self.pubs = {s.entity: self.publisher("pose", s.entity) for s in self.specs}

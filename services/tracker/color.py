@@ -1,10 +1,11 @@
 """``sbd run tracker --source color --camera 0|FILE|URL --markers head:HSV,neck:HSV,... --entity demonstrator``.
 
-Coloured body markers (seed 004: head, neck, shoulder, elbow, wrist) → ``points/<entity>``
-``{t, points: {name: [x, y, z]}}``, ``t`` the frame's capture time. Without ``--calibration`` a point is its pixel
-``[x, y, 0]`` (x right, y down); with one, its position on the calibrated plane in metres ``[x, y, 0]``. A marker
-not seen in a frame is left out of that frame's message; a frame with none is not published. HSV syntax:
-``color_detect`` and docs/TRACKERS.md.
+Coloured body markers (seed 004: head, neck, shoulder, elbow, wrist) → ``{t, points: {name: [x, y, z]}}``, ``t``
+the frame's capture time. With ``--calibration``: on ``points/<entity>``, each point on the calibrated plane in
+metres ``[x, y, 0]``. Without one: on ``pixels/<entity>``, each point its pixel ``[x, y, 0]`` (x right, y down) —
+``points`` is in metres, so image coordinates have a channel of their own (docs/WIRE.md §3.3). A marker not seen in
+a frame is left out of that frame's message; a frame with none is not published. HSV syntax: ``color_detect`` and
+docs/TRACKERS.md.
 """
 from __future__ import annotations
 
@@ -22,7 +23,7 @@ from services.tracker.color_detect import HsvRangeError, detect_colors, parse_co
 @dataclass
 class ColorOptions(CameraOptions):
     source: str = option("color", "tracker source")
-    entity: str = option("demonstrator", "entity: publishes points/<entity>")
+    entity: str = option("demonstrator", "entity: publishes points/<entity> (pixels/<entity> without a calibration)")
     markers: list[str] = option([], "body markers NAME:H0-H1/S0-S1/V0-V1 (OpenCV HSV: hue 0-179, s, v 0-255; "
                                     "H0 > H1 wraps around red; * for a whole span), e.g. head:170-10/120-255/70-255",
                                 metavar="NAME:HSV,...")
@@ -59,8 +60,13 @@ class ColorTracker(CameraTracker):
     def default_id(self) -> str:
         return self.options.entity
 
+    @property
+    def channel(self) -> str:
+        """``points`` (metres) with a calibration, else ``pixels``: never pixels on a channel in metres."""
+        return "points" if self.calibration is not None else "pixels"
+
     def setup_outputs(self) -> None:
-        self.pub = self.publisher("points", self.options.entity)
+        self.pub = self.publisher(self.channel, self.options.entity)
 
     def process(self, frame: Frame) -> bool:
         found = detect_colors(frame.image, self.ranges, self.options.min_area)
@@ -80,6 +86,6 @@ class ColorTracker(CameraTracker):
         return True
 
     def status(self) -> dict:
-        return {**self.camera_status(), "entity": self.options.entity,
+        return {**self.camera_status(), "entity": self.options.entity, "channel": self.channel,
                 "units": "m" if self.calibration is not None else "px", "seen": dict(self.seen),
                 "missing": self.missing}

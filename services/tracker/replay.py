@@ -1,10 +1,11 @@
-"""``sbd run tracker --source replay --file FILE [--speed X] [--entities a,b] [--channels pose,joints,points]
-[--keep-time] [--loop] [--wait S] [--exit-at-end]``.
+"""``sbd run tracker --source replay --file FILE [--speed X] [--entity E] [--entities a,b]
+[--channels pose,joints,points,pixels] [--keep-time] [--loop] [--wait S] [--exit-at-end]``.
 
 Republishes a recording of ``sbd record`` in real time (or ``--speed`` times faster), so that a real session can
-be re-run against a new matcher. By default only the trackers' channels (``pose``, ``joints``, ``points``);
-``--channels`` chooses others (any WIRE.md channel but ``srv`` and ``alive``), ``--entities`` keeps only those
-ids. Keys are moved into this service's ``--session``. Each message's ``t`` is shifted so that the recording
+be re-run against a new matcher. By default only the trackers' channels (``pose``, ``joints``, ``points``,
+``pixels``);
+``--channels`` chooses others (any channel but ``srv`` and ``alive``), ``--entity`` / ``--entities`` keep only
+those ids. Keys are moved into this service's ``--session``. Each message's ``t`` is shifted so that the recording
 starts now (``session_file.ReplayClock``), or kept with ``--keep-time``. Messages are validated as any receiver
 would: one that breaks its schema is skipped and counted, never sent. ``--wait S``: wait up to S seconds for a
 subscriber to one of the replayed keys before starting (a matcher started after the replay misses nothing).
@@ -22,7 +23,7 @@ from common.keys import CHANNEL_IDS, InvalidKeyError, check_id, parse_key
 from common.service import Service
 from services.tracker.session_file import Recorded, ReplayClock, SessionFileError, read_metadata, read_session
 
-TRACKER_CHANNELS = ["pose", "joints", "points"]
+TRACKER_CHANNELS = ["pose", "joints", "points", "pixels"]
 REPLAYABLE = tuple(c for c in CHANNEL_IDS if c not in ("srv", "alive"))
 SPIN_S = 0.002  # a message due within this is sent now (our choice: well under a 40 Hz tick)
 
@@ -32,6 +33,7 @@ class ReplayOptions(CommonOptions):
     source: str = option("replay", "tracker source")
     file: str = option("", "recording to replay (sbd record --out FILE)", metavar="FILE")
     speed: float = option(1.0, "replay speed: 2 plays twice as fast")
+    entity: str | None = option(None, "replay only this entity / robot (the key's id; with --entities: one more)")
     entities: list[str] = option([], "replay only these entities / robots (the key's id; default: all)")
     channels: list[str] = option(TRACKER_CHANNELS, f"channels to replay ({', '.join(REPLAYABLE)})")
     keep_time: bool = option(False, "keep each message's t instead of shifting it to now")
@@ -50,11 +52,15 @@ class ReplayOptions(CommonOptions):
         for c in self.channels:
             if c not in REPLAYABLE:
                 raise ConfigError(f"option 'channels': unknown or not replayable {c!r}; known: {', '.join(REPLAYABLE)}")
-        for e in self.entities:
+        for e in self.selected_entities():
             try:
                 check_id(e, "entity")
             except ValueError as exc:
                 raise ConfigError(f"option 'entities': {exc}") from None
+
+    def selected_entities(self) -> set[str]:
+        """The ids ``--entity`` and ``--entities`` keep (empty: every id)."""
+        return set(self.entities) | ({self.entity} if self.entity is not None else set())
 
 
 class ReplayTracker(Service):
@@ -87,7 +93,7 @@ class ReplayTracker(Service):
 
     def _selected(self) -> Iterator[tuple[Recorded, str, tuple[str, ...]]]:
         """The recording's messages that this replay sends: (message, channel, ids)."""
-        entities = set(self.options.entities)
+        entities = self.options.selected_entities()
         for rec in read_session(self.options.file):
             try:
                 parsed = parse_key(rec.key)

@@ -9,7 +9,7 @@ from common.bus import Bus, BusConfig
 from support import Collector, free_port, wait_for
 from test_messages import VALID
 
-IDS = {"pose": ("person",), "joints": ("cat",), "points": ("demo",), "mode": (), "ui/event": (),
+IDS = {"pose": ("person",), "joints": ("cat",), "points": ("demo",), "pixels": ("demo",), "mode": (), "ui/event": (),
        "target": ("robot1",), "cmd": ("robot1",), "action": ("robot1",), "state": ("robot1",),
        "device/button": ("box",), "device/led": ("box",)}
 

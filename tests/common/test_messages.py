@@ -10,6 +10,7 @@ VALID = {
     "pose": {"t": 1.0, "x": 1, "y": 2.5, "theta": -0.3},
     "joints": {"t": 1.0, "name": ["a", "b"], "position": [0.1, 0.2], "velocity": [0, 0]},
     "points": {"t": 1.0, "points": {"head": [0, 0, 1.7], "wrist": [0.3, 0.1, 1.2]}},
+    "pixels": {"t": 1.0, "points": {"head": [320.5, 80.0, 0.0]}},
     "mode": {"t": 1.0, "mode": "record"},
     "ui/event": {"t": 1.0, "event": "action", "action": "happy"},
     "target": {"t": 1.0, "kind": "planar", "leader": "person", "rel": [1, 0, 0], "delta": [0.01, 0, 0.0],

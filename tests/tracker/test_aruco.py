@@ -118,6 +118,20 @@ def test_options_need_markers_and_a_calibration(scene):
     assert opts.markers == ["7+8:person", "12:robot1"] and opts.source == "aruco"
 
 
+def test_entity_names_the_markers_that_name_none():
+    """``--entity E`` as every tracker source takes it: the entity of the ``--markers`` items without one."""
+    base = ["--source", "aruco", "--camera", "x.avi", "--calibration", "c"]
+    opts = parse(ArucoOptions, base + ["--markers", "12", "--entity", "robot1"])
+    assert opts.marker_items() == ["12:robot1"]
+    opts = parse(ArucoOptions, base + ["--markers", "7+8,12:robot1", "--entity", "person"])
+    assert opts.marker_items() == ["7+8:person", "12:robot1"]
+    assert parse(ArucoOptions, base + ["--markers", "3@0.3", "--entity", "cat"]).marker_items() == ["3:cat@0.3"]
+    with pytest.raises(ConfigError, match="ID:ENTITY"):  # no --entity: every item names its entity
+        parse(ArucoOptions, base + ["--markers", "12"])
+    with pytest.raises(ConfigError, match="given twice"):  # 7 and 8 cannot both be the one --entity
+        parse(ArucoOptions, base + ["--markers", "7,8", "--entity", "person"])
+
+
 def test_heading_convention_and_mirrored_floor():
     corners = synthetic.square_corners(1.0, 2.0, 0.7, 0.1)
     assert heading_from_corners(corners) == pytest.approx(0.7)

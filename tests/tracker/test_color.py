@@ -1,6 +1,6 @@
 """The colour-marker tracker (seed 004): HSV range syntax with hue wrap-around, blob detection on a synthetic MJPG
 video of five coloured discs moving along known pixel paths (within 3 px), `sbd calibrate color`, floor mode through
-a calibration, and the service over Zenoh publishing points/<entity>."""
+a calibration, and the service over Zenoh publishing pixels/<entity> (no calibration)."""
 import math
 import tomllib
 
@@ -163,12 +163,14 @@ def test_floor_mode_through_a_calibration():
     assert np.abs(floor - np.array(list(truth.values()))).max() < 0.01
 
 
-def test_service_publishes_pixel_points(spawn, scene, markers_toml):
+def test_service_publishes_uncalibrated_points_on_pixels_never_on_points(spawn, scene, markers_toml):
+    """Without a calibration the points are pixels: they go on pixels/<entity>, since points/<entity> is metres."""
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     bus = Bus(BusConfig(listen=[endpoint]))
     try:
-        points = Collector()
-        bus.subscribe("points", points, "demonstrator")
+        points, metres = Collector(), Collector()
+        bus.subscribe("pixels", points, "demonstrator")
+        bus.subscribe("points", metres, "demonstrator")
         spawn.service("tracker", "--source", "color", "--config", str(markers_toml), "--camera", str(scene["video"]),
                       "--entity", "demonstrator", "--connect", endpoint)
         status = wait_for(lambda: (s := wait_status(bus, "tracker", "demonstrator")) and s["eof"] and
@@ -181,6 +183,7 @@ def test_service_publishes_pixel_points(spawn, scene, markers_toml):
         # every frame processed or dropped (a tracker that falls behind drops frames, never publishes late ones)
         assert status["frames"] + status["dropped"] == status["grabbed"] == N and status["frames"] >= N / 2
         assert len(msgs) >= 0.9 * status["published_frames"] and status["units"] == "px"
+        assert status["channel"] == "pixels" and metres.items == []
         frames = set()
         for msg in msgs:
             i = int(round((msg["points"]["elbow"][0] - 100) / 6.0))

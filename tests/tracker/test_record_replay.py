@@ -12,7 +12,9 @@ import zenoh
 
 from common import messages
 from common.bus import ENCODING, QOS, Bus, BusConfig
+from common.config import ConfigError, parse
 from common.keys import parse_key
+from services.tracker.replay import ReplayOptions, ReplayTracker
 from services.tracker.session_file import (ReplayClock, SessionFileError, SessionWriter, read_metadata,
                                            read_session)
 from support import free_port, wait_for, wait_status
@@ -80,6 +82,27 @@ def test_a_crashed_recording_reads_up_to_its_last_flush(tmp_path):
         list(read_session(tmp_path / "junk.mcap"))
     with pytest.raises(SessionFileError, match="not found"):
         list(read_session(tmp_path / "missing.mcap"))
+
+
+def test_replay_entity_and_entities_choose_the_ids(tmp_path):
+    """``--entity E`` as every tracker source takes it; with ``--entities`` it is one more id. Channels without ids
+    (mode) always pass."""
+    path = tmp_path / "s.mcap"
+    w = SessionWriter(path, "lab1")
+    for k, key in enumerate(["sbd/lab1/pose/person", "sbd/lab1/pose/robot1", "sbd/lab1/pose/cat", "sbd/lab1/mode",
+                             "sbd/lab1/pixels/demo"]):
+        msg = {"t": 1.0, "mode": "play"} if key.endswith("mode") else {"t": 1.0, "x": 0, "y": 0, "theta": 0}
+        w.write(key, pack(msg), 200.0 + k)
+    w.close()
+    base = ["--file", str(path), "--channels", "pose,mode,pixels"]
+    assert ReplayTracker(parse(ReplayOptions, base + ["--entity", "person"])).keys == [("pose", ("person",)),
+                                                                                         ("mode", ())]
+    chosen = ReplayTracker(parse(ReplayOptions, base + ["--entity", "cat", "--entities", "person"])).keys
+    assert chosen == [("pose", ("person",)), ("pose", ("cat",)), ("mode", ())]
+    assert len(ReplayTracker(parse(ReplayOptions, base)).keys) == 5
+    assert "pixels" in parse(ReplayOptions, ["--file", str(path)]).channels  # a trackers' channel by default
+    with pytest.raises(ConfigError, match="entities"):
+        parse(ReplayOptions, base + ["--entity", "Bad!"])
 
 
 def test_replay_clock():
