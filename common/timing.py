@@ -4,6 +4,7 @@ from __future__ import annotations
 import threading
 import time
 from collections import deque
+from typing import Any, Callable
 
 import numpy as np
 
@@ -98,3 +99,18 @@ class RateMeter:
         if time.monotonic() - self._window_start > 2 * self.window_s:
             return 0.0  # nothing arrived for a while
         return round(self._rate, 2)
+
+
+def wait_for(predicate: Callable[[], Any], timeout: float, what: str = "a condition",
+             interval: float = 0.01) -> Any:
+    """Poll ``predicate`` until it returns something truthy and return that; ``TimeoutError`` naming ``what``
+    after ``timeout`` seconds. The predicate is asked once more at the deadline, so a short timeout still
+    sees a condition that holds."""
+    deadline = time.monotonic() + timeout
+    while True:
+        value = predicate()
+        if value:
+            return value
+        if time.monotonic() >= deadline:
+            raise TimeoutError(f"timed out after {timeout:g} s waiting for {what}")
+        time.sleep(interval)

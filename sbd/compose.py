@@ -3,29 +3,15 @@ for local processes (``sbd up``). Each service's ``command`` is an ``sbd …`` l
 from __future__ import annotations
 
 import shlex
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import yaml
 
+from sbd.graph import RESTART_POLICIES, ServiceSpec
+
 
 class ComposeError(ValueError):
     pass
-
-
-@dataclass
-class ServiceSpec:
-    name: str
-    argv: list[str]                 # the command after "sbd", e.g. ["run", "matcher", "--robot", "robot1"]
-    profiles: list[str] = field(default_factory=list)
-    restart: str = "no"             # Compose restart policy: no | always | on-failure | unless-stopped
-
-    @property
-    def is_router(self) -> bool:
-        return bool(self.argv) and self.argv[0] == "router"
-
-
-RESTART_POLICIES = ("no", "always", "on-failure", "unless-stopped")
 
 
 def load(path: str | Path) -> dict[str, ServiceSpec]:
@@ -59,6 +45,20 @@ def load(path: str | Path) -> dict[str, ServiceSpec]:
 def select(specs: dict[str, ServiceSpec], profiles: list[str]) -> list[ServiceSpec]:
     """Compose's rule: a service without profiles always runs; one with profiles runs if one is selected."""
     return [s for s in specs.values() if not s.profiles or set(s.profiles) & set(profiles)]
+
+
+def dump(specs: list[ServiceSpec]) -> str:
+    """A compose file of ``specs`` (commands, profiles, restart policies), for ``sbd up --file``."""
+    services = {}
+    for s in specs:
+        body: dict = {}
+        if s.profiles:
+            body["profiles"] = list(s.profiles)
+        if s.restart != "no":
+            body["restart"] = s.restart
+        body["command"] = shlex.join(["sbd", *s.argv])
+        services[s.name] = body
+    return yaml.safe_dump({"services": services}, sort_keys=False)
 
 
 def localise(argv: list[str], router: str, session: str | None = None) -> list[str]:

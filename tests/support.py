@@ -11,24 +11,20 @@ import time
 from pathlib import Path
 from typing import Any, Callable
 
-from common import messages
+from common import messages, timing
 from common.bus import Bus, BusConfig
-from sbd.up import free_port
+from sbd.procs import free_port
 
 REPO = Path(__file__).resolve().parent.parent
 
 
 def wait_for(predicate: Callable[[], Any], timeout: float = 5.0, what: str = "condition",
              interval: float = 0.01) -> Any:
-    """Poll ``predicate`` until it returns something truthy; AssertionError naming ``what`` on timeout."""
-    deadline = time.monotonic() + timeout
-    while True:
-        value = predicate()
-        if value:
-            return value
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-        time.sleep(interval)
+    """``common.timing.wait_for`` that fails the test: AssertionError naming ``what`` on timeout."""
+    try:
+        return timing.wait_for(predicate, timeout, what, interval)
+    except TimeoutError as exc:
+        raise AssertionError(str(exc)) from None
 
 
 class ServiceProcess:

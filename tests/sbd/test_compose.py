@@ -65,3 +65,28 @@ def test_bad_compose_files_are_named(tmp_path):
     f.write_text("services: [")
     with pytest.raises(compose.ComposeError, match="YAML"):
         compose.load(f)
+
+
+@pytest.mark.parametrize("profile", ["sim", "hardware"])
+def test_compose_is_the_graph_of_sbd_graph(profile):
+    """compose.yaml is written by hand for people and docker compose; sbd/graph.py is what the code starts.
+    Each profile's services, commands (less the container's endpoints) and restart policies must agree."""
+    from sbd import graph
+
+    in_compose = {s.name: s for s in compose.select(compose.load(COMPOSE), [profile])}
+    in_graph = {s.name: s for s in graph.profile(profile)}
+    assert list(in_compose) == list(in_graph)
+    for name, spec in in_graph.items():
+        endpoints = [] if spec.is_router else ["--mode", "client", "--connect", "tcp/router:7447"]
+        assert in_compose[name].argv == [*spec.argv, *endpoints], name
+        assert in_compose[name].restart == spec.restart, name
+
+
+def test_a_dumped_graph_loads_back(tmp_path):
+    from sbd import graph
+
+    f = tmp_path / "compose.yaml"
+    specs = graph.profile("sim")
+    f.write_text(compose.dump(specs))
+    loaded = compose.load(f)
+    assert [(s.name, s.argv, s.restart) for s in loaded.values()] == [(s.name, s.argv, s.restart) for s in specs]

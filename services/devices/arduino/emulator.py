@@ -49,6 +49,7 @@ import tty
 from dataclasses import dataclass
 from typing import Callable
 
+from common import timing
 from services.devices.arduino.protocol import (
     CMD_LED, CMD_PING, CMD_STATE, DEVICE_KIND, MAX_LINE, PROTO_VERSION, Button, CommandError, ErrCode,
     Hello, Led, LedCommand, Ok, Ping, Pong, StateQuery, format_line, parse_command,
@@ -105,14 +106,12 @@ class EmulatorStats:
 
 
 def wait_for(predicate: Callable[[], bool], timeout: float, interval: float = 0.002) -> bool:
-    """Poll ``predicate`` until it is true (returns True) or ``timeout`` seconds pass (returns False)."""
-    deadline = time.monotonic() + timeout
-    while True:
-        if predicate():
-            return True
-        if time.monotonic() >= deadline:
-            return False
-        time.sleep(interval)
+    """``common.timing.wait_for`` as a yes/no: True once ``predicate`` holds, False after ``timeout`` seconds."""
+    try:
+        timing.wait_for(predicate, timeout, interval=interval)
+    except TimeoutError:
+        return False
+    return True
 
 
 class ArduinoEmulator:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable, Iterator
 
 import pytest
@@ -10,6 +9,7 @@ import pytest
 from services.devices.dynamixel.bus import DynamixelBusConfig, DynamixelBus
 from services.devices.dynamixel.control_tables import DEFAULT_TABLE
 from services.devices.dynamixel.emulator import DynamixelEmulator, DynamixelEmulatorConfig
+from support import wait_for
 
 IDS = (1, 2, 3, 4)
 
@@ -28,12 +28,8 @@ class ManualClock:
 
 
 def wait_until(predicate: Callable[[], bool], timeout_s: float = 2.0, what: str = "condition") -> None:
-    """Poll `predicate` until it holds or the deadline passes."""
-    deadline = time.monotonic() + timeout_s
-    while not predicate():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out waiting for {what}")
-        time.sleep(0.001)
+    """Poll `predicate` until it holds or the deadline passes (a fine-grained ``support.wait_for``)."""
+    wait_for(predicate, timeout_s, what, interval=0.001)
 
 
 @pytest.fixture(params=[1, 2], ids=["p1", "p2"])

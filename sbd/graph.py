@@ -1,0 +1,123 @@
+"""The service graph, once: which ``sbd`` processes a robot and its person need, with which arguments.
+
+``sbd demo`` and the system benches start their processes from these specs; ``compose.yaml`` (which
+``docker compose`` and ``sbd up`` read) is checked against ``profile("sim")`` and ``profile("hardware")`` by a
+test, so the hand-written file and this one cannot drift apart. A spec's ``argv`` is the container's command
+after ``sbd``, without endpoints: the harness (``sbd.procs``) adds client mode, the router and the session.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+ROBOT = "robot1"                     # the robot of one pair (compose.yaml, the demo)
+PERSON = "person"                    # the entity a planar robot reacts to
+TEACHER = "broom"                    # the broomstick robot a teacher moves while recording
+ROUTER_LISTEN = "tcp/0.0.0.0:7447"   # the router's endpoint in a container (Zenoh's default port)
+RESTART_POLICIES = ("no", "always", "on-failure", "unless-stopped")
+
+
+@dataclass
+class ServiceSpec:
+    """One process of the graph."""
+
+    name: str                            # the process's name: the log prefix, the compose service
+    argv: list[str]                      # the command after "sbd", e.g. ["run", "matcher", "--robot", "robot1"]
+    profiles: list[str] = field(default_factory=list)  # compose profiles it runs in (none: every profile)
+    restart: str = "no"                  # Compose restart policy: no | always | on-failure | unless-stopped
+    alive: tuple[str, str] | None = None  # the liveliness token (service, id) that says it is up
+
+    @property
+    def is_router(self) -> bool:
+        return bool(self.argv) and self.argv[0] == "router"
+
+
+def _opt(name: str, value: object | None) -> list[str]:
+    return [] if value is None else [f"--{name}", str(value)]
+
+
+# -- one spec per kind of process ---------------------------------------------------------------------------
+def router(name: str = "router", listen: str = ROUTER_LISTEN) -> ServiceSpec:
+    return ServiceSpec(name, ["router", "--listen", listen])
+
+
+def walker(person: str = PERSON, seed: int = 1, name: str = "walker") -> ServiceSpec:
+    """A simulated person walking the arena (``--seed`` picks the path)."""
+    return ServiceSpec(name, ["run", "tracker", "--source", "sim-walker", "--entity", person, "--seed", str(seed)],
+                       alive=("tracker", person))
+
+
+def puppet(entity: str, seed: int, name: str = "leader") -> ServiceSpec:
+    """The dancing puppet (seed 001): a joint-space leader."""
+    return ServiceSpec(name, ["run", "tracker", "--source", "sim-puppet", "--entity", entity, "--seed", str(seed)],
+                       alive=("tracker", entity))
+
+
+def demonstrator(style: str, seed: int, teacher: str = TEACHER, leader: str = PERSON, features: str | None = None,
+                 name: str = "teacher") -> ServiceSpec:
+    """The scripted teacher acting out ``style`` around ``leader``."""
+    return ServiceSpec(name, ["run", "tracker", "--source", "sim-demonstrator", *_opt("features", features),
+                              "--style", style, "--entity", teacher, "--leader", leader, "--seed", str(seed)],
+                       alive=("tracker", teacher))
+
+
+def device(driver: str, robot: str = ROBOT, *extra: str, name: str = "robot") -> ServiceSpec:
+    """A device service (``--driver``) for ``robot``; ``extra`` are the driver's own options."""
+    return ServiceSpec(name, ["run", "device", "--driver", driver, "--robot", robot, *extra], alive=("device", robot))
+
+
+def buttons(port: str, box: str = "box", name: str = "buttons") -> ServiceSpec:
+    """The Arduino teaching box on a serial port."""
+    return ServiceSpec(name, ["run", "device", "--driver", "arduino", "--device", box, "--port", port],
+                       alive=("device", box))
+
+
+def matcher(robot: str = ROBOT, leader: str = PERSON, *, teacher: str | None = None, features: str | None = None,
+            data_dir: object | None = None, seed: int | None = None, name: str = "matcher") -> ServiceSpec:
+    return ServiceSpec(name, ["run", "matcher", "--robot", robot, "--leader", leader, *_opt("teacher", teacher),
+                              *_opt("features", features), *_opt("data-dir", data_dir), *_opt("seed", seed)],
+                       alive=("matcher", robot))
+
+
+def kinematics(robot: str = ROBOT, model: str = "create", leader: str = PERSON,
+               name: str = "kinematics") -> ServiceSpec:
+    return ServiceSpec(name, ["run", "kinematics", "--robot", robot, "--model", model, "--leader", leader],
+                       alive=("kinematics", robot))
+
+
+def ui_buttons(box: str = "box", name: str = "ui") -> ServiceSpec:
+    """The teaching interaction (modes, events, LEDs) of the button box ``box``."""
+    return ServiceSpec(name, ["run", "ui-buttons", "--device", box], alive=("ui-buttons", box))
+
+
+def dashboard(http: str, name: str = "dashboard") -> ServiceSpec:
+    return ServiceSpec(name, ["run", "dashboard", "--http", http])
+
+
+# -- graphs ---------------------------------------------------------------------------------------------------
+def robot_pair(robot: str, person: str, *, data_dir: object, seed: int, suffix: str = "") -> list[ServiceSpec]:
+    """A walking person and a pre-trained robot that plays against them: walker, simulated Create (where the
+    demo starts it), matcher, kinematics — the unit the latency and scale benches measure."""
+    return [walker(person, seed, name=f"walker{suffix}"),
+            device("sim-create", robot, "--y", "-1.5", name=f"device{suffix}"),
+            matcher(robot, person, features="planar", data_dir=data_dir, seed=seed, name=f"matcher{suffix}"),
+            kinematics(robot, "create", person, name=f"kinematics{suffix}")]
+
+
+def profile(name: str) -> list[ServiceSpec]:
+    """The services ``compose.yaml`` runs in profile ``name`` (``sim`` or ``hardware``), router first; every
+    one restarts on failure, as a lab runs them."""
+    sim = [walker(PERSON, seed=1),
+           demonstrator("polite", seed=2),
+           device("sim-create", ROBOT)]
+    hardware = [device("create", ROBOT, "--port", "/dev/ttyUSB0", "--profile", "create2", name="create"),
+                buttons("/dev/ttyACM0")]
+    shared = [matcher(ROBOT, PERSON, teacher=TEACHER, features="planar", data_dir="data/robot1"),
+              kinematics(ROBOT, "create", PERSON),
+              ui_buttons("box")]
+    own = {"sim": sim, "hardware": hardware}
+    if name not in own:
+        raise ValueError(f"profile: unknown profile {name!r}; known: {', '.join(own)}")
+    specs = [router(), *own[name], *shared]
+    for spec in specs:
+        spec.restart = "on-failure"
+    return specs
