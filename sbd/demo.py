@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
-import subprocess
 import sys
 import time
 from dataclasses import dataclass, field
@@ -28,14 +27,14 @@ import numpy as np
 from common import fidelity
 from common.bus import Bus, BusConfig
 from common.timing import RateLoop, percentiles_ms
-from sbd.procs import start_sbd, terminate
-from sbd.up import free_port, wait_port
+from sbd import graph
+from sbd.graph import ROBOT, ServiceSpec
+from sbd.procs import GraphError, Harness, free_port
 
 STYLES = ("polite", "stalker", "happy", "burglar")
 DANCE_STYLES = ("mirror", "counter", "sway")
 ALGORITHMS = ("dancer", "master", "random-patches")
 RATE = 40.0
-ROBOT = "robot1"
 JOINTS = ("head_tilt", "body_roll", "body_pan", "body_tilt")
 
 
@@ -48,16 +47,17 @@ class World:
     teacher: str          # the entity acting out the style while recording
     features: str         # the matcher's --features
     model: str            # the kinematics' --model
-    robot: tuple[str, ...]  # the device service's arguments after `run device`
+    device: tuple[str, ...]  # the device service's --driver and the driver's own options
 
-    def leader_source(self, seed: int) -> list[str]:
-        if self.channel == "pose":
-            return ["run", "tracker", "--source", "sim-walker", "--entity", self.leader, "--seed", str(seed)]
-        return ["run", "tracker", "--source", "sim-puppet", "--entity", self.leader, "--seed", str(seed)]
+    def leader_spec(self, seed: int) -> ServiceSpec:
+        make = graph.walker if self.channel == "pose" else graph.puppet
+        return make(self.leader, seed, name="leader")
 
-    def teacher_source(self, style: str, seed: int) -> list[str]:
-        return ["run", "tracker", "--source", "sim-demonstrator", "--features", self.features, "--style", style,
-                "--entity", self.teacher, "--leader", self.leader, "--seed", str(seed)]
+    def teacher_spec(self, style: str, seed: int) -> ServiceSpec:
+        return graph.demonstrator(style, seed, self.teacher, self.leader, features=self.features)
+
+    def robot_spec(self) -> ServiceSpec:
+        return graph.device(self.device[0], ROBOT, *self.device[1:])
 
     def state(self, msg: dict) -> tuple:
         return (msg["x"], msg["y"], msg["theta"]) if self.channel == "pose" else tuple(msg["position"])
@@ -69,13 +69,9 @@ class World:
 
 
 PLANAR = World("pose", "person", "broom", "planar", "create",
-               ("--driver", "sim-create", "--robot", ROBOT, "--y", "-1.5"))
+               ("sim-create", "--y", "-1.5"))
 DANCE = World("joints", "cat", "dog", "joints", "joints",
-              ("--driver", "sim-servos", "--robot", ROBOT, "--joints", ",".join(JOINTS)))
-
-
-class DemoError(RuntimeError):
-    pass
+              ("sim-servos", "--joints", ",".join(JOINTS)))
 
 
 def port_or_free(port: int) -> int:
@@ -130,49 +126,10 @@ class Progress:
             sys.stderr.write("\n")
 
 
-class Graph:
-    """The router and the services as child processes; their output goes to ``logs/<name>.log``."""
-
-    def __init__(self, out: Path, session: str) -> None:
-        self.port = free_port()
-        self.router = f"tcp/127.0.0.1:{self.port}"
-        self.session = session
-        self.logs = out / "logs"
-        self.logs.mkdir(parents=True, exist_ok=True)
-        self.procs: dict[str, subprocess.Popen] = {}
-        self._files: list = []
-
-    def start(self, name: str, *argv: str) -> None:
-        log = open(self.logs / f"{name}.log", "a")
-        self._files.append(log)
-        if argv[0] == "router":
-            self.procs[name] = start_sbd(["router", "--listen", self.router], log)
-            if not wait_port(self.port, 10):
-                raise DemoError("the router did not start (see logs/router.log)")
-            return
-        self.procs[name] = start_sbd([*argv, "--mode", "client", "--connect", self.router,
-                                      "--session", self.session], log)
-
-    def stop(self, *names: str) -> None:
-        terminate([self.procs.pop(n) for n in names if n in self.procs])
-
-    def check(self) -> None:
-        for name, proc in self.procs.items():
-            if proc.poll() is not None:
-                raise DemoError(f"{name} exited with code {proc.returncode} (see logs/{name}.log)")
-
-    def close(self) -> None:
-        services = [n for n in self.procs if n != "router"]
-        self.stop(*services)
-        self.stop("router")
-        for f in self._files:
-            f.close()
-
-
 class Demo:
     def __init__(self, args: argparse.Namespace, out: Path, style: str, world: World) -> None:
         self.args, self.out, self.style, self.world = args, out, style, world
-        self.graph = Graph(out, args.session)
+        self.graph = Harness(args.session, logs=out / "logs", out=None)
         self.bus: Bus | None = None
 
     # -- the bus side of the demo ------------------------------------------------------------------------
@@ -193,24 +150,11 @@ class Demo:
             self._last_cause = msg["cause_t"]
             self._latencies.append(time.time() - msg["cause_t"])
 
-    def wait_alive(self, services: set[tuple[str, str]], timeout: float = 30.0) -> None:
-        deadline = time.monotonic() + timeout
-        while not services <= set(self.bus.alive(timeout=0.5)):
-            self.graph.check()
-            if time.monotonic() > deadline:
-                missing = services - set(self.bus.alive(timeout=0.5))
-                raise DemoError(f"services did not come up: {sorted(missing)}")
-            time.sleep(0.1)
-
     def matcher(self, op: str = "status", request: dict | None = None) -> dict:
         return self.bus.call(self.bus.keys.srv("matcher", ROBOT, op), request, timeout=5.0)
 
     def wait_mode(self, mode: str) -> None:
-        deadline = time.monotonic() + 10
-        while self.matcher()["mode"] != mode:
-            if time.monotonic() > deadline:
-                raise DemoError(f"the matcher did not enter {mode}")
-            time.sleep(0.05)
+        self.graph.wait_for(lambda: self.matcher()["mode"] == mode, 10, f"the matcher to enter {mode}")
 
     def press(self, button: str) -> None:
         """A tap on the teaching box, as the person teaching would do it."""
@@ -262,25 +206,23 @@ class Demo:
         if data.exists():
             shutil.rmtree(data)  # the demo's own recordings of its previous run
         w = self.world
-        g.start("router", "router")
-        g.start("robot", "run", "device", *w.robot)
-        g.start("matcher", "run", "matcher", "--robot", ROBOT, "--leader", w.leader, "--teacher", w.teacher,
-                "--features", w.features, "--data-dir", str(data), "--seed", str(a.seed))
-        g.start("kinematics", "run", "kinematics", "--robot", ROBOT, "--model", w.model, "--leader", w.leader)
-        g.start("ui", "run", "ui-buttons", "--device", "box")
+        specs = [graph.router(), w.robot_spec(),
+                 graph.matcher(ROBOT, w.leader, teacher=w.teacher, features=w.features, data_dir=data, seed=a.seed),
+                 graph.kinematics(ROBOT, w.model, w.leader), graph.ui_buttons("box")]
+        g.start_all(specs)
         if not a.headless:
             http = f"127.0.0.1:{port_or_free(a.http_port)}"
-            g.start("dashboard", "run", "dashboard", "--http", http)
+            g.start(graph.dashboard(http))
             print(f"  dashboard at http://{http}/", flush=True)
         self.connect()
-        self.wait_alive({("device", ROBOT), ("matcher", ROBOT), ("kinematics", ROBOT), ("ui-buttons", "box")})
+        g.wait_alive(self.bus, specs)
 
     def record(self) -> Run:
         a, g = self.args, self.graph
         w = self.world
-        g.start("leader", *w.leader_source(a.seed))
-        g.start("teacher", *w.teacher_source(self.style, a.seed))
-        self.wait_alive({("tracker", w.leader), ("tracker", w.teacher)})
+        specs = [w.leader_spec(a.seed), w.teacher_spec(self.style, a.seed)]
+        g.start_all(specs)
+        g.wait_alive(self.bus, specs)
         self.press("training")  # idle -> record
         self.wait_mode("record")
         run = self.sample(f"{self.style}: record", a.record_s, w.teacher)
@@ -304,9 +246,9 @@ class Demo:
             pursuit = Pursuit(load_diff_drive_profile("create"))
         else:
             self.matcher("swap", {"algorithm": algorithm})
-        g.start("robot", "run", "device", *w.robot)
-        g.start("leader", *w.leader_source(a.seed + 1000))
-        self.wait_alive({("device", ROBOT), ("tracker", w.leader)})
+        specs = [w.robot_spec(), w.leader_spec(a.seed + 1000)]
+        g.start_all(specs)
+        g.wait_alive(self.bus, specs)
         if not first and pursuit is None:
             self.set_mode("play")
         return self.sample(f"{self.style}: play {algorithm}", a.play_s, ROBOT, pursuit)
@@ -495,7 +437,7 @@ def main(argv: list[str]) -> int:
         print(f"sbd demo: {style} (logs in {folder / 'logs'})", flush=True)
         try:
             results[style] = Demo(args, folder, style, world).run()
-        except DemoError as exc:
+        except GraphError as exc:
             print(f"sbd demo: {exc}", file=sys.stderr)
             return 1
         print(summary(results[style]), flush=True)

@@ -8,8 +8,8 @@ import sys
 
 import pytest
 
-from sbd import bench_scale
-from sbd.bench_latency import CpuMeter, cpu_seconds, memory_mb, write_training
+from sbd.bench import scale as bench_scale
+from sbd.bench.latency import CpuMeter, cpu_seconds, memory_mb, write_training
 from services.matcher.datasets import DatasetStore
 from support import REPO
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 import json
 import math
 
-from sbd.bench_style import main, play, record, run_style, score
+from sbd.bench.style import main, play, record, run_style, score
 
 
 def test_the_bench_prints_its_table_and_writes_reproducible_figures(tmp_path, capsys):
@@ -31,7 +31,7 @@ def test_a_generation_is_closer_to_its_own_style_than_to_another():
 
 
 def test_the_seed_blend_and_an_inexact_body_run_too():
-    from services.kinematics.blend_bench import BenchConfig, bench_profile
+    from sbd.bench.blend import BenchConfig, bench_profile
 
     average = bench_profile(BenchConfig(blend="average"))
     assert average.blend == "average" and average.deadband_m < 1.0

@@ -4,14 +4,14 @@ from __future__ import annotations
 import sys
 
 BENCHES = {
-    "bus": "sbd.bench_bus:main",
+    "bus": "sbd.bench.bus:main",
     "matcher": "services.matcher.bench:main",
-    "blend": "services.kinematics.blend_bench:main",
+    "blend": "sbd.bench.blend:main",
     "tracker": "services.tracker.bench:main",
-    "faults": "sbd.bench_faults:main",
-    "latency": "sbd.bench_latency:main",
-    "scale": "sbd.bench_scale:main",
-    "style": "sbd.bench_style:main",
+    "faults": "sbd.bench.faults:main",
+    "latency": "sbd.bench.latency:main",
+    "scale": "sbd.bench.scale:main",
+    "style": "sbd.bench.style:main",
 }
 
 

@@ -39,7 +39,8 @@ from common import messages
 from common.bus import QOS, Bus, BusConfig, open_session
 from common.service import install_signal_handlers
 from common.timing import percentiles_ms
-from sbd.demo import DemoError, Graph
+from sbd import graph as specs
+from sbd.procs import GraphError, Harness
 
 RATE = 40.0              # Hz: the walker's and the matcher's rate (defaults of both services)
 CHUNK_S = 120.0          # s per pre-written dataset (training arrives as several recordings; our choice)
@@ -212,29 +213,16 @@ def stats(samples: list[float]) -> dict:
     return {**percentiles_ms(samples), "n": len(samples)}
 
 
-def wait_until(predicate, timeout: float, what: str, graph: Graph | None = None, every=None) -> None:
-    """Poll ``predicate`` (calling ``every()`` between polls, and checking that the graph's processes live)."""
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        if graph is not None:
-            graph.check()
-        if time.monotonic() > deadline:
-            raise DemoError(f"timed out after {timeout:.0f} s waiting for {what}")
-        if every is not None:
-            every()
-        time.sleep(0.05)
-
-
-def hold(seconds: float, what: str, graph: Graph, mode) -> None:
+def hold(seconds: float, what: str, graph: Harness, mode) -> None:
     """Let the graph run for ``seconds`` (the mode republished, the processes checked)."""
     end = time.monotonic() + seconds
-    wait_until(lambda: time.monotonic() >= end, seconds + 5, what, graph, mode)
+    graph.wait_for(lambda: time.monotonic() >= end, seconds + 5, what, mode)
 
 
-def measure_window(tap, graph: Graph, mode, seconds: float, progress) -> dict:
+def measure_window(tap, graph: Harness, mode, seconds: float, progress) -> dict:
     """Record ``tap`` for ``seconds`` while metering the CPU of the graph's processes and this one; returns the
     meter's figures."""
-    meter = CpuMeter({**{name: p.pid for name, p in graph.procs.items()}, "bench": os.getpid()})
+    meter = CpuMeter({**graph.pids, "bench": os.getpid()})
     meter.start()
     tap.recording = True
     progress(f"  measuring for {seconds:g} s")
@@ -261,10 +249,10 @@ def keep_logs(tmp: Path, exc: BaseException) -> None:
 
 @contextmanager
 def bench_graph(prefix: str, session: str):
-    """A temporary folder and a ``Graph`` in it; ``held`` collects what must be closed (in reverse order) before
+    """A temporary folder and a ``Harness`` logging there; ``held`` collects what must be closed (in reverse order) before
     the graph stops. The folder is removed afterwards, or kept with its logs when the run failed."""
     tmp = Path(tempfile.mkdtemp(prefix=prefix))
-    graph = Graph(tmp, session)
+    graph = Harness(session, logs=tmp / "logs", out=None)
     held: list = []
     try:
         yield tmp, graph, held
@@ -301,7 +289,7 @@ def measure(seconds: float, minutes_training: float = 2.0, seed: int = 1, sessio
     with bench_graph("sbd-bench-latency-", session) as (tmp, graph, held):
         frames = write_training(tmp / "data", minutes_training, seed)
         progress(f"  {frames} training frames ({minutes_training:g} min) written; starting the graph")
-        graph.start("router", "router")
+        graph.start(specs.router())
         bus = Bus(BusConfig(session=session, mode="client", connect=[graph.router]))
         held.append(bus)
         tap = LatencyTap(bus.session)
@@ -310,17 +298,14 @@ def measure(seconds: float, minutes_training: float = 2.0, seed: int = 1, sessio
         relay_out = f"bench/{session}/relay2"
         tap.tap(relay_out, "t", lambda key: "relay")
         tap.tap(bus.keys.pose("person"), "t", lambda key: "direct")
-        graph.start("walker", "run", "tracker", "--source", "sim-walker", "--entity", "person", "--seed", str(seed))
-        graph.start("device", "run", "device", "--driver", "sim-create", "--robot", "robot1", "--y", "-1.5")
-        graph.start("matcher", "run", "matcher", "--robot", "robot1", "--leader", "person", "--features", "planar",
-                    "--data-dir", str(tmp / "data"), "--seed", str(seed))
-        graph.start("kinematics", "run", "kinematics", "--robot", "robot1", "--model", "create", "--leader", "person")
-        graph.start("relay1", "bench", "latency", "--relay", bus.keys.pose("person"), f"bench/{session}/relay1",
-                    "target")
-        graph.start("relay2", "bench", "latency", "--relay", f"bench/{session}/relay1", relay_out, "cmd")
+        graph.start_all(specs.robot_pair("robot1", "person", data_dir=tmp / "data", seed=seed))
+        graph.start(specs.ServiceSpec("relay1", ["bench", "latency", "--relay", bus.keys.pose("person"),
+                                                 f"bench/{session}/relay1", "target"]))
+        graph.start(specs.ServiceSpec("relay2", ["bench", "latency", "--relay", f"bench/{session}/relay1", relay_out,
+                                                 "cmd"]))
         mode = ModeOwner(bus, "play")
-        wait_until(lambda: tap.seen["graph"] > 0 and tap.seen["relay"] > 0, 60, "commands and relayed poses",
-                   graph, mode)
+        graph.wait_for(lambda: tap.seen["graph"] > 0 and tap.seen["relay"] > 0, 60, "commands and relayed poses",
+                       mode)
         hold(WARMUP_S, "the warm-up", graph, mode)
         load = measure_window(tap, graph, mode, seconds, progress)
         graph.check()
@@ -375,7 +360,7 @@ def main(argv: list[str]) -> int:
         (lambda line: print(line, flush=True))
     try:
         result = measure(args.seconds, args.minutes_training, args.seed, args.session, progress)
-    except DemoError:
+    except GraphError:
         return 1
     print(json.dumps(result) if args.json else report(result))
     return 0

@@ -11,7 +11,7 @@ its demonstrated path. For each ratio of high-frequency command:
 
 Seed 000 expects texture to rise and localisation to worsen as the high-frequency share rises, and chose 0.7.
 
-Run: ``python -m services.kinematics.blend_bench [--plot out.png] [--seed N]``.
+Run: ``python -m sbd.bench.blend [--plot out.png] [--seed N]``.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ import numpy as np
 
 from services.devices.sim.diff_drive_body import DiffDriveBody, DiffDriveBodyConfig
 
-from .diff_drive import (
+from services.kinematics.diff_drive import (
     DiffDriveModel,
     PlanarTarget,
     arc_to_point,
@@ -34,7 +34,7 @@ from .diff_drive import (
     integrate_arc,
     relative,
 )
-from .profiles import DiffDriveProfile, load_diff_drive_profile
+from services.kinematics.profiles import DiffDriveProfile, load_diff_drive_profile
 
 TEXTURE_CUTOFF_HZ = 0.5  # turn-rate energy above this counts as texture; the brief's figure, our choice
 DEFAULT_RATIOS = (0.0, 0.3, 0.5, 0.7, 0.9, 1.0)

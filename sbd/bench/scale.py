@@ -34,9 +34,10 @@ import time
 from pathlib import Path
 
 from common.bus import Bus, BusConfig
-from sbd.bench_latency import (LatencyTap, ModeOwner, bench_graph, hold, machine_line, measure_window, stats,
-                               wait_until, write_training)
-from sbd.demo import DemoError
+from sbd import graph as specs
+from sbd.bench.latency import (LatencyTap, ModeOwner, bench_graph, hold, machine_line, measure_window, stats,
+                               write_training)
+from sbd.procs import GraphError
 
 GOAL_MISSED_PCT = 0.1    # % of ticks (issue 10)
 GOAL_P99_MS = 10.0       # pose → command latency p99, ms (issue 10)
@@ -78,7 +79,7 @@ def run_pairs(n: int, seconds: float, cache: TrainingCache, session: str | None 
         frames = [cache.copy_to(k, tmp / "data" / f"robot{k}") for k in range(1, n + 1)]
         progress(f"  {n} pairs: {frames[0]} training frames per pair ({cache.minutes:g} min); "
                  f"starting {4 * n + 1} processes")
-        graph.start("router", "router")
+        graph.start(specs.router())
         bus = Bus(BusConfig(session=session, mode="client", connect=[graph.router]))
         held.append(bus)
         tap = LatencyTap(bus.session)
@@ -86,16 +87,10 @@ def run_pairs(n: int, seconds: float, cache: TrainingCache, session: str | None 
         tap.tap(bus.keys.channel_key("cmd", "*", wildcards=True), "cause_t", lambda key: key.rsplit("/", 1)[1])
         for k in range(1, n + 1):
             person, robot = pair_ids(k)
-            graph.start(f"walker{k}", "run", "tracker", "--source", "sim-walker", "--entity", person, "--seed", str(k))
-            graph.start(f"device{k}", "run", "device", "--driver", "sim-create", "--robot", robot, "--y", "-1.5")
-            graph.start(f"matcher{k}", "run", "matcher", "--robot", robot, "--leader", person, "--features", "planar",
-                        "--data-dir", str(tmp / "data" / robot), "--seed", str(k))
-            graph.start(f"kinematics{k}", "run", "kinematics", "--robot", robot, "--model", "create",
-                        "--leader", person)
+            graph.start_all(specs.robot_pair(robot, person, data_dir=tmp / "data" / robot, seed=k, suffix=str(k)))
         mode = ModeOwner(bus, "play")
         robots = [pair_ids(k)[1] for k in range(1, n + 1)]
-        wait_until(lambda: all(tap.seen[r] > 0 for r in robots), 60 + 6 * n, "commands from every pair", graph,
-                   mode)
+        graph.wait_for(lambda: all(tap.seen[r] > 0 for r in robots), 60 + 6 * n, "commands from every pair", mode)
         progress(f"  every pair commands its robot ({time.monotonic() - started:.0f} s after the start)")
         hold(SETTLE_S, "the settling time", graph, mode)
         before = {k: pair_status(bus, k) for k in range(1, n + 1)}
@@ -183,7 +178,7 @@ def find_max(first: int, max_pairs: int, seconds: float, cache: TrainingCache, b
         progress(f"find-max: trying {n} pairs")
         try:
             result = run_pairs(n, seconds, cache, progress=progress)
-        except DemoError as exc:
+        except GraphError as exc:
             result = {"pairs": n, "pass": False, "error": str(exc)}
         trials[n] = result
         last_cost_per_pair = max(1.0, (time.monotonic() - t0 - seconds) / n)
@@ -257,7 +252,7 @@ def main(argv: list[str]) -> int:
             result = find_max(args.pairs, args.max_pairs, args.seconds, cache, args.budget, progress)
         else:
             result = run_pairs(args.pairs, args.seconds, cache, progress=progress)
-    except DemoError:
+    except GraphError:
         return 1
     finally:
         shutil.rmtree(root, ignore_errors=True)

@@ -25,7 +25,7 @@ import numpy as np
 from common import fidelity
 from services.devices.sim.diff_drive_body import DiffDriveBody, DiffDriveBodyConfig
 from services.kinematics.diff_drive import DiffDriveModel
-from services.kinematics.blend_bench import BenchConfig, bench_profile
+from sbd.bench.blend import BenchConfig, bench_profile
 from services.kinematics.profiles import BLENDS, DiffDriveProfile, ProfileError, load_diff_drive_profile
 from services.kinematics.pursuit import Pursuit
 from services.matcher.engine import MatcherConfig, MatcherEngine

@@ -17,7 +17,7 @@ import numpy as np
 
 from common import messages
 from common.bus import QOS, Bus, BusConfig
-from sbd.up import free_port
+from sbd.procs import free_port
 
 RAW_PING, RAW_PONG = "bench/raw/ping", "bench/raw/pong"
 SESSION = "bench"
@@ -50,7 +50,7 @@ def measure(n: int, block: int = 200) -> dict:
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     bus = Bus(BusConfig(session=SESSION, mode="peer", listen=[endpoint]))
-    child = subprocess.Popen([sys.executable, "-m", "sbd.bench_bus", "--echo", endpoint],
+    child = subprocess.Popen([sys.executable, "-m", "sbd.bench.bus", "--echo", endpoint],
                              stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     try:
         if child.stdout.readline().strip() != "ready":

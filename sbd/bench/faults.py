@@ -32,10 +32,12 @@ from pathlib import Path
 import msgpack
 
 from common import messages
+from common import timing
 from common.bus import Bus, BusConfig
-from sbd.bench_latency import write_training
-from sbd.procs import start_sbd, terminate
-from sbd.up import free_port, wait_port
+from sbd import compose
+from sbd import graph as specs
+from sbd.bench.latency import write_training
+from sbd.procs import free_port, start_sbd, terminate, wait_port
 
 ROBOT, PERSON = "robot1", "person"
 
@@ -52,47 +54,34 @@ class Row:
 
 
 def wait_until(predicate, timeout: float, interval: float = 0.005):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(interval)
-    return None
+    """``common.timing.wait_for`` where a timeout is a figure, not an error: the predicate's value, or None."""
+    try:
+        return timing.wait_for(predicate, timeout, interval=interval)
+    except TimeoutError:
+        return None
 
 
-COMPOSE = """services:
-  router:
-    restart: on-failure
-    command: sbd router --listen tcp/0.0.0.0:7447
-  walker:
-    restart: on-failure
-    command: sbd run tracker --source sim-walker --entity person --seed 3
-  matcher:
-    restart: on-failure
-    command: sbd run matcher --robot robot1 --leader person --data-dir {data}
-  kinematics:
-    restart: on-failure
-    command: sbd run kinematics --robot robot1 --model create --leader person
-  robot:
-    restart: on-failure
-    command: sbd run device --driver sim-create --robot robot1 --rate 100
-  ui:
-    restart: on-failure
-    command: sbd run ui-buttons --device box
-"""
+def fault_graph(data: Path) -> list[specs.ServiceSpec]:
+    """The graph under test: one robot pair and the button box's interaction, every process restarted on
+    failure; the device at 100 Hz so that a stop shows within 10 ms."""
+    graph = [specs.router(), specs.walker(PERSON, seed=3), specs.matcher(ROBOT, PERSON, data_dir=data),
+             specs.kinematics(ROBOT, "create", PERSON), specs.device("sim-create", ROBOT, "--rate", "100"),
+             specs.ui_buttons("box")]
+    for spec in graph:
+        spec.restart = "on-failure"
+    return graph
 
 
 class Graph:
-    """``sbd up`` on a generated compose file, its output parsed for the pids of what it started."""
+    """``sbd up`` on a compose file of ``fault_graph``, its output parsed for the pids of what it started."""
 
     def __init__(self, work: Path, data: Path) -> None:
-        compose = work / "compose.yaml"
-        compose.write_text(COMPOSE.format(data=data))
+        compose_file = work / "compose.yaml"
+        compose_file.write_text(compose.dump(fault_graph(data)))
         self.port = free_port()
         self.router = f"tcp/127.0.0.1:{self.port}"
         self.log = open(work / "up.log", "w+")
-        self.proc = start_sbd(["up", "--file", str(compose), "--port", str(self.port)], self.log)
+        self.proc = start_sbd(["up", "--file", str(compose_file), "--port", str(self.port)], self.log)
         if not wait_port(self.port, 20):
             raise RuntimeError("sbd up did not start its router")
 

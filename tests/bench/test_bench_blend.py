@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from services.kinematics.blend_bench import (
+from sbd.bench.blend import (
     BenchConfig,
     Demo,
     format_table,
