@@ -1,9 +1,11 @@
 """The life cycle every service shares: open the bus, declare ``alive/<service>/<id>``, answer
 ``srv/<service>/<id>/status``, follow ``mode``, run a fixed-rate loop with tick statistics, and shut down
-cleanly on SIGINT/SIGTERM (sessions closed in ``finally``: ZENOH.md's exit hang).
+cleanly on SIGINT/SIGTERM (sessions closed in ``finally``: a session left open can hang the exit).
 
 A service subclasses ``Service``, sets ``name`` and ``Options``, and fills in ``setup`` / ``tick`` /
-``on_mode`` / ``status``; everything it needs from Zenoh goes through ``self.bus``.
+``on_mode`` / ``status`` / ``teardown``; everything it needs from Zenoh goes through ``self.bus``.
+``run()`` is the process (logging, signals, its own bus); ``serve(bus, stop)`` is the same life cycle on a bus
+the caller opened, for running a service inside another program or a test.
 """
 from __future__ import annotations
 
@@ -113,17 +115,25 @@ class Service:
                 self.log.info("mode %s -> %s", old, pending)
                 self.on_mode(old, pending)
 
-    def run(self) -> int:
-        """Run until stopped; returns the process exit code."""
-        setup_logging(self.options.log_level)
-        install_signal_handlers()
-        self.bus = Bus(bus_config(self.options))
+    def serve(self, bus: Bus, stop: threading.Event | None = None) -> None:
+        """Run the service on an open ``bus`` until ``stop`` is set or ``self.stop()`` is called (from any
+        thread); ``stop`` is set when this returns. Declares the mode subscription, ``setup``'s entities, the
+        status queryable and the liveliness token, runs the loop, then ``teardown``; on the way out it
+        undeclares what it declared and leaves the bus open (whoever opened it closes it). No signal handlers
+        and no logging set-up: this is the in-process half of ``run``."""
+        if stop is not None:
+            self._stopping = stop
+            # setting the caller's event must end a loop that is asleep until its next tick
+            threading.Thread(target=lambda: (stop.wait(), self.wake.set()), name=f"{self.name}-stop",
+                             daemon=True).start()
+        self.bus = bus
+        declared = len(bus._entities)
         try:
-            self.bus.subscribe("mode", self._on_mode_message)
+            bus.subscribe("mode", self._on_mode_message)
             self.setup()
-            self.bus.queryable(self.bus.keys.srv(self.name, self.id, "status"), lambda req: self.status_reply())
-            self.bus.alive_token(self.name, self.id)
-            self.log.info("running (session %s)", self.options.session)
+            bus.queryable(bus.keys.srv(self.name, self.id, "status"), lambda req: self.status_reply())
+            bus.alive_token(self.name, self.id)
+            self.log.info("running (session %s)", bus.config.session)
             self.loop.restart()  # the time setup took is not a backlog of missed ticks
             while not self._stopping.is_set():
                 now = self.loop.wait(self.wake)
@@ -131,12 +141,35 @@ class Service:
                     self._apply_mode()
                     self.tick(now)
                 except Exception as exc:
-                    self.bus.error("tick", exc)
+                    bus.error("tick", exc)
                 self.loop.done()
         finally:
             try:
                 self.teardown()
             finally:
-                self.bus.close()
-                self.log.info("stopped")
+                self._stopping.set()
+                _undeclare_since(bus, declared)
+
+    def run(self) -> int:
+        """The process: logging, SIGINT/SIGTERM, the bus from the options; ``serve`` until a signal or
+        ``stop()``. The bus is closed in ``finally`` (an open session can hang the exit). Returns the exit code."""
+        setup_logging(self.options.log_level)
+        install_signal_handlers()
+        bus = Bus(bus_config(self.options))
+        try:
+            self.serve(bus)
+        finally:
+            bus.close()
+            self.log.info("stopped")
         return 0
+
+
+def _undeclare_since(bus: Bus, mark: int) -> None:
+    """Undeclare, newest first, what was declared on ``bus`` after its first ``mark`` entities (a service
+    served on a bus that outlives it must leave no token, queryable or subscription behind)."""
+    entities, bus._entities[mark:] = bus._entities[mark:], []
+    for entity in reversed(entities):
+        try:
+            entity.undeclare()
+        except Exception:  # already gone with its session
+            pass

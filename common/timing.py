@@ -17,11 +17,29 @@ def percentiles_ms(samples_s, qs=(50, 99)) -> dict[str, float]:
     return {f"p{q}_ms": round(float(v), 4) for q, v in zip(qs, values)}
 
 
+class Clock:
+    """Where a ``RateLoop`` reads the time and waits: the system's clocks. A test passes a clock it moves
+    itself, so that a schedule is checked tick by tick without sleeping."""
+
+    def monotonic(self) -> float:
+        return time.monotonic()
+
+    def time(self) -> float:
+        return time.time()
+
+    def wait(self, seconds: float, wake: threading.Event | None = None) -> bool:
+        """Sleep ``seconds``, or less if ``wake`` is set; True when it was."""
+        if wake is None:
+            time.sleep(seconds)
+            return False
+        return wake.wait(seconds)
+
+
 class RateLoop:
     """Calls come at a fixed rate on a monotonic schedule; a tick that is late by a whole period is counted
     as missed and skipped instead of being run in a burst (a robot wants the newest tick, not a backlog)."""
 
-    def __init__(self, rate_hz: float, history: int = 2000, fallback: float = 1.0) -> None:
+    def __init__(self, rate_hz: float, history: int = 2000, fallback: float = 1.0, clock: Clock | None = None) -> None:
         if rate_hz <= 0:
             raise ValueError(f"rate must be > 0 Hz, got {rate_hz}")
         self.period = 1.0 / rate_hz
@@ -29,27 +47,27 @@ class RateLoop:
         # after a tick run by ``wake``, the next timed tick comes ``fallback`` periods later: > 1 makes the
         # inputs pace the loop (no phase-locking of the timer just ahead of them), the timer only a fallback
         self.fallback = fallback
+        self.clock = clock or Clock()
         self.ticks = 0
         self.missed = 0
         self.durations: deque[float] = deque(maxlen=history)
         self.lateness: deque[float] = deque(maxlen=history)
-        self._next = time.monotonic()
+        self._next = self.clock.monotonic()
         self._tick_start = 0.0
 
     def restart(self) -> None:
         """Start the schedule from now."""
-        self._next = time.monotonic()
+        self._next = self.clock.monotonic()
 
     def wait(self, wake: threading.Event | None = None) -> float:
         """Sleep until the next tick, or until ``wake`` is set (then the tick runs now and the schedule
-        restarts from it); returns the tick's wall-clock time (``time.time()``)."""
-        now = time.monotonic()
+        restarts from it); returns the tick's wall-clock time (the clock's ``time()``)."""
+        clock = self.clock
+        now = clock.monotonic()
         if now < self._next:
-            if wake is None:
-                time.sleep(self._next - now)
-            elif wake.wait(self._next - now):
-                self._next = time.monotonic()
-            now = time.monotonic()
+            if clock.wait(self._next - now, wake):
+                self._next = clock.monotonic()
+            now = clock.monotonic()
         woken = False
         if wake is not None:
             woken = wake.is_set()
@@ -63,12 +81,12 @@ class RateLoop:
         self.lateness.append(late)
         self._next += self.period * (self.fallback if woken else 1.0)
         self._tick_start = now
-        return time.time()
+        return clock.time()
 
     def done(self) -> None:
         """Mark the end of the work of the current tick (for tick-duration statistics)."""
         self.ticks += 1
-        self.durations.append(time.monotonic() - self._tick_start)
+        self.durations.append(self.clock.monotonic() - self._tick_start)
 
     def stats(self) -> dict:
         return {"rate_hz": self.rate_hz, "ticks": self.ticks, "missed": self.missed,

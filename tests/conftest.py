@@ -1,7 +1,11 @@
 from __future__ import annotations
 
+import threading
+
 import pytest
 
+from common.bus import Bus, BusConfig
+from common.service import Service
 from support import ServiceProcess, free_port, peer_bus
 
 
@@ -61,3 +65,47 @@ def buses():
     yield make
     for bus in opened:
         bus.close()
+
+
+class Served:
+    """A service served in this process (``Service.serve``) on its own peer bus, in a thread of its own."""
+
+    def __init__(self, service: Service) -> None:
+        self.service = service
+        self.endpoint = f"tcp/127.0.0.1:{free_port()}"
+        self.bus = Bus(BusConfig(mode="peer", listen=[self.endpoint]))
+        self.stop = threading.Event()
+        self.error: BaseException | None = None
+        self.thread = threading.Thread(target=self._serve, name=f"serve-{service.name}", daemon=True)
+        self.thread.start()
+
+    def _serve(self) -> None:
+        try:
+            self.service.serve(self.bus, self.stop)
+        except BaseException as exc:  # reported by the fixture: a thread's exception is otherwise lost
+            self.error = exc
+
+    def close(self) -> None:
+        self.stop.set()
+        self.thread.join(5)
+        self.bus.close()
+
+
+@pytest.fixture
+def serve():
+    """``serve(service) -> Served``: the service runs in-process until the test ends; its loop must have
+    stopped by then without an exception."""
+    started: list[Served] = []
+
+    def start(service: Service) -> Served:
+        served = Served(service)
+        started.append(served)
+        return served
+
+    yield start
+    for served in started:
+        served.close()
+    for served in started:
+        assert not served.thread.is_alive(), f"{served.service.name} still serving 5 s after stop was set"
+        if served.error is not None:
+            raise served.error

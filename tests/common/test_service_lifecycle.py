@@ -1,14 +1,110 @@
-"""The service base through a real service process (the simulated Create) on a real Zenoh network."""
+"""The service base: served in this process (``Service.serve``) on real Zenoh peers on loopback, then as a real
+service process (the simulated Create: ``run``, its signals and exit codes)."""
 import json
+import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 import msgpack
+import pytest
 
+from common.config import CommonOptions, parse
+from common.service import Service
 from sbd.status import collect, format_table
 from support import REPO, Collector, wait_for, wait_status
+
+
+class Probe(Service):
+    """A service that writes down each life-cycle call it gets, in order."""
+
+    name = "probe"
+
+    def __init__(self, rate_hz: float = 0.2, fail_in: str = "") -> None:
+        self.rate_hz = rate_hz  # 0.2 Hz: a tick that comes within the test was woken, not timed
+        super().__init__(parse(CommonOptions, []))
+        self.fail_in = fail_in
+        self.calls: list[str] = []
+        self.ticked = threading.Event()
+
+    def setup(self) -> None:
+        self.calls.append("setup")
+        if self.fail_in == "setup":
+            raise RuntimeError("setup failed")
+
+    def tick(self, now: float) -> None:
+        self.calls.append("tick")
+        self.ticked.set()
+        if self.fail_in == "tick":
+            raise RuntimeError("tick failed")
+
+    def on_mode(self, old: str, new: str) -> None:
+        self.calls.append(f"mode {old}->{new}")
+
+    def status(self) -> dict:
+        return {"calls": len(self.calls)}
+
+    def teardown(self) -> None:
+        self.calls.append("teardown")
+
+
+def test_a_served_service_answers_follows_mode_and_stops_on_its_event(serve, buses):
+    probe = Probe()
+    served = serve(probe)
+    bus = buses([served.endpoint])
+    status = wait_status(bus, "probe", "probe")
+    assert (status["service"], status["id"], status["mode"], status["pid"]) == ("probe", "probe", "idle", os.getpid())
+    assert status["calls"] >= 1 and status["loop"]["rate_hz"] == 0.2
+    wait_for(lambda: ("probe", "probe") in bus.alive(timeout=0.3), 5, "the liveliness token")
+
+    probe.ticked.clear()
+    probe.wake.set()  # a woken loop ticks now, not at its 5 s period
+    assert probe.ticked.wait(2)
+    mode = bus.publisher("mode")
+    wait_for(lambda: mode.matched, 5, "the service subscribed to mode")
+    mode.put({"t": time.time(), "mode": "play"})
+    wait_for(lambda: wait_status(bus, "probe", "probe")["mode"] == "play", 5, "mode play")
+    assert "mode idle->play" in probe.calls
+
+    served.stop.set()  # the loop sleeps until its next tick, 5 s away: setting the event must wake it
+    served.thread.join(2)
+    assert not served.thread.is_alive()
+    assert probe.calls[0] == "setup" and probe.calls[-1] == "teardown" and probe.calls.count("teardown") == 1
+    # the bus it was given is still open, and the service left nothing declared on it
+    assert served.bus.session.is_closed() is False
+    assert served.bus._entities == []
+    wait_for(lambda: ("probe", "probe") not in bus.alive(timeout=0.3), 5, "the token gone")
+    assert bus.query(bus.keys.srv("probe", "probe", "status"), timeout=0.5) == []
+
+
+def test_stop_ends_serve_and_sets_the_callers_event(serve):
+    probe = Probe()
+    served = serve(probe)
+    wait_for(lambda: "setup" in probe.calls, 5, "setup")
+    probe.stop()
+    served.thread.join(2)
+    assert not served.thread.is_alive() and served.stop.is_set() and probe.calls[-1] == "teardown"
+
+
+def test_a_failing_tick_is_counted_and_the_loop_runs_on(serve, buses):
+    probe = Probe(rate_hz=50.0, fail_in="tick")
+    served = serve(probe)
+    bus = buses([served.endpoint])
+    status = wait_for(lambda: (s := wait_status(bus, "probe", "probe"))["errors"] >= 3 and s, 5, "three failed ticks")
+    assert status["loop"]["ticks"] >= 3 and served.thread.is_alive()
+
+
+def test_a_failing_setup_still_tears_down_and_leaves_the_bus_open(buses):
+    bus = buses([])
+    before = list(bus._entities)
+    probe = Probe(fail_in="setup")
+    with pytest.raises(RuntimeError, match="setup failed"):
+        probe.serve(bus)
+    assert probe.calls == ["setup", "teardown"]
+    assert bus._entities == before and bus.session.is_closed() is False
+    assert bus.alive(timeout=0.2) == []  # the session still answers
 
 
 def test_status_reply_has_the_contract_fields(spawn, buses):
