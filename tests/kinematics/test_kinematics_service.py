@@ -1,10 +1,13 @@
-"""The kinematics service alone on Zenoh: targets in, commands out; gating by mode; stale inputs → one stop."""
+"""The kinematics service alone on Zenoh: targets in, commands out; gating by mode; stale inputs → one stop.
+As a process (``slow``), and served in this process where a test needs to reach the inputs' ages."""
 import math
 import time
 
 import msgpack
 import pytest
 
+from common.config import parse
+from services.kinematics.service import KinematicsOptions, KinematicsService
 from support import Collector, wait_for, wait_status
 
 
@@ -44,17 +47,28 @@ def create_rig(spawn, buses):
     return Rig(bus)
 
 
+def feed(rig, commands: int = 1) -> int:
+    """Poses and targets, as a tracker and a matcher send them, until ``commands`` commands in all have come (a
+    target may overtake the pose sent just before it: separate streams); returns how many of each were sent."""
+    sent = 0
+    deadline = time.monotonic() + 5
+    while len(rig.cmds.messages) < commands and time.monotonic() < deadline:
+        rig.poses()
+        rig.target.put(planar_target())
+        sent += 1
+        time.sleep(0.025)
+    rig.cmds.wait(commands)
+    return sent
+
+
+@pytest.mark.slow
 def test_targets_become_drive_commands_only_in_play(create_rig):
     rig = create_rig
     rig.poses()
     rig.target.put(planar_target())
     wait_for(lambda: wait_status(rig.bus, "kinematics", "r1")["gated"] == 1, 5, "a gated target in idle")
     rig.set_mode("play")
-    deadline = time.monotonic() + 5
-    while len(rig.cmds.messages) < 5 and time.monotonic() < deadline:  # inputs keep coming, as live ones do
-        rig.poses()
-        rig.target.put(planar_target())
-        time.sleep(0.025)
+    feed(rig, 5)
     cmds = rig.cmds.wait(5)
     assert all(c["kind"] == "drive" for c in cmds)
     assert all(abs(c["v"]) <= 0.5 + 1e-9 for c in cmds)
@@ -71,47 +85,52 @@ def test_targets_become_drive_commands_only_in_play(create_rig):
     assert len(rig.cmds.messages) == 1
 
 
-def test_stale_inputs_give_one_stop_then_silence(create_rig):
-    rig = create_rig
-    rig.set_mode("play")
-    sent = 0
-    while not rig.cmds.messages:
-        rig.poses()
-        rig.target.put(planar_target())
-        sent += 1
-        time.sleep(0.025)
-    wait_for(lambda: wait_status(rig.bus, "kinematics", "r1")["targets"] == sent, 5, "the targets seen")
-    time.sleep(0.35)  # the poses age past the 0.25 s staleness limit: this wait is the condition under test
+def check_one_stop_then_silence_then_drive(rig, sent: int) -> None:
+    """Two targets after the poses went stale: one stop in all; then fresh inputs drive again."""
     rig.target.put(planar_target())
     rig.target.put(planar_target())
     wait_for(lambda: wait_status(rig.bus, "kinematics", "r1")["targets"] == sent + 2, 5, "two more targets")
     kinds = [c["kind"] for c in rig.cmds.messages]
     assert kinds[-1] == "stop" and kinds.count("stop") == 1 and set(kinds[:-1]) == {"drive"}
-    # fresh inputs: commands again (poses and targets are separate streams: a target may overtake the pose
-    # sent just before it, so keep the inputs coming as a tracker and a matcher would)
     before = len(kinds)
-    deadline = time.monotonic() + 5
-    while len(rig.cmds.messages) <= before and time.monotonic() < deadline:
-        rig.poses()
-        rig.target.put(planar_target())
-        time.sleep(0.025)
-    assert rig.cmds.wait(before + 1)[before]["kind"] == "drive"
+    feed(rig, before + 1)
+    assert rig.cmds.messages[before]["kind"] == "drive"
 
 
+def test_stale_inputs_give_one_stop_then_silence(serve, buses):
+    svc = KinematicsService(parse(KinematicsOptions, ["--robot", "r1", "--model", "create", "--leader", "person"]))
+    rig = Rig(buses([serve(svc).endpoint]))
+    rig.set_mode("play")
+    sent = feed(rig)
+    own, leader = svc.own, svc._leaders["person"]
+    wait_for(lambda: own.count == leader.count == sent, 5, "every pose received")
+    # age the poses past --stale without waiting for it: staleness is measured from their receive times
+    own.received -= 1.0
+    leader.received -= 1.0
+    check_one_stop_then_silence_then_drive(rig, sent)
+
+
+@pytest.mark.slow
+def test_stale_inputs_give_one_stop_then_silence_across_processes(create_rig):
+    rig = create_rig
+    rig.set_mode("play")
+    sent = feed(rig)
+    wait_for(lambda: wait_status(rig.bus, "kinematics", "r1")["targets"] == sent, 5, "the targets seen")
+    time.sleep(0.35)  # the poses age past the 0.2 s staleness limit: this wait is the condition under test
+    check_one_stop_then_silence_then_drive(rig, sent)
+
+
+@pytest.mark.slow
 def test_targets_that_stop_coming_stop_the_robot(create_rig):
     rig = create_rig
     rig.set_mode("play")
-    # a target may overtake the pose sent just before it (separate streams): feed both until the robot drives
-    deadline = time.monotonic() + 5
-    while not rig.cmds.messages and time.monotonic() < deadline:
-        rig.poses()
-        rig.target.put(planar_target())
-        time.sleep(0.025)
-    assert rig.cmds.wait(1)[0]["kind"] == "drive"
+    feed(rig)
+    assert rig.cmds.messages[0]["kind"] == "drive"
     # no more targets (the matcher died): the watch in the loop sends one stop
     assert rig.cmds.wait(2, timeout=2)[-1]["kind"] == "stop"
 
 
+@pytest.mark.slow
 def test_malformed_targets_are_counted_and_ignored(create_rig):
     rig = create_rig
     rig.set_mode("play")
@@ -126,6 +145,7 @@ def test_malformed_targets_are_counted_and_ignored(create_rig):
     assert status["commands"] == 0 and rig.cmds.messages == []
 
 
+@pytest.mark.slow
 def test_joints_model_applies_the_80_150_rule(spawn, buses):
     proc, endpoint = spawn.service("kinematics", "--robot", "r1", "--model", "joints")
     bus = buses([endpoint])
