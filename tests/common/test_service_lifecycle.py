@@ -107,6 +107,7 @@ def test_a_failing_setup_still_tears_down_and_leaves_the_bus_open(buses):
     assert bus.alive(timeout=0.2) == []  # the session still answers
 
 
+@pytest.mark.slow
 def test_status_reply_has_the_contract_fields(spawn, buses):
     proc, endpoint = spawn.service("device", "--driver", "sim-create", "--robot", "r1")
     bus = buses([endpoint])
@@ -116,6 +117,7 @@ def test_status_reply_has_the_contract_fields(spawn, buses):
     assert (status["service"], status["id"], status["mode"]) == ("device", "r1", "idle")
 
 
+@pytest.mark.slow
 def test_sigkill_vanishes_from_status_within_1s(spawn):
     router = spawn.router()
     proc = spawn("run", "device", "--driver", "sim-create", "--robot", "r1", "--mode", "client", "--connect", router)
@@ -130,6 +132,7 @@ def test_sigkill_vanishes_from_status_within_1s(spawn):
         assert collect(bus, 0.3) == []
 
 
+@pytest.mark.slow
 def test_sbd_status_cli_lists_services(spawn):
     router = spawn.router()
     spawn("run", "device", "--driver", "sim-create", "--robot", "r1", "--mode", "client", "--connect", router)
@@ -150,6 +153,7 @@ def test_sbd_status_cli_lists_services(spawn):
     assert "device" in out.stdout and "r2" in out.stdout
 
 
+@pytest.mark.slow
 def test_sigterm_exits_within_2s_with_code_0(spawn, buses):
     proc, endpoint = spawn.service("device", "--driver", "sim-create", "--robot", "r1")
     bus = buses([endpoint])
@@ -165,6 +169,7 @@ def test_sigterm_exits_within_2s_with_code_0(spawn, buses):
     assert "stopped" in proc.output()
 
 
+@pytest.mark.slow
 def test_sigint_exits_with_code_0(spawn, buses):
     proc, endpoint = spawn.service("device", "--driver", "sim-create", "--robot", "r1")
     wait_status(buses([endpoint]), "device", "r1")
@@ -172,6 +177,7 @@ def test_sigint_exits_with_code_0(spawn, buses):
     assert proc.wait(2.0) == 0
 
 
+@pytest.mark.slow
 def test_garbage_on_a_subscribed_key_is_counted_and_the_service_runs_on(spawn, buses):
     proc, endpoint = spawn.service("device", "--driver", "sim-create", "--robot", "r1")
     bus = buses([endpoint])
@@ -193,6 +199,7 @@ def test_garbage_on_a_subscribed_key_is_counted_and_the_service_runs_on(spawn, b
     wait_for(lambda: wait_status(bus, "device", "r1")["commands"] == 1, 5, "the valid command")
 
 
+@pytest.mark.slow
 def test_bad_option_is_a_clear_error(spawn):
     proc = spawn("run", "device", "--driver", "sim-create", "--robot", "Robot One")
     assert proc.wait(20) == 2

@@ -52,7 +52,8 @@ def test_mode_is_republished_every_second(box):
     box.modes.clear()
     msgs = box.modes.wait(3, timeout=4)
     times = [m["t"] for m in msgs]
-    assert all(0.8 <= b - a <= 1.3 for a, b in zip(times, times[1:])), times
+    # wide bounds across processes: the exact cadence is the machine's (test_ui_machine's republish test)
+    assert all(0.5 <= b - a <= 2.0 for a, b in zip(times, times[1:])), times
 
 
 def test_approve_disapprove_and_the_undo_chord(box):
