@@ -3,7 +3,11 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 from support import REPO
+
+pytestmark = pytest.mark.slow  # runs a bench
 
 
 def test_fault_table_passes(tmp_path):

@@ -13,6 +13,8 @@ from sbd.bench_latency import CpuMeter, cpu_seconds, memory_mb, write_training
 from services.matcher.datasets import DatasetStore
 from support import REPO
 
+pytestmark = pytest.mark.slow  # runs a bench
+
 
 def run_json(*argv: str, timeout: float = 60) -> dict:
     proc = subprocess.run([sys.executable, "-m", "sbd", "bench", *argv, "--json"], cwd=REPO, capture_output=True,

@@ -4,7 +4,11 @@ from __future__ import annotations
 import json
 import math
 
+import pytest
+
 from sbd.bench_style import main, play, record, run_style, score
+
+pytestmark = pytest.mark.slow  # runs a bench
 
 
 def test_the_bench_prints_its_table_and_writes_reproducible_figures(tmp_path, capsys):

@@ -13,6 +13,8 @@ import pytest
 
 from support import REPO, Collector, free_port, wait_for, wait_status
 
+pytestmark = pytest.mark.slow  # spawns the service and drives a browser
+
 ARTIFACTS = REPO / "out" / "test-artifacts"
 CHROMIUM = os.environ.get("SBD_CHROMIUM", "/usr/bin/chromium")  # Debian's chromium package
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",

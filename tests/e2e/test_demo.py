@@ -3,7 +3,11 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 from support import REPO
+
+pytestmark = pytest.mark.slow  # the whole demo as processes
 
 
 def test_demo_records_plays_and_reports(tmp_path):

@@ -18,6 +18,8 @@ from services.kinematics.blend_bench import (
 )
 from services.kinematics.diff_drive import relative
 
+pytestmark = pytest.mark.slow  # runs a bench
+
 
 @pytest.fixture(scope="module")
 def demo() -> Demo:

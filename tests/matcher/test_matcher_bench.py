@@ -1,6 +1,10 @@
 from __future__ import annotations
 
+import pytest
+
 from services.matcher.bench import format_report, main, run_bench
+
+pytestmark = pytest.mark.slow  # runs a bench
 
 
 def test_bench_reports_both_searches_on_the_same_data(capsys):

@@ -23,6 +23,7 @@ def _compare(search: WindowedSearch, X: np.ndarray, index: DataIndex, live: list
 
 
 @pytest.mark.parametrize("amortised", [True, False])
+@pytest.mark.slow
 def test_incremental_equals_naive_on_random_data(amortised):
     rng = np.random.default_rng(1)
     lengths = [57, 200, 3, 0, 413, 40, 39, 41]  # shorter than W, empty, exactly W, W±1
@@ -42,6 +43,7 @@ def test_incremental_equals_naive_on_random_data(amortised):
           f"{search.refreshes} refreshes")
 
 
+@pytest.mark.slow
 def test_incremental_equals_naive_on_realistic_recordings():
     """Planar features of several recordings of different lengths; live play replays stretches with noise,
     long enough for several refreshes (checked at every tick, so between refreshes too)."""

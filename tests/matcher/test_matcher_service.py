@@ -10,6 +10,8 @@ from services.matcher.datasets import DatasetStore
 from services.tracker.sim_demonstrator import run_demonstration
 from support import Collector, wait_for, wait_status
 
+pytestmark = pytest.mark.slow  # spawns processes
+
 RATE = 40.0
 
 

@@ -5,9 +5,12 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 from services.matcher.datasets import Dataset, DatasetStore
 from support import REPO
+
+pytestmark = pytest.mark.slow  # spawns processes
 
 
 def sbd(*args):

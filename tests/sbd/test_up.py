@@ -5,8 +5,12 @@ import sys
 import textwrap
 import threading
 
+import pytest
+
 from common.bus import Bus, BusConfig
 from support import REPO, free_port, wait_for
+
+pytestmark = pytest.mark.slow  # spawns processes
 
 
 def write_compose(tmp_path, services: str):

@@ -306,6 +306,7 @@ def settle(collector, expected, timeout=1.0):
     return len(collector.items)
 
 
+@pytest.mark.slow
 def test_service_publishes_floor_poses_and_stops_publishing_a_hidden_marker(spawn, scene):
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     bus = Bus(BusConfig(listen=[endpoint]))  # listening first: the tracker connects to us, nothing is missed

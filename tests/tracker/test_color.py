@@ -135,6 +135,7 @@ def test_calibrate_color_prints_and_writes(scene, markers_toml, capsys):
     assert color_main(["--image", str(scene["video"]), "--region", "630,470,20,20", "--name", "head"]) == 2
 
 
+@pytest.mark.slow
 def test_detection_recovers_the_paths(scene, markers_toml):
     ranges = parse_color_markers(tomllib.loads(markers_toml.read_text())["markers"])
     worst = 0.0
@@ -163,6 +164,7 @@ def test_floor_mode_through_a_calibration():
     assert np.abs(floor - np.array(list(truth.values()))).max() < 0.01
 
 
+@pytest.mark.slow
 def test_service_publishes_pixel_points(spawn, scene, markers_toml):
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     bus = Bus(BusConfig(listen=[endpoint]))

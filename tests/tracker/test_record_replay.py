@@ -197,6 +197,7 @@ def check_timing(pairs, speed=1.0):
     return lag
 
 
+@pytest.mark.slow
 def test_record_then_replay_reproduces_every_message(spawn, session, tmp_path):
     bus, endpoint = session
     path = tmp_path / "session.mcap"
@@ -260,6 +261,7 @@ def settle(raw, expected, timeout=1.0):
         pass
 
 
+@pytest.mark.slow
 def test_a_killed_recorder_keeps_what_it_flushed(spawn, session, tmp_path):
     bus, endpoint = session
     path = tmp_path / "crash.mcap"

@@ -35,6 +35,7 @@ def dances():
     return {(st, seed): _with_puppet(st, seed) for st in DANCE_STYLES for seed in (1, 2)}
 
 
+@pytest.mark.slow
 def test_limits(dances) -> None:
     for (style, _), (teacher, _, foll) in dances.items():
         assert np.all(np.abs(foll) <= 1.0)

@@ -44,6 +44,7 @@ def _wheels(robot: np.ndarray, wheel_base: float = 0.26):
     return v - w * wheel_base / 2, v + w * wheel_base / 2, lateral
 
 
+@pytest.mark.slow
 def test_signature_ranges_per_style(sigs) -> None:
     for (style, seed), sig in sigs.items():
         s = summary(sig)

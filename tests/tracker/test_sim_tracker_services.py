@@ -6,6 +6,8 @@ import pytest
 
 from support import Collector, wait_for, wait_status
 
+pytestmark = pytest.mark.slow  # spawns processes
+
 
 def run_walker(spawn, buses, *extra):
     proc, endpoint = spawn.service("tracker", "--source", "sim-walker", "--entity", "person", *extra)

@@ -9,6 +9,8 @@ import pytest
 
 from support import REPO, Collector, free_port, wait_for, wait_status
 
+pytestmark = pytest.mark.slow  # spawns processes
+
 
 class Box:
     """Plays the Arduino device service: publishes button changes, collects what ui-buttons says."""

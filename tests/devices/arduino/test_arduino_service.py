@@ -14,6 +14,8 @@ from services.devices.arduino.emulator import ArduinoEmulator, EmulatorConfig
 from services.devices.arduino.protocol import Led
 from support import Collector, ServiceProcess, put_raw, wait_for, wait_status
 
+pytestmark = pytest.mark.slow  # spawns processes
+
 DEV = "box"
 HELLO = "HELLO buttons proto=1 fw=1.0.0-emu"
 

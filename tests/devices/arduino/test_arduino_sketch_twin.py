@@ -13,6 +13,8 @@ import serial
 
 from services.devices.arduino.emulator import ArduinoEmulator, EmulatorConfig, wait_for
 
+pytestmark = pytest.mark.slow  # spawns processes
+
 SKETCH = Path(__file__).resolve().parents[3] / "services/devices/arduino/sketch/buttons/buttons.ino"
 CXX = shutil.which("g++") or shutil.which("clang++")
 

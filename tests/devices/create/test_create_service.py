@@ -92,6 +92,7 @@ def robot(spawn, buses, emu, tmp_path):
 
 # --- the service on the bus ----------------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_drive_commands_become_clamped_drive_direct_and_teardown_leaves_passive(robot):
     r = robot()
     assert r.emu.mode == "safe"
@@ -115,6 +116,7 @@ def test_drive_commands_become_clamped_drive_direct_and_teardown_leaves_passive(
     assert r.emu.wheel_speeds == (0.0, 0.0)
 
 
+@pytest.mark.slow
 def test_original_create_profile_uses_its_wheel_base_and_distance_angle_packets(robot):
     r = robot("--profile", "create")          # on a pty the baud rate is moot: the emulator answers either
     assert 19 in r.emu.stream_ids and 43 not in r.emu.stream_ids
@@ -128,6 +130,7 @@ def test_original_create_profile_uses_its_wheel_base_and_distance_angle_packets(
     assert r.next_state(lambda m: m["odometry"][0] > 0.02)["ok"] is True
 
 
+@pytest.mark.slow
 def test_silence_stops_the_robot_within_0_25_s_and_stop_stops_at_once(robot):
     r = robot()
     n0 = len(r.emu.commands())
@@ -154,6 +157,7 @@ def test_silence_stops_the_robot_within_0_25_s_and_stop_stops_at_once(robot):
     assert r.status()["watchdog_trips"] == 1
 
 
+@pytest.mark.slow
 def test_state_at_20_hz_with_battery_bumps_mode_and_odometry(robot):
     r = robot()
     r.states.clear()
@@ -184,6 +188,7 @@ def test_state_at_20_hz_with_battery_bumps_mode_and_odometry(robot):
     assert truth > 0.05 and abs(s["odometry"][1]) < 0.005
 
 
+@pytest.mark.slow
 def test_actions_play_their_songs_and_unknown_ones_are_counted(robot):
     r = robot("--song", "wave=60:0.5,64:0.25")
     for name, expected in [("happy", CREATE2.song("happy")), ("sad", CREATE2.song("sad")),
@@ -205,6 +210,7 @@ def test_actions_play_their_songs_and_unknown_ones_are_counted(robot):
 
 
 @pytest.mark.parametrize("reason", ["wheel_drop", "cliff"])
+@pytest.mark.slow
 def test_drop_to_passive_is_reported_and_safe_waits_for_clear_and_a_new_command(robot, reason):
     r = robot("--fault-clear", "0")          # the 0.3 s debounce is the pure guard's test below
     r.drive(0.2)
@@ -238,6 +244,7 @@ def test_drop_to_passive_is_reported_and_safe_waits_for_clear_and_a_new_command(
     assert st["faults"] == 1 and st["rearms"] == 1
 
 
+@pytest.mark.slow
 def test_lost_port_is_reported_and_the_service_reconnects(robot):
     r = robot()
     r.drive(0.2)
@@ -258,6 +265,7 @@ def test_lost_port_is_reported_and_the_service_reconnects(robot):
     assert r.emu.wait_for_command(bytes([145, 0, 100, 0, 100]), 2.0, since=n) is not None
 
 
+@pytest.mark.slow
 def test_junk_text_and_bad_checksums_are_counted_not_fatal(robot):
     r = robot()
     r.emu.corrupt_next_checksums(3)

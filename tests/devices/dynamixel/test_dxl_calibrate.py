@@ -142,6 +142,7 @@ def test_a_range_across_the_tick_wrap_is_refused():
         rec.profile()
 
 
+@pytest.mark.slow
 def test_calibration_then_the_service_reads_and_drives_in_the_calibrated_frame(spawn, buses, tmp_path):
     protocol = 1
     plan = plan_for(protocol)

@@ -75,6 +75,7 @@ def test_reg_write_is_held_until_action(emu_clock) -> None:
         assert transact(emu.port, 2, p2.encode_packet(1, 0x77), 1)[0].errors == ("instruction",)
 
 
+@pytest.mark.slow
 def test_command_line_entry_point() -> None:
     proc = subprocess.Popen(
         [sys.executable, "-m", "services.devices.dynamixel.emulator", "--protocol", "2", "--ids", "1,2"],

@@ -17,6 +17,8 @@ from services.devices.dynamixel.control_tables import DEFAULT_TABLE
 from services.devices.dynamixel.emulator import DynamixelEmulator
 from support import Collector, wait_for, wait_status
 
+pytestmark = pytest.mark.slow  # spawns processes
+
 IDS = [1, 2, 3, 4]
 NAMES = ["head_tilt", "body_roll", "body_pan", "body_tilt"]
 # name: (offset rad, direction, lower rad, upper rad, max_speed rad/s or None)

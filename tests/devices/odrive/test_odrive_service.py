@@ -256,6 +256,7 @@ def test_options_are_checked():
 
 
 @pytest.mark.skipif(not multicast_works(), reason="UDP multicast does not loop back on this machine")
+@pytest.mark.slow
 def test_service_process_over_udp_multicast(spawn, buses):
     port = free_port()
     group = "239.74.163.2"

@@ -37,6 +37,7 @@ def create(spawn, buses):
     return start
 
 
+@pytest.mark.slow
 def test_publishes_pose_at_40_hz_and_state(create):
     bus, cmd, poses = create()
     states = Collector()
@@ -49,6 +50,7 @@ def test_publishes_pose_at_40_hz_and_state(create):
     assert states.messages[-1]["ok"] is True
 
 
+@pytest.mark.slow
 def test_drives_0_4_m_in_2_s_at_0_2_m_s_and_never_sideways(create):
     bus, cmd, poses = create()
     start = time.time()
@@ -60,6 +62,7 @@ def test_drives_0_4_m_in_2_s_at_0_2_m_s_and_never_sideways(create):
     assert max(abs(p["theta"]) for p in poses.messages) < 1e-9
 
 
+@pytest.mark.slow
 def test_stops_by_itself_within_0_25_s_when_commands_stop(create):
     bus, cmd, poses = create()
     last = drive_for(cmd, 1.0, 0.3)
@@ -70,6 +73,7 @@ def test_stops_by_itself_within_0_25_s_when_commands_stop(create):
     assert all(q["x"] == after[-1]["x"] for q in after if q["t"] > last + 0.3)
 
 
+@pytest.mark.slow
 def test_stop_command_stops_at_once(create):
     bus, cmd, poses = create()
     drive_for(cmd, 0.6, 0.3)
@@ -80,6 +84,7 @@ def test_stop_command_stops_at_once(create):
     assert max(after) - min(after) < 1e-9
 
 
+@pytest.mark.slow
 def test_walls_hold(create):
     bus, cmd, poses = create("--x", "2.4")
     drive_for(cmd, 2.5, 0.5)
@@ -88,6 +93,7 @@ def test_walls_hold(create):
     assert states["pose"][0] == pytest.approx(3.0 - 0.17, abs=0.02)
 
 
+@pytest.mark.slow
 def test_commands_beyond_the_limits_are_clamped(create):
     bus, cmd, poses = create()
     start = time.time()
@@ -119,6 +125,7 @@ def set_mode(bus, mode_pub, mode, robot):
     wait_for(lambda: wait_status(bus, "device", robot)["mode"] == mode, 5)
 
 
+@pytest.mark.slow
 def test_servos_are_limp_and_ignore_commands_outside_play(servos):
     bus, cmd, mode, joints = servos
     set_mode(bus, mode, "record", "s1")
@@ -129,6 +136,7 @@ def test_servos_are_limp_and_ignore_commands_outside_play(servos):
     assert all(p == 0.0 for m in joints.messages for p in m["position"])
 
 
+@pytest.mark.slow
 def test_servos_follow_commands_in_play_within_their_speed_limit(servos):
     bus, cmd, mode, joints = servos
     set_mode(bus, mode, "play", "s1")
