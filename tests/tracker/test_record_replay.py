@@ -220,6 +220,7 @@ def check_timing(pairs, speed=1.0):
     return lag
 
 
+@pytest.mark.slow
 def test_record_then_replay_reproduces_every_message(spawn, session, tmp_path):
     bus, endpoint = session
     path = tmp_path / "session.mcap"
@@ -283,6 +284,7 @@ def settle(raw, expected, timeout=1.0):
         pass
 
 
+@pytest.mark.slow
 def test_a_killed_recorder_keeps_what_it_flushed(spawn, session, tmp_path):
     bus, endpoint = session
     path = tmp_path / "crash.mcap"
