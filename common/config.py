@@ -65,19 +65,22 @@ def check_fields(obj: Any, error: type[ValueError] | None = None, label: str = "
         if not bounds and not choices:
             continue
         value = getattr(obj, f.name)
+        integer = f.type in (int, "int")  # a bounded int field takes no float (e.g. a window of 1.5 frames)
         for item in value if isinstance(value, (list, tuple)) else (value,):
-            problem = _violation(item, bounds, choices)
+            problem = _violation(item, bounds, choices, integer)
             if problem:
                 raise error(f"{label.format(f.name)}: {problem}")
 
 
-def _violation(value: Any, bounds: dict[str, float], choices: Sequence[Any] | None) -> str:
+def _violation(value: Any, bounds: dict[str, float], choices: Sequence[Any] | None, integer: bool = False) -> str:
     """Why ``value`` breaks the constraints, or ''."""
     if choices is not None and value not in choices:
         return f"expected one of {', '.join(map(str, choices))}, got {value!r}"
     if bounds and value is not None:
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
             return f"expected a finite number, got {value!r}"
+        if integer and not isinstance(value, int):
+            return f"expected an integer, got {value!r}"
         for kind, bound in bounds.items():
             ok, sign = _BOUNDS[kind]
             if not ok(value, bound):

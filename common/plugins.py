@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import importlib
 from importlib.metadata import entry_points
-from typing import Any, Callable, Generic, TypeVar
+from typing import Any, Callable, Generic, Iterator, TypeVar
 
 T = TypeVar("T")
 
@@ -47,8 +47,16 @@ class Registry(Generic[T]):
         found.update(self._entries)
         return found
 
+    def remove(self, name: str) -> None:
+        """Forget a name registered in code (entry points stay)."""
+        self._entries.pop(name, None)
+
     def names(self) -> list[str]:
         return sorted(self._all())
+
+    def __iter__(self) -> Iterator[str]:
+        """The names, so that a registry serves as an option's ``choices``."""
+        return iter(self.names())
 
     def __contains__(self, name: object) -> bool:
         return name in self._all()

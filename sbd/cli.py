@@ -1,13 +1,12 @@
 """The ``sbd`` command: ``sbd run <service>``, ``sbd router``, ``sbd status``, ``sbd up``, ``sbd bench`` …"""
 from __future__ import annotations
 
-import argparse
 import sys
 from typing import Callable, Sequence
 
 from common.config import ConfigError
 from common.keys import InvalidIdError
-from sbd.registry import UnknownName
+from common.plugins import UnknownName
 
 USAGE = """sbd <command> [options]
 
@@ -25,25 +24,18 @@ commands:
 
 
 def cmd_run(argv: list[str]) -> int:
-    from common import config
     from sbd import registry
 
     if not argv or argv[0] in ("-h", "--help"):
         print("usage: sbd run <service> [options]\nservices: " + ", ".join(registry.service_names()))
         return 0
     service, rest = argv[0], argv[1:]
-    entry = registry.SERVICES.get(service)
-    choice = None
-    if isinstance(entry, registry.Choice):
-        pre = argparse.ArgumentParser(add_help=False)
-        pre.add_argument(f"--{entry.option}")
-        choice = getattr(pre.parse_known_args(rest)[0], entry.option)
-        if choice is None and any(a in ("-h", "--help") for a in rest):
-            print(f"usage: sbd run {service} --{entry.option} NAME [options]\n"
-                  f"{entry.option}s: {', '.join(sorted(entry.names()))}")
-            return 0
-    cls = registry.resolve(service, choice)
-    options = config.parse(cls.Options, rest, prog=f"sbd run {service}", description=cls.__doc__)
+    entry = registry.chooser(service)
+    if entry and registry.chosen_name(entry, rest) is None and any(a in ("-h", "--help") for a in rest):
+        print(f"usage: sbd run {service} --{entry.option} NAME [options]\n"
+              f"{entry.option}s: {', '.join(entry.registry.names())}")
+        return 0
+    cls, options = registry.options_for(service, rest)
     return cls(options).run()
 
 
@@ -61,7 +53,7 @@ COMMANDS = {
 
 
 def _commands() -> dict[str, Callable[[list[str]], int]]:
-    from sbd.registry import load
+    from common.plugins import load
 
     table: dict[str, Callable[[list[str]], int]] = {"run": cmd_run}
     for name, path in COMMANDS.items():

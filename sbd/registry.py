@@ -1,84 +1,106 @@
-"""Things chosen by name: services (``sbd run <service>``), tracker sources (``--source``), device drivers
-(``--driver``). Each name maps to ``"module:Class"``, imported only when used; other packages add their own
-through entry points (groups ``sbd.services``, ``sbd.sources``, ``sbd.drivers``), the way python-can finds
-its interfaces.
+"""Things ``sbd run`` chooses by name: services (``sbd run <service>``), tracker sources (``--source``), device
+drivers (``--driver``). Each name is written here once, mapped to ``"module:Class"`` and imported only when
+used; other packages add their own through the entry point groups ``sbd.services``, ``sbd.sources`` and
+``sbd.drivers`` (see ``common.plugins``).
+
+A service chosen by an option takes that option from the flags or, failing them, from its ``--config`` file
+(``driver = "sim-create"``); the options dataclass of the chosen class has a field of the option's name,
+which then holds the name it was chosen by.
 """
 from __future__ import annotations
 
-import importlib
+import argparse
 from dataclasses import dataclass
-from importlib.metadata import entry_points
+from typing import Sequence
+
+from common import config
+from common.config import CommonOptions
+from common.plugins import Registry, UnknownName, load
+
+__all__ = ["SERVICES", "SOURCES", "DRIVERS", "Chosen", "UnknownName", "load", "resolve", "options_for",
+           "service_names"]
 
 
 @dataclass(frozen=True)
-class Choice:
-    """A service whose implementation is chosen by one of its options (``--source``, ``--driver``)."""
+class Chosen:
+    """A service whose class is chosen by one of its options (``--source``, ``--driver``)."""
 
     option: str
-    group: str              # entry point group for third-party implementations
-    builtin: dict[str, str]
-
-    def names(self) -> dict[str, str]:
-        found = dict(self.builtin)
-        for ep in entry_points(group=self.group):
-            found.setdefault(ep.name, ep.value)
-        return found
+    registry: Registry[type]
 
 
-SERVICES: dict[str, str | Choice] = {
-    "tracker": Choice("source", "sbd.sources", {
-        "sim-walker": "services.tracker.service:WalkerTracker",
-        "sim-demonstrator": "services.tracker.service:DemonstratorTracker",
-        "sim-puppet": "services.tracker.service:PuppetTracker",
-        "replay": "services.tracker.replay:ReplayTracker",
-        "aruco": "services.tracker.aruco:ArucoTracker",
-        "color": "services.tracker.color:ColorTracker",
-    }),
+SOURCES: Registry[type] = Registry("--source", "sbd.sources")
+DRIVERS: Registry[type] = Registry("--driver", "sbd.drivers")
+SERVICES: Registry[type | Chosen] = Registry("service", "sbd.services")
+
+for _name, _path in {
+    "sim-walker": "services.tracker.service:WalkerTracker",
+    "sim-demonstrator": "services.tracker.service:DemonstratorTracker",
+    "sim-puppet": "services.tracker.service:PuppetTracker",
+    "replay": "services.tracker.replay:ReplayTracker",
+    "aruco": "services.tracker.aruco:ArucoTracker",
+    "color": "services.tracker.color:ColorTracker",
+}.items():
+    SOURCES.add(_name, _path)
+
+for _name, _path in {
+    "sim-create": "services.devices.sim.service:SimCreateService",
+    "sim-servos": "services.devices.sim.service:SimServosService",
+    "create": "services.devices.create.service:CreateService",
+    "dynamixel": "services.devices.dynamixel.service:DynamixelService",
+    "arduino": "services.devices.arduino.service:ArduinoService",
+    "odrive": "services.devices.odrive.service:OdriveService",
+}.items():
+    DRIVERS.add(_name, _path)
+
+for _name, _entry in {
+    "tracker": Chosen("source", SOURCES),
     "matcher": "services.matcher.service:MatcherService",
     "kinematics": "services.kinematics.service:KinematicsService",
-    "device": Choice("driver", "sbd.drivers", {
-        "sim-create": "services.devices.sim.service:SimCreateService",
-        "sim-servos": "services.devices.sim.service:SimServosService",
-        "create": "services.devices.create.service:CreateService",
-        "dynamixel": "services.devices.dynamixel.service:DynamixelService",
-        "arduino": "services.devices.arduino.service:ArduinoService",
-        "odrive": "services.devices.odrive.service:OdriveService",
-    }),
+    "device": Chosen("driver", DRIVERS),
     "ui-buttons": "services.ui_buttons.service:UiButtonsService",
     "dashboard": "services.dashboard.service:DashboardService",
-}
-
-
-class UnknownName(ValueError):
-    pass
+}.items():
+    SERVICES.add(_name, _entry)
 
 
 def service_names() -> list[str]:
-    names = dict(SERVICES)
-    for ep in entry_points(group="sbd.services"):
-        names.setdefault(ep.name, ep.value)
-    return sorted(names)
+    return SERVICES.names()
+
+
+def chooser(service: str) -> Chosen | None:
+    """How ``service`` is chosen among its implementations, or None for a service of one class."""
+    entry = SERVICES.get(service)
+    return entry if isinstance(entry, Chosen) else None
 
 
 def resolve(service: str, choice: str | None = None) -> type:
-    """The class of ``service`` (and, for services chosen by an option, of ``choice``)."""
+    """The class of ``service`` (and, for a service chosen by an option, of ``choice``)."""
     entry = SERVICES.get(service)
-    if entry is None:
-        for ep in entry_points(group="sbd.services"):
-            if ep.name == service:
-                entry = ep.value
-    if entry is None:
-        raise UnknownName(f"unknown service {service!r}; known: {', '.join(service_names())}")
-    if isinstance(entry, Choice):
-        names = entry.names()
-        if choice is None:
-            raise UnknownName(f"sbd run {service} needs --{entry.option} ({', '.join(sorted(names))})")
-        if choice not in names:
-            raise UnknownName(f"unknown --{entry.option} {choice!r}; known: {', '.join(sorted(names))}")
-        entry = names[choice]
-    return load(entry)
+    if not isinstance(entry, Chosen):
+        return entry
+    if choice is None:
+        raise UnknownName(f"sbd run {service} needs --{entry.option} ({', '.join(entry.registry.names())})")
+    return entry.registry.get(choice)
 
 
-def load(path: str) -> type:
-    module, _, attr = path.partition(":")
-    return getattr(importlib.import_module(module), attr)
+def chosen_name(entry: Chosen, argv: Sequence[str]) -> str | None:
+    """The value of ``entry``'s option: its flag in ``argv``, else the key of the ``--config`` file."""
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument(f"--{entry.option}")
+    pre.add_argument("--config")
+    given = pre.parse_known_args(list(argv))[0]
+    name = getattr(given, entry.option)
+    if name is None and given.config:
+        name = config.load_toml(given.config).get(entry.option)
+        if name is not None and not isinstance(name, str):
+            raise config.ConfigError(f"option {entry.option!r} in {given.config}: expected a string, "
+                                     f"got {type(name).__name__}")
+    return name
+
+
+def options_for(service: str, argv: Sequence[str]) -> tuple[type, CommonOptions]:
+    """The class ``sbd run <service> <argv>`` runs and its options (flags over the ``--config`` file)."""
+    entry = chooser(service)
+    cls = resolve(service, chosen_name(entry, argv) if entry else None)
+    return cls, config.parse(cls.Options, argv, prog=f"sbd run {service}", description=cls.__doc__)

@@ -12,9 +12,9 @@ Built in:
 - ``random-patches`` (seed 001's non-interactive baseline): random 2 s patches of training data, ignoring the
   leader, with smoothed transitions (the jump in output decays linearly over ``blend_s``); seeded.
 
-Third-party algorithms: a package declares an entry point in group ``sbd.matcher_algorithms`` whose value is
-``"module:Class"`` (a ``MatcherAlgorithm`` subclass), or code calls ``register(name, cls)``. The lookup is the
-project's registry helper (``sbd.registry``), the way python-can finds its interfaces.
+Third-party algorithms: a package declares an entry point in group ``sbd.algorithms`` whose value is
+``"module:Class"`` (a ``MatcherAlgorithm`` subclass), or code calls ``register(name, cls)``; both end in
+``ALGORITHMS``, the project's registry of things chosen by name (``common.plugins``).
 """
 from __future__ import annotations
 
@@ -26,7 +26,8 @@ from typing import Any, ClassVar, Mapping
 import numpy as np
 
 from common.fidelity import wrap_angle
-from sbd.registry import Choice, UnknownName, load
+from common.config import check_fields, option
+from common.plugins import Registry, UnknownName
 
 from .search import DataIndex
 from .selection import PatchSelector, SelectionConfig
@@ -36,10 +37,14 @@ class AlgorithmError(ValueError):
     """Unknown algorithm or bad algorithm option; the message names it."""
 
 
+ALGORITHMS: Registry[type["MatcherAlgorithm"]] = Registry("algorithm", "sbd.algorithms")
+DEFAULT = "dancer"
+
+
 class MatcherAlgorithm:
     """Base class: choose a frame per tick, optionally filter the output values."""
 
-    name: ClassVar[str] = ""
+    name: str = ""  # the name it was created by (``create``)
     Config: ClassVar[type] = type(None)
 
     def __init__(self, config: Any = None, rng: np.random.Generator | int | None = None) -> None:
@@ -126,10 +131,10 @@ class DancerConfig:
     selection: SelectionConfig = field(default_factory=SelectionConfig)  # sticky + blacklist + weights (001)
 
 
+@ALGORITHMS.register("dancer")
 class Dancer(MatcherAlgorithm):
     """Puppet Dancer (seed 001): sticky patches, blacklist, reinforcement weights; output unfiltered."""
 
-    name = "dancer"
     Config = DancerConfig
 
     def __init__(self, config: DancerConfig | None = None, rng: np.random.Generator | int | None = None) -> None:
@@ -158,19 +163,18 @@ def _master_selection() -> SelectionConfig:
 @dataclass
 class MasterConfig:
     selection: SelectionConfig = field(default_factory=_master_selection)  # plain best match (seed 000)
-    output_alpha: float = 0.2  # exponential smoothing of the target values per tick; ours (000: "heavy")
+    output_alpha: float = option(0.2, gt=0, le=1)  # exponential smoothing of the target values per tick; ours (000: "heavy")
 
 
+@ALGORITHMS.register("master")
 class Master(MatcherAlgorithm):
     """The original Puppet Master (seed 000): best match every tick, output smoothed."""
 
-    name = "master"
     Config = MasterConfig
 
     def __init__(self, config: MasterConfig | None = None, rng: np.random.Generator | int | None = None) -> None:
         super().__init__(config, rng)
-        if not 0 < self.config.output_alpha <= 1:
-            raise AlgorithmError(f"output_alpha: must be in (0, 1], got {self.config.output_alpha!r}")
+        check_fields(self.config, AlgorithmError, "{}")
         self.selector = PatchSelector(self.config.selection)
         self.smoother = ExponentialOutput(self.config.output_alpha)
 
@@ -192,21 +196,20 @@ class Master(MatcherAlgorithm):
 
 @dataclass
 class RandomPatchesConfig:
-    patch_s: float = 2.0   # length of a random patch, s (seed 001)
+    patch_s: float = option(2.0, gt=0)  # length of a random patch, s (seed 001)
     blend_s: float = 0.25  # transition blend at a patch change, s; ours (001: "smoothed transitions")
 
 
+@ALGORITHMS.register("random-patches")
 class RandomPatches(MatcherAlgorithm):
     """Seed 001's non-interactive baseline: random patches of training data, ignoring the leader."""
 
-    name = "random-patches"
     Config = RandomPatchesConfig
 
     def __init__(self, config: RandomPatchesConfig | None = None,
                  rng: np.random.Generator | int | None = None) -> None:
         super().__init__(config, rng)
-        if not self.config.patch_s > 0:
-            raise AlgorithmError(f"patch_s: must be > 0, got {self.config.patch_s!r}")
+        check_fields(self.config, AlgorithmError, "{}")
         self.blender = CrossfadeOutput(self.config.blend_s)
         self._playable = np.zeros(0, dtype=np.int64)
         self.reset()
@@ -241,36 +244,24 @@ class RandomPatches(MatcherAlgorithm):
 
 
 # -- registry ---------------------------------------------------------------------------------------------------
-ALGORITHMS = Choice("algorithm", "sbd.matcher_algorithms", {
-    "dancer": "services.matcher.algorithms:Dancer",
-    "master": "services.matcher.algorithms:Master",
-    "random-patches": "services.matcher.algorithms:RandomPatches",
-})
-DEFAULT = "dancer"
-_registered: dict[str, type[MatcherAlgorithm]] = {}
-
-
 def register(name: str, cls: type[MatcherAlgorithm]) -> None:
-    """Add (or replace) an algorithm at run time."""
+    """Add an algorithm at run time."""
     if not isinstance(cls, type) or not issubclass(cls, MatcherAlgorithm):
         raise AlgorithmError(f"{name}: {cls!r} is not a MatcherAlgorithm subclass")
-    _registered[name] = cls
+    ALGORITHMS.add(name, cls)
 
 
 def names() -> list[str]:
-    return sorted(set(ALGORITHMS.names()) | set(_registered))
+    return ALGORITHMS.names()
 
 
 def get(name: str) -> type[MatcherAlgorithm]:
     """The class registered as ``name``."""
-    if name in _registered:
-        return _registered[name]
-    found = ALGORITHMS.names()
-    if name not in found:
-        raise AlgorithmError(f"algorithm: unknown {name!r}; known: {', '.join(names())}")
     try:
-        cls = load(found[name])
-    except (ImportError, AttributeError, UnknownName) as exc:
+        cls = ALGORITHMS.get(name)
+    except UnknownName as exc:
+        raise AlgorithmError(f"algorithm: {exc}") from None
+    except (ImportError, AttributeError) as exc:
         raise AlgorithmError(f"algorithm: {name!r} cannot be loaded ({exc})") from None
     if not isinstance(cls, type) or not issubclass(cls, MatcherAlgorithm):
         raise AlgorithmError(f"algorithm: {name!r} is not a MatcherAlgorithm subclass")
@@ -302,4 +293,6 @@ def create(name: str, options: Mapping[str, Any] | None = None,
             config = _apply_options(cls.Config, config, options)
     elif options:
         raise AlgorithmError(f"algorithm {name!r} takes no options")
-    return cls(config, rng)
+    algorithm = cls(config, rng)
+    algorithm.name = name
+    return algorithm

@@ -86,9 +86,7 @@ class MatcherEngine:
     def __init__(self, config: MatcherConfig | None = None, store: DatasetStore | None = None) -> None:
         self.config = config or MatcherConfig()
         cfg = self.config
-        cfg.feature_config().check()
-        if cfg.rate <= 0 or not math.isfinite(cfg.rate):
-            raise EngineError(f"rate: must be > 0, got {cfg.rate!r}")
+        cfg.feature_config().check()  # the rate too
         self.store = store
         self.W = cfg.window
         self.search = WindowedSearch(SearchConfig(window=self.W, recompute_s=cfg.recompute_s,

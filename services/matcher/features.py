@@ -33,6 +33,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from common.fidelity import wrap_angle
+from common.config import check_fields, option
 
 KINDS = ("planar", "joints")
 
@@ -60,18 +61,13 @@ class FeatureError(ValueError):
 
 @dataclass
 class FeatureConfig:
-    kind: str = "planar"          # "planar" (seed 000) or "joints" (seed 001)
-    rate: float = 40.0            # nominal tick rate, Hz (seeds 000 and 001); dt when two ticks share a time
-    velocity_alpha: float = 0.5   # exponential smoothing factor of finite-difference velocities; ours ("lightly")
+    kind: str = option("planar", choices=KINDS)  # "planar" (seed 000) or "joints" (seed 001)
+    rate: float = option(40.0, gt=0)  # nominal tick rate, Hz (seeds 000 and 001); dt when two ticks share a time
+    velocity_alpha: float = option(0.5, gt=0, le=1)  # exponential smoothing factor of finite-difference velocities; ours ("lightly")
     group_weights: dict[str, float] = field(default_factory=dict)  # per-group weight, default 1 (ALGORITHMS.md)
 
     def check(self) -> None:
-        if self.kind not in KINDS:
-            raise FeatureError(f"kind: unknown {self.kind!r}; expected one of {', '.join(KINDS)}")
-        if not (self.rate > 0 and math.isfinite(self.rate)):
-            raise FeatureError(f"rate: must be > 0, got {self.rate!r}")
-        if not (0 < self.velocity_alpha <= 1):
-            raise FeatureError(f"velocity_alpha: must be in (0, 1], got {self.velocity_alpha!r}")
+        check_fields(self, FeatureError, "{}")
         for g, w in self.group_weights.items():
             if g not in GROUPS[self.kind]:
                 raise FeatureError(f"group_weights: unknown group {g!r} for {self.kind}; "

@@ -40,6 +40,8 @@ from typing import Sequence
 
 import numpy as np
 
+from common.config import check_fields, option
+
 
 # M·N·K of a matrix product at or below which OpenBLAS stays on the calling thread (65536 × its default
 # GEMM_MULTITHREAD_THRESHOLD of 4), halved for margin; our choice
@@ -52,15 +54,12 @@ class SearchError(ValueError):
 
 @dataclass
 class SearchConfig:
-    window: int = 40              # W, live ticks compared: 1 s at 40 Hz (seeds 000 and 001)
-    recompute_s: float = 5.0      # exact refresh period against float drift, s (ALGORITHMS.md "every few s"; ours)
+    window: int = option(40, ge=1)  # W, live ticks compared: 1 s at 40 Hz (seeds 000 and 001)
+    recompute_s: float = option(5.0, gt=0)  # exact refresh period against float drift, s (ALGORITHMS.md "every few s"; ours)
     amortised_refresh: bool = True  # refresh by a fresh accumulator over W ticks instead of blocking; our choice
 
     def check(self) -> None:
-        if isinstance(self.window, bool) or not isinstance(self.window, int) or self.window < 1:
-            raise SearchError(f"window: must be an int >= 1, got {self.window!r}")
-        if not (self.recompute_s > 0):
-            raise SearchError(f"recompute_s: must be > 0, got {self.recompute_s!r}")
+        check_fields(self, SearchError, "{}")
 
 
 class DataIndex:

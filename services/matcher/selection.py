@@ -22,6 +22,8 @@ from typing import Mapping
 
 import numpy as np
 
+from common.config import check_fields, option
+
 from .search import DataIndex
 
 
@@ -32,45 +34,30 @@ class SelectionError(ValueError):
 @dataclass
 class SelectionConfig:
     sticky: bool = True          # sticky patches on (seed 001); off for `master` (seed 000)
-    sticky_bonus: float = 1.0    # bonus when a region is chosen: 100% of its score, cost / (1 + b) (seed 001)
-    sticky_s: float = 1.5        # the bonus decays linearly to 0 over this, s (seed 001)
+    sticky_bonus: float = option(1.0, ge=0)  # bonus when a region is chosen: 100% of its score, cost / (1 + b) (seed 001)
+    sticky_s: float = option(1.5, gt=0)  # the bonus decays linearly to 0 over this, s (seed 001)
     blacklist: bool = True       # short-term blacklist on (seed 001); off for `master`
-    blacklist_s: float = 2.0     # a region left is barred this long, s (seed 001: 2 s = 80 frames)
-    region_frames: int = 40      # a region: frames of one dataset within this many frames; ours (= window W)
+    blacklist_s: float = option(2.0, ge=0)  # a region left is barred this long, s (seed 001: 2 s = 80 frames)
+    region_frames: int = option(40, ge=0)  # a region: frames of one dataset within this many frames; ours (= window W)
     use_weights: bool = True     # effective cost = cost / reinforcement weight (seed 001); off for `master`
 
     def check(self) -> None:
-        if not (self.sticky_bonus >= 0 and math.isfinite(self.sticky_bonus)):
-            raise SelectionError(f"sticky_bonus: must be >= 0, got {self.sticky_bonus!r}")
-        if not self.sticky_s > 0:
-            raise SelectionError(f"sticky_s: must be > 0, got {self.sticky_s!r}")
-        if not self.blacklist_s >= 0:
-            raise SelectionError(f"blacklist_s: must be >= 0, got {self.blacklist_s!r}")
-        if isinstance(self.region_frames, bool) or not isinstance(self.region_frames, int) \
-                or self.region_frames < 0:
-            raise SelectionError(f"region_frames: must be an int >= 0, got {self.region_frames!r}")
+        check_fields(self, SelectionError, "{}")
 
 
 @dataclass
 class ReinforcementConfig:
-    reinforce_s: float = 1.0        # a press acts on the frames used during the last 1 s = 40 ticks (seed 001)
-    approve_factor: float = 1.3     # approve: 30% bonus (seed 001)
-    disapprove_factor: float = 0.7  # disapprove: 30% penalty (seed 001)
-    min_weight: float = 1e-3        # weights are clamped to [min_weight, max_weight]; ours
-    max_weight: float = 1e3         # ours
-    undo_depth: int = 32            # presses that can be taken back, newest first; ours (seed 001 asked for undo)
+    reinforce_s: float = option(1.0, gt=0)  # a press acts on the frames used during the last 1 s = 40 ticks (seed 001)
+    approve_factor: float = option(1.3, gt=0)  # approve: 30% bonus (seed 001)
+    disapprove_factor: float = option(0.7, gt=0)  # disapprove: 30% penalty (seed 001)
+    min_weight: float = option(1e-3, gt=0)  # weights are clamped to [min_weight, max_weight]; ours
+    max_weight: float = option(1e3, gt=0)  # ours
+    undo_depth: int = option(32, ge=0)  # presses that can be taken back, newest first; ours (seed 001 asked for undo)
 
     def check(self) -> None:
-        if not self.reinforce_s > 0:
-            raise SelectionError(f"reinforce_s: must be > 0, got {self.reinforce_s!r}")
-        for name in ("approve_factor", "disapprove_factor", "min_weight", "max_weight"):
-            v = getattr(self, name)
-            if not (v > 0 and math.isfinite(v)):
-                raise SelectionError(f"{name}: must be a positive number, got {v!r}")
+        check_fields(self, SelectionError, "{}")
         if self.min_weight > self.max_weight:
             raise SelectionError("min_weight: must be <= max_weight")
-        if self.undo_depth < 0:
-            raise SelectionError(f"undo_depth: must be >= 0, got {self.undo_depth!r}")
 
 
 _EPS_T = 1e-6  # s; a frame used exactly reinforce_s ago is out of the press (tick-time rounding); ours

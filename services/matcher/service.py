@@ -41,11 +41,12 @@ class MatcherOptions(CommonOptions):
     leader: str = option("person", "the entity the robot reacts to")
     features: str = option("planar", "what is matched", choices=("planar", "joints"))
     teacher: str | None = option(None, "entity recorded as the follower in record (default: the robot itself)")
-    algorithm: str = option("dancer", "matching algorithm (dancer, master, random-patches, or a plug-in)")
-    rate: float = option(40.0, "tick rate, Hz (seeds 000 and 001)")
-    window: float = option(1.0, "live window, s (seeds 000 and 001)")
+    algorithm: str = option(algorithms.DEFAULT, "matching algorithm (a built-in or a plug-in)",
+                            choices=algorithms.ALGORITHMS)
+    rate: float = option(40.0, "tick rate, Hz (seeds 000 and 001)", gt=0)
+    window: float = option(1.0, "live window, s (seeds 000 and 001)", gt=0)
     data_dir: str | None = option(None, "where datasets live (default data/<robot>)")
-    stale: float = option(0.25, "an input older than this skips the tick, s (ALGORITHMS.md)")
+    stale: float = option(0.25, "an input older than this skips the tick, s (ALGORITHMS.md)", gt=0)
     weight: list[str] = option([], "feature group weight GROUP=W, repeatable (default 1)", repeat=True)
     standby: bool = option(False, "keep a synced copy and take over when the active matcher goes away")
     seed: int = option(0, "seed of algorithm randomness (random-patches)")
@@ -54,11 +55,6 @@ class MatcherOptions(CommonOptions):
         super().validate()
         for name in ("robot", "leader") + (("teacher",) if self.teacher else ()):
             check_id(getattr(self, name), name)
-        for name in ("rate", "window", "stale"):
-            if not getattr(self, name) > 0:
-                raise ConfigError(f"option {name!r}: must be > 0")
-        if self.algorithm not in algorithms.names():
-            raise ConfigError(f"option 'algorithm': unknown {self.algorithm!r}; known: {', '.join(algorithms.names())}")
         self.group_weights()
 
     def group_weights(self) -> dict[str, float]:
@@ -268,7 +264,7 @@ class MatcherService(Service):
 
     def _q_swap(self, req: dict) -> dict:
         name = req.get("algorithm")
-        if name not in algorithms.names():
+        if name not in algorithms.ALGORITHMS:
             raise ValueError(f"algorithm: unknown {name!r}; known: {', '.join(algorithms.names())}")
         with self._lock:  # between two ticks: the loop holds this lock while it ticks
             old = self.engine.config.algorithm

@@ -5,7 +5,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-import sbd.registry
+import common.plugins
 from services.matcher import algorithms
 from services.matcher.algorithms import (AlgorithmError, CrossfadeOutput, Dancer, ExponentialOutput,
                                          MatcherAlgorithm, RandomPatches)
@@ -16,8 +16,6 @@ DT = 0.025
 
 class FirstFinite(MatcherAlgorithm):
     """A third-party algorithm for the registry tests: the first frame with a finite cost."""
-
-    name = "first-finite"
 
     def choose(self, now, costs, inv_weights):
         finite = np.flatnonzero(np.isfinite(costs))
@@ -46,15 +44,17 @@ def test_third_party_by_register_and_by_entry_point(monkeypatch):
         algo = algorithms.create("first-finite")
         algo.set_data(DataIndex(["a"], [5]))
         assert algo.choose(0.0, np.array([np.inf, np.inf, 3.0, 1.0, 2.0]), np.ones(5)) == 2
+        assert algo.status() == {"algorithm": "first-finite"}  # the name it was registered under
     finally:
-        algorithms._registered.pop("first-finite")
+        algorithms.ALGORITHMS.remove("first-finite")
+    assert "first-finite" not in algorithms.names()
     ep = SimpleNamespace(name="from-package", value=f"{__name__}:FirstFinite")
-    monkeypatch.setattr(sbd.registry, "entry_points",
-                        lambda group: [ep] if group == "sbd.matcher_algorithms" else [])
+    monkeypatch.setattr(common.plugins, "entry_points",
+                        lambda group: [ep] if group == "sbd.algorithms" else [])
     assert "from-package" in algorithms.names()
     assert algorithms.get("from-package") is FirstFinite
     bad = SimpleNamespace(name="broken", value="no.such.module:Thing")
-    monkeypatch.setattr(sbd.registry, "entry_points", lambda group: [bad])
+    monkeypatch.setattr(common.plugins, "entry_points", lambda group: [bad])
     with pytest.raises(AlgorithmError, match="broken"):
         algorithms.get("broken")
     with pytest.raises(AlgorithmError):

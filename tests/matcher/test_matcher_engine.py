@@ -219,7 +219,6 @@ def test_a_hold_on_the_same_frame_is_not_a_patch_switch():
 
     class Scripted(algorithms.MatcherAlgorithm):
         """Chooses the frames it is given, in order (a plug-in, as a lab would write one)."""
-        name = "scripted"
         script = [100, 101, 101, 101, 102, 400, 401, 300]
 
         def reset(self) -> None:
@@ -241,4 +240,4 @@ def test_a_hold_on_the_same_frame_is_not_a_patch_switch():
         assert (status["holds"], status["patch_switches"]) == (2, 2)  # 101 twice again; to 400 and to 300
         assert status["match"]["frame"] == 300 and status["match"]["patch_age_s"] == 0.0
     finally:
-        algorithms._registered.pop("scripted", None)
+        algorithms.ALGORITHMS.remove("scripted")

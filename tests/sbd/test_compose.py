@@ -5,7 +5,6 @@ import subprocess
 
 import pytest
 
-from common import config
 from sbd import compose, registry
 from support import REPO
 
@@ -39,10 +38,7 @@ def test_every_command_parses_as_its_service(name):
         return
     assert spec.argv[0] == "run"
     service, rest = spec.argv[1], spec.argv[2:]
-    entry = registry.SERVICES[service]
-    choice = rest[rest.index(f"--{entry.option}") + 1] if isinstance(entry, registry.Choice) else None
-    cls = registry.resolve(service, choice)
-    options = config.parse(cls.Options, rest)
+    _, options = registry.options_for(service, rest)
     assert options.mode == "client" and options.connect == ["tcp/router:7447"]
 
 
