@@ -256,8 +256,14 @@ def add_arguments(parser: argparse.ArgumentParser, cls: type) -> None:
         if tp is bool:
             parser.add_argument(flag, action=argparse.BooleanOptionalAction, **kwargs)
             continue
-        if meta.get("choices"):
-            kwargs["choices"] = list(meta["choices"])
+        choices = meta.get("choices")
+        if choices is not None and not meta.get("metavar"):
+            # argparse checks a fixed set of single values; a list's items, a registry's names (entry points
+            # included) and values a metavar describes are checked by check_fields, as in a TOML file
+            if isinstance(choices, (tuple, list)) and typing.get_origin(tp) not in (list, tuple):
+                kwargs["choices"] = list(choices)
+            else:
+                kwargs["help"] += f" (one of: {', '.join(map(str, choices))})"
         if meta.get("repeat"):
             kwargs["action"] = "append"
         parser.add_argument(flag, **kwargs)

@@ -28,17 +28,13 @@ SKIP = ("srv", "alive")  # queryables and liveliness tokens are not publications
 @dataclass
 class RecordOptions(CommonOptions):
     out: str = option("", "MCAP file to write", metavar="FILE")
-    duration: float = option(0.0, "stop after this many seconds (0: until Ctrl-C / SIGTERM)")
-    flush_interval: float = option(1.0, "s between flushes to the disk: what a crash can lose at most")
+    duration: float = option(0.0, "stop after this many seconds (0: until Ctrl-C / SIGTERM)", ge=0)
+    flush_interval: float = option(1.0, "s between flushes to the disk: what a crash can lose at most", gt=0)
 
     def validate(self) -> None:
         super().validate()
         if not self.out:
             raise ConfigError("option 'out': say where to write the recording (--out FILE)")
-        if not self.duration >= 0:
-            raise ConfigError("option 'duration': must be >= 0")
-        if not self.flush_interval > 0:
-            raise ConfigError("option 'flush_interval': must be > 0")
 
 
 def summary(counts: dict[str, int], seconds: float, path: str) -> str:

@@ -48,20 +48,18 @@ def parse_http(value: str) -> tuple[str, int]:
 class DashboardOptions(CommonOptions):
     http: str = option("127.0.0.1:8080", "HOST:PORT to serve the page on (port 0: any free port)",
                        metavar="HOST:PORT")
-    arena: float = option(6.0, "side of the square arena centred on the origin, m")
+    arena: float = option(6.0, "side of the square arena centred on the origin, m", gt=0)
     device: str = option("box", "the button box the on-screen buttons press (device/<device>/button)")
     puppets: list[str] = option(["person", "robot1"],
                                 "entities the page offers to drag before any pose of theirs is heard")
-    fps: float = option(25.0, "Hz of the live frames sent to the page")
-    drag_rate: float = option(40.0, "Hz of the poses of a dragged marker (seed 000's motion capture ran at 40 Hz)")
-    poll: float = option(2.0, "Hz of the matcher status polls")
+    fps: float = option(25.0, "Hz of the live frames sent to the page", gt=0)
+    drag_rate: float = option(40.0, "Hz of the poses of a dragged marker (seed 000's motion capture ran at 40 Hz)",
+                              gt=0)
+    poll: float = option(2.0, "Hz of the matcher status polls", gt=0)
 
     def validate(self) -> None:
         super().validate()
         parse_http(self.http)
-        for name in ("arena", "fps", "drag_rate", "poll"):
-            if not getattr(self, name) > 0:
-                raise ConfigError(f"option {name!r}: must be > 0")
         for name, values in (("device", [self.device]), ("puppets", self.puppets)):
             try:
                 for value in values:

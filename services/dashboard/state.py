@@ -12,8 +12,10 @@ from __future__ import annotations
 import math
 import threading
 from collections import deque
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Any
+
+from common.config import check_fields, option
 
 # Fields of a matcher's status reply that the page shows (WIRE-EXTENSIONS / the matcher's status).
 MATCHER_FIELDS = ("robot", "role", "mode", "match", "patch_switches", "datasets", "frames", "seconds",
@@ -22,22 +24,22 @@ MATCHER_FIELDS = ("robot", "role", "mode", "match", "patch_switches", "datasets"
 
 @dataclass(frozen=True)
 class DashboardConfig:
-    arena_m: float = 6.0            # side of the square arena centred on the origin, m (brief: 6×6 m)
-    trail_s: float = 5.0            # pose trails cover this many seconds (brief: ~5 s)
-    trail_step_s: float = 0.04      # at most one trail point per this many seconds (our choice: the page's 25 Hz)
-    joints_s: float = 10.0          # joint plots cover this many seconds (our choice)
-    joints_step_s: float = 0.04     # at most one joint plot point per this many seconds (our choice)
-    stale_s: float = 1.0            # a pose/joints older than this is drawn stale (our choice: trackers run ≥10 Hz)
-    forget_s: float = 300.0         # an entity silent this long leaves the page (our choice)
-    matcher_silent_s: float = 1.5   # a matcher silent this long is shown as not answering (our choice: 3 polls)
-    timeline_len: int = 200         # patch switches kept for the timeline (our choice)
-    drag_step_m: float = 0.02       # a drag must move this far before its direction is the heading (our choice)
+    arena_m: float = option(6.0, gt=0)  # side of the square arena centred on the origin, m (brief: 6×6 m)
+    trail_s: float = option(5.0, gt=0)  # pose trails cover this many seconds (brief: ~5 s)
+    # at most one trail point per this many seconds (our choice: the page's 25 Hz)
+    trail_step_s: float = option(0.04, gt=0)
+    joints_s: float = option(10.0, gt=0)  # joint plots cover this many seconds (our choice)
+    joints_step_s: float = option(0.04, gt=0)  # at most one joint plot point per this many seconds (our choice)
+    stale_s: float = option(1.0, gt=0)  # a pose/joints older than this is drawn stale (our choice: trackers run ≥10 Hz)
+    forget_s: float = option(300.0, gt=0)  # an entity silent this long leaves the page (our choice)
+    # a matcher silent this long is shown as not answering (our choice: 3 polls)
+    matcher_silent_s: float = option(1.5, gt=0)
+    timeline_len: int = option(200, gt=0)  # patch switches kept for the timeline (our choice)
+    # a drag must move this far before its direction is the heading (our choice)
+    drag_step_m: float = option(0.02, gt=0)
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise ValueError(f"DashboardConfig.{f.name} must be a positive number, got {value!r}")
+        check_fields(self, ValueError, "DashboardConfig.{}")
 
 
 class _Track:

@@ -27,7 +27,7 @@ class ArucoOptions(CameraOptions):
     markers: list[str] = option([], "who wears which markers: ID:ENTITY, L+R:ENTITY (a person's two shoes), "
                                     "ID:ENTITY@HEIGHT (m above the floor), e.g. 7+8:person,12:robot1",
                                 metavar="SPEC,...")
-    dictionary: str = option(DEFAULT_DICTIONARY, "ArUco dictionary", metavar="DICT_...")
+    dictionary: str = option(DEFAULT_DICTIONARY, "ArUco dictionary", choices=DICTIONARIES, metavar="DICT_...")
     refine: str = option(DEFAULT_REFINE, "corner refinement (contour: the most accurate heading measured here, "
                                     "docs/TRACKERS.md)", choices=tuple(REFINEMENTS))
     max_gap: float = option(DEFAULTS.max_gap, "s a missing marker is predicted before it counts as lost "
@@ -38,8 +38,6 @@ class ArucoOptions(CameraOptions):
 
     def validate(self) -> None:
         super().validate()
-        if self.dictionary not in DICTIONARIES:
-            raise ConfigError(f"option 'dictionary': unknown {self.dictionary!r}; known: {', '.join(DICTIONARIES)}")
         if not self.markers:
             raise ConfigError("option 'markers': say who wears which marker, e.g. --markers 7+8:person,12:robot1")
         try:

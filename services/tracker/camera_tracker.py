@@ -24,15 +24,13 @@ class CameraOptions(CommonOptions):
     camera: str = option("0", "camera: a device index, a video file or a URL", metavar="0|FILE|URL")
     calibration: str | None = option(None, "image -> floor calibration file, JSON or TOML (sbd calibrate camera)",
                                      metavar="FILE")
-    camera_fps: float = option(0.0, "frame rate a video file plays at (0: the file's own)")
+    camera_fps: float = option(0.0, "frame rate a video file plays at (0: the file's own)", ge=0)
     loop: bool = option(False, "play a video file again and again")
 
     def validate(self) -> None:
         super().validate()
         if not self.camera.strip():
             raise ConfigError("option 'camera': empty")
-        if not self.camera_fps >= 0:
-            raise ConfigError("option 'camera_fps': must be >= 0")
 
 
 class CameraTracker(Service):

@@ -26,7 +26,7 @@ class ColorOptions(CameraOptions):
     markers: list[str] = option([], "body markers NAME:H0-H1/S0-S1/V0-V1 (OpenCV HSV: hue 0-179, s, v 0-255; "
                                     "H0 > H1 wraps around red; * for a whole span), e.g. head:170-10/120-255/70-255",
                                 metavar="NAME:HSV,...")
-    min_area: int = option(20, "px: smaller blobs are not markers")
+    min_area: int = option(20, "px: smaller blobs are not markers", ge=1)
 
     def validate(self) -> None:
         super().validate()
@@ -41,8 +41,6 @@ class ColorOptions(CameraOptions):
             parse_color_markers(self.markers)
         except HsvRangeError as exc:
             raise ConfigError(f"option 'markers': {exc}") from None
-        if self.min_area < 1:
-            raise ConfigError("option 'min_area': must be >= 1")
 
 
 class ColorTracker(CameraTracker):

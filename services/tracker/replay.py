@@ -31,25 +31,18 @@ SPIN_S = 0.002  # a message due within this is sent now (our choice: well under 
 class ReplayOptions(CommonOptions):
     source: str = option("replay", "tracker source")
     file: str = option("", "recording to replay (sbd record --out FILE)", metavar="FILE")
-    speed: float = option(1.0, "replay speed: 2 plays twice as fast")
+    speed: float = option(1.0, "replay speed: 2 plays twice as fast", gt=0)
     entities: list[str] = option([], "replay only these entities / robots (the key's id; default: all)")
-    channels: list[str] = option(TRACKER_CHANNELS, f"channels to replay ({', '.join(REPLAYABLE)})")
+    channels: list[str] = option(TRACKER_CHANNELS, "channels to replay", choices=REPLAYABLE)
     keep_time: bool = option(False, "keep each message's t instead of shifting it to now")
     loop: bool = option(False, "start again at the end")
-    wait: float = option(0.0, "s to wait for a subscriber before starting (0: start at once)")
+    wait: float = option(0.0, "s to wait for a subscriber before starting (0: start at once)", ge=0)
     exit_at_end: bool = option(False, "exit when the recording ends (without --loop)")
 
     def validate(self) -> None:
         super().validate()
         if not self.file:
             raise ConfigError("option 'file': say which recording to replay (--file FILE)")
-        if not (self.speed > 0 and self.speed < float("inf")):
-            raise ConfigError("option 'speed': must be > 0")
-        if not self.wait >= 0:
-            raise ConfigError("option 'wait': must be >= 0")
-        for c in self.channels:
-            if c not in REPLAYABLE:
-                raise ConfigError(f"option 'channels': unknown or not replayable {c!r}; known: {', '.join(REPLAYABLE)}")
         for e in self.entities:
             try:
                 check_id(e, "entity")

@@ -26,14 +26,12 @@ from services.tracker.sim_walker import SimWalker, make_walker
 class SimTrackerOptions(CommonOptions):
     source: str = option("sim-walker", "tracker source")
     entity: str = option("person", "entity whose pose (or joints) this tracker publishes")
-    rate: float = option(40.0, "publish rate, Hz (seed 000's motion capture ran at 40 Hz)")
+    rate: float = option(40.0, "publish rate, Hz (seed 000's motion capture ran at 40 Hz)", gt=0)
     seed: int = option(0, "seed of the simulation (same seed, same run)")
 
     def validate(self) -> None:
         super().validate()
         check_id(self.entity, "entity")
-        if not self.rate > 0:
-            raise ConfigError("option 'rate': must be > 0")
 
 
 @dataclass

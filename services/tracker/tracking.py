@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from common.fidelity import wrap_angle
+from common.config import check_fields, option
 
 Observation = tuple[float, float, float]  # one marker on the floor: (x m, y m, heading rad)
 
@@ -30,17 +31,14 @@ Observation = tuple[float, float, float]  # one marker on the floor: (x m, y m, 
 class TrackConfig:
     """How observations become poses."""
 
-    max_gap: float = 0.15              # s a missing entity is predicted before it is lost (our choice: ~4 frames)
-    heading_window: float = 0.5        # s of motion a person's heading is measured over (our choice: about a step)
-    heading_min_distance: float = 0.05  # m the person must move in the window for a new heading (our choice)
+    max_gap: float = option(0.15, ge=0)  # s a missing entity is predicted before it is lost (our choice: ~4 frames)
+    # s of motion a person's heading is measured over (our choice: about a step)
+    heading_window: float = option(0.5, gt=0)
+    # m the person must move in the window for a new heading (our choice)
+    heading_min_distance: float = option(0.05, gt=0)
 
     def validate(self) -> None:
-        if not (self.max_gap >= 0 and math.isfinite(self.max_gap)):
-            raise ValueError("max_gap: must be a finite number >= 0")
-        if not self.heading_window > 0:
-            raise ValueError("heading_window: must be > 0")
-        if not self.heading_min_distance > 0:
-            raise ValueError("heading_min_distance: must be > 0")
+        check_fields(self, ValueError, "{}")
 
 
 class EntityTrack:

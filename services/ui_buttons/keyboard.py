@@ -33,6 +33,7 @@ import tty
 from dataclasses import dataclass
 from typing import Callable, Iterator, TextIO
 
+from common.config import check_fields, option
 from services.ui_buttons.machine import ButtonEvent, MachineConfig
 
 HELP = "keys: t training (record/play), a approve, d disapprove, u undo, h happy, s sad, r r reset, q quit"
@@ -40,16 +41,14 @@ HELP = "keys: t training (record/play), a approve, d disapprove, u undo, h happy
 
 @dataclass(frozen=True)
 class KeyboardConfig:
-    reset_confirm_s: float = 1.0  # the second r must come this soon after the first (brief)
-    reset_margin_s: float = 0.05  # a confirmed reset holds the button this much longer than the machine's hold (our choice)
+    reset_confirm_s: float = option(1.0, gt=0)  # the second r must come this soon after the first (brief)
+    # a confirmed reset holds the button this much longer than the machine's hold (our choice)
+    reset_margin_s: float = option(0.05, gt=0)
     happy_button: str = "happy"  # the button h taps (DEVICES.md)
     sad_button: str = "sad"  # the button s taps (DEVICES.md)
 
     def __post_init__(self) -> None:
-        if not self.reset_confirm_s > 0:
-            raise ValueError(f"KeyboardConfig.reset_confirm_s must be > 0, got {self.reset_confirm_s!r}")
-        if not self.reset_margin_s > 0:
-            raise ValueError(f"KeyboardConfig.reset_margin_s must be > 0, got {self.reset_margin_s!r}")
+        check_fields(self, ValueError, "KeyboardConfig.{}")
 
 
 class KeyMapper:

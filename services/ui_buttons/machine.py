@@ -29,9 +29,10 @@ Rules (constants in :class:`MachineConfig`):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Union
 
+from common.config import check_fields, option
 from common.messages import MODES
 
 IDLE, RECORD, PLAY = "idle", "record", "play"
@@ -47,19 +48,16 @@ class MachineConfig:
     training_led: str = "training"  # DEVICES.md: a button's light has the button's name
     approve_led: str = "approve"  # DEVICES.md
     disapprove_led: str = "disapprove"  # DEVICES.md
-    record_blink_s: float = 0.5  # training light blink period while recording (brief)
-    flash_s: float = 0.3  # approve/disapprove light on-time after their event (brief)
-    chord_s: float = 0.15  # approve+disapprove pressed this close together is undo (brief)
-    reset_hold_s: float = 1.0  # hold time before reset fires (brief)
-    reset_blink_s: float = 0.1  # training light fast-flash period while reset is held / confirmed (brief)
-    reset_confirm_s: float = 1.0  # fast flash continues this long after reset fired (brief)
-    republish_s: float = 1.0  # mode republish interval (WIRE.md: at least once a second)
+    record_blink_s: float = option(0.5, gt=0)  # training light blink period while recording (brief)
+    flash_s: float = option(0.3, gt=0)  # approve/disapprove light on-time after their event (brief)
+    chord_s: float = option(0.15, gt=0)  # approve+disapprove pressed this close together is undo (brief)
+    reset_hold_s: float = option(1.0, gt=0)  # hold time before reset fires (brief)
+    reset_blink_s: float = option(0.1, gt=0)  # training light fast-flash period while reset is held / confirmed (brief)
+    reset_confirm_s: float = option(1.0, gt=0)  # fast flash continues this long after reset fired (brief)
+    republish_s: float = option(1.0, gt=0)  # mode republish interval (WIRE.md: at least once a second)
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if f.name.endswith("_s") and not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise ValueError(f"MachineConfig.{f.name} must be a positive number of seconds, got {value!r}")
+        check_fields(self, ValueError, "MachineConfig.{}")
         if self.approve_button == self.disapprove_button:
             raise ValueError("MachineConfig.approve_button and disapprove_button must differ")
 

@@ -23,13 +23,11 @@ from services.ui_buttons.machine import Event, MachineConfig, SetLed, SetMode, T
 class UiButtonsOptions(CommonOptions):
     device: str = option("box", "the button box whose device/<device>/button this follows and whose LEDs it drives")
     keyboard: bool = option(False, "also take the buttons from this terminal's keys (t, a, d, u, h, s, r r, q)")
-    rate: float = option(40.0, "Hz of the machine's timers (holds, chords, blinking)")
+    rate: float = option(40.0, "Hz of the machine's timers (holds, chords, blinking)", gt=0)
 
     def validate(self) -> None:
         super().validate()
         check_id(self.device, "device")
-        if not self.rate > 0:
-            raise ConfigError("option 'rate': must be > 0")
 
 
 class UiButtonsService(Service):
