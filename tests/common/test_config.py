@@ -3,6 +3,7 @@ from dataclasses import dataclass
 import pytest
 
 from common.config import CommonOptions, ConfigError, option, parse
+from common.plugins import Registry
 
 
 @dataclass
@@ -69,6 +70,7 @@ def test_missing_and_broken_file(tmp_path):
 # -- declared constraints and nested tables (body descriptions, profiles) -------------------------------------
 from dataclasses import dataclass as _dataclass
 
+from common.plugins import Registry
 from common.config import build, check_fields, from_mapping, option
 
 
@@ -124,3 +126,24 @@ def test_declared_constraint_on_a_command_option():
     assert build(Rated, {"rate": "10"}).rate == 10.0
     with pytest.raises(ConfigError, match="option 'rate': must be > 0, got -1.0"):
         build(Rated, {"rate": "-1"})
+
+
+def test_choices_of_list_items_and_of_a_registry_are_named_errors():
+    names: Registry = Registry("algorithm")
+    names.add("dancer", "x:y")
+
+    @_dataclass
+    class Chosen(CommonOptions):
+        channels: list[str] = option(["pose"], "channels", choices=("pose", "joints"))
+        algorithm: str = option("dancer", "matching algorithm", choices=names)
+        window: int = option(40, "frames", ge=1)
+
+    assert parse(Chosen, ["--channels", "pose,joints"]).channels == ["pose", "joints"]
+    with pytest.raises(ConfigError, match="option 'channels': expected one of pose, joints, got 'points'"):
+        parse(Chosen, ["--channels", "pose,points"])
+    with pytest.raises(ConfigError, match="option 'algorithm': expected one of dancer, got 'master'"):
+        parse(Chosen, ["--algorithm", "master"])
+    names.add("master", "x:z")  # a name registered later is a choice at once
+    assert parse(Chosen, ["--algorithm", "master"]).algorithm == "master"
+    with pytest.raises(ConfigError, match="option 'window': expected an integer, got 1.5"):
+        Chosen(window=1.5).validate()

@@ -31,3 +31,12 @@ def test_a_name_registered_twice_is_an_error():
     reg.add("dancer", "a:b")
     with pytest.raises(ValueError, match="registered twice"):
         reg.add("dancer", "c:d")
+
+
+def test_iterating_gives_the_names_and_a_removed_name_is_gone():
+    reg: Registry = Registry("--source")
+    reg.add("replay", "a:b")
+    reg.add("aruco", "c:d")
+    assert list(reg) == ["aruco", "replay"]
+    reg.remove("aruco")
+    assert list(reg) == ["replay"] and "aruco" not in reg
