@@ -19,12 +19,15 @@ class UnknownName(ValueError):
 
 class Registry(Generic[T]):
     """Names of one kind of thing. ``kind`` is how errors call it (``"--driver"``, ``"kinematic model"``);
-    ``group`` is the entry point group third-party packages register under (``None``: built-ins only)."""
+    ``group`` is the entry point group third-party packages register under (``None``: built-ins only);
+    ``entries``: built-in names, as ``add`` takes them."""
 
-    def __init__(self, kind: str, group: str | None = None) -> None:
+    def __init__(self, kind: str, group: str | None = None, entries: dict[str, T | str] | None = None) -> None:
         self.kind = kind
         self.group = group
         self._entries: dict[str, T | str] = {}
+        for name, obj in (entries or {}).items():
+            self.add(name, obj)
 
     def register(self, name: str) -> Callable[[T], T]:
         """Decorator: ``@REG.register("name")`` on a class (or any object) registers it under ``name``."""

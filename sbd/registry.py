@@ -29,39 +29,30 @@ class Chosen:
     registry: Registry[type]
 
 
-SOURCES: Registry[type] = Registry("--source", "sbd.sources")
-DRIVERS: Registry[type] = Registry("--driver", "sbd.drivers")
-SERVICES: Registry[type | Chosen] = Registry("service", "sbd.services")
-
-for _name, _path in {
+SOURCES: Registry[type] = Registry("--source", "sbd.sources", {
     "sim-walker": "services.tracker.service:WalkerTracker",
     "sim-demonstrator": "services.tracker.service:DemonstratorTracker",
     "sim-puppet": "services.tracker.service:PuppetTracker",
     "replay": "services.tracker.replay:ReplayTracker",
     "aruco": "services.tracker.aruco:ArucoTracker",
     "color": "services.tracker.color:ColorTracker",
-}.items():
-    SOURCES.add(_name, _path)
-
-for _name, _path in {
+})
+DRIVERS: Registry[type] = Registry("--driver", "sbd.drivers", {
     "sim-create": "services.devices.sim.service:SimCreateService",
     "sim-servos": "services.devices.sim.service:SimServosService",
     "create": "services.devices.create.service:CreateService",
     "dynamixel": "services.devices.dynamixel.service:DynamixelService",
     "arduino": "services.devices.arduino.service:ArduinoService",
     "odrive": "services.devices.odrive.service:OdriveService",
-}.items():
-    DRIVERS.add(_name, _path)
-
-for _name, _entry in {
+})
+SERVICES: Registry[type | Chosen] = Registry("service", "sbd.services", {
     "tracker": Chosen("source", SOURCES),
     "matcher": "services.matcher.service:MatcherService",
     "kinematics": "services.kinematics.service:KinematicsService",
     "device": Chosen("driver", DRIVERS),
     "ui-buttons": "services.ui_buttons.service:UiButtonsService",
     "dashboard": "services.dashboard.service:DashboardService",
-}.items():
-    SERVICES.add(_name, _entry)
+})
 
 
 def service_names() -> list[str]:

@@ -34,9 +34,7 @@ def test_a_name_registered_twice_is_an_error():
 
 
 def test_iterating_gives_the_names_and_a_removed_name_is_gone():
-    reg: Registry = Registry("--source")
-    reg.add("replay", "a:b")
-    reg.add("aruco", "c:d")
+    reg: Registry = Registry("--source", entries={"replay": "a:b", "aruco": "c:d"})
     assert list(reg) == ["aruco", "replay"]
     reg.remove("aruco")
     assert list(reg) == ["replay"] and "aruco" not in reg
