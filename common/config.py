@@ -65,19 +65,22 @@ def check_fields(obj: Any, error: type[ValueError] | None = None, label: str = "
         if not bounds and not choices:
             continue
         value = getattr(obj, f.name)
+        integer = f.type in (int, "int")  # a bounded int field takes no float (e.g. a window of 1.5 frames)
         for item in value if isinstance(value, (list, tuple)) else (value,):
-            problem = _violation(item, bounds, choices)
+            problem = _violation(item, bounds, choices, integer)
             if problem:
                 raise error(f"{label.format(f.name)}: {problem}")
 
 
-def _violation(value: Any, bounds: dict[str, float], choices: Sequence[Any] | None) -> str:
+def _violation(value: Any, bounds: dict[str, float], choices: Sequence[Any] | None, integer: bool = False) -> str:
     """Why ``value`` breaks the constraints, or ''."""
     if choices is not None and value not in choices:
         return f"expected one of {', '.join(map(str, choices))}, got {value!r}"
     if bounds and value is not None:
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
             return f"expected a finite number, got {value!r}"
+        if integer and not isinstance(value, int):
+            return f"expected an integer, got {value!r}"
         for kind, bound in bounds.items():
             ok, sign = _BOUNDS[kind]
             if not ok(value, bound):
@@ -253,8 +256,14 @@ def add_arguments(parser: argparse.ArgumentParser, cls: type) -> None:
         if tp is bool:
             parser.add_argument(flag, action=argparse.BooleanOptionalAction, **kwargs)
             continue
-        if meta.get("choices"):
-            kwargs["choices"] = list(meta["choices"])
+        choices = meta.get("choices")
+        if choices is not None and not meta.get("metavar"):
+            # argparse checks a fixed set of single values; a list's items, a registry's names (entry points
+            # included) and values a metavar describes are checked by check_fields, as in a TOML file
+            if isinstance(choices, (tuple, list)) and typing.get_origin(tp) not in (list, tuple):
+                kwargs["choices"] = list(choices)
+            else:
+                kwargs["help"] += f" (one of: {', '.join(map(str, choices))})"
         if meta.get("repeat"):
             kwargs["action"] = "append"
         parser.add_argument(flag, **kwargs)

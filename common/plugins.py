@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import importlib
 from importlib.metadata import entry_points
-from typing import Any, Callable, Generic, TypeVar
+from typing import Any, Callable, Generic, Iterator, TypeVar
 
 T = TypeVar("T")
 
@@ -19,12 +19,15 @@ class UnknownName(ValueError):
 
 class Registry(Generic[T]):
     """Names of one kind of thing. ``kind`` is how errors call it (``"--driver"``, ``"kinematic model"``);
-    ``group`` is the entry point group third-party packages register under (``None``: built-ins only)."""
+    ``group`` is the entry point group third-party packages register under (``None``: built-ins only);
+    ``entries``: built-in names, as ``add`` takes them."""
 
-    def __init__(self, kind: str, group: str | None = None) -> None:
+    def __init__(self, kind: str, group: str | None = None, entries: dict[str, T | str] | None = None) -> None:
         self.kind = kind
         self.group = group
         self._entries: dict[str, T | str] = {}
+        for name, obj in (entries or {}).items():
+            self.add(name, obj)
 
     def register(self, name: str) -> Callable[[T], T]:
         """Decorator: ``@REG.register("name")`` on a class (or any object) registers it under ``name``."""
@@ -47,8 +50,16 @@ class Registry(Generic[T]):
         found.update(self._entries)
         return found
 
+    def remove(self, name: str) -> None:
+        """Forget a name registered in code (entry points stay)."""
+        self._entries.pop(name, None)
+
     def names(self) -> list[str]:
         return sorted(self._all())
+
+    def __iter__(self) -> Iterator[str]:
+        """The names, so that a registry serves as an option's ``choices``."""
+        return iter(self.names())
 
     def __contains__(self, name: object) -> bool:
         return name in self._all()
