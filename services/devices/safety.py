@@ -1,5 +1,7 @@
-"""What every device service needs to fail safe: a command watchdog (WIRE.md: stop by itself when no command
-arrived for 0.25 s), a timer that wakes the loop exactly at the watchdog's deadline, and a reconnect backoff."""
+"""What every device service needs to fail safe, pure and clock-injected (``now`` is passed in): a command
+watchdog (stop by itself when no command arrived for 0.25 s), a timer that wakes the loop exactly at the
+watchdog's deadline, a reconnect backoff, and the bookkeeping of a supervised connection (``Link``: when to
+try again, and the counters every device reports). ``services.devices.base.DeviceService`` wires them up."""
 from __future__ import annotations
 
 import threading
@@ -62,14 +64,66 @@ class CommandWatchdog:
         return True
 
 
-def wake_before(deadline: float | None, now: float, period: float, wake: threading.Event,
-                scheduled: list[float]) -> None:
-    """If ``deadline`` falls before the loop's next tick, set ``wake`` exactly then (one timer per deadline;
-    ``scheduled`` holds the last deadline a timer was started for). Keeps the watchdog's stop within a
-    millisecond of its deadline instead of up to a whole loop period late."""
-    if deadline is None or deadline - now >= period or (scheduled and scheduled[0] == deadline):
-        return
-    scheduled[:] = [deadline]
-    timer = threading.Timer(max(0.0, deadline - now), wake.set)
-    timer.daemon = True
-    timer.start()
+class DeadlineWake:
+    """Wakes a loop exactly at a deadline that falls before its next tick (one timer per deadline). Keeps the
+    watchdog's stop within a millisecond of its deadline instead of up to a whole loop period late."""
+
+    def __init__(self, wake: threading.Event) -> None:
+        self.wake = wake
+        self.scheduled: float | None = None  # the last deadline a timer was started for
+
+    def before(self, deadline: float | None, now: float, period: float) -> bool:
+        """Start a timer for ``deadline`` if it falls within ``period`` of ``now``; True if one was started."""
+        if deadline is None or deadline - now >= period or self.scheduled == deadline:
+            return False
+        self.scheduled = deadline
+        timer = threading.Timer(max(0.0, deadline - now), self.wake.set)
+        timer.daemon = True
+        timer.start()
+        return True
+
+
+class Link:
+    """A supervised connection to a device, as bookkeeping: ``due(now)`` says when to try to open it,
+    ``opened``/``failed``/``lost`` record what happened (after a failure or a loss the next try waits
+    ``backoff.next()``; a success resets the backoff). The counters are the status fields of every device."""
+
+    def __init__(self, backoff: Backoff) -> None:
+        self.backoff = backoff
+        self.connected = False
+        self.next_try = -float("inf")   # the first try: at once
+        self.retry_s = 0.0              # the delay being waited out (0 while connected)
+        self.connects = 0               # opens that worked
+        self.connect_failures = 0       # opens that failed
+        self.losses = 0                 # working connections that were lost
+        self.last_error: str | None = None  # why the last open failed or the connection was lost
+
+    def due(self, now: float) -> bool:
+        return not self.connected and now >= self.next_try
+
+    def opened(self, now: float) -> None:
+        self.connected = True
+        self.connects += 1
+        self.retry_s = 0.0
+        self.backoff.reset()
+
+    def failed(self, error: str, now: float) -> float:
+        """An open failed; returns the delay before the next try."""
+        self.connect_failures += 1
+        return self._retry(error, now)
+
+    def lost(self, error: str, now: float) -> float:
+        """A working connection was lost; returns the delay before the next try."""
+        self.connected = False
+        self.losses += 1
+        return self._retry(error, now)
+
+    def _retry(self, error: str, now: float) -> float:
+        self.last_error = error
+        self.retry_s = self.backoff.next()
+        self.next_try = now + self.retry_s
+        return self.retry_s
+
+    def status(self) -> dict:
+        return {"connected": self.connected, "connects": self.connects, "connect_failures": self.connect_failures,
+                "losses": self.losses, "last_error": self.last_error, "retry_s": self.retry_s}

@@ -16,10 +16,9 @@ the bus (WIRE.md, DEVICES.md "iRobot Create and Create 2").
 - On the way out: wheels 0, stream paused, 128 Start (Passive, so the robot charges).
 
 Threads: Zenoh's callbacks only store the newest command and queue actions, then wake the loop; the loop
-(``--rate``, 40 Hz) is the only writer of motion commands; the connector thread only opens and closes drivers.
-The driver's own reader thread parses the sensor stream.
-
-Also here, pure and reused by the ODrive service: ``Backoff`` and ``CommandWatchdog``.
+(``--rate``, 40 Hz) is the only writer of motion commands; the base's link thread only opens and closes drivers.
+The driver's own reader thread parses the sensor stream. Watchdog, reconnection and the connection counters
+are ``services.devices.base.DeviceService``'s.
 """
 from __future__ import annotations
 
@@ -30,15 +29,13 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
-from common.config import CommonOptions, ConfigError, option
-from common.keys import check_id
-from common.log import RateLimitedLog
-from common.service import Service
+from common.config import ConfigError, option
 from services.devices.create import protocol as oi
 from services.devices.create.driver import CreateConnectionError, CreateDriver, CreateDriverConfig
 from services.devices.create.odometry import Pose
 from services.devices.create.profiles import PROFILES, CreateProfile, UnknownSongError, get_profile
-from services.devices.safety import Backoff, CommandWatchdog, wake_before
+from services.devices.base import DeviceOptions, DeviceService
+from services.devices.safety import Backoff
 
 CLIFF_PACKETS: tuple[int, ...] = (9, 10, 11, 12)  # cliff left, front left, front right, right (OI spec)
 CLIFF_NAMES = ("left", "front_left", "front_right", "right")
@@ -146,36 +143,28 @@ def hazard_of(state: Any) -> str | None:
 # --- the service ---------------------------------------------------------------------------------------------
 
 @dataclass
-class CreateOptions(CommonOptions):
+class CreateOptions(DeviceOptions):
     driver: str = option("create", "device driver")
     robot: str = option("robot1", "robot id: subscribes cmd/<robot> and action/<robot>, publishes state/<robot>")
     port: str = option("/dev/ttyUSB0", "serial device path or pyserial URL (the Create 2 cable is an FTDI "
-                                       "adapter: /dev/ttyUSB0 is our choice)")
+                                       "adapter: /dev/ttyUSB0 is our choice)", metavar="URL")
     profile: str = option("create2", "robot model", choices=tuple(PROFILES))
-    rate: float = option(40.0, "control loop rate, Hz (our choice: a tick is 25 ms)")
-    state_rate: float = option(20.0, "state/<robot> rate, Hz (WIRE-EXTENSIONS: at least 10)")
-    watchdog: float = option(0.25, "s without a command before the robot is stopped (WIRE.md)")
-    max_wheel_speed: float = option(0.5, "m/s per wheel, at most the OI's 0.5 (DEVICES.md)")
+    rate: float = option(40.0, "control loop rate, Hz (our choice: a tick is 25 ms)", gt=0)
+    state_rate: float = option(20.0, "state/<robot> rate, Hz (WIRE-EXTENSIONS: at least 10)", gt=0)
+    watchdog: float = option(0.25, "s without a command before the robot is stopped (WIRE.md)", gt=0)
+    max_wheel_speed: float = option(0.5, "m/s per wheel, at most the OI's 0.5 (DEVICES.md)", gt=0,
+                                    le=oi.MAX_VELOCITY_MM / 1000.0)
     fault_clear: float = option(0.3, "s a cliff/wheel drop must stay clear before a command re-enters Safe "
-                                     "(our choice: wheels bounce when the robot is put down)")
+                                     "(our choice: wheels bounce when the robot is put down)", ge=0)
     stale: float = option(0.5, "s without a stream frame before the connection counts as lost (our choice; "
-                               "frames come every 15 ms)")
-    reconnect_min: float = option(0.2, "s before the first reconnection attempt (our choice)")
-    reconnect_max: float = option(5.0, "s between attempts at most, doubling from reconnect-min (our choice)")
+                               "frames come every 15 ms)", gt=0)
+    reconnect_min: float = option(0.2, "s before the first reconnection attempt (our choice)", gt=0)
+    reconnect_max: float = option(5.0, "s between attempts at most, doubling from reconnect-min (our choice)", gt=0)
     song: list[str] = option([], "ACTION=MIDI:SECONDS,... song for an action, repeatable (default: the "
                                  "profile's happy and sad)", repeat=True, metavar="SPEC")
 
     def validate(self) -> None:
         super().validate()
-        check_id(self.robot, "robot")
-        for name in ("rate", "state_rate", "watchdog", "max_wheel_speed", "stale", "reconnect_min",
-                     "reconnect_max"):
-            if not getattr(self, name) > 0:
-                raise ConfigError(f"option {name!r}: must be > 0")
-        if self.fault_clear < 0:
-            raise ConfigError("option 'fault_clear': must be >= 0")
-        if self.max_wheel_speed > oi.MAX_VELOCITY_MM / 1000.0:
-            raise ConfigError(f"option 'max_wheel_speed': at most {oi.MAX_VELOCITY_MM / 1000.0} m/s (OI limit)")
         if self.reconnect_max < self.reconnect_min:
             raise ConfigError("option 'reconnect_max': must be >= reconnect_min")
         if not self.port:
@@ -191,37 +180,29 @@ class CreateOptions(CommonOptions):
                                    songs={**base.songs, **self.songs()})
 
 
-class CreateService(Service):
+class CreateService(DeviceService[CreateDriver]):
     """An iRobot Create / Create 2 on a serial port: drive, songs, telemetry, faults, reconnection."""
 
-    name = "device"
     Options = CreateOptions
+    driver_name = "create"
 
     def __init__(self, options: CreateOptions) -> None:
-        self.rate_hz = options.rate
-        super().__init__(options)
         self.opts = options
+        super().__init__(options)
         self.profile = options.robot_profile()
         self.driver_config = CreateDriverConfig(
             stream_packets=tuple(self.profile.stream_packets) + CLIFF_PACKETS)
-        self._lock = threading.Lock()   # what the callbacks and the connector hand over to the loop
+        self._lock = threading.Lock()   # what the callbacks and the link thread hand over to the loop
         self._cmd: dict | None = None   # newest command not yet applied
         self._cmd_at = 0.0              # its arrival (monotonic)
         self._actions: collections.deque[str] = collections.deque(maxlen=8)
-        self._driver: CreateDriver | None = None     # set by the connector while connected
-        self._connected_mode: str | None = None      # what start() reported for that driver
-        self._quit = threading.Event()
-        self._connector: threading.Thread | None = None
+        self._connected_mode: str | None = None      # what start() reported for the newest driver
         # loop-owned
-        self._active_driver: CreateDriver | None = None
         self.guard = PassiveGuard(options.fault_clear)
-        self.watchdog = CommandWatchdog(options.watchdog)
-        self._wake_scheduled: list[float] = []
         self._wheels = (0.0, 0.0)       # (left, right) m/s last sent
         self._last_state = -float("inf")
         self._pose = Pose(0.0, 0.0, 0.0)
         self._stream_base = {"bad_frames": 0, "bad_checksums": 0, "junk_bytes": 0, "good_frames": 0}
-        self._warn = RateLimitedLog(self.log)
         # counters (status)
         self.commands = 0
         self.drives = 0
@@ -231,23 +212,20 @@ class CreateService(Service):
         self.songs_played = 0
         self.unknown_actions = 0
         self.dropped_actions = 0
-        self.connects = 0
-        self.connect_failures = 0
-        self.losses = 0
-        self.last_error: str | None = None
 
-    def default_id(self) -> str:
-        return self.options.robot
+    def backoff(self) -> Backoff:
+        return Backoff(self.opts.reconnect_min, self.opts.reconnect_max)
+
+    def describe(self) -> str:
+        return f"Create on {self.opts.port}"
 
     # --- Zenoh side ----------------------------------------------------------------------------------------
 
-    def setup(self) -> None:
+    def declare(self) -> None:
         robot = self.opts.robot
         self.state_pub = self.publisher("state", robot)
         self.bus.subscribe("cmd", self._on_cmd, robot)
         self.bus.subscribe("action", self._on_action, robot)
-        self._connector = threading.Thread(target=self._connect_loop, name="create-connector", daemon=True)
-        self._connector.start()
 
     def _on_cmd(self, key: str, msg: dict) -> None:
         if msg["kind"] not in ("drive", "stop"):
@@ -261,72 +239,55 @@ class CreateService(Service):
             self._actions.append(msg["action"])
         self.wake.set()
 
-    # --- connector thread ----------------------------------------------------------------------------------
+    # --- link thread ---------------------------------------------------------------------------------------
 
-    def _connect_loop(self) -> None:
-        backoff = Backoff(self.opts.reconnect_min, self.opts.reconnect_max)
-        while not self._quit.is_set():
-            driver: CreateDriver | None = None
-            try:
-                driver = CreateDriver(self.opts.port, self.profile, self.driver_config)
-                with self._lock:
-                    driver.reset_odometry(self._pose)   # odometry goes on across reconnections
-                mode = driver.start()
-            except Exception as exc:  # noqa: BLE001 - any failure to connect is retried, never fatal
-                if driver is not None:
-                    driver.close()
-                self.connect_failures += 1
-                self.last_error = str(exc)
-                self._warn.warning("connect", f"Create on {self.opts.port}: {exc}")
-                self._quit.wait(backoff.next())
-                continue
-            backoff.reset()
-            self.log.info("connected to the Create on %s (OI mode %s)", self.opts.port, mode)
+    def open_driver(self) -> CreateDriver:
+        driver = CreateDriver(self.opts.port, self.profile, self.driver_config)
+        try:
             with self._lock:
-                self._driver, self._connected_mode = driver, mode
-                self.connects += 1
-            self.wake.set()
-            reason = self._supervise(driver)
-            with self._lock:
-                self._driver = None
-                self._pose = driver.pose
-                stats = driver.stats
-                for name in self._stream_base:
-                    self._stream_base[name] += getattr(stats, name)
+                driver.reset_odometry(self._pose)   # odometry goes on across reconnections
+            mode = driver.start()
+        except BaseException:
             driver.close()
-            if reason is not None:
-                self.losses += 1
-                self.last_error = reason
-                self._warn.warning("lost", f"Create on {self.opts.port}: {reason}; reconnecting")
-                self.wake.set()
-                self._quit.wait(backoff.next())
+            raise
+        self.log.info("Create on %s in OI mode %s", self.opts.port, mode)
+        with self._lock:
+            self._connected_mode = mode
+        return driver
 
-    def _supervise(self, driver: CreateDriver) -> str | None:
-        """Wait until the connection is lost (the reason) or the service stops (None)."""
-        while not self._quit.wait(0.02):
-            if driver.error is not None:
-                return str(driver.error)
-            last = driver.state.time
-            if last is not None and time.monotonic() - last > self.opts.stale:
-                return f"no stream frame for {self.opts.stale} s"
+    def problem(self, driver: CreateDriver) -> str | None:
+        if driver.error is not None:
+            return str(driver.error)
+        last = driver.state.time
+        if last is not None and time.monotonic() - last > self.opts.stale:
+            return f"no stream frame for {self.opts.stale} s"
         return None
+
+    def close_driver(self, driver: CreateDriver, lost: bool) -> None:
+        with self._lock:
+            self._pose = driver.pose
+            stats = driver.stats
+            for name in self._stream_base:
+                self._stream_base[name] += getattr(stats, name)
+        driver.close()  # wheels 0, stream paused, 128 Start: Passive, so that the robot charges
 
     # --- the loop ------------------------------------------------------------------------------------------
 
-    def tick(self, now: float) -> None:
-        mono = time.monotonic()
+    def connected(self, driver: CreateDriver, mono: float) -> None:
         with self._lock:
-            driver, mode = self._driver, self._connected_mode
+            mode = self._connected_mode
+        self._wheels = (0.0, 0.0)  # start() sent 128 Start: the robot stands still in a fresh Safe mode
+        self.guard.connected(mode, hazard_of(driver.state), mono)
+
+    def disconnected(self, driver: CreateDriver, mono: float) -> None:
+        self._wheels = (0.0, 0.0)
+
+    def control(self, now: float, mono: float, driver: CreateDriver | None) -> None:
+        with self._lock:
             cmd, cmd_at = self._cmd, self._cmd_at
             self._cmd = None
             actions = list(self._actions)
             self._actions.clear()
-        if driver is not self._active_driver:
-            self._active_driver = driver
-            self.watchdog.disarm()
-            self._wheels = (0.0, 0.0)
-            if driver is not None:  # start() sent 128 Start: the robot stands still in a fresh Safe mode
-                self.guard.connected(mode, hazard_of(driver.state), mono)
         if cmd is not None:
             self.commands += 1
         state = driver.state if driver is not None else None
@@ -338,9 +299,8 @@ class CreateService(Service):
                 self._play(driver, actions)
             else:
                 self._refuse(cmd, actions)
-        except CreateConnectionError as exc:  # the connector sees driver.error and reconnects
+        except CreateConnectionError as exc:  # the link thread sees driver.error and reconnects
             self._warn.warning("write", f"Create on {self.opts.port}: {exc}")
-        wake_before(self.watchdog.deadline, mono, self.loop.period, self.wake, self._wake_scheduled)
         if mono - self._last_state >= 1.0 / self.opts.state_rate - 0.002:
             self._last_state = mono
             self.state_pub.put(self._state_message(now, driver, mono))
@@ -410,7 +370,7 @@ class CreateService(Service):
         if not msg["connected"]:
             with self._lock:
                 pose = self._pose
-            msg.update(odometry=[pose.x, pose.y, pose.theta], error=self.last_error or "not connected")
+            msg.update(odometry=[pose.x, pose.y, pose.theta], error=self.link.last_error or "not connected")
             return msg
         s = driver.state
         fresh = s.time is not None and mono - s.time <= self.opts.stale
@@ -439,22 +399,11 @@ class CreateService(Service):
             msg["error"] = "no stream frames"
         return msg
 
-    def status(self) -> dict:
-        driver = self._active_driver
-        return {"driver": "create", "port": self.opts.port, "profile": self.profile.name,
-                "connected": driver is not None and driver.error is None, "connects": self.connects,
-                "connect_failures": self.connect_failures, "losses": self.losses, "last_error": self.last_error,
+    def device_status(self) -> dict:
+        driver = self.active_driver
+        return {"profile": self.profile.name, "connected": driver is not None and driver.error is None,
                 "commands": self.commands, "drives": self.drives, "stops": self.stops, "refused": self.refused,
-                "watchdog_trips": self.watchdog.trips, "actions": self.actions, "songs": self.songs_played,
+                "actions": self.actions, "songs": self.songs_played,
                 "unknown_actions": self.unknown_actions, "dropped_actions": self.dropped_actions,
                 "fault": self.guard.fault, "fault_reason": self.guard.reason, "faults": self.guard.faults,
                 "rearms": self.guard.rearms, **self._stream_counts(driver)}
-
-    def teardown(self) -> None:
-        self._quit.set()
-        if self._connector is not None:
-            self._connector.join(5.0)   # it closes its driver: wheels 0, stream paused, 128 → Passive
-        with self._lock:
-            driver, self._driver = self._driver, None
-        if driver is not None:
-            driver.close()
