@@ -182,9 +182,10 @@ class DeviceService(Service, Generic[D]):
         """From any thread: ``driver`` failed (an I/O error). The loop stops using it from the next tick on;
         the link thread closes it and reconnects."""
         with self._link_lock:
-            if self._driver is driver:
-                self._driver = None
-                self._reported = (driver, reason)
+            if self._driver is not driver:
+                return  # already lost and closed by the link thread
+            self._driver = None
+            self._reported = (driver, reason)
         self._lost.set()
 
     def status(self) -> dict:

@@ -1,4 +1,4 @@
-"""``sbd run device --driver odrive --robot R --interface socketcan|virtual|udp_multicast --channel CH
+"""``sbd run device --driver odrive --robot R --interface socketcan|virtual|udp_multicast --port CH
 --nodes LEFT,RIGHT``: a differential-drive base on two ODrive axes over CAN (CANSimple, DEVICES.md).
 
 - On start: closed loop (0x07 8) requested on both axes. ``cmd/R`` ``drive`` → wheel speeds from
@@ -17,7 +17,10 @@
   5 s), never a crash. On the way out: velocity 0 and idle on every axis.
 
 ``virtual`` joins buses of one process only (tests that run this service in-process with the fake node);
-across processes use ``udp_multicast`` (``--channel`` a multicast group, ``--udp-port`` its port) or ``vcan``.
+across processes use ``udp_multicast`` (``--port`` a multicast group, ``--udp-port`` its port) or ``vcan``.
+``--port`` is the CAN channel (every device takes ``--port``); ``--channel`` is the same option under its CAN
+name, and ``--port`` wins when both are given. Watchdog, reopening and the connection counters are
+``services.devices.base.DeviceService``'s.
 """
 from __future__ import annotations
 
@@ -26,25 +29,24 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
-from common.config import CommonOptions, ConfigError, option
-from common.keys import check_id
-from common.log import RateLimitedLog
-from common.service import Service
+from common.config import ConfigError, option
 from services.devices.create.odometry import Odometry
-from services.devices.safety import Backoff, CommandWatchdog, wake_before
+from services.devices.base import DeviceOptions, DeviceService
+from services.devices.safety import Backoff
 from services.devices.odrive import cansimple as cs
 from services.devices.odrive.driver import INTERFACES, OdriveConnectionError, OdriveDriver, OdriveDriverConfig
 from services.devices.odrive.supervisor import AxisSupervisor, GeometryError, WheelGeometry
 
 
 @dataclass
-class OdriveOptions(CommonOptions):
+class OdriveOptions(DeviceOptions):
     driver: str = option("odrive", "device driver")
     robot: str = option("robot1", "robot id: subscribes cmd/<robot>, publishes state/<robot>")
+    port: str | None = option(None, "CAN channel, as --channel (which it overrides)", metavar="URL")
     interface: str = option("socketcan", "python-can interface (DEVICES.md)", choices=INTERFACES)
     channel: str = option("can0", "CAN channel: can0/vcan0, a virtual channel name, or a multicast group")
-    udp_port: int = option(43113, "udp_multicast port (python-can's default)")
-    bitrate: int = option(0, "socketcan bitrate, bit/s; 0 leaves the interface's (set with ip link)")
+    udp_port: int = option(43113, "udp_multicast port (python-can's default)", gt=0, lt=65536)
+    bitrate: int = option(0, "socketcan bitrate, bit/s; 0 leaves the interface's (set with ip link)", ge=0)
     nodes: list[int] = option([0, 1], "CANSimple node ids of the left and right axes (ODrive defaults 0, 1)")
     firmware: str = option("0.6", "ODrive firmware: heartbeat layout (DEVICES.md)", choices=cs.FIRMWARES)
     wheel_radius: float = option(0.0825, "m (a 6.5\" hub motor wheel; our choice)")
@@ -53,30 +55,26 @@ class OdriveOptions(CommonOptions):
     directions: list[int] = option([1, -1], "sign of motor turns for forward travel, left,right (mirrored "
                                             "motors: 1,-1; our choice; write --directions=-1,1 to flip)")
     max_wheel_speed: float = option(1.0, "m/s per wheel (our choice)")
-    rate: float = option(40.0, "control loop rate, Hz (our choice: a tick is 25 ms)")
-    state_rate: float = option(20.0, "state/<robot> rate, Hz (at least 10)")
-    watchdog: float = option(0.25, "s without a command before velocity 0 (WIRE.md)")
+    rate: float = option(40.0, "control loop rate, Hz (our choice: a tick is 25 ms)", gt=0)
+    state_rate: float = option(20.0, "state/<robot> rate, Hz (at least 10)", gt=0)
+    watchdog: float = option(0.25, "s without a command before velocity 0 (WIRE.md)", gt=0)
     heartbeat_timeout: float = option(0.5, "s without a heartbeat before an axis counts as lost (ODrive sends "
-                                           "one every 0.1 s by default)")
-    arm_timeout: float = option(0.5, "s for an axis to report closed loop after the request (our choice)")
-    reconnect_min: float = option(0.2, "s before the first attempt to reopen the CAN interface (our choice)")
-    reconnect_max: float = option(5.0, "s between attempts at most (our choice)")
+                                           "one every 0.1 s by default)", gt=0)
+    arm_timeout: float = option(0.5, "s for an axis to report closed loop after the request (our choice)", gt=0)
+    reconnect_min: float = option(0.2, "s before the first attempt to reopen the CAN interface (our choice)", gt=0)
+    reconnect_max: float = option(5.0, "s between attempts at most (our choice)", gt=0)
 
     def validate(self) -> None:
         super().validate()
-        check_id(self.robot, "robot")
+        if self.port:
+            self.channel = self.port
+        self.port = self.channel
         if len(self.nodes) != 2 or self.nodes[0] == self.nodes[1] or any(not 0 <= n <= cs.MAX_NODE_ID
                                                                         for n in self.nodes):
             raise ConfigError(f"option 'nodes': two different node ids 0..{cs.MAX_NODE_ID} (left,right), "
                               f"got {self.nodes}")
-        for name in ("rate", "state_rate", "watchdog", "heartbeat_timeout", "arm_timeout", "reconnect_min",
-                     "reconnect_max"):
-            if not getattr(self, name) > 0:
-                raise ConfigError(f"option {name!r}: must be > 0")
         if self.reconnect_max < self.reconnect_min:
             raise ConfigError("option 'reconnect_max': must be >= reconnect_min")
-        if not 0 < self.udp_port < 65536 or self.bitrate < 0:
-            raise ConfigError("option 'udp_port': 1..65535; option 'bitrate': >= 0")
         try:
             self.geometry()
         except GeometryError as exc:
@@ -92,54 +90,45 @@ class OdriveOptions(CommonOptions):
                                   firmware=self.firmware, udp_port=self.udp_port, bitrate=self.bitrate or None)
 
 
-class OdriveService(Service):
+class OdriveService(DeviceService[OdriveDriver]):
     """Two ODrive axes as a differential-drive base: drive, watchdog, heartbeat supervision, odometry."""
 
-    name = "device"
     Options = OdriveOptions
+    driver_name = "odrive"
 
     def __init__(self, options: OdriveOptions) -> None:
-        self.rate_hz = options.rate
-        super().__init__(options)
         self.opts = options
+        super().__init__(options)
         self.geometry = options.geometry()
         self.left, self.right = options.nodes
-        self.driver: OdriveDriver | None = None
         self.supervisor = AxisSupervisor(options.nodes, options.heartbeat_timeout, options.arm_timeout,
                                          time.monotonic())
-        self.watchdog = CommandWatchdog(options.watchdog)
         self.odometry = Odometry(self.geometry.wheel_base)
-        self._backoff = Backoff(options.reconnect_min, options.reconnect_max)
-        self._next_open = 0.0
         self._lock = threading.Lock()
         self._cmd: dict | None = None
         self._cmd_at = 0.0
         self._target = (0.0, 0.0)           # (left, right) wheel m/s in force
         self._last_pos: dict[int, float] = {}
         self._last_estimate: dict[int, float] = {}
-        self._wake_scheduled: list[float] = []
         self._last_state = -float("inf")
-        self._warn = RateLimitedLog(self.log)
         self.commands = 0
         self.drives = 0
         self.stops = 0
         self.refused = 0
-        self.opens = 0
-        self.open_failures = 0
-        self.losses = 0
         self.send_failures = 0
-        self.last_error: str | None = None
 
-    def default_id(self) -> str:
-        return self.options.robot
+    def backoff(self) -> Backoff:
+        return Backoff(self.opts.reconnect_min, self.opts.reconnect_max)
+
+    def describe(self) -> str:
+        return f"CAN {self.opts.interface} {self.opts.channel}"
 
     # --- Zenoh side ----------------------------------------------------------------------------------------
 
-    def setup(self) -> None:
+    def declare(self) -> None:
         self.state_pub = self.publisher("state", self.opts.robot)
         self.bus.subscribe("cmd", self._on_cmd, self.opts.robot)
         self.bus.queryable(self.bus.keys.srv(self.name, self.id, "clear_errors"), self._on_clear_errors)
-        self._open(time.monotonic())
 
     def _on_cmd(self, key: str, msg: dict) -> None:
         if msg["kind"] not in ("drive", "stop"):
@@ -149,7 +138,7 @@ class OdriveService(Service):
         self.wake.set()
 
     def _on_clear_errors(self, request: dict) -> dict:
-        driver = self.driver
+        driver = self.active_driver
         if driver is None or driver.error is not None:
             raise ValueError("not connected to the CAN bus")
         driver.clear_errors()
@@ -157,19 +146,15 @@ class OdriveService(Service):
 
     # --- connection ----------------------------------------------------------------------------------------
 
-    def _open(self, mono: float) -> None:
-        try:
-            driver = OdriveDriver(self.opts.driver_config())
-            driver.start()
-        except OdriveConnectionError as exc:
-            self.open_failures += 1
-            self.last_error = str(exc)
-            self._warn.warning("open", str(exc))
-            self._next_open = mono + self._backoff.next()
-            return
-        self._backoff.reset()
-        self.driver = driver
-        self.opens += 1
+    def open_driver(self) -> OdriveDriver:
+        driver = OdriveDriver(self.opts.driver_config())
+        driver.start()
+        return driver
+
+    def close_driver(self, driver: OdriveDriver, lost: bool) -> None:
+        driver.close(idle=not lost)   # on the way out: velocity 0 and idle (0x07 1) on every axis
+
+    def connected(self, driver: OdriveDriver, mono: float) -> None:
         self._last_pos.clear()
         self._last_estimate.clear()
         self.supervisor.restart(mono)
@@ -190,24 +175,15 @@ class OdriveService(Service):
 
     # --- the loop ------------------------------------------------------------------------------------------
 
-    def tick(self, now: float) -> None:
-        mono = time.monotonic()
+    def control(self, now: float, mono: float, driver: OdriveDriver | None) -> None:
         with self._lock:
             cmd, cmd_at = self._cmd, self._cmd_at
             self._cmd = None
         if cmd is not None:
             self.commands += 1
-        driver = self.driver
         if driver is not None and driver.error is not None:
-            self.losses += 1
-            self.last_error = str(driver.error)
-            self._warn.warning("lost", f"{driver.error}; reopening")
-            driver.close(idle=False)
-            self.driver = driver = None
-            self._next_open = mono + self._backoff.next()
-        if driver is None and mono >= self._next_open:
-            self._open(mono)
-            driver = self.driver
+            self.report_lost(driver, str(driver.error))
+            driver = None
         if driver is None:
             if cmd is not None and cmd["kind"] == "drive":
                 self.refused += 1
@@ -216,7 +192,6 @@ class OdriveService(Service):
         else:
             self._control(driver, cmd, cmd_at, mono)
             self._integrate(driver)
-        wake_before(self.watchdog.deadline, mono, self.loop.period, self.wake, self._wake_scheduled)
         if mono - self._last_state >= 1.0 / self.opts.state_rate - 0.002:
             self._last_state = mono
             self.state_pub.put(self._state_message(now, driver, mono))
@@ -275,7 +250,7 @@ class OdriveService(Service):
                                "armed": sup.armed and sup.fault is None, "watchdog": self.watchdog.tripped,
                                "command": list(self._target), "odometry": [pose.x, pose.y, pose.theta]}
         if driver is None:
-            msg["error"] = self.last_error or "not connected"
+            msg["error"] = self.link.last_error or "not connected"
             return msg
         axes = driver.axes()
         velocities = []
@@ -296,19 +271,13 @@ class OdriveService(Service):
             msg["error"] = "waiting for heartbeats"
         return msg
 
-    def status(self) -> dict:
+    def device_status(self) -> dict:
         sup = self.supervisor
-        driver = self.driver
+        driver = self.active_driver
         stats = vars(driver.stats) if driver is not None else {}
-        return {"driver": "odrive", "interface": self.opts.interface, "channel": self.opts.channel,
+        return {"interface": self.opts.interface, "channel": self.opts.channel,
                 "nodes": list(self.opts.nodes), "firmware": self.opts.firmware, "connected": driver is not None,
-                "opens": self.opens, "open_failures": self.open_failures, "losses": self.losses,
-                "send_failures": self.send_failures, "last_error": self.last_error, "commands": self.commands,
+                "send_failures": self.send_failures, "commands": self.commands,
                 "drives": self.drives, "stops": self.stops, "refused": self.refused,
-                "watchdog_trips": self.watchdog.trips, "fault": sup.fault, "fault_reason": sup.reason,
-                "faults": sup.faults, "arms": sup.arms, "can": dict(stats)}
-
-    def teardown(self) -> None:
-        driver, self.driver = self.driver, None
-        if driver is not None:
-            driver.close(idle=True)   # velocity 0 and idle (0x07 1) on every axis
+                "fault": sup.fault, "fault_reason": sup.reason, "faults": sup.faults, "arms": sup.arms,
+                "can": dict(stats)}

@@ -236,7 +236,7 @@ def test_missing_interface_is_not_ok_and_not_fatal(monkeypatch, buses):
         bus.subscribe("state", states, "r1")
         s = states.wait(1)[0]
         assert s["ok"] is False and s["connected"] is False and "nosuchcan0" in s["error"]
-        wait_for(lambda: wait_status(bus, "device", "r1")["open_failures"] >= 3, 5, "retries with backoff")
+        wait_for(lambda: wait_status(bus, "device", "r1")["connect_failures"] >= 3, 5, "retries with backoff")
         assert thread.is_alive()
     finally:
         svc.stop()
