@@ -189,7 +189,8 @@ class DeviceService(Service, Generic[D]):
         self._lost.set()
 
     def status(self) -> dict:
-        return {"driver": self.driver_name, "port": getattr(self.options, "port", None), **self.link.status(),
+        link = self.link.status() if self.supervised else {}  # a simulation has no connection to report
+        return {"driver": self.driver_name, "port": getattr(self.options, "port", None), **link,
                 "watchdog_trips": self.watchdog.trips, **self.device_status()}
 
     def teardown(self) -> None:

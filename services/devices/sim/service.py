@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from common.config import CommonOptions, ConfigError, option
 from common.keys import check_id
 from common.service import Service
+from services.devices.base import DeviceOptions, DeviceService
 from services.devices.sim.diff_drive_body import DiffDriveBody, DiffDriveBodyConfig
 from services.devices.sim.servo_chain import ServoChain
 
@@ -112,45 +113,37 @@ class SimCreateService(Service):
 
 
 @dataclass
-class SimServosOptions(CommonOptions):
+class SimServosOptions(DeviceOptions):
     driver: str = option("sim-servos", "device driver")
     robot: str = option("robot1", "robot id: subscribes cmd/<robot>, publishes joints/<robot> and state/<robot>")
     joints: list[str] = option(["head_tilt", "body_roll", "body_pan", "body_tilt"], "joint names (seed 001)")
-    rate: float = option(40.0, "joints rate, Hz (seed 001)")
-    limit: float = option(1.5, "joint limit, ±rad, for every joint (our choice; an AX-12A spans ±2.6 rad)")
-    max_speed: float = option(4.0, "rad/s (our choice; an AX-12A moves about 6 rad/s unloaded)")
-    watchdog: float = option(0.25, "s without a command in play before going limp (WIRE.md)")
+    rate: float = option(40.0, "joints rate, Hz (seed 001)", gt=0)
+    limit: float = option(1.5, "joint limit, ±rad, for every joint (our choice; an AX-12A spans ±2.6 rad)", gt=0)
+    max_speed: float = option(4.0, "rad/s (our choice; an AX-12A moves about 6 rad/s unloaded)", gt=0)
+    watchdog: float = option(0.25, "s without a command in play before going limp (WIRE.md)", gt=0)
 
     def validate(self) -> None:
         super().validate()
-        check_id(self.robot, "robot")
         if not self.joints:
             raise ConfigError("option 'joints': needs at least one joint")
-        for name in ("rate", "limit", "max_speed", "watchdog"):
-            if not getattr(self, name) > 0:
-                raise ConfigError(f"option {name!r}: must be > 0")
 
 
-class SimServosService(Service):
-    """A simulated servo spine: limits, speed limit, limp unless playing and commanded."""
+class SimServosService(DeviceService[None]):
+    """A simulated servo spine: limits, speed limit, limp unless playing and commanded (the base's watchdog)."""
 
-    name = "device"
     Options = SimServosOptions
+    driver_name = "sim-servos"
+    supervised = False  # nothing to connect to
 
     def __init__(self, options: SimServosOptions) -> None:
-        self.rate_hz = options.rate
         super().__init__(options)
         self.chain = ServoChain(options.joints, [(-options.limit, options.limit)] * len(options.joints),
                                 options.max_speed, limp=True)
         self._lock = threading.Lock()
-        self._last_cmd = -float("inf")
         self.commands = 0
         self.ignored = 0
 
-    def default_id(self) -> str:
-        return self.options.robot
-
-    def setup(self) -> None:
+    def declare(self) -> None:
         self.joints_pub = self.publisher("joints", self.options.robot)
         self.state_pub = self.publisher("state", self.options.robot)
         self.bus.subscribe("cmd", self._on_cmd, self.options.robot)
@@ -174,17 +167,18 @@ class SimServosService(Service):
             if "velocity" in msg:
                 speeds = {n: v for n, v in zip(msg["name"], msg["velocity"]) if n in self.chain.names}
             self.chain.command(wanted, now, speeds)
-            self._last_cmd = now
+            self.watchdog.feed(now)
             self.commands += 1
+        self.wake.set()  # the loop schedules the watchdog's deadline
 
     def on_mode(self, old: str, new: str) -> None:
         with self._lock:
             self.chain.set_limp(True, time.monotonic())
+            self.watchdog.disarm()
 
-    def tick(self, now: float) -> None:
-        mono = time.monotonic()
+    def control(self, now: float, mono: float, driver: None) -> None:
         with self._lock:
-            if not self.chain.limp and mono - self._last_cmd > self.options.watchdog:
+            if self.watchdog.expired(mono) and not self.chain.limp:
                 self.chain.set_limp(True, mono)
             self.chain.step(mono)
             state = self.chain.state()
@@ -197,7 +191,7 @@ class SimServosService(Service):
         with self._lock:
             return self.chain.move_by_hand(positions, time.monotonic())
 
-    def status(self) -> dict:
+    def device_status(self) -> dict:
         with self._lock:
-            return {"driver": "sim-servos", "limp": self.chain.limp, "commands": self.commands,
+            return {"limp": self.chain.limp, "commands": self.commands,
                     "ignored": self.ignored, "position": list(self.chain.positions)}
