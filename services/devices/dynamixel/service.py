@@ -33,7 +33,7 @@ from common.timing import RateLoop
 from services.devices.dynamixel.bus import BusStats, DynamixelBus, DynamixelBusConfig, Telemetry
 from services.devices.dynamixel.control_tables import DEFAULT_TABLE, ControlTable, table_for
 from services.devices.dynamixel.profile import DxlJoint, DxlProfile, ProfileError, default_profile, load_profile
-from services.devices.safety import Backoff, CommandWatchdog, wake_before
+from services.devices.safety import Backoff, CommandWatchdog, DeadlineWake
 
 STATE_EVERY = 4  # ticks between state/<robot> messages: 10 Hz at 40 Hz (our choice; WIRE.md asks for telemetry)
 BACKOFF_FIRST_S = 0.25  # first wait before reopening a lost port (our choice)
@@ -129,7 +129,7 @@ class DynamixelService(Service):
         self._pending_at = 0.0  # its arrival (monotonic)
         self._force_limp = False  # set by on_mode: go limp at the next tick
         self.watchdog = CommandWatchdog(options.watchdog)  # fed by joints commands; a stop does not feed it
-        self._wake_scheduled: list[float] = []
+        self._deadline_wake = DeadlineWake(self.wake)
         self.active = False  # follower: torque on (engaged) rather than limp
         self._engaged: set[int] = set()  # servos that acknowledged torque on
         self._goals: dict[int, int] = {}  # last goal written per servo, ticks
@@ -231,7 +231,7 @@ class DynamixelService(Service):
             except PORT_ERRORS as exc:
                 self._lost(exc, mono)
         # wake the loop at the watchdog's deadline itself, not up to a period after it
-        wake_before(self.watchdog.deadline, mono, self.loop.period, self.wake, self._wake_scheduled)
+        self._deadline_wake.before(self.watchdog.deadline, mono, self.loop.period)
         if self.dxl is not None and self._positions:
             names, positions = [], []
             for j in self.joints:
