@@ -7,7 +7,7 @@ The base owns what makes a device fail safe and recover, so that a device keeps 
   the base wakes the loop at the deadline itself (``safety.DeadlineWake``), not up to a tick late;
 - supervision: a thread of its own ("<driver>-link") opens the driver with ``open_driver()`` (which may block:
   a Create waits for its first frame, an Uno for its HELLO), then polls ``problem(driver)`` (or the device's
-  ``serve``) until the connection is lost, closes it and tries again with backoff (``backoff()``: first delay
+  ``exchange``) until the connection is lost, closes it and tries again with backoff (``backoff()``: first delay
   doubling to a limit, reset by a success). An I/O error on the loop's thread is handed over with
   ``report_lost(driver, reason)``. Nothing here ever exits the process for a lost device;
 - the loop's side of it: each tick, a driver the link thread opened or lost is announced once with
@@ -131,7 +131,7 @@ class DeviceService(Service, Generic[D]):
         error = getattr(driver, "error", None)
         return None if error is None else str(error)
 
-    def serve(self, driver: D) -> str | None:
+    def exchange(self, driver: D) -> str | None:
         """Link thread, while connected: one slice of work (by default wait ``POLL_S``), then ``problem``."""
         self._lost.wait(POLL_S)
         return self.problem(driver)
@@ -234,14 +234,14 @@ class DeviceService(Service, Generic[D]):
             self.wake.set()
 
     def _watch(self, driver: D) -> str | None:
-        """Serve the connection until it is lost (the reason) or the service stops (None)."""
+        """Work the connection until it is lost (the reason) or the service stops (None)."""
         while not self._quit.is_set():
             with self._link_lock:
                 reported = self._reported
             if reported is not None and reported[0] is driver:
                 return reported[1]
             try:
-                reason = self.serve(driver)
+                reason = self.exchange(driver)
             except Exception as exc:  # noqa: BLE001 - a bug in serving must not leave the device unserved
                 if self.bus is not None:
                     self.bus.error(f"{self.driver_name}-link", exc)
