@@ -14,9 +14,11 @@
   sync read), so the whole chain is refreshed every N ticks.
 - A servo that stops answering is marked missing by the bus and re-probed once per ``--reprobe`` s with one
   ``--timeout`` (fits in one tick: the loop keeps its rate). A lost port (unplugged adapter) → ``ok: false``,
-  the port is reopened with backoff; the service never exits for it.
+  the port is reopened with backoff (0.25 s doubling to 2 s); the service never exits for it.
 
-Every bus transaction happens on the loop's thread; the Zenoh callbacks only store the newest command.
+Every bus transaction happens on the loop's thread, except opening (limp first) and closing, which the base's
+link thread does; the Zenoh callbacks only store the newest command. Watchdog, deadline wake-up, reopening and
+the connection counters are ``services.devices.base.DeviceService``'s.
 """
 from __future__ import annotations
 
@@ -26,54 +28,43 @@ import threading
 import time
 from dataclasses import dataclass
 
-from common.config import CommonOptions, ConfigError, option
-from common.keys import check_id
-from common.service import Service
-from common.timing import RateLoop
+from common.config import ConfigError, option
+from services.devices.base import DeviceOptions, DeviceService
 from services.devices.dynamixel.bus import BusStats, DynamixelBus, DynamixelBusConfig, Telemetry
 from services.devices.dynamixel.control_tables import DEFAULT_TABLE, ControlTable, table_for
 from services.devices.dynamixel.profile import DxlJoint, DxlProfile, ProfileError, default_profile, load_profile
-from services.devices.safety import Backoff, CommandWatchdog, DeadlineWake
+from services.devices.safety import Backoff
 
 STATE_EVERY = 4  # ticks between state/<robot> messages: 10 Hz at 40 Hz (our choice; WIRE.md asks for telemetry)
 BACKOFF_FIRST_S = 0.25  # first wait before reopening a lost port (our choice)
 BACKOFF_MAX_S = 2.0  # longest wait between attempts (our choice: an adapter plugged back is found within 2 s)
 PORT_ERRORS = (OSError, termios.error)  # what a vanished port raises (serial.SerialException is an OSError)
-OPEN_ERRORS = PORT_ERRORS + (ValueError,)  # what opening can raise (pyserial: ValueError for a URL it cannot parse)
 
 
 @dataclass
-class DynamixelOptions(CommonOptions):
+class DynamixelOptions(DeviceOptions):
     driver: str = option("dynamixel", "device driver")
     robot: str = option("robot1", "robot id: publishes joints/<robot> and state/<robot>, subscribes cmd/<robot>")
     port: str | None = option(None, "serial device path or pyserial URL (required)", metavar="URL")
-    protocol: int = option(1, "Dynamixel protocol: 1 (AX-12A, seed 001) or 2 (X series)")
-    baud: int = option(1_000_000, "bit/s (AX-12A factory default; X series ship at 57600)")
-    ids: list[int] = option([], "servo ids in joint order (default: the profile's)")
+    protocol: int = option(1, "Dynamixel protocol: 1 (AX-12A, seed 001) or 2 (X series)", ge=1, le=2)
+    baud: int = option(1_000_000, "bit/s (AX-12A factory default; X series ship at 57600)", gt=0)
+    ids: list[int] = option([], "servo ids in joint order (default: the profile's)", ge=0, le=252)
     joints: list[str] = option([], "joint names, one per id (default: the profile's)")
     role: str = option("leader", "leader: always limp, only read; follower: actuated in play",
                        choices=("leader", "follower"))
     profile: str | None = option(None, "joint profile TOML (offset, direction, limits; sbd calibrate dynamixel)",
                                  metavar="FILE")
-    rate: float = option(40.0, "joints rate, Hz (seed 001)")
-    watchdog: float = option(0.25, "s without a command in play before going limp (WIRE.md)")
+    rate: float = option(40.0, "joints rate, Hz (seed 001)", gt=0)
+    watchdog: float = option(0.25, "s without a command in play before going limp (WIRE.md)", gt=0)
     timeout: float = option(0.01, "s of silence that ends a wait for a reply (our choice: a re-probe of a missing "
-                                  "servo fits in one 25 ms tick; needs the adapter's latency timer at 1 ms)")
-    retries: int = option(1, "extra attempts after a failed transaction (our choice)")
-    reprobe: float = option(1.0, "s between re-probes of a missing servo (our choice)")
+                                  "servo fits in one 25 ms tick; needs the adapter's latency timer at 1 ms)", gt=0)
+    retries: int = option(1, "extra attempts after a failed transaction (our choice)", ge=0)
+    reprobe: float = option(1.0, "s between re-probes of a missing servo (our choice)", gt=0)
 
     def validate(self) -> None:
         super().validate()
-        check_id(self.robot, "robot")
         if not self.port:
             raise ConfigError("option 'port': required (a device path such as /dev/ttyUSB0, or a pyserial URL)")
-        if self.protocol not in (1, 2):
-            raise ConfigError(f"option 'protocol': must be 1 or 2, got {self.protocol}")
-        for name in ("baud", "rate", "watchdog", "timeout", "reprobe"):
-            if not getattr(self, name) > 0:
-                raise ConfigError(f"option {name!r}: must be > 0")
-        if self.retries < 0:
-            raise ConfigError("option 'retries': must be ≥ 0")
         if self.ids and self.joints and len(self.ids) != len(self.joints):
             raise ConfigError(f"option 'joints': {len(self.joints)} names for {len(self.ids)} ids")
         if self.profile is None and not (self.ids and self.joints):
@@ -81,9 +72,6 @@ class DynamixelOptions(CommonOptions):
         for key, values in (("ids", self.ids), ("joints", self.joints)):
             if len(set(values)) != len(values):
                 raise ConfigError(f"option {key!r}: duplicates in {values}")
-        for i in self.ids:
-            if not 0 <= i <= 252:
-                raise ConfigError(f"option 'ids': {i} is not a servo id (0..252)")
 
 
 def chain_profile(options: DynamixelOptions) -> tuple[DxlProfile, ControlTable]:
@@ -107,14 +95,13 @@ def chain_profile(options: DynamixelOptions) -> tuple[DxlProfile, ControlTable]:
     return profile, table
 
 
-class DynamixelService(Service):
+class DynamixelService(DeviceService[DynamixelBus]):
     """A Dynamixel servo chain: a leader puppet read by hand, or a follower driven by cmd/<robot>."""
 
-    name = "device"
     Options = DynamixelOptions
+    driver_name = "dynamixel"
 
     def __init__(self, options: DynamixelOptions) -> None:
-        self.rate_hz = options.rate
         super().__init__(options)
         self.profile, self.table = chain_profile(options)
         self.joints: list[DxlJoint] = list(self.profile.joints)
@@ -123,13 +110,11 @@ class DynamixelService(Service):
         self.follower = options.role == "follower"
         self.bus_config = DynamixelBusConfig(baud=options.baud, timeout_s=options.timeout, retries=options.retries,
                                              reprobe_s=options.reprobe)
-        self.dxl: DynamixelBus | None = None
+        self.dxl: DynamixelBus | None = None  # the bus this tick works with (None while the port is down)
         self._lock = threading.Lock()  # guards what the cmd callback and the status query share with the loop
         self._pending: dict | None = None  # newest command not yet applied
         self._pending_at = 0.0  # its arrival (monotonic)
         self._force_limp = False  # set by on_mode: go limp at the next tick
-        self.watchdog = CommandWatchdog(options.watchdog)  # fed by joints commands; a stop does not feed it
-        self._deadline_wake = DeadlineWake(self.wake)
         self.active = False  # follower: torque on (engaged) rather than limp
         self._engaged: set[int] = set()  # servos that acknowledged torque on
         self._goals: dict[int, int] = {}  # last goal written per servo, ticks
@@ -138,67 +123,58 @@ class DynamixelService(Service):
         self._telemetry: dict[int, Telemetry] = {}
         self._missing: frozenset[int] = frozenset()
         self._tele_next = 0  # round-robin index of the next servo whose telemetry is read
-        self._next_connect = 0.0
-        self._backoff = Backoff(BACKOFF_FIRST_S, BACKOFF_MAX_S)
         self._stats_closed = BusStats()  # counters of the buses closed after a lost port
-        self.connects = 0
-        self.port_errors = 0
         self.commands = 0
         self.stops = 0
         self.ignored = 0
         self.clamped = 0
         self._view: dict = {"connected": False, "limp": True, "engaged": [], "missing": []}
 
-    def default_id(self) -> str:
-        return self.options.robot
+    def backoff(self) -> Backoff:
+        return Backoff(BACKOFF_FIRST_S, BACKOFF_MAX_S)
 
     # -- set-up ------------------------------------------------------------------------------------------
-    def setup(self) -> None:
+    def declare(self) -> None:
         robot = self.options.robot
         self.joints_pub = self.publisher("joints", robot)
         self.state_pub = self.publisher("state", robot)
         self.bus.subscribe("cmd", self._on_cmd, robot)
-        self._try_connect(time.monotonic())
         self.log.info("%s on %s (Protocol %d, %s): %s", self.options.role, self.options.port, self.options.protocol,
                       self.table.model, ", ".join(f"{j.name}={j.id}" for j in self.joints))
-        # The schedule starts now: the Zenoh session and the port took their time before the first tick, and that
-        # is not a missed tick.
-        self.loop = RateLoop(self.rate_hz)
 
-    def _try_connect(self, mono: float) -> None:
-        if mono < self._next_connect:
-            return
-        dxl = None
+    # -- the link thread -----------------------------------------------------------------------------------
+    def open_driver(self) -> DynamixelBus:
+        dxl = DynamixelBus(self.options.port, self.options.protocol, config=self.bus_config, table=self.table)
         try:
-            dxl = DynamixelBus(self.options.port, self.options.protocol, config=self.bus_config, table=self.table)
             dxl.set_torque(self.ids, False)  # start limp: a leader always is, a follower until play and commands
-        except OPEN_ERRORS as exc:
-            if dxl is not None:
-                _close_quietly(dxl)
-            delay = self._backoff.next()
-            self._next_connect = mono + delay
-            self.log.warning("cannot open %s (%s); next try in %.2f s", self.options.port, exc, delay)
-            return
-        self.dxl = dxl
-        self._backoff.reset()
-        self._missing = frozenset()
-        self.connects += 1
-        if self.connects > 1:
-            self.log.info("port %s back", self.options.port)
+        except BaseException:
+            _close_quietly(dxl)
+            raise
+        return dxl
 
-    def _lost(self, exc: BaseException, mono: float) -> None:
-        """The port failed under us: drop the bus, forget the servos' state, reopen later."""
-        self.port_errors += 1
-        delay = self._backoff.next()
-        self.log.warning("port %s lost (%r); reopening in %.2f s", self.options.port, exc, delay)
-        if self.dxl is not None:
-            _add_stats(self._stats_closed, self.dxl.stats)
-            _close_quietly(self.dxl)
+    def close_driver(self, driver: DynamixelBus, lost: bool) -> None:
+        try:
+            if self.follower and not lost:
+                driver.set_torque(self.ids, False)  # limp on the way out: nobody will command it any more
+        except PORT_ERRORS:
+            pass
+        finally:
+            _close_quietly(driver)
+
+    # -- the loop's side of the connection -----------------------------------------------------------------
+    def connected(self, driver: DynamixelBus, mono: float) -> None:
+        self._missing = frozenset()
+
+    def disconnected(self, driver: DynamixelBus, mono: float) -> None:
+        _add_stats(self._stats_closed, driver.stats)
+        self._forget()
+
+    def _forget(self) -> None:
+        """The port is gone: the servos' state is unknown, and a follower is limp until commanded again."""
         self.dxl = None
         self._positions = {}
         self._telemetry = {}
         self._disengaged()
-        self._next_connect = mono + delay
 
     # -- inputs (Zenoh's threads) ------------------------------------------------------------------------
     def _on_cmd(self, key: str, msg: dict) -> None:
@@ -221,17 +197,14 @@ class DynamixelService(Service):
             self._force_limp = True
 
     # -- the loop ------------------------------------------------------------------------------------------
-    def tick(self, now: float) -> None:
-        mono = time.monotonic()
-        if self.dxl is None:
-            self._try_connect(mono)
-        if self.dxl is not None:
+    def control(self, now: float, mono: float, driver: DynamixelBus | None) -> None:
+        self.dxl = driver
+        if driver is not None:
             try:
                 self._cycle(mono)
-            except PORT_ERRORS as exc:
-                self._lost(exc, mono)
-        # wake the loop at the watchdog's deadline itself, not up to a period after it
-        self._deadline_wake.before(self.watchdog.deadline, mono, self.loop.period)
+            except PORT_ERRORS as exc:  # the link thread closes it and reopens the port
+                self.report_lost(driver, repr(exc))
+                self._forget()
         if self.dxl is not None and self._positions:
             names, positions = [], []
             for j in self.joints:
@@ -376,31 +349,16 @@ class DynamixelService(Service):
         return {"t": now, "ok": ok, "connected": connected, "role": self.options.role,
                 "limp": not self.active, "missing": missing, "servos": servos}
 
-    def status(self) -> dict:
+    def device_status(self) -> dict:
         total = BusStats(**vars(self._stats_closed))
-        dxl = self.dxl
+        dxl = self.active_driver
         if dxl is not None:
             _add_stats(total, dxl.stats)
         with self._lock:
             counters = {"commands": self.commands, "stops": self.stops, "ignored": self.ignored, **self._view}
-        return {"driver": "dynamixel", "role": self.options.role, "port": self.options.port,
-                "protocol": self.options.protocol, "model": self.table.model,
+        return {"role": self.options.role, "protocol": self.options.protocol, "model": self.table.model,
                 "joints": [j.name for j in self.joints], "ids": list(self.ids), **counters,
-                "clamped": self.clamped, "watchdog_trips": self.watchdog.trips,
-                "reconnects": max(0, self.connects - 1), "port_errors": self.port_errors,
-                "bus": dataclasses.asdict(total)}
-
-    def teardown(self) -> None:
-        if self.dxl is None:
-            return
-        try:
-            if self.follower:
-                self.dxl.set_torque(self.ids, False)  # limp on the way out: nobody will command it any more
-        except PORT_ERRORS:
-            pass
-        finally:
-            _close_quietly(self.dxl)
-            self.dxl = None
+                "clamped": self.clamped, "bus": dataclasses.asdict(total)}
 
 
 def _close_quietly(dxl: DynamixelBus) -> None:

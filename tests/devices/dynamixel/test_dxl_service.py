@@ -187,7 +187,8 @@ def test_follower_limp_outside_play_actuated_in_play_clamped_and_limp_after_the_
         assert now - last < 1.0, "still engaged 1 s after the last command"
         time.sleep(0.002)
     assert held_until is not None and held_until - last >= 0.15
-    assert 0.25 <= limp_at - last <= 0.25 + 0.1, limp_at - last  # ~0.255 here; slack for a loaded machine
+    # end to end across processes, wide bounds: the precise window is tests/devices/test_device_base.py's
+    assert 0.2 <= limp_at - last <= 1.0, limp_at - last
     st = wait_for(lambda: (x := r.status())["limp"] and x, 1, "status limp")
     assert st["watchdog_trips"] == 1 and st["engaged"] == []
 
@@ -276,7 +277,7 @@ def test_a_lost_port_gives_ok_false_then_reconnects(rig, tmp_path):
         r.joints.wait(where=lambda m: m["position"][0] == pytest.approx(joint_rad(1, "head_tilt", 400)), timeout=5)
         r.states.wait(where=lambda m: m["ok"] is True and m["connected"] is True)
         st = r.status()
-        assert r.proc.alive() and st["reconnects"] == 1 and st["port_errors"] == 1 and st["connected"]
+        assert r.proc.alive() and st["connects"] == 2 and st["losses"] == 1 and st["connected"]
         assert [second.register(i, "torque_enable") for i in IDS] == [0, 0, 0, 0]
     finally:
         first.close()
