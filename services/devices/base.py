@@ -226,10 +226,11 @@ class DeviceService(Service, Generic[D]):
             with self._link_lock:
                 if self._driver is driver:
                     self._driver = None
+                if reason is not None:  # the status says lost, and why, before the (maybe slow) close
+                    delay = self.link.lost(reason, time.monotonic())
             self.close_driver(driver, lost=reason is not None)
             if reason is None:
                 return
-            delay = self.link.lost(reason, time.monotonic())
             self._warn.warning("lost", f"{self.describe()}: {reason}; reconnecting in {delay:.2f} s")
             self.wake.set()
 

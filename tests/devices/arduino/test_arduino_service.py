@@ -112,8 +112,8 @@ def box(emulators, spawn, buses):
 def test_waits_for_hello_after_the_port_opens_and_keeps_trying_without_a_box(box):
     b = box(wait_ok=False, boot_s=0.8, boot_noise=b"\x00\xfe bootloader junk\nBTN approve down\n")
     # no box yet: the service runs, says so, and keeps trying
-    st = wait_for(lambda: (s := b.status())["failed_connects"] >= 2 and s, 5, "failed connects")
-    assert st["ok"] is False and st["connected"] is False and "cannot open" in st["error"]
+    st = wait_for(lambda: (s := b.status())["connect_failures"] >= 2 and s, 5, "failed connects")
+    assert st["ok"] is False and st["connected"] is False and "cannot open" in st["last_error"]
     assert b.wait_state(0, ok=False, connected=False)["hello"] == ""
     mark = b.mark()
     b.emu.reappear()  # plugged in: the Uno resets when the service opens the port, HELLO 0.8 s later
@@ -219,7 +219,7 @@ def test_vanish_releases_held_buttons_then_reappear_resyncs(box):
     assert b.emu.led("training") == Led("training", "blink", 0.5)
     assert b.emu.led("approve") == Led("approve", "on")
     st = b.status()
-    assert st["losses"] == 1 and st["reconnects"] == 1 and st["down"] == ["sad", "training"]
+    assert st["losses"] == 1 and st["connects"] == 2 and st["down"] == ["sad", "training"]
 
 
 def test_box_reset_mid_run_is_handled_and_leds_reapplied(box):
@@ -257,3 +257,13 @@ def test_a_box_that_stops_answering_is_detected_and_reopened(box):
     assert back["reconnects"] == 1
     wait_for(lambda: b.emu.led("approve") == Led("approve", "on"), 3, "approve re-applied")
     assert b.status()["pings"] >= 1
+
+
+def test_the_box_id_is_robot_and_device_is_its_old_name():
+    from services.devices.arduino.service import ArduinoOptions
+
+    assert ArduinoOptions().robot == "box"
+    for given, want in (({"robot": "b2"}, "b2"), ({"device": "b3"}, "b3"), ({"robot": "b2", "device": "b3"}, "b3")):
+        opts = ArduinoOptions(**given)
+        opts.validate()
+        assert (opts.robot, opts.device) == (want, want), given
