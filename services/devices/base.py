@@ -165,7 +165,11 @@ class DeviceService(Service, Generic[D]):
             self._link_thread.start()
 
     def tick(self, now: float) -> None:
-        mono = time.monotonic()
+        self.tick_at(now, time.monotonic())
+
+    def tick_at(self, now: float, mono: float) -> None:
+        """One tick at wall time ``now`` and monotonic ``mono`` (``tick`` with the clock passed in: a test
+        runs the watchdog and its deadline wake-up on a controlled clock)."""
         with self._link_lock:
             driver = self._driver
         if driver is not self.active_driver:

@@ -6,7 +6,7 @@ import threading
 import time
 
 from services.devices.base import DeviceOptions, DeviceService
-from services.devices.safety import Backoff, CommandWatchdog, Link
+from services.devices.safety import Backoff, CommandWatchdog, DeadlineWake, Link
 
 
 def test_watchdog_trips_once_at_its_deadline_on_a_controlled_clock():
@@ -21,6 +21,58 @@ def test_watchdog_trips_once_at_its_deadline_on_a_controlled_clock():
     assert not w.tripped and w.deadline == 11.25
     w.disarm()                    # a stop: no deadline
     assert w.deadline is None and not w.expired(20.0) and w.trips == 1
+
+
+def test_deadline_wake_starts_one_timer_for_a_deadline_before_the_next_tick():
+    wake = threading.Event()
+    dw = DeadlineWake(wake)
+    assert not dw.before(None, 10.0, 0.025)          # nothing armed
+    assert not dw.before(10.03, 10.0, 0.025)         # the next tick comes first
+    now = time.monotonic()
+    assert dw.before(now + 0.01, now, 0.025)         # falls between two ticks: a timer for it
+    assert not dw.before(now + 0.01, now, 0.025)     # one timer per deadline
+    assert wake.wait(1.0) and time.monotonic() - now >= 0.01 - CommandWatchdog.TOLERANCE_S
+
+
+class StillService(DeviceService[None]):
+    """No connection: ``control`` only acts on the watchdog, and notes when."""
+
+    driver_name = "still"
+    supervised = False
+
+    def __init__(self, rate: float) -> None:
+        super().__init__(DeviceOptions(robot="r1"))
+        self.loop.period = 1.0 / rate
+        self.stopped_at: list[float] = []
+
+    def control(self, now: float, mono: float, driver: None) -> None:
+        if self.watchdog.expired(mono):
+            self.stopped_at.append(mono)
+
+
+def run_loop(svc: StillService, until: float) -> list[float]:
+    """The service loop on a controlled clock: a tick every period, and one at each deadline the base asked to
+    be woken at (what its timer does). Returns the tick times."""
+    times, mono = [], 0.0
+    while mono <= until:
+        svc.tick_at(1000.0 + mono, mono)
+        times.append(mono)
+        nxt = round(mono + svc.loop.period, 9)
+        woken = svc.deadline_wake.scheduled
+        mono = woken if woken is not None and mono < woken < nxt else nxt
+    return times
+
+
+def test_the_watchdog_acts_at_its_deadline_not_a_tick_later():
+    # 0.25 s after the last command, to the timer's tolerance, whatever the loop's phase (10 Hz: ticks at .2, .3)
+    for rate in (40.0, 10.0, 3.0):
+        svc = StillService(rate)
+        svc.watchdog.feed(0.0)
+        times = run_loop(svc, 1.0)
+        assert svc.stopped_at == [0.25], (rate, svc.stopped_at)
+        assert svc.status()["watchdog_trips"] == 1
+        if rate < 40.0:
+            assert 0.25 in times  # a tick of its own, woken by the base's timer
 
 
 def test_link_backs_off_doubling_and_resets_after_a_success():

@@ -12,8 +12,7 @@ import threading
 import time
 from dataclasses import dataclass
 
-from common.config import CommonOptions, ConfigError, option
-from common.keys import check_id
+from common.config import ConfigError, option
 from common.service import Service
 from services.devices.base import DeviceOptions, DeviceService
 from services.devices.sim.diff_drive_body import DiffDriveBody, DiffDriveBodyConfig
@@ -23,26 +22,19 @@ STATE_EVERY = 4  # ticks between state/R messages: 10 Hz at 40 Hz
 
 
 @dataclass
-class SimCreateOptions(CommonOptions):
+class SimCreateOptions(DeviceOptions):
     driver: str = option("sim-create", "device driver")
     robot: str = option("robot1", "robot id: subscribes cmd/<robot>, publishes pose/<robot> and state/<robot>")
-    rate: float = option(40.0, "pose rate, Hz (a tracker's rate, seed 000)")
-    wheel_base: float = option(0.26, "m (Create: 0.26, Create 2: 0.235)")
-    max_wheel_speed: float = option(0.5, "m/s per wheel (Open Interface limit)")
-    max_accel: float = option(1.0, "m/s² per wheel (our choice)")
-    arena: float = option(6.0, "side of the square arena, m, centred on the origin (walls hold)")
+    rate: float = option(40.0, "pose rate, Hz (a tracker's rate, seed 000)", gt=0)
+    wheel_base: float = option(0.26, "m (Create: 0.26, Create 2: 0.235)", gt=0)
+    max_wheel_speed: float = option(0.5, "m/s per wheel (Open Interface limit)", gt=0)
+    max_accel: float = option(1.0, "m/s² per wheel (our choice)", gt=0)
+    arena: float = option(6.0, "side of the square arena, m, centred on the origin (walls hold)", gt=0)
     x: float = option(0.0, "initial x, m")
     y: float = option(0.0, "initial y, m")
     theta: float = option(0.0, "initial heading, rad")
     odom_noise: float = option(0.0, "relative std of odometry error per wheel (0: exact)")
     seed: int = option(0, "seed of the noise")
-
-    def validate(self) -> None:
-        super().validate()
-        check_id(self.robot, "robot")
-        for name in ("rate", "wheel_base", "max_wheel_speed", "max_accel", "arena"):
-            if not getattr(self, name) > 0:
-                raise ConfigError(f"option {name!r}: must be > 0")
 
 
 class SimCreateService(Service):

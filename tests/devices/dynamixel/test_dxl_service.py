@@ -187,7 +187,7 @@ def test_follower_limp_outside_play_actuated_in_play_clamped_and_limp_after_the_
         assert now - last < 1.0, "still engaged 1 s after the last command"
         time.sleep(0.002)
     assert held_until is not None and held_until - last >= 0.15
-    # end to end across processes, wide bounds: the precise window is tests/devices/test_device_base.py's
+    # end to end across processes, wide bounds: the precise window is test_device_base.py's controlled clock
     assert 0.2 <= limp_at - last <= 1.0, limp_at - last
     st = wait_for(lambda: (x := r.status())["limp"] and x, 1, "status limp")
     assert st["watchdog_trips"] == 1 and st["engaged"] == []
