@@ -235,8 +235,10 @@ def test_missing_interface_is_not_ok_and_not_fatal(monkeypatch, buses):
         bus = buses([endpoint])
         states = Collector()
         bus.subscribe("state", states, "r1")
-        s = states.wait(1)[0]
-        assert s["ok"] is False and s["connected"] is False and "nosuchcan0" in s["error"]
+        # the interface is opened off the loop: states before the first attempt say "not connected"
+        s = states.wait(1, where=lambda m: "nosuchcan0" in m.get("error", ""))[0]
+        assert s["ok"] is False and s["connected"] is False
+        assert all(m["ok"] is False for m in states.messages)
         wait_for(lambda: wait_status(bus, "device", "r1")["connect_failures"] >= 3, 5, "retries with backoff")
         assert thread.is_alive()
     finally:
