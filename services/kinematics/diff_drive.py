@@ -10,7 +10,7 @@ slowly), and split the wanted motion in two, both expressed as robot commands ``
 then blend them, 70% high and 30% low by default (`blend`), and clamp to what the body can do
 (`clamp_to_profile`).
 
-How the two are mixed is the profile's ``blend``:
+How the two are mixed is the profile's ``blend``, a name of ``BLEND`` (profiles.py):
 
 * ``average`` (seed 000, word for word): the weighted average of the two commands. Near its goal the low
   command is small, so the average also scales the texture down to 70%: a weave, a wiggle or a turn toward the
@@ -30,11 +30,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
-from .profiles import DiffDriveProfile
+from common.diff_drive import body_command, clamp_wheels, wheel_speeds
+# compose / integrate_arc / relative / wrap_angle are also imported from here by the model's benches
+from common.geometry import Pose, compose, integrate_arc, relative, wrap_angle  # noqa: F401
 
-Pose = tuple[float, float, float]
+from .profiles import BLEND, DiffDriveProfile
+
 Command = tuple[float, float]
 
 _EPS = 1e-9
@@ -42,41 +45,6 @@ _EPS = 1e-9
 
 class TargetError(ValueError):
     """A planar target is malformed; the message names the field."""
-
-
-# --------------------------------------------------------------------------------------------------- poses
-
-
-def wrap_angle(a: float) -> float:
-    """Angle wrapped to [-pi, pi)."""
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
-
-
-def compose(a: Sequence[float], b: Sequence[float]) -> Pose:
-    """``a ⊕ b``: pose ``b`` given in ``a``'s frame, expressed in the frame ``a`` is given in."""
-    ax, ay, at = a
-    bx, by, bt = b
-    c, s = math.cos(at), math.sin(at)
-    return (ax + c * bx - s * by, ay + s * bx + c * by, wrap_angle(at + bt))
-
-
-def relative(a: Sequence[float], b: Sequence[float]) -> Pose:
-    """``a⁻¹ ⊕ b``: pose ``b`` expressed in the frame of pose ``a`` (both given in the same frame)."""
-    ax, ay, at = a
-    bx, by, bt = b
-    c, s = math.cos(at), math.sin(at)
-    dx, dy = bx - ax, by - ay
-    return (c * dx + s * dy, -s * dx + c * dy, wrap_angle(bt - at))
-
-
-def integrate_arc(pose: Sequence[float], v: float, omega: float, dt: float) -> Pose:
-    """Pose after holding ``(v, omega)`` for ``dt`` from ``pose``: the exact arc of a unicycle."""
-    phi, s = omega * dt, v * dt
-    if abs(phi) < 1e-9:
-        step = (s, 0.5 * s * phi, phi)
-    else:
-        step = (s * math.sin(phi) / phi, s * (1.0 - math.cos(phi)) / phi, phi)
-    return compose(pose, step)
 
 
 # ------------------------------------------------------------------------------------------- the two halves
@@ -206,27 +174,6 @@ def blend(high: Sequence[float], low: Sequence[float], ratio_high: float) -> Com
 # ------------------------------------------------------------------------------------------------- clamping
 
 
-def wheel_speeds(v: float, omega: float, wheel_base: float) -> tuple[float, float]:
-    """``(left, right)`` wheel speeds in m/s for a body command."""
-    half = 0.5 * wheel_base * omega
-    return (v - half, v + half)
-
-
-def body_command(left: float, right: float, wheel_base: float) -> Command:
-    """``(v, omega)`` for wheel speeds ``(left, right)``."""
-    return (0.5 * (left + right), (right - left) / wheel_base)
-
-
-def clamp_wheels(v: float, omega: float, wheel_base: float, max_wheel_speed: float) -> Command:
-    """Scale ``(v, omega)`` down until both wheels are within ``±max_wheel_speed``; the curvature is kept."""
-    left, right = wheel_speeds(v, omega, wheel_base)
-    peak = max(abs(left), abs(right))
-    if peak <= max_wheel_speed:
-        return (v, omega)
-    scale = max_wheel_speed / peak
-    return (v * scale, omega * scale)
-
-
 def clamp_to_profile(
     v: float,
     omega: float,
@@ -259,7 +206,7 @@ def clamp_to_profile(
     if peak > step:
         scale = step / peak
         left, right = pl + dl * scale, pr + dr * scale
-    return body_command(left, right, b)
+    return body_command((left, right), b)
 
 
 # ---------------------------------------------------------------------------------------------------- model
@@ -310,6 +257,26 @@ class PlanarTarget:
         return cls(rel=rel, delta=delta, dt=dt)
 
 
+#: The low-frequency half of a blend: (texture command, robot pose, leader pose, target rel, profile) -> command
+#: the body can perform. ``BLEND`` (profiles.py) names them.
+LowCommand = Callable[[Command, Sequence[float], Sequence[float], Sequence[float], DiffDriveProfile], Command]
+
+
+def average_low(high: Command, robot_pose: Sequence[float], leader_pose: Sequence[float], rel: Sequence[float],
+                p: DiffDriveProfile) -> Command:
+    """Seed 000's blend: the arc to the goal, averaged with the texture."""
+    return clamp_wheels(*low_frequency_command(robot_pose, leader_pose, rel, p.horizon_s, p.allow_reverse,
+                                               p.deadband_m), p.wheel_base, p.max_wheel_speed)
+
+
+def correction_low(high: Command, robot_pose: Sequence[float], leader_pose: Sequence[float], rel: Sequence[float],
+                   p: DiffDriveProfile) -> Command:
+    """Ours: the texture plus a correction toward the goal and a turn toward where the leader should appear."""
+    cv, cw = localisation_correction(robot_pose, leader_pose, rel, p.horizon_s, p.allow_reverse, p.deadband_m)
+    cw += p.look_gain * look_error(robot_pose, leader_pose, rel)
+    return clamp_wheels(high[0] + cv, high[1] + cw, p.wheel_base, p.max_wheel_speed)
+
+
 class DiffDriveModel:
     """Turns planar targets into drive commands for one robot, seed 000's blend.
 
@@ -317,6 +284,8 @@ class DiffDriveModel:
     of ``stale_after_s`` or more (default 0.25 s, the device watchdog: the robot has stopped by then) the previous
     command is taken as zero. Call `reset` when the robot was stopped by other means (mode change, stop command).
     """
+
+    Profile = DiffDriveProfile
 
     def __init__(
         self, profile: DiffDriveProfile, ratio_high: float | None = None, stale_after_s: float = 0.25
@@ -330,6 +299,7 @@ class DiffDriveModel:
         self._last_t: float | None = None
         self.last_low: Command = (0.0, 0.0)  # last localisation command, for telemetry
         self.last_high: Command = (0.0, 0.0)  # last texture command, for telemetry
+        self._low: LowCommand = BLEND.get(profile.blend)
 
     @property
     def last_command(self) -> Command:
@@ -350,14 +320,7 @@ class DiffDriveModel:
         # feasible motions: unclamped, a far-away goal gives a low-frequency speed of metres per second that
         # swamps the texture whatever the ratio
         high = clamp_wheels(*high_frequency_command(tgt.delta, tgt.dt), p.wheel_base, p.max_wheel_speed)
-        if p.blend == "correction":
-            cv, cw = localisation_correction(robot_pose, leader_pose, tgt.rel, p.horizon_s, p.allow_reverse,
-                                             p.deadband_m)
-            cw += p.look_gain * look_error(robot_pose, leader_pose, tgt.rel)
-            low = clamp_wheels(high[0] + cv, high[1] + cw, p.wheel_base, p.max_wheel_speed)
-        else:
-            low = clamp_wheels(*low_frequency_command(robot_pose, leader_pose, tgt.rel, p.horizon_s,
-                                                      p.allow_reverse, p.deadband_m), p.wheel_base, p.max_wheel_speed)
+        low = self._low(high, robot_pose, leader_pose, tgt.rel, p)
         self.last_high, self.last_low = high, low
         v, omega = blend(high, low, self.ratio_high)
         if self._last_t is None or now - self._last_t >= self.stale_after_s:

@@ -16,29 +16,29 @@ from common.config import CommonOptions, ConfigError, option
 from common.keys import check_id
 from common.service import Service
 from services.kinematics.diff_drive import DiffDriveModel
-from services.kinematics.profiles import ProfileError, load_diff_drive_profile, load_spine_profile
-from services.kinematics.spine import SpineModel
+from services.kinematics.profiles import MODELS, load_profile
+
+#: The public ``--model`` names: the body kind each drives and the body it defaults to.
+MODEL_KINDS = {"create": ("diff_drive", "create"), "joints": ("spine", "spine")}
 
 
 @dataclass
 class KinematicsOptions(CommonOptions):
     robot: str = option("robot1", "robot id: subscribes target/<robot>, publishes cmd/<robot>")
-    model: str = option("create", "body model", choices=("create", "joints"))
+    model: str = option("create", "body model", choices=tuple(MODEL_KINDS))
     leader: str | None = option(None, "leader entity (default: the target's 'leader' field)")
-    profile: str | None = option(None, "robot profile: a shipped name (create, create2, spine) or a TOML file "
+    profile: str | None = option(None, "robot body: a shipped name (create, create2, spine) or a body TOML file "
                                        "(default: create for --model create, spine for --model joints)")
     stale: float = option(0.2, "s after which a pose is too old to steer by (stricter than WIRE.md's 0.25 s, so "
-                               "that the robot has stopped by then)")
-    target_timeout: float = option(0.1, "s without a target (the matcher stopped) before the robot is stopped")
+                               "that the robot has stopped by then)", gt=0)
+    target_timeout: float = option(0.1, "s without a target (the matcher stopped) before the robot is stopped",
+                                   gt=0)
 
     def validate(self) -> None:
         super().validate()
         check_id(self.robot, "robot")
         if self.leader is not None:
             check_id(self.leader, "leader")
-        for name in ("stale", "target_timeout"):
-            if not getattr(self, name) > 0:
-                raise ConfigError(f"option {name!r}: must be > 0")
 
 
 class KinematicsService(Service):
@@ -50,13 +50,15 @@ class KinematicsService(Service):
 
     def __init__(self, options: KinematicsOptions) -> None:
         super().__init__(options)
+        kind, default_body = MODEL_KINDS[options.model]
         try:
-            if options.model == "create":
-                self.model = DiffDriveModel(load_diff_drive_profile(options.profile or "create"))
-            else:
-                self.model = SpineModel(load_spine_profile(options.profile or "spine"))
-        except ProfileError as exc:
+            profile = load_profile(options.profile or default_body)
+        except ConfigError as exc:
             raise ConfigError(f"option 'profile': {exc}") from None
+        if profile.kind != kind:
+            raise ConfigError(f"option 'profile': {profile.name!r} is a {profile.kind} body, but --model "
+                              f"{options.model} drives a {kind}")
+        self.model = MODELS.get(kind)(profile)  # the body's kind picks the model
         self._lock = threading.Lock()
         self._leaders: dict[str, Latest] = {}
         self._commanding = False   # a motion command went out since the last stop

@@ -107,6 +107,8 @@ def clamp_joint(current: float, wanted: float, joint: JointProfile, dt: float) -
 class SpineModel:
     """Turns joints targets into joints commands for one spine (seed 001)."""
 
+    Profile = SpineProfile
+
     def __init__(self, profile: SpineProfile) -> None:
         self.profile = profile
 

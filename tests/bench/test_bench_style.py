@@ -44,10 +44,10 @@ def test_the_seed_blend_and_an_inexact_body_run_too():
 def test_a_profile_file_is_used_and_a_bad_one_is_named(tmp_path, capsys):
     import pytest
 
-    from services.kinematics.profiles import PROFILE_DIR
+    from bodies import body_path
 
     own = tmp_path / "no_look.toml"
-    own.write_text((PROFILE_DIR / "create.toml").read_text().replace("look_gain = 2.0", "look_gain = 0.0"))
+    own.write_text(body_path("create").read_text() + "\n[kinematics]\nlook_gain = 0.0\n")
     out = tmp_path / "f.json"
     args = ["--style", "polite", "--seeds", "3", "--record-s", "15", "--play-s", "15", "--json", str(out)]
     assert main([*args, "--profile", str(own)]) == 0
@@ -56,7 +56,7 @@ def test_a_profile_file_is_used_and_a_bad_one_is_named(tmp_path, capsys):
     assert json.loads(out.read_text())["fidelity"]["polite"]["dancer"] != without_look
     capsys.readouterr()
     bad = tmp_path / "bad.toml"
-    bad.write_text('kind = "diff_drive"\nlook_gain = -1\n')
+    bad.write_text(body_path("create").read_text() + "\n[kinematics]\nlook_gain = -1\n")
     with pytest.raises(SystemExit) as exc:
         main(["--profile", str(bad)])
     assert exc.value.code == 2 and "look_gain" in capsys.readouterr().err

@@ -20,14 +20,21 @@ CREATE = {
     "wheel_base": 0.26,
     "max_wheel_speed": 0.5,
     "max_accel": 1.0,
-    "blend_high": 0.7,
-    "horizon_s": 0.5,
-    "allow_reverse": True,
+    "kinematics": {"blend_high": 0.7, "horizon_s": 0.5, "allow_reverse": True},
 }
+BODY_KEYS = ("kind", "name", "wheel_base", "max_wheel_speed", "max_accel", "radius", "wheel_bse")
+
+
+def create(**patch):
+    """CREATE with ``patch``: body facts at the top, the model's settings in its [kinematics] table."""
+    body = {**CREATE, **{k: v for k, v in patch.items() if k in BODY_KEYS}}
+    body["kinematics"] = {**CREATE["kinematics"], **{k: v for k, v in patch.items() if k not in BODY_KEYS}}
+    return body
+
+
 SPINE = {
     "kind": "spine",
-    "damp_away": 0.8,
-    "amplify_toward": 1.5,
+    "kinematics": {"damp_away": 0.8, "amplify_toward": 1.5},
     "joints": [
         {"name": "head_tilt", "lower": -0.8, "upper": 0.8, "max_speed": 4.0},
         {"name": "body_roll", "lower": -0.6, "upper": 0.6, "max_speed": 4.0},
@@ -59,7 +66,8 @@ def test_profile_from_dict_builds_both_kinds():
 
 
 def test_ints_are_accepted_for_floats():
-    assert profile_from_dict({**CREATE, "max_accel": 2}).max_accel == 2.0
+    assert profile_from_dict(create(max_accel=2)).max_accel == 2.0
+    assert profile_from_dict(create(look_gain=1)).look_gain == 1.0
 
 
 @pytest.mark.parametrize(
@@ -81,7 +89,7 @@ def test_ints_are_accepted_for_floats():
 )
 def test_diff_drive_errors_name_the_key(patch, key):
     with pytest.raises(ProfileError, match=key):
-        profile_from_dict({**CREATE, **patch})
+        profile_from_dict(create(**patch))
 
 
 def test_missing_kind_is_named():
@@ -115,19 +123,23 @@ def test_spine_errors():
     with pytest.raises(ProfileError, match="duplicate"):
         profile_from_dict({**SPINE, "joints": [SPINE["joints"][0], SPINE["joints"][0]]})
     with pytest.raises(ProfileError, match="damp_away"):
-        profile_from_dict({**SPINE, "damp_away": "lots"})
+        profile_from_dict({**SPINE, "kinematics": {"damp_away": "lots"}})
 
 
 def test_file_errors_name_the_file_and_key(tmp_path: Path):
     bad = tmp_path / "wobbly.toml"
-    bad.write_text('kind = "diff_drive"\nwheel_base = 0.2\nturbo = true\n')
-    with pytest.raises(ProfileError, match=r"wobbly\.toml: turbo"):
+    facts = 'kind = "diff_drive"\nwheel_base = 0.2\nmax_wheel_speed = 0.5\nmax_accel = 1.0\n'
+    bad.write_text(facts + "turbo = true\n")
+    with pytest.raises(ProfileError, match=r"'turbo' in wobbly\.toml"):
+        load_profile(bad)
+    bad.write_text(facts + "[kinematics]\nlook_gain = -1\n")
+    with pytest.raises(ProfileError, match=r"'kinematics\.look_gain' in wobbly\.toml: must be >= 0, got -1"):
         load_profile(bad)
     broken = tmp_path / "broken.toml"
     broken.write_text("kind = \n")
     with pytest.raises(ProfileError, match="broken.toml"):
         load_profile(broken)
-    with pytest.raises(ProfileError, match="no such profile"):
+    with pytest.raises(ProfileError, match="no such body"):
         load_profile("no_such_robot")
     with pytest.raises(ProfileError, match="kind"):
         load_diff_drive_profile("spine")
@@ -136,6 +148,7 @@ def test_file_errors_name_the_file_and_key(tmp_path: Path):
 
 def test_file_name_is_the_default_name(tmp_path: Path):
     p = tmp_path / "roomba.toml"
-    p.write_text('kind = "diff_drive"\nwheel_base = 0.23\n')
+    p.write_text('kind = "diff_drive"\nwheel_base = 0.23\nmax_wheel_speed = 0.4\nmax_accel = 1.0\n')
     prof = load_profile(p)
-    assert prof.name == "roomba" and prof.wheel_base == 0.23 and prof.max_wheel_speed == 0.5
+    assert prof.name == "roomba" and prof.wheel_base == 0.23 and prof.max_wheel_speed == 0.4
+    assert prof.blend == "correction"  # the model's defaults where the body file has no [kinematics] table

@@ -7,12 +7,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from services.devices.sim.servo_chain import ServoChain
-from services.kinematics.profiles import JointProfile, SpineProfile, load_spine_profile
+from bodies import Joint, SpineBody
+from services.kinematics.profiles import SpineProfile, load_spine_profile
 from services.kinematics.spine import MIN_VELOCITY, JointTargetError, JointsTarget, SpineModel, weight_delta
 
 TICK = 1.0 / 40.0
 SPINE = load_spine_profile("spine")
-ONE = SpineProfile(name="one", joints=(JointProfile("j", -1.0, 1.0, 4.0),))
+ONE = SpineProfile(body=SpineBody(name="one", joints=(Joint("j", -1.0, 1.0, 4.0),)))
 
 
 def target(position, delta, names=("j",), dt=TICK):
