@@ -44,6 +44,8 @@ from typing import Mapping
 
 import numpy as np
 
+from common.geometry import wrap_angle  # noqa: F401  (also imported from here by the matcher and trackers)
+
 FEATURES: tuple[str, ...] = ("distance", "bearing", "speed", "turn_rate", "facing")
 MIRRORED: tuple[str, ...] = ("bearing", "turn_rate")  # features that change sign under a left-right mirror
 
@@ -65,20 +67,6 @@ Signature = dict[str, np.ndarray]
 
 class SignatureError(ValueError):
     """Bad input to a signature or fidelity function; the message names the argument or feature at fault."""
-
-
-def wrap_angle(a: np.ndarray | float) -> np.ndarray | float:
-    """Wrap an angle (or array of angles) in radians to (-pi, pi]."""
-    if np.ndim(a) == 0:
-        w = math.pi - math.fmod(math.pi - float(a), 2.0 * math.pi)
-        if w <= -math.pi:
-            w += 2.0 * math.pi
-        elif w > math.pi:
-            w -= 2.0 * math.pi
-        return w
-    arr = np.asarray(a, dtype=float)
-    w = math.pi - np.mod(math.pi - arr, 2.0 * math.pi)
-    return np.where(w <= -math.pi, w + 2.0 * math.pi, w)
 
 
 def _poses(name: str, value: object) -> np.ndarray:

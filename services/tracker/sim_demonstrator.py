@@ -6,7 +6,7 @@ for a forward speed and a turn rate; the Create's body then limits them, as the 
 
 - differential drive: no sideways motion; the pose moves along exact arcs;
 - each wheel's speed |v ± omega·b/2| <= 0.5 m/s (wheel base b = 0.26 m) and changes by at most 1 m/s² · dt
-  (``DiffDriveProfile`` of ``services/kinematics/profiles.py``);
+  (the Create's body, ``bodies/create.toml``);
 - the arena: the robot brakes in time (planned at ``brake_decel``) to stop ``wall_clearance`` from a wall, and
   steers away from walls it is heading into.
 
@@ -46,9 +46,12 @@ from typing import Callable, Protocol
 
 import numpy as np
 
-from common.fidelity import wrap_angle
-from services.kinematics.profiles import DiffDriveProfile
+from bodies import DiffDriveBody, load_body
+from common.diff_drive import body_command, wheel_speeds
+from common.geometry import advance, wrap_angle
 from services.tracker.sim_walker import Arena, Pose, SimWalker, Walker, check_dt, make_rng
+
+_CREATE = load_body("create")
 
 # Documented signature ranges per style: {summary key: (low, high)}; see the module docstring.
 STYLE_RANGES: dict[str, dict[str, tuple[float, float]]] = {
@@ -76,8 +79,8 @@ class DemonstratorConfig:
     """Settings of ``Demonstrator``."""
 
     arena: Arena = field(default_factory=Arena)  # the floor; 6×6 m, our choice (same as the walker's)
-    drive: DiffDriveProfile = field(default_factory=DiffDriveProfile)  # Create limits; kinematics profile
-    robot_radius: float = 0.17  # m, Create body radius (~34 cm across); seed 000 / our choice
+    drive: DiffDriveBody = _CREATE  # the Create's wheels and limits
+    robot_radius: float = _CREATE.radius  # m, the Create's disc (bodies/create.toml)
     wall_clearance: float = 0.35  # m from a wall at which the centre must be able to stop; our choice
     wall_turn_band: float = 0.6  # m: heading into a wall closer than clearance + this steers away; our choice
     brake_decel: float = 0.8  # m/s², deceleration braking is planned with (below max_accel); our choice
@@ -395,11 +398,11 @@ class Demonstrator:
         dist = math.hypot(dx, dy)
         bearing = float(wrap_angle(math.atan2(dy, dx) - th))
         facing = (-dx * math.cos(leader[2]) - dy * math.sin(leader[2])) / dist if dist > 1e-9 else 0.0
-        b = c.drive.wheel_base
+        v, w = body_command((self._wl, self._wr), c.drive.wheel_base)
         return Observation(t=self._t, dt=dt, robot=self._pose, leader=leader, distance=dist, bearing=bearing,
                            facing=facing, leader_speed=self._leader_speed,
                            leader_still=self._leader_speed < c.leader_still_speed,
-                           speed=0.5 * (self._wl + self._wr), omega=(self._wr - self._wl) / b)
+                           speed=v, omega=w)
 
     def _limit(self, v: float, w: float, dt: float) -> tuple[float, float]:
         """Apply the walls and the Create's wheel limits; returns the new (left, right) wheel speeds."""
@@ -419,13 +422,13 @@ class Demonstrator:
                 w += 2.0 * (1.0 - df / band) * math.copysign(1.0, float(wrap_angle(centre - th)))
             elif v < 0 and db < band:
                 w += 2.0 * (1.0 - db / band) * math.copysign(1.0, float(wrap_angle(centre - th - math.pi)))
-        vl, vr = v - 0.5 * w * b, v + 0.5 * w * b
+        vl, vr = wheel_speeds(v, w, b)
         s = max(abs(vl), abs(vr)) / vmax
         if s > 1.0:  # keep the curvature, slow down
             vl, vr = vl / s, vr / s
-        v, w = 0.5 * (vl + vr), (vr - vl) / b
+        v, w = body_command((vl, vr), b)
         v = _clip(v, -math.sqrt(2 * c.brake_decel * db), math.sqrt(2 * c.brake_decel * df))
-        vl, vr = v - 0.5 * w * b, v + 0.5 * w * b
+        vl, vr = wheel_speeds(v, w, b)
         step = acc * dt
         wl = self._wl + _clip(vl - self._wl, -step, step)
         wr = self._wr + _clip(vr - self._wr, -step, step)
@@ -442,16 +445,9 @@ class Demonstrator:
             return self._pose
         v_want, w_want = self.controller.command(obs)
         self._wl, self._wr = self._limit(v_want, w_want, dt)
-        b = self.config.drive.wheel_base
-        v, w = 0.5 * (self._wl + self._wr), (self._wr - self._wl) / b
+        v, w = body_command((self._wl, self._wr), self.config.drive.wheel_base)
         self.last_command = (v, w)
-        x, y, th = self._pose
-        dth = w * dt
-        half = 0.5 * dth
-        chord = v * dt * (math.sin(half) / half if abs(half) > 1e-9 else 1.0)
-        x += chord * math.cos(th + half)
-        y += chord * math.sin(th + half)
-        self._pose = (x, y, float(wrap_angle(th + dth)))
+        self._pose = advance(self._pose, v * dt, w * dt)
         self._t += dt
         return self._pose
 

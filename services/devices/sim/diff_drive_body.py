@@ -12,8 +12,9 @@ fixed scale drawn once, ``wheel_scale_std``, plus white noise per sub-step, ``wh
 true path drift from the commanded one as a real robot's does; and odometry noise (``odom_noise``), which only
 corrupts the dead-reckoned pose the robot reports about itself. The true pose is what a tracker would see.
 
-This module deliberately shares no code with `services.kinematics`: it stands for the physical world, against
-which the kinematic model is tested, so a mistake in the model cannot cancel out here.
+This module shares no code with `services.kinematics`: it stands for the physical world, against which the
+kinematic model is tested, so a mistake in the model cannot cancel out here. Both use the plain geometry of
+`common.geometry` and `common.diff_drive`, and the body's facts of `bodies/create.toml` by default.
 """
 
 from __future__ import annotations
@@ -24,50 +25,47 @@ from typing import Any
 
 import numpy as np
 
-Pose = tuple[float, float, float]
+from bodies import DiffDriveBody, load_body
+from common.config import check_fields, option
+from common.diff_drive import Wheels, body_command, limit_wheels, wheel_speeds
+from common.geometry import Pose, advance, wrap_angle
 
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
+_CREATE = load_body("create")
 
 
 def _advance(pose: Pose, dl: float, dr: float, wheel_base: float) -> Pose:
     """Pose after the wheels roll ``dl`` and ``dr`` metres, along the exact arc."""
-    x, y, th = pose
-    ds = 0.5 * (dl + dr)
-    dth = (dr - dl) / wheel_base
-    if abs(dth) < 1e-9:
-        fx, fy = ds, 0.5 * ds * dth
-    else:
-        fx, fy = ds * math.sin(dth) / dth, ds * (1.0 - math.cos(dth)) / dth
-    c, s = math.cos(th), math.sin(th)
-    return (x + c * fx - s * fy, y + s * fx + c * fy, _wrap(th + dth))
+    return advance(pose, *body_command((dl, dr), wheel_base))
 
 
 @dataclass(frozen=True)
 class DiffDriveBodyConfig:
     """Configuration of the simulated Create body."""
 
-    wheel_base: float = 0.26  # m; Create 260 mm (Open Interface spec); 0.235 for a Create 2
-    max_wheel_speed: float = 0.5  # m/s per wheel; Open Interface limit ±500 mm/s (seed 000)
-    max_accel: float = 1.0  # m/s² per wheel; our choice, same as the kinematics profile (seed 000: "slowly")
-    watchdog_s: float = 0.25  # s without a command before the body stops itself; WIRE.md, Commands
-    radius: float = 0.17  # m, the body's disc; the Create is about 0.34 m across (our rounding)
+    wheel_base: float = option(_CREATE.wheel_base, "m between the wheels (bodies/create.toml)", gt=0)
+    max_wheel_speed: float = option(_CREATE.max_wheel_speed, "m/s per wheel (bodies/create.toml)", gt=0)
+    max_accel: float = option(_CREATE.max_accel, "m/s² per wheel (bodies/create.toml)", gt=0)
+    watchdog_s: float = option(0.25, "s without a command before the body stops itself; WIRE.md, Commands",
+                               gt=0)
+    radius: float = option(_CREATE.radius, "m, the body's disc (bodies/create.toml)", ge=0)
     arena: tuple[float, float, float, float] | None = (-3.0, 3.0, -3.0, 3.0)  # xmin, xmax, ymin, ymax; our choice
     initial_pose: Pose = (0.0, 0.0, 0.0)  # x, y, theta at start; our choice
-    wheel_scale_std: float = 0.0  # relative std of each wheel's fixed speed error (drawn once); our choice
-    wheel_noise: float = 0.0  # relative std of the per-sub-step wheel speed noise; our choice
-    odom_noise: float = 0.0  # relative std of the error on each wheel's measured travel (odometry only)
+    wheel_scale_std: float = option(0.0, "relative std of each wheel's fixed speed error (drawn once); our "
+                                         "choice", ge=0)
+    wheel_noise: float = option(0.0, "relative std of the per-sub-step wheel speed noise; our choice", ge=0)
+    odom_noise: float = option(0.0, "relative std of the error on each wheel's measured travel (odometry "
+                                    "only)", ge=0)
     seed: int | None = 0  # seed of the noise generator
-    max_substep_s: float = 0.005  # s, longest integration sub-step; our choice
+    max_substep_s: float = option(0.005, "s, longest integration sub-step; our choice", gt=0)
+
+    @classmethod
+    def for_body(cls, body: DiffDriveBody, **settings: Any) -> DiffDriveBodyConfig:
+        """The simulated ``body`` (its wheel base, limits and size), with the other ``settings``."""
+        return cls(wheel_base=body.wheel_base, max_wheel_speed=body.max_wheel_speed, max_accel=body.max_accel,
+                   radius=body.radius, **settings)
 
     def __post_init__(self) -> None:
-        for name in ("wheel_base", "max_wheel_speed", "max_accel", "watchdog_s", "max_substep_s"):
-            if not getattr(self, name) > 0.0:
-                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
-        for name in ("radius", "wheel_scale_std", "wheel_noise", "odom_noise"):
-            if not getattr(self, name) >= 0.0:
-                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
+        check_fields(self)
         if self.arena is not None:
             xmin, xmax, ymin, ymax = self.arena
             if xmax - xmin <= 2 * self.radius or ymax - ymin <= 2 * self.radius:
@@ -91,8 +89,8 @@ class DiffDriveBody:
         self._pose: Pose = tuple(float(v) for v in c.initial_pose)  # type: ignore[assignment]
         self._odom: Pose = self._pose
         self._t: float | None = None
-        self._cmd = (0.0, 0.0)  # commanded wheel speeds (left, right), m/s
-        self._wheels = (0.0, 0.0)  # actual wheel speeds, m/s
+        self._cmd = Wheels(0.0, 0.0)  # commanded wheel speeds, m/s
+        self._wheels = Wheels(0.0, 0.0)  # actual wheel speeds, m/s
         self._last_cmd_t: float | None = None
         self.bump = False  # a wall blocked the body during the last step
         self.watchdog_tripped = False  # the watchdog stopped the body since the last command
@@ -120,15 +118,14 @@ class DiffDriveBody:
         return self._odom
 
     @property
-    def wheel_speeds(self) -> tuple[float, float]:
-        """Actual (left, right) wheel speeds, m/s."""
+    def wheel_speeds(self) -> Wheels:
+        """Actual wheel speeds, m/s."""
         return self._wheels
 
     @property
     def velocity(self) -> tuple[float, float]:
         """Actual (v, omega)."""
-        left, right = self._wheels
-        return (0.5 * (left + right), (right - left) / self.config.wheel_base)
+        return body_command(self._wheels, self.config.wheel_base)
 
     @property
     def moving(self) -> bool:
@@ -149,7 +146,7 @@ class DiffDriveBody:
 
     def set_pose(self, pose: Pose) -> None:
         """Put the body somewhere by hand (odometry follows); it keeps its speeds."""
-        self._pose = (float(pose[0]), float(pose[1]), _wrap(float(pose[2])))
+        self._pose = (float(pose[0]), float(pose[1]), float(wrap_angle(float(pose[2]))))
         self._odom = self._pose
 
     # ----------------------------------------------------------------------------------------- commands
@@ -160,12 +157,7 @@ class DiffDriveBody:
             raise ValueError(f"command must be finite, got v={v!r}, omega={omega!r}")
         self.step(now)
         c = self.config
-        half = 0.5 * c.wheel_base * omega
-        left, right = v - half, v + half
-        peak = max(abs(left), abs(right))
-        if peak > c.max_wheel_speed:
-            left, right = left * c.max_wheel_speed / peak, right * c.max_wheel_speed / peak
-        self._cmd = (left, right)
+        self._cmd = limit_wheels(wheel_speeds(v, omega, c.wheel_base), c.max_wheel_speed)
         self._last_cmd_t = self._t
         self.watchdog_tripped = False
 
@@ -176,8 +168,8 @@ class DiffDriveBody:
         self._last_cmd_t = self._t
 
     def _halt(self) -> None:
-        self._cmd = (0.0, 0.0)
-        self._wheels = (0.0, 0.0)
+        self._cmd = Wheels(0.0, 0.0)
+        self._wheels = Wheels(0.0, 0.0)
 
     def step(self, now: float) -> None:
         """Integrate up to ``now``. A time before the body's clock is ignored."""
@@ -219,7 +211,7 @@ class DiffDriveBody:
         if peak > limit:
             dl, dr = dl * limit / peak, dr * limit / peak
         nl, nr = wl + dl, wr + dr
-        self._wheels = (nl, nr)
+        self._wheels = Wheels(nl, nr)
         # wheel travel this sub-step (speeds ramp linearly within it)
         tl, tr = 0.5 * (wl + nl) * h, 0.5 * (wr + nr) * h
         if tl == 0.0 and tr == 0.0:

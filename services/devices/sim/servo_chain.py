@@ -12,6 +12,8 @@ from __future__ import annotations
 import math
 from typing import Any, Mapping, Sequence
 
+from bodies import SpineBody
+
 
 class ServoChain:
     """Joints ``joints`` with ``limits`` (``(lower, upper)`` rad, per joint) and ``max_speed`` (rad/s)."""
@@ -50,6 +52,13 @@ class ServoChain:
         self._vel = [0.0] * len(self.names)
         self._t: float | None = None
         self._limp = bool(limp)
+
+    @classmethod
+    def for_body(cls, body: SpineBody, initial: Mapping[str, float] | Sequence[float] | None = None,
+                 limp: bool = False) -> ServoChain:
+        """The chain of ``body`` (``bodies/spine.toml``): its joints, their ranges and speeds."""
+        return cls(body.names, [(j.lower, j.upper) for j in body.joints], [j.max_speed for j in body.joints],
+                   initial, limp)
 
     # ----------------------------------------------------------------------------------------- helpers
 
