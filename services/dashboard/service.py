@@ -18,12 +18,12 @@ import time
 from dataclasses import dataclass
 
 from common.bus import Publisher
+from common.buttons import BUTTONS, UNDO_CHORD
 from common.config import CommonOptions, ConfigError, option
 from common.keys import InvalidIdError, check_id
 from common.service import Service
 from services.dashboard.server import DashboardServer
 from services.dashboard.state import DashboardConfig, DashboardState
-from services.ui_buttons.machine import MachineConfig
 
 DATASETS_EVERY_S = 2.0  # the datasets list is refreshed at least this often (our choice)
 DRAG_TIMEOUT_S = 0.5    # a drag the page stopped updating (closed, frozen) ends after this long (our choice; the
@@ -81,10 +81,8 @@ class DashboardService(Service):
         super().__init__(options)
         self.state = DashboardState(DashboardConfig(arena_m=options.arena))
         self.server: DashboardServer | None = None
-        mc = MachineConfig()
-        self.buttons = (mc.training_button, mc.reset_button, mc.approve_button, mc.disapprove_button,
-                        *mc.action_buttons)
-        self.chord = (mc.approve_button, mc.disapprove_button)
+        self.buttons = BUTTONS
+        self.chord = UNDO_CHORD
         self._pose_pubs: dict[str, Publisher] = {}
         self._drags: dict[str, tuple[dict, float]] = {}  # entity -> (pose to publish, monotonic time of its update)
         self._next_frame = 0.0

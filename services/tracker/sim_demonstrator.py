@@ -447,7 +447,13 @@ class Demonstrator:
         self._wl, self._wr = self._limit(v_want, w_want, dt)
         v, w = body_command((self._wl, self._wr), self.config.drive.wheel_base)
         self.last_command = (v, w)
-        self._pose = advance(self._pose, v * dt, w * dt)
+        x, y, th = self._pose
+        dth = w * dt
+        half = 0.5 * dth
+        chord = v * dt * (math.sin(half) / half if abs(half) > 1e-9 else 1.0)
+        x += chord * math.cos(th + half)
+        y += chord * math.sin(th + half)
+        self._pose = (x, y, float(wrap_angle(th + dth)))
         self._t += dt
         return self._pose
 

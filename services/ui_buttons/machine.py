@@ -32,6 +32,7 @@ import math
 from dataclasses import dataclass, fields
 from typing import Union
 
+from common import buttons
 from common.messages import MODES
 
 IDLE, RECORD, PLAY = "idle", "record", "play"
@@ -39,14 +40,14 @@ IDLE, RECORD, PLAY = "idle", "record", "play"
 
 @dataclass(frozen=True)
 class MachineConfig:
-    training_button: str = "training"  # toggles record/play (DEVICES.md names)
-    reset_button: str = "reset"  # hold to reset (DEVICES.md)
-    approve_button: str = "approve"  # DEVICES.md
-    disapprove_button: str = "disapprove"  # DEVICES.md
-    action_buttons: tuple[str, ...] = ("happy", "sad")  # buttons that emit `action` events named after them (DEVICES.md)
-    training_led: str = "training"  # DEVICES.md: a button's light has the button's name
-    approve_led: str = "approve"  # DEVICES.md
-    disapprove_led: str = "disapprove"  # DEVICES.md
+    training_button: str = buttons.TRAINING  # toggles record/play (DEVICES.md names)
+    reset_button: str = buttons.RESET  # hold to reset (DEVICES.md)
+    approve_button: str = buttons.APPROVE  # DEVICES.md
+    disapprove_button: str = buttons.DISAPPROVE  # DEVICES.md
+    action_buttons: tuple[str, ...] = buttons.ACTIONS  # buttons that emit `action` events named after them
+    training_led: str = buttons.TRAINING  # DEVICES.md: a button's light has the button's name
+    approve_led: str = buttons.APPROVE  # DEVICES.md
+    disapprove_led: str = buttons.DISAPPROVE  # DEVICES.md
     record_blink_s: float = 0.5  # training light blink period while recording (brief)
     flash_s: float = 0.3  # approve/disapprove light on-time after their event (brief)
     chord_s: float = 0.15  # approve+disapprove pressed this close together is undo (brief)

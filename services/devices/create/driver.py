@@ -22,6 +22,7 @@ from typing import Any, Callable, Protocol
 
 import serial
 
+from common.diff_drive import Wheels
 from services.devices.create import protocol as oi
 from services.devices.create.odometry import Odometry, Pose
 from services.devices.create.profiles import CREATE2, CreateProfile, get_profile
@@ -219,12 +220,12 @@ class CreateDriver:
 
     # --- commands -------------------------------------------------------------------------------------------
 
-    def drive(self, v: float, omega: float) -> tuple[float, float]:
+    def drive(self, v: float, omega: float) -> Wheels:
         """Drive Direct (145) for body speed ``v`` m/s and yaw rate ``omega`` rad/s (CCW positive). Wheel
-        speeds over ``max_wheel_speed`` are scaled down together (path kept). Returns (right, left) in m/s."""
-        right, left = oi.wheel_speeds(v, omega, self.profile.wheel_base, self.profile.max_wheel_speed)
-        self._write(oi.drive_direct(right, left), "driving")
-        return right, left
+        speeds over ``max_wheel_speed`` are scaled down together (path kept). Returns the wheel speeds, m/s."""
+        wheels = oi.wheel_speeds(v, omega, self.profile.wheel_base, self.profile.max_wheel_speed)
+        self._write(oi.drive_direct_wheels(wheels), "driving")
+        return wheels
 
     def drive_wheels(self, right: float, left: float) -> None:
         """Drive Direct (145) with explicit wheel speeds in m/s (each ±0.5)."""

@@ -1,9 +1,10 @@
 """Dead-reckoning pose of a Create from wheel encoder counts (Create 2) or distance/angle packets (Create)."""
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
+from common.diff_drive import body_command
+from common.geometry import advance, wrap_angle
 from services.devices.create.protocol import ENCODER_M_PER_COUNT
 
 
@@ -12,12 +13,6 @@ class Pose:
     x: float      # m, odometry frame (the start pose is the origin, facing +x)
     y: float      # m
     theta: float  # rad, CCW positive, wrapped to (-pi, pi]
-
-
-def wrap_angle(theta: float) -> float:
-    """``theta`` wrapped to (-pi, pi]."""
-    wrapped = math.remainder(theta, 2.0 * math.pi)
-    return math.pi if wrapped == -math.pi else wrapped
 
 
 def encoder_delta(new: int, old: int) -> int:
@@ -45,7 +40,7 @@ class Odometry:
 
     @property
     def pose(self) -> Pose:
-        return Pose(self._x, self._y, wrap_angle(self._theta))
+        return Pose(self._x, self._y, float(wrap_angle(self._theta)))
 
     def reset(self, pose: Pose | None = None) -> None:
         """Set the pose (origin by default); keeps the encoder reference."""
@@ -63,21 +58,17 @@ class Odometry:
         dl = encoder_delta(left, self._last[0]) * self.m_per_count
         dr = encoder_delta(right, self._last[1]) * self.m_per_count
         self._last = (left, right)
-        return self._integrate((dl + dr) / 2.0, (dr - dl) / self.wheel_base)
+        return self._integrate(*body_command((dl, dr), self.wheel_base))
 
     def update_wheels(self, left_m: float, right_m: float) -> Pose:
         """Wheel travel in m since the last update."""
-        return self._integrate((left_m + right_m) / 2.0, (right_m - left_m) / self.wheel_base)
+        return self._integrate(*body_command((left_m, right_m), self.wheel_base))
 
     def update_distance_angle(self, distance: float, angle: float) -> Pose:
         return self._integrate(distance, angle)
 
     def _integrate(self, d: float, dtheta: float) -> Pose:
-        half = dtheta / 2.0
-        chord = d * (math.sin(half) / half if abs(half) > 1e-12 else 1.0)  # exact for a circular arc
-        mid = self._theta + half
-        self._x += chord * math.cos(mid)
-        self._y += chord * math.sin(mid)
-        self._theta += dtheta
+        # each step is a circular arc: exact for constant wheel speeds
+        self._x, self._y, self._theta = advance((self._x, self._y, self._theta), d, dtheta)
         self.distance += d
         return self.pose

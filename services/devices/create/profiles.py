@@ -1,9 +1,11 @@
-"""Robot profiles: what differs between the iRobot Create and the Create 2 (DEVICES.md)."""
+"""Robot profiles: what differs between the iRobot Create and the Create 2 (DEVICES.md). The body's facts
+(wheel base, wheel speed limit) come from its description, ``bodies/<name>.toml``; the rest is the device's."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Mapping
+from typing import Any, Mapping
 
+from bodies import load_body
 from services.devices.create.protocol import Note
 
 # Stream packets both robots send: bumps, distance, angle, charging state, voltage, current, charge,
@@ -34,12 +36,12 @@ class CreateProfile:
 
     name: str                                # profile name ("create" or "create2")
     baud: int                                # serial rate (DEVICES.md: Create 57600, Create 2 115200)
-    wheel_base: float                        # m between the wheels (DEVICES.md: Create 0.260, Create 2 0.235)
+    wheel_base: float                        # m between the wheels (bodies/<name>.toml)
     has_encoders: bool                       # packets 43/44 exist (Create 2 only, DEVICES.md)
     has_stop: bool                           # opcodes 173 Stop / 7 Reset exist (Create 2 only, DEVICES.md)
     max_song_number: int                     # highest song slot (OI specs: Create 15, Create 2 4)
     stream_packets: tuple[int, ...] = BASE_STREAM_PACKETS  # ids requested with 148 (DEVICES.md)
-    max_wheel_speed: float = 0.5             # m/s per wheel (DEVICES.md: ±500 mm/s)
+    max_wheel_speed: float = 0.5             # m/s per wheel (bodies/<name>.toml; DEVICES.md: ±500 mm/s)
     max_stream_frame: int = 172              # bytes per stream frame (DEVICES.md: 172 at 115200, 86 at 57600)
     song_slot: int = 0                       # slot songs are stored into before playing (our choice)
     songs: Mapping[str, tuple[Note, ...]] = field(default_factory=_default_songs)  # action -> notes (our choice)
@@ -54,10 +56,16 @@ class CreateProfile:
             ) from None
 
 
-CREATE = CreateProfile(name="create", baud=57600, wheel_base=0.260, has_encoders=False, has_stop=False,
-                       max_song_number=15, max_stream_frame=86)
-CREATE2 = CreateProfile(name="create2", baud=115200, wheel_base=0.235, has_encoders=True, has_stop=True,
-                        max_song_number=4, stream_packets=BASE_STREAM_PACKETS + ENCODER_PACKETS)
+def for_body(name: str, **device: Any) -> CreateProfile:
+    """The profile of the body ``name`` (its wheel base and speed limit) with the device's own facts."""
+    body = load_body(name)
+    return CreateProfile(name=name, wheel_base=body.wheel_base, max_wheel_speed=body.max_wheel_speed, **device)
+
+
+CREATE = for_body("create", baud=57600, has_encoders=False, has_stop=False, max_song_number=15,
+                  max_stream_frame=86)
+CREATE2 = for_body("create2", baud=115200, has_encoders=True, has_stop=True, max_song_number=4,
+                   stream_packets=BASE_STREAM_PACKETS + ENCODER_PACKETS)
 
 PROFILES: dict[str, CreateProfile] = {p.name: p for p in (CREATE, CREATE2)}
 

@@ -11,6 +11,9 @@ from dataclasses import dataclass
 from enum import IntEnum
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
+from common import diff_drive
+from common.diff_drive import Wheels, limit_wheels
+
 # --- opcodes -------------------------------------------------------------------------------------------------
 
 RESET = 7            # Create 2: reboots, prints an ASCII banner
@@ -142,28 +145,25 @@ def drive_direct(right: float, left: float) -> bytes:
             + _s16(_mm(left, "left wheel speed", MAX_VELOCITY_MM), "left"))
 
 
-def wheel_speeds(v: float, omega: float, wheel_base: float,
-                 max_wheel_speed: float = 0.5) -> tuple[float, float]:
-    """(right, left) wheel speeds in m/s for body velocity ``v`` m/s and yaw rate ``omega`` rad/s (CCW
-    positive). When a wheel would exceed ``max_wheel_speed`` both are scaled down by the same factor, which
-    keeps the curvature (the path) and slows the robot down along it."""
+def wheel_speeds(v: float, omega: float, wheel_base: float, max_wheel_speed: float = 0.5) -> Wheels:
+    """Wheel speeds in m/s for body velocity ``v`` m/s and yaw rate ``omega`` rad/s (CCW positive). When a
+    wheel would exceed ``max_wheel_speed`` both are scaled down by the same factor, which keeps the curvature
+    (the path) and slows the robot down along it."""
     v = _finite(v, "v")
     omega = _finite(omega, "omega")
     if wheel_base <= 0 or max_wheel_speed <= 0:
         raise CreateValueError(f"wheel_base {wheel_base} and max_wheel_speed {max_wheel_speed} must be > 0")
-    half = omega * wheel_base / 2.0
-    right, left = v + half, v - half
-    biggest = max(abs(right), abs(left))
-    if biggest > max_wheel_speed:
-        scale = max_wheel_speed / biggest
-        right, left = right * scale, left * scale
-    return right, left
+    return limit_wheels(diff_drive.wheel_speeds(v, omega, wheel_base), max_wheel_speed)
+
+
+def drive_direct_wheels(wheels: Wheels) -> bytes:
+    """145 Drive Direct for named wheel speeds (put in the wire's right-then-left order here, and only here)."""
+    return drive_direct(wheels.right, wheels.left)
 
 
 def drive_direct_twist(v: float, omega: float, wheel_base: float, max_wheel_speed: float = 0.5) -> bytes:
     """145 Drive Direct for (v m/s, omega rad/s), clamped with ``wheel_speeds``."""
-    right, left = wheel_speeds(v, omega, wheel_base, max_wheel_speed)
-    return drive_direct(right, left)
+    return drive_direct_wheels(wheel_speeds(v, omega, wheel_base, max_wheel_speed))
 
 
 @dataclass(frozen=True)

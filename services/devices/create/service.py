@@ -366,8 +366,7 @@ class CreateService(Service):
                 self.log.info("fault cleared (%s): re-entering Safe on a new command", self.guard.reason)
                 driver.send(oi.full() if self.driver_config.full_mode else oi.safe())
                 time.sleep(self.driver_config.mode_pause_s)  # DEVICES.md: a short pause after a mode change
-            right, left = driver.drive(cmd["v"], cmd["omega"])
-            self._wheels = (left, right)
+            self._wheels = tuple(driver.drive(cmd["v"], cmd["omega"]))  # (left, right)
             self.drives += 1
             self.watchdog.feed(cmd_at)
         if self.guard.fault is not None:

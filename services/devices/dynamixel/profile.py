@@ -3,6 +3,8 @@
 A profile is a TOML file (``sbd calibrate dynamixel`` writes one; ``profiles/spine_ax12.toml`` ships)::
 
     model = "AX-12A"          # optional: servo model (control_tables.MODELS); default: the protocol's default
+    body = "spine"            # optional: the body (bodies/<name>.toml) whose joints these servos drive; a
+                              # joint without lower/upper/max_speed takes the body's
     [[joints]]                # one table per joint, in wire order
     name = "head_tilt"        # joint name on the wire (joints/<robot>, cmd/<robot>)
     id = 1                    # servo id on the bus
@@ -28,11 +30,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from bodies import SpineBody, load_body
+from common.config import ConfigError
+
 from .control_tables import ControlTable, RegisterError, table_for
 
 PROFILE_DIR = Path(__file__).with_name("profiles")
 _JOINT_KEYS = {"name", "id", "offset", "direction", "lower", "upper", "max_speed"}
-_TOP_KEYS = {"model", "joints"}
+_TOP_KEYS = {"model", "joints", "body"}
 
 
 class ProfileError(ValueError):
@@ -141,6 +146,8 @@ def parse_profile(data: Mapping[str, Any], source: str = "profile") -> DxlProfil
     rows = data.get("joints")
     if not isinstance(rows, list) or not all(isinstance(r, dict) for r in rows):
         raise ProfileError(f"{source}: joints must be an array of tables ([[joints]])")
+    if "body" in data:
+        rows = _with_body_limits(rows, data["body"], source)
     joints = []
     for k, row in enumerate(rows):
         label = f"{source}: joints[{k}]" + (f" ({row['name']!r})" if isinstance(row.get("name"), str) else "")
@@ -163,6 +170,27 @@ def parse_profile(data: Mapping[str, Any], source: str = "profile") -> DxlProfil
         return DxlProfile(tuple(joints), model)
     except ProfileError as exc:
         raise ProfileError(f"{source}: {exc}") from None
+
+
+def _with_body_limits(rows: list[dict], body_name: Any, source: str) -> list[dict]:
+    """The joint rows with the range and speed the body gives each joint, where the row itself has none."""
+    if not isinstance(body_name, str):
+        raise ProfileError(f"{source}: body must be a string, got {type(body_name).__name__}")
+    try:
+        body = load_body(body_name)
+    except ConfigError as exc:
+        raise ProfileError(f"{source}: body: {exc}") from None
+    if not isinstance(body, SpineBody):
+        raise ProfileError(f"{source}: body {body_name!r} is a {body.kind} body, not a spine")
+    out = []
+    for k, row in enumerate(rows):
+        name = row.get("name")
+        if name not in body.names:
+            raise ProfileError(f"{source}: joints[{k}]: {name!r} is not a joint of body {body_name!r} "
+                               f"(it has {', '.join(body.names)})")
+        joint = body.joint(name)
+        out.append({"lower": joint.lower, "upper": joint.upper, "max_speed": joint.max_speed, **row})
+    return out
 
 
 def _num(row: Mapping[str, Any], key: str, label: str, default: float | None = None) -> float:

@@ -6,9 +6,9 @@ import math
 from dataclasses import dataclass
 from typing import Mapping, Sequence
 
+from common.diff_drive import Wheels, clamp_wheels, wheel_speeds
 from services.devices.odrive.cansimple import AxisState, state_name
 from services.devices.odrive.driver import AxisStatus
-from services.kinematics.diff_drive import clamp_wheels, wheel_speeds
 
 
 class GeometryError(ValueError):
@@ -38,7 +38,7 @@ class WheelGeometry:
     def metres_per_wheel_turn(self) -> float:
         return 2.0 * math.pi * self.wheel_radius
 
-    def wheel_speeds(self, v: float, omega: float) -> tuple[float, float]:
+    def wheel_speeds(self, v: float, omega: float) -> Wheels:
         """(left, right) wheel speeds in m/s for body ``v`` m/s, ``omega`` rad/s, clamped to ``max_wheel_speed``."""
         v, omega = clamp_wheels(v, omega, self.wheel_base, self.max_wheel_speed)
         return wheel_speeds(v, omega, self.wheel_base)

@@ -85,8 +85,8 @@ def test_encoder_wrap_is_handled() -> None:
 
 
 def test_clamped_drive(emu: CreateEmulator, driver: CreateDriver) -> None:
-    right, left = driver.drive(1.0, 2.0)
-    assert right == pytest.approx(0.5)
+    wheels = driver.drive(1.0, 2.0)
+    assert wheels.right == pytest.approx(0.5) and wheels.left < wheels.right
     cmd = emu.wait_for_command(oi.DRIVE_DIRECT, 1.0, since=3)
     assert cmd is not None and cmd[1:3] == (500).to_bytes(2, "big")
 

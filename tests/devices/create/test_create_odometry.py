@@ -4,7 +4,8 @@ import math
 
 import pytest
 
-from services.devices.create.odometry import Odometry, Pose, encoder_delta, wrap_angle
+from common.geometry import wrap_angle
+from services.devices.create.odometry import Odometry, Pose, encoder_delta
 from services.devices.create.protocol import ENCODER_M_PER_COUNT
 
 

@@ -123,12 +123,13 @@ def test_choose_drive_limits_the_outer_wheel_and_keeps_the_radius() -> None:
 def test_wheel_speeds_and_clamping_preserve_curvature() -> None:
     b = CREATE2.wheel_base
     assert oi.wheel_speeds(0.2, 0.0, b) == (0.2, 0.2)
-    right, left = oi.wheel_speeds(0.0, 1.0, b)
+    left, right = oi.wheel_speeds(0.0, 1.0, b)
     assert right == pytest.approx(b / 2) and left == pytest.approx(-b / 2)
-    right, left = oi.wheel_speeds(0.8, 0.0, b)
+    assert oi.wheel_speeds(0.0, 1.0, b).right == right  # named: no caller depends on an order
+    left, right = oi.wheel_speeds(0.8, 0.0, b)
     assert (right, left) == (0.5, 0.5)
     v, omega = 0.45, 1.5
-    right, left = oi.wheel_speeds(v, omega, b)
+    left, right = oi.wheel_speeds(v, omega, b)
     assert max(abs(right), abs(left)) == pytest.approx(0.5)
     # curvature omega/v is kept
     assert ((right - left) / b) / ((right + left) / 2) == pytest.approx(omega / v)
