@@ -152,3 +152,18 @@ def test_file_name_is_the_default_name(tmp_path: Path):
     prof = load_profile(p)
     assert prof.name == "roomba" and prof.wheel_base == 0.23 and prof.max_wheel_speed == 0.4
     assert prof.blend == "correction"  # the model's defaults where the body file has no [kinematics] table
+
+
+def test_the_body_kind_picks_the_model_and_must_fit_the_public_model_name():
+    from common.config import parse
+    from services.kinematics.diff_drive import DiffDriveModel
+    from services.kinematics.service import KinematicsOptions, KinematicsService
+    from services.kinematics.spine import SpineModel
+
+    assert isinstance(KinematicsService(parse(KinematicsOptions, ["--profile", "create2"])).model, DiffDriveModel)
+    spine = KinematicsService(parse(KinematicsOptions, ["--model", "joints"])).model
+    assert isinstance(spine, SpineModel) and spine.profile.name == "spine"
+    with pytest.raises(ProfileError, match="'spine' is a spine body, but --model create drives a diff_drive"):
+        KinematicsService(parse(KinematicsOptions, ["--profile", "spine"]))
+    with pytest.raises(ProfileError, match="must be > 0"):
+        parse(KinematicsOptions, ["--stale", "0"])

@@ -16,12 +16,12 @@ A profile is a TOML file (``sbd calibrate dynamixel`` writes one; ``profiles/spi
 
 The mapping is ``joint = direction · (servo − offset)`` with ``servo = table.ticks_to_rad(ticks)``, and back
 ``ticks = table.rad_to_ticks(offset + direction · joint)``. Pure logic: no I/O besides reading/writing the file.
-Every key is checked; a bad one raises ``ProfileError`` (a ``ValueError``) naming the joint and key.
+Every key is checked (``common.config.from_mapping``); a bad one raises ``ProfileError`` (``ConfigError``, a
+``ValueError``) naming the file and key (``option 'joints[1].direction' in p.toml: ...``).
 """
 from __future__ import annotations
 
 import json
-import math
 import os
 import tempfile
 import tomllib
@@ -31,49 +31,34 @@ from pathlib import Path
 from typing import Any
 
 from bodies import SpineBody, load_body
-from common.config import ConfigError
+from common.config import ConfigError, check_fields, from_mapping, load_toml, option
 
 from .control_tables import ControlTable, RegisterError, table_for
 
 PROFILE_DIR = Path(__file__).with_name("profiles")
-_JOINT_KEYS = {"name", "id", "offset", "direction", "lower", "upper", "max_speed"}
-_TOP_KEYS = {"model", "joints", "body"}
 
-
-class ProfileError(ValueError):
-    """A profile file or value is invalid; the message names the joint and key at fault."""
+ProfileError = ConfigError  # a bad profile: the message names the file, joint and key
 
 
 @dataclass(frozen=True)
 class DxlJoint:
     """One joint driven by one servo."""
 
-    name: str  # joint name on the wire
-    id: int  # servo id on the bus
-    lower: float  # rad, lowest allowed joint angle
-    upper: float  # rad, highest allowed joint angle
-    offset: float = 0.0  # rad, servo angle from the model's centre at joint zero (0: centre tick is zero)
-    direction: int = 1  # +1 or -1: sign between servo angle and joint angle
-    max_speed: float | None = None  # rad/s of position moves; None: the servo's maximum
+    name: str = option(help="joint name on the wire")
+    id: int = option(help="servo id on the bus", ge=0, le=252)
+    lower: float = option(help="rad, lowest allowed joint angle")
+    upper: float = option(help="rad, highest allowed joint angle")
+    offset: float = option(0.0, "rad, servo angle from the model's centre at joint zero (0: centre tick is zero)")
+    direction: int = option(1, "sign between servo angle and joint angle", choices=(1, -1))
+    max_speed: float | None = option(None, "rad/s of position moves; None: the servo's maximum", gt=0)
 
     def __post_init__(self) -> None:
-        where = f"joint {self.name!r}"
         if not isinstance(self.name, str) or not self.name:
-            raise ProfileError(f"joint name {self.name!r}: must be a non-empty string")
-        if isinstance(self.id, bool) or not isinstance(self.id, int) or not 0 <= self.id <= 252:
-            raise ProfileError(f"{where}: id {self.id!r} must be an integer 0..252")
-        if self.direction not in (1, -1) or isinstance(self.direction, bool):
-            raise ProfileError(f"{where}: direction {self.direction!r} must be 1 or -1")
-        for key in ("lower", "upper", "offset"):
-            value = getattr(self, key)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise ProfileError(f"{where}: {key} {value!r} must be a finite number (rad)")
+            raise ProfileError(f"option 'name': must be a non-empty string, got {self.name!r}")
+        check_fields(self)
         if not self.lower < self.upper:
-            raise ProfileError(f"{where}: lower ({self.lower}) must be below upper ({self.upper})")
-        if self.max_speed is not None and (isinstance(self.max_speed, bool)
-                                           or not isinstance(self.max_speed, (int, float))
-                                           or not math.isfinite(self.max_speed) or self.max_speed <= 0):
-            raise ProfileError(f"{where}: max_speed {self.max_speed!r} must be a number > 0 (rad/s)")
+            raise ProfileError(f"option 'upper': joint {self.name!r}: lower ({self.lower}) must be below upper "
+                               f"({self.upper})")
 
     def clamp(self, rad: float) -> float:
         """The joint angle limited to ``[lower, upper]``."""
@@ -92,21 +77,21 @@ class DxlJoint:
 class DxlProfile:
     """The joints of one chain, in wire order."""
 
-    joints: tuple[DxlJoint, ...]  # in wire order
-    model: str | None = None  # servo model name; None: DEFAULT_TABLE of the protocol
+    joints: tuple[DxlJoint, ...] = option(help="in wire order")
+    model: str | None = option(None, "servo model name; None: DEFAULT_TABLE of the protocol")
 
     def __post_init__(self) -> None:
         if not self.joints:
-            raise ProfileError("joints: a profile needs at least one joint")
+            raise ProfileError("option 'joints': a profile needs at least one joint")
         for key, values in (("name", [j.name for j in self.joints]), ("id", [j.id for j in self.joints])):
             for v in values:
                 if values.count(v) > 1:
-                    raise ProfileError(f"joints: duplicate {key} {v!r}")
+                    raise ProfileError(f"option 'joints': duplicate {key} {v!r}")
         if self.model is not None:
             try:
                 table_for(self.model)
             except RegisterError as exc:
-                raise ProfileError(f"model: {exc}") from None
+                raise ProfileError(f"option 'model': {exc}") from None
 
     @property
     def names(self) -> list[str]:
@@ -135,69 +120,38 @@ def default_profile(ids: Sequence[int], names: Sequence[str], table: ControlTabl
                       table.model)
 
 
-def parse_profile(data: Mapping[str, Any], source: str = "profile") -> DxlProfile:
-    """A profile from the mapping of a TOML document; ``ProfileError`` names the file, joint and key."""
-    unknown = set(data) - _TOP_KEYS
-    if unknown:
-        raise ProfileError(f"{source}: unknown key(s) {', '.join(sorted(unknown))}; known: model, joints")
-    model = data.get("model")
-    if model is not None and not isinstance(model, str):
-        raise ProfileError(f"{source}: model must be a string, got {type(model).__name__}")
-    rows = data.get("joints")
-    if not isinstance(rows, list) or not all(isinstance(r, dict) for r in rows):
-        raise ProfileError(f"{source}: joints must be an array of tables ([[joints]])")
+def parse_profile(data: Mapping[str, Any], source: str = "") -> DxlProfile:
+    """A profile from the mapping of a TOML document; ``ProfileError`` names the file, joint and key. A
+    ``body`` names the body whose joints these are: a joint without a range or speed takes the body's."""
+    data = dict(data)
     if "body" in data:
-        rows = _with_body_limits(rows, data["body"], source)
-    joints = []
-    for k, row in enumerate(rows):
-        label = f"{source}: joints[{k}]" + (f" ({row['name']!r})" if isinstance(row.get("name"), str) else "")
-        unknown = set(row) - _JOINT_KEYS
-        if unknown:
-            raise ProfileError(f"{label}: unknown key(s) {', '.join(sorted(unknown))}; "
-                               f"known: {', '.join(sorted(_JOINT_KEYS))}")
-        for key in ("name", "id", "lower", "upper"):
-            if key not in row:
-                raise ProfileError(f"{label}: {key} is missing")
-        try:
-            joints.append(DxlJoint(name=row["name"], id=row["id"], lower=float(_num(row, "lower", label)),
-                                   upper=float(_num(row, "upper", label)),
-                                   offset=float(_num(row, "offset", label, 0.0)),
-                                   direction=row.get("direction", 1),
-                                   max_speed=(float(_num(row, "max_speed", label)) if "max_speed" in row else None)))
-        except ProfileError as exc:
-            raise ProfileError(f"{source}: {exc}") from None
-    try:
-        return DxlProfile(tuple(joints), model)
-    except ProfileError as exc:
-        raise ProfileError(f"{source}: {exc}") from None
+        rows = data.get("joints")
+        if isinstance(rows, list) and all(isinstance(r, dict) for r in rows):
+            data["joints"] = _with_body_limits(rows, data["body"], source)
+        del data["body"]
+    return from_mapping(DxlProfile, data, source)
 
 
 def _with_body_limits(rows: list[dict], body_name: Any, source: str) -> list[dict]:
     """The joint rows with the range and speed the body gives each joint, where the row itself has none."""
+    where = f" in {source}" if source else ""
     if not isinstance(body_name, str):
-        raise ProfileError(f"{source}: body must be a string, got {type(body_name).__name__}")
+        raise ProfileError(f"option 'body'{where}: expected a string, got {type(body_name).__name__}")
     try:
         body = load_body(body_name)
     except ConfigError as exc:
-        raise ProfileError(f"{source}: body: {exc}") from None
+        raise ProfileError(f"option 'body'{where}: {exc}") from None
     if not isinstance(body, SpineBody):
-        raise ProfileError(f"{source}: body {body_name!r} is a {body.kind} body, not a spine")
+        raise ProfileError(f"option 'body'{where}: {body_name!r} is a {body.kind} body, not a spine")
     out = []
     for k, row in enumerate(rows):
         name = row.get("name")
         if name not in body.names:
-            raise ProfileError(f"{source}: joints[{k}]: {name!r} is not a joint of body {body_name!r} "
-                               f"(it has {', '.join(body.names)})")
+            raise ProfileError(f"option 'joints[{k}].name'{where}: {name!r} is not a joint of body "
+                               f"{body_name!r} (it has {', '.join(body.names)})")
         joint = body.joint(name)
         out.append({"lower": joint.lower, "upper": joint.upper, "max_speed": joint.max_speed, **row})
     return out
-
-
-def _num(row: Mapping[str, Any], key: str, label: str, default: float | None = None) -> float:
-    value = row.get(key, default)
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ProfileError(f"{label}: {key} {value!r} must be a finite number")
-    return value
 
 
 def load_profile(path: str | Path) -> DxlProfile:
@@ -205,14 +159,7 @@ def load_profile(path: str | Path) -> DxlProfile:
     p = Path(path)
     if p.suffix != ".toml" and "/" not in str(path):
         p = PROFILE_DIR / f"{path}.toml"
-    try:
-        with open(p, "rb") as fh:
-            data = tomllib.load(fh)
-    except FileNotFoundError:
-        raise ProfileError(f"profile {str(p)!r} not found") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ProfileError(f"profile {str(p)!r}: {exc}") from None
-    return parse_profile(data, f"profile {str(p)!r}")
+    return parse_profile(load_toml(str(p)), str(p))
 
 
 def dumps_profile(profile: DxlProfile, header: Sequence[str] = (), notes: Mapping[str, str] | None = None) -> str:

@@ -3,6 +3,7 @@ calibration → profile → device service."""
 from __future__ import annotations
 
 import math
+import re
 import time
 import tomllib
 from concurrent.futures import ThreadPoolExecutor
@@ -117,14 +118,17 @@ def test_profile_format_round_trip_and_errors_name_the_key(tmp_path):
     path.write_text(dumps_profile(profile, ["a header"], {"a": "a note"}))
     assert load_profile(path) == profile
     bad = [({"joints": [{"name": "a", "id": 1, "lower": 0.5, "upper": 0.1}]}, "lower (0.5) must be below upper"),
-           ({"joints": [{"name": "a", "id": 1, "lower": 0, "upper": 1, "direction": 2}]}, "direction 2"),
-           ({"joints": [{"name": "a", "id": 1, "lower": 0, "upper": 1, "offest": 0}]}, "unknown key(s) offest"),
-           ({"joints": [{"name": "a", "lower": 0, "upper": 1}]}, "id is missing"),
+           ({"joints": [{"name": "a", "id": 1, "lower": 0, "upper": 1, "direction": 2}]},
+            "option 'joints[0].direction': expected one of 1, -1, got 2"),
+           ({"joints": [{"name": "a", "id": 1, "lower": 0, "upper": 1, "offest": 0}]},
+            "unknown option 'joints[0].offest'"),
+           ({"joints": [{"name": "a", "lower": 0, "upper": 1}]}, "option 'joints[0].id': missing"),
            ({"joints": [{"name": "a", "id": 1, "lower": 0, "upper": 1}, {"name": "b", "id": 1, "lower": 0,
                                                                          "upper": 1}]}, "duplicate id 1"),
-           ({"model": "MX-28", "joints": [{"name": "a", "id": 1, "lower": 0, "upper": 1}]}, "unknown servo model")]
+           ({"model": "MX-28", "joints": [{"name": "a", "id": 1, "lower": 0, "upper": 1}]}, "unknown servo model"),
+           ({"body": "spine", "joints": [{"name": "tail", "id": 1}]}, "'tail' is not a joint of body 'spine'")]
     for data, message in bad:
-        with pytest.raises(ProfileError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        with pytest.raises(ProfileError, match=re.escape(message)):
             parse_profile(data)
     # the mapping: joint = direction · (servo − offset), and back, clamped to the limits
     a = profile.joints[0]
