@@ -44,7 +44,7 @@ from typing import Mapping
 
 import numpy as np
 
-from common.geometry import wrap_angle  # noqa: F401  (also imported from here by the matcher and trackers)
+from common.geometry import wrap_angle
 
 FEATURES: tuple[str, ...] = ("distance", "bearing", "speed", "turn_rate", "facing")
 MIRRORED: tuple[str, ...] = ("bearing", "turn_rate")  # features that change sign under a left-right mirror

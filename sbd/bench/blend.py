@@ -23,17 +23,9 @@ from typing import Sequence
 
 import numpy as np
 
+from common.geometry import compose, integrate_arc, relative
 from services.devices.sim.diff_drive_body import DiffDriveBody, DiffDriveBodyConfig
-
-from services.kinematics.diff_drive import (
-    DiffDriveModel,
-    PlanarTarget,
-    arc_to_point,
-    clamp_to_profile,
-    compose,
-    integrate_arc,
-    relative,
-)
+from services.kinematics.diff_drive import DiffDriveModel, PlanarTarget, arc_to_point, clamp_to_profile
 from services.kinematics.profiles import DiffDriveProfile, load_diff_drive_profile
 
 TEXTURE_CUTOFF_HZ = 0.5  # turn-rate energy above this counts as texture; the brief's figure, our choice

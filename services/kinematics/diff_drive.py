@@ -33,8 +33,7 @@ from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
 from common.diff_drive import body_command, clamp_wheels, wheel_speeds
-# compose / integrate_arc / relative / wrap_angle are also imported from here by the model's benches
-from common.geometry import Pose, compose, integrate_arc, relative, wrap_angle  # noqa: F401
+from common.geometry import Pose, compose, relative, wrap_angle
 
 from .profiles import BLEND, DiffDriveProfile
 

@@ -25,7 +25,7 @@ from typing import Any, ClassVar, Mapping
 
 import numpy as np
 
-from common.fidelity import wrap_angle
+from common.geometry import wrap_angle
 from common.config import check_fields, option
 from common.plugins import Registry, UnknownName
 

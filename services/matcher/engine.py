@@ -24,7 +24,7 @@ from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
-from common.fidelity import wrap_angle
+from common.geometry import wrap_angle
 
 from . import algorithms
 from .datasets import Dataset, DatasetError, DatasetStore, DatasetWriter, LoadReport, StoreConfig, \

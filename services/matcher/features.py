@@ -32,7 +32,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from common.fidelity import wrap_angle
+from common.geometry import wrap_angle
 from common.config import check_fields, option
 
 KINDS = ("planar", "joints")

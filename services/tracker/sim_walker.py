@@ -25,7 +25,7 @@ from typing import Iterable, Protocol, Sequence
 
 import numpy as np
 
-from common.fidelity import wrap_angle
+from common.geometry import wrap_angle
 
 Pose = tuple[float, float, float]  # (x m, y m, theta rad)
 

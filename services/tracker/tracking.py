@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from common.fidelity import wrap_angle
+from common.geometry import wrap_angle
 from common.config import check_fields, option
 
 Observation = tuple[float, float, float]  # one marker on the floor: (x m, y m, heading rad)

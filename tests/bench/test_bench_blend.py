@@ -16,7 +16,7 @@ from sbd.bench.blend import (
     synthesise_demo,
     turn_rate,
 )
-from services.kinematics.diff_drive import relative
+from common.geometry import relative
 
 pytestmark = pytest.mark.slow  # runs a bench
 

@@ -8,6 +8,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from common.diff_drive import wheel_speeds
+from common.geometry import compose, integrate_arc, relative
 from services.devices.sim.diff_drive_body import DiffDriveBody, DiffDriveBodyConfig
 from services.kinematics.diff_drive import (
     DiffDriveModel,
@@ -16,14 +18,10 @@ from services.kinematics.diff_drive import (
     arc_to_point,
     blend,
     clamp_to_profile,
-    compose,
     high_frequency_command,
-    integrate_arc,
     localisation_correction,
     look_error,
     low_frequency_command,
-    relative,
-    wheel_speeds,
 )
 from services.kinematics.profiles import DiffDriveProfile, load_diff_drive_profile
 

@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from common.fidelity import confusion, signature, summary, wrap_angle
+from common.fidelity import confusion, signature, summary
+from common.geometry import wrap_angle
 from services.tracker.sim_demonstrator import (STYLE_RANGES, STYLES, Demonstrator, DemonstratorConfig,
                                                DemonstratorConfigError, UnknownStyleError, run_demonstration)
 from services.tracker.sim_walker import ScriptedPath, ScriptedWalker

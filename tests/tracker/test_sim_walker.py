@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from common.fidelity import wrap_angle
+from common.geometry import wrap_angle
 from services.tracker.sim_walker import (Arena, PathError, ScriptedPath, ScriptedWalker, SimWalker, WalkerConfig,
                                          WalkerConfigError, load_path, make_walker, parse_path)
 
