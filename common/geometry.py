@@ -66,14 +66,3 @@ def advance(pose: Sequence[float], distance: float, turn: float) -> Pose:
 def integrate_arc(pose: Sequence[float], v: float, omega: float, dt: float) -> Pose:
     """Pose after holding ``(v, omega)`` for ``dt`` from ``pose``: the exact arc of a unicycle."""
     return advance(pose, v * dt, omega * dt)
-
-
-def advance_midpoint(pose: Sequence[float], distance: float, turn: float) -> Pose:
-    """The same motion as `advance`, computed as the chord of the arc along the heading halfway through the
-    turn. Equal to `advance` up to rounding, but not bit for bit: the simulated demonstrator's recorded styles
-    (and so the ``sbd bench style`` figures) were made with this rounding, and the stalker style amplifies a
-    last-bit difference into the third decimal of its fidelity. Use `advance` everywhere else."""
-    x, y, th = pose
-    half = 0.5 * turn
-    chord = distance * (math.sin(half) / half if abs(half) > SMALL_TURN else 1.0)
-    return (x + chord * math.cos(th + half), y + chord * math.sin(th + half), float(wrap_angle(th + turn)))

@@ -48,7 +48,7 @@ import numpy as np
 
 from bodies import DiffDriveBody, load_body
 from common.diff_drive import body_command, wheel_speeds
-from common.geometry import advance_midpoint, wrap_angle
+from common.geometry import integrate_arc, wrap_angle
 from services.tracker.sim_walker import Arena, Pose, SimWalker, Walker, check_dt, make_rng
 
 _CREATE = load_body("create")
@@ -447,7 +447,7 @@ class Demonstrator:
         self._wl, self._wr = self._limit(v_want, w_want, dt)
         v, w = body_command((self._wl, self._wr), self.config.drive.wheel_base)
         self.last_command = (v, w)
-        self._pose = advance_midpoint(self._pose, v * dt, w * dt)  # the rounding its recorded figures have
+        self._pose = integrate_arc(self._pose, v, w, dt)
         self._t += dt
         return self._pose
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from common.diff_drive import Wheels, body_command, clamp_wheels, limit_wheels, wheel_speeds
-from common.geometry import advance, advance_midpoint, compose, integrate_arc, relative, wrap_angle
+from common.geometry import advance, compose, integrate_arc, relative, wrap_angle
 
 
 def test_wrap_angle_is_half_open_and_works_on_arrays() -> None:
@@ -25,7 +25,6 @@ def test_a_quarter_circle_ends_where_geometry_says() -> None:
     # 1 m radius, left turn of pi/2: from the origin facing +x to (1, 1) facing +y
     end = integrate_arc((0.0, 0.0, 0.0), math.pi / 2, math.pi / 2, 1.0)
     assert end == pytest.approx((1.0, 1.0, math.pi / 2))
-    assert advance_midpoint((0.0, 0.0, 0.0), math.pi / 2, math.pi / 2) == pytest.approx(end)
     assert advance((0.0, 0.0, 0.0), 2.0, 0.0) == (2.0, 0.0, 0.0)  # no turn: a straight line
 
 
