@@ -118,5 +118,19 @@ def wait_status(bus: Bus, service: str, instance: str, timeout: float = 10.0) ->
     return wait_for(ask, timeout, f"status of {service}/{instance}")
 
 
+def run_device_loop(device: Any, until: float, start: float = 0.0, wall: float = 1000.0) -> list[float]:
+    """A ``DeviceService``'s loop on a controlled clock from monotonic ``start`` to ``until``: a tick every
+    period, and one at each deadline the base asked to be woken at (what its timer does); wall time is ``wall``
+    + monotonic. Returns the tick times."""
+    times, mono = [], start
+    while mono <= until:
+        device.tick_at(wall + mono, mono)
+        times.append(mono)
+        nxt = round(mono + device.loop.period, 9)
+        woken = device.deadline_wake.scheduled
+        mono = woken if woken is not None and mono < woken < nxt else nxt
+    return times
+
+
 __all__ = ["wait_for", "ServiceProcess", "Collector", "peer_bus", "put_raw", "wait_status", "free_port",
-           "messages"]
+           "messages", "run_device_loop"]

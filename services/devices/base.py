@@ -15,20 +15,19 @@ The base owns what makes a device fail safe and recover, so that a device keeps 
   (``driver`` is None while there is none);
 - the standard status fields: ``driver``, ``port``, ``connected``, ``connects``, ``connect_failures``,
   ``losses``, ``last_error``, ``retry_s``, ``watchdog_trips``, then the device's ``device_status()``;
-- the contract options of ``DeviceOptions``: ``--driver``, ``--robot R`` (the service's default id) and
+- the contract options of ``DeviceOptions``: ``--driver`` (the name ``sbd run`` chose the class by, its key in
+  ``sbd/registry.py``: the one place a driver is named), ``--robot R`` (the service's default id) and
   ``--port URL``.
 
 Adding a device (the recipe; a new file ``services/devices/<name>/service.py``)::
 
     @dataclass
     class ArmOptions(DeviceOptions):
-        driver: str = option("arm", "device driver")
         port: str | None = option("/dev/ttyUSB0", "serial device path or pyserial URL", metavar="URL")
         rate: float = option(40.0, "loop rate, Hz", gt=0)
 
     class ArmService(DeviceService):
         Options = ArmOptions
-        driver_name = "arm"
 
         def declare(self) -> None:                 # publishers and subscriptions
             self.bus.subscribe("cmd", self._on_cmd, self.options.robot)
@@ -72,7 +71,7 @@ D = TypeVar("D")
 class DeviceOptions(CommonOptions):
     """The options every device takes: ``sbd run device --driver D --robot R [--port URL]``."""
 
-    driver: str = option("device", "device driver")
+    driver: str = option("", "device driver (sbd run fills it with the name --driver chose the class by)")
     robot: str = option("robot1", "robot id: the keys it serves (cmd/<robot>, state/<robot>, ...)")
     port: str | None = option(None, "device path or URL", metavar="URL")
 
@@ -89,7 +88,6 @@ class DeviceService(Service, Generic[D]):
 
     name = "device"
     Options: ClassVar[type[CommonOptions]] = DeviceOptions
-    driver_name: ClassVar[str] = "device"   # the --driver value, reported as status "driver"
     supervised: ClassVar[bool] = True        # there is a connection to open and watch
 
     def __init__(self, options: Any) -> None:
@@ -109,6 +107,12 @@ class DeviceService(Service, Generic[D]):
 
     def default_id(self) -> str:
         return self.options.robot
+
+    @property
+    def driver_name(self) -> str:
+        """The device's name in status and logs: the ``--driver`` it was chosen by (a class built without
+        ``sbd run`` and without a ``driver`` option goes by its class name)."""
+        return self.options.driver or type(self).__name__
 
     # -- to override -------------------------------------------------------------------------------------
     def declare(self) -> None:

@@ -24,7 +24,6 @@ DEFAULTS = TrackConfig()
 
 @dataclass
 class ArucoOptions(CameraOptions):
-    source: str = option("aruco", "tracker source")
     markers: list[str] = option([], "who wears which markers: ID:ENTITY, L+R:ENTITY (a person's two shoes), "
                                     "ID:ENTITY@HEIGHT (m above the floor), e.g. 7+8:person,12:robot1",
                                 metavar="SPEC,...")

@@ -9,18 +9,19 @@ import time
 from collections import deque
 from dataclasses import dataclass
 
-from common.config import CommonOptions, ConfigError, option
+from common.config import ConfigError, option
 from common.service import Service
 from common.timing import percentiles_ms
 from services.tracker.camera import CameraError, Frame, FrameGrabber
 from services.tracker.floor import Calibration, CalibrationError, load_calibration
+from services.tracker.options import TrackerOptions
 
 HISTORY = 300  # frames the latency and processing-time percentiles are taken over (10 s at 30 fps)
 FPS_FRAMES = 60  # frames the frame rate is measured over (2 s at 30 fps)
 
 
 @dataclass
-class CameraOptions(CommonOptions):
+class CameraOptions(TrackerOptions):
     camera: str = option("0", "camera: a device index, a video file or a URL", metavar="0|FILE|URL")
     calibration: str | None = option(None, "image -> floor calibration file, JSON or TOML (sbd calibrate camera)",
                                      metavar="FILE")
@@ -108,7 +109,7 @@ class CameraTracker(Service):
         return round((len(times) - 1) / (times[-1] - times[0]), 2)
 
     def camera_status(self) -> dict:
-        return {"source": getattr(self.options, "source", ""), "fps": self.fps(), "frames": self.frames,
+        return {"source": self.options.source, "fps": self.fps(), "frames": self.frames,
                 "published_frames": self.published_frames, "latency": percentiles_ms(self.latency),
                 "processing": percentiles_ms(self.processing), **self.grabber.stats(),
                 "calibration": self.calibration.kind if self.calibration else None}

@@ -22,7 +22,6 @@ from services.tracker.color_detect import HsvRangeError, detect_colors, parse_co
 
 @dataclass
 class ColorOptions(CameraOptions):
-    source: str = option("color", "tracker source")
     entity: str = option("demonstrator", "entity: publishes points/<entity> (pixels/<entity> without a calibration)")
     markers: list[str] = option([], "body markers NAME:H0-H1/S0-S1/V0-V1 (OpenCV HSV: hue 0-179, s, v 0-255; "
                                     "H0 > H1 wraps around red; * for a whole span), e.g. head:170-10/120-255/70-255",

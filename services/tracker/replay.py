@@ -18,9 +18,10 @@ from typing import Iterator
 
 from common import messages
 from common.bus import Publisher
-from common.config import CommonOptions, ConfigError, option
+from common.config import ConfigError, option
 from common.keys import CHANNEL_IDS, InvalidKeyError, check_id, parse_key
 from common.service import Service
+from services.tracker.options import TrackerOptions
 from services.tracker.session_file import Recorded, ReplayClock, SessionFileError, read_metadata, read_session
 
 TRACKER_CHANNELS = ["pose", "joints", "points", "pixels"]
@@ -29,8 +30,7 @@ SPIN_S = 0.002  # a message due within this is sent now (our choice: well under 
 
 
 @dataclass
-class ReplayOptions(CommonOptions):
-    source: str = option("replay", "tracker source")
+class ReplayOptions(TrackerOptions):
     file: str = option("", "recording to replay (sbd record --out FILE)", metavar="FILE")
     speed: float = option(1.0, "replay speed: 2 plays twice as fast", gt=0)
     entity: str | None = option(None, "replay only this entity / robot (the key's id; with --entities: one more)")
@@ -159,7 +159,8 @@ class ReplayTracker(Service):
         self.sent += 1
 
     def status(self) -> dict:
-        return {"source": "replay", "file": self.options.file, "recorded_session": self.metadata.get("session"),
-                "speed": self.options.speed, "channels": list(self.options.channels),
+        return {"source": self.options.source, "file": self.options.file,
+                "recorded_session": self.metadata.get("session"), "speed": self.options.speed,
+                "channels": list(self.options.channels),
                 "keys": len(self.keys), "sent": self.sent, "skipped": self.skipped, "passes": self.passes,
                 "started": self._started, "done": self.done}

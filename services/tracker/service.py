@@ -13,9 +13,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from common.config import CommonOptions, ConfigError, option
+from common.config import ConfigError, option
 from common.keys import check_id
 from common.service import Service
+from services.tracker.options import TrackerOptions
 from services.tracker.sim_dance_teacher import DANCE_STYLES, SimDanceTeacher
 from services.tracker.sim_demonstrator import STYLES, Demonstrator
 from services.tracker.sim_puppet import SimPuppet
@@ -23,8 +24,7 @@ from services.tracker.sim_walker import SimWalker, make_walker
 
 
 @dataclass
-class SimTrackerOptions(CommonOptions):
-    source: str = option("sim-walker", "tracker source")
+class SimTrackerOptions(TrackerOptions):
     entity: str = option("person", "entity whose pose (or joints) this tracker publishes")
     rate: float = option(40.0, "publish rate, Hz (seed 000's motion capture ran at 40 Hz)", gt=0)
     seed: int = option(0, "seed of the simulation (same seed, same run)")
@@ -43,7 +43,6 @@ class WalkerOptions(SimTrackerOptions):
 
 @dataclass
 class DemonstratorOptions(SimTrackerOptions):
-    source: str = option("sim-demonstrator", "tracker source")
     entity: str = option("broom", "the teacher's entity (the broomstick robot, or the follower spine)")
     leader: str = option("person", "the entity the teacher reacts to")
     style: str = option("polite", "style: polite, stalker, happy, burglar (planar); mirror, counter, sway (joints)")
@@ -60,7 +59,6 @@ class DemonstratorOptions(SimTrackerOptions):
 
 @dataclass
 class PuppetOptions(SimTrackerOptions):
-    source: str = option("sim-puppet", "tracker source")
     entity: str = option("cat", "the puppet's entity")
 
 

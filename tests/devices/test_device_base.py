@@ -7,6 +7,7 @@ import time
 
 from services.devices.base import DeviceOptions, DeviceService
 from services.devices.safety import Backoff, CommandWatchdog, DeadlineWake, Link
+from support import run_device_loop
 
 
 def test_watchdog_trips_once_at_its_deadline_on_a_controlled_clock():
@@ -37,7 +38,6 @@ def test_deadline_wake_starts_one_timer_for_a_deadline_before_the_next_tick():
 class StillService(DeviceService[None]):
     """No connection: ``control`` only acts on the watchdog, and notes when."""
 
-    driver_name = "still"
     supervised = False
 
     def __init__(self, rate: float) -> None:
@@ -50,27 +50,15 @@ class StillService(DeviceService[None]):
             self.stopped_at.append(mono)
 
 
-def run_loop(svc: StillService, until: float) -> list[float]:
-    """The service loop on a controlled clock: a tick every period, and one at each deadline the base asked to
-    be woken at (what its timer does). Returns the tick times."""
-    times, mono = [], 0.0
-    while mono <= until:
-        svc.tick_at(1000.0 + mono, mono)
-        times.append(mono)
-        nxt = round(mono + svc.loop.period, 9)
-        woken = svc.deadline_wake.scheduled
-        mono = woken if woken is not None and mono < woken < nxt else nxt
-    return times
-
-
 def test_the_watchdog_acts_at_its_deadline_not_a_tick_later():
     # 0.25 s after the last command, to the timer's tolerance, whatever the loop's phase (10 Hz: ticks at .2, .3)
     for rate in (40.0, 10.0, 3.0):
         svc = StillService(rate)
         svc.watchdog.feed(0.0)
-        times = run_loop(svc, 1.0)
+        times = run_device_loop(svc, 1.0)
         assert svc.stopped_at == [0.25], (rate, svc.stopped_at)
         assert svc.status()["watchdog_trips"] == 1
+        assert svc.status()["driver"] == "StillService"  # no sbd run, no --driver: its class name
         if rate < 40.0:
             assert 0.25 in times  # a tick of its own, woken by the base's timer
 
@@ -103,10 +91,8 @@ class FlakyDriver:
 
 
 class FlakyService(DeviceService[FlakyDriver]):
-    driver_name = "flaky"
-
     def __init__(self, failures: int) -> None:
-        super().__init__(DeviceOptions(robot="r1"))
+        super().__init__(DeviceOptions(robot="r1", driver="flaky"))  # sbd run would fill the driver
         self.failures = failures
         self.opened: list[FlakyDriver] = []
         self.seen: list[str] = []

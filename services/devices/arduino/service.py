@@ -42,7 +42,6 @@ READ_SLICE_S = 0.02  # longest wait for button lines before pending LED requests
 
 @dataclass
 class ArduinoOptions(DeviceOptions):
-    driver: str = option("arduino", "device driver")
     robot: str = option("box", "box id: device/<robot>/button, device/<robot>/led, state/<robot> "
                                "(compose.yaml's box)")
     device: str | None = option(None, "the box id under its old name: the same as --robot, and wins over it "
@@ -75,7 +74,6 @@ class ArduinoService(DeviceService[ArduinoButtons]):
     """The teaching box: buttons to ``device/<box>/button``, ``device/<box>/led`` to its lights."""
 
     Options = ArduinoOptions
-    driver_name = "arduino"
     rate_hz = 10.0  # the loop only publishes state/<box> (woken at once on a change)
 
     def __init__(self, options: ArduinoOptions) -> None:

@@ -25,6 +25,7 @@ import tty
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
+from bodies import load_body
 from services.devices.create import protocol as oi
 from services.devices.create.odometry import Odometry, Pose
 
@@ -37,14 +38,15 @@ RESET_BANNER = (b"bl-start\r\nSTR730\r\nbootloader id: #x47186549 82ECCFFF\r\nbo
 
 FAULT_REASONS = ("cliff", "wheel_drop")
 _MAX_STEP = 0.005  # s: longest integration step of the wheels and the pose (our choice)
+_CREATE2 = load_body("create2")  # the body emulated: its wheel base and acceleration
 
 
 @dataclass
 class EmulatorConfig:
     """The emulated robot."""
 
-    wheel_base: float = 0.235                   # m (DEVICES.md, Create 2)
-    accel_limit: float = 1.0                    # m/s² per wheel towards the commanded speed (our choice)
+    wheel_base: float = _CREATE2.wheel_base     # m (bodies/create2.toml)
+    accel_limit: float = _CREATE2.max_accel     # m/s² per wheel towards the commanded speed (bodies/create2.toml)
     frame_period: float = 0.015                 # s between stream frames (DEVICES.md)
     initial_mode: str = "off"                   # mode at power-up: Off until 128 Start (OI spec)
     initial_encoders: tuple[int, int] = (0, 0)  # (left, right) counts at power-up (our choice; near 65535 tests wrap)

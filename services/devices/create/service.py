@@ -144,7 +144,6 @@ def hazard_of(state: Any) -> str | None:
 
 @dataclass
 class CreateOptions(DeviceOptions):
-    driver: str = option("create", "device driver")
     robot: str = option("robot1", "robot id: subscribes cmd/<robot> and action/<robot>, publishes state/<robot>")
     port: str = option("/dev/ttyUSB0", "serial device path or pyserial URL (the Create 2 cable is an FTDI "
                                        "adapter: /dev/ttyUSB0 is our choice)", metavar="URL")
@@ -184,7 +183,6 @@ class CreateService(DeviceService[CreateDriver]):
     """An iRobot Create / Create 2 on a serial port: drive, songs, telemetry, faults, reconnection."""
 
     Options = CreateOptions
-    driver_name = "create"
 
     def __init__(self, options: CreateOptions) -> None:
         self.opts = options

@@ -43,7 +43,6 @@ PORT_ERRORS = (OSError, termios.error)  # what a vanished port raises (serial.Se
 
 @dataclass
 class DynamixelOptions(DeviceOptions):
-    driver: str = option("dynamixel", "device driver")
     robot: str = option("robot1", "robot id: publishes joints/<robot> and state/<robot>, subscribes cmd/<robot>")
     port: str | None = option(None, "serial device path or pyserial URL (required)", metavar="URL")
     protocol: int = option(1, "Dynamixel protocol: 1 (AX-12A, seed 001) or 2 (X series)", ge=1, le=2)
@@ -99,7 +98,6 @@ class DynamixelService(DeviceService[DynamixelBus]):
     """A Dynamixel servo chain: a leader puppet read by hand, or a follower driven by cmd/<robot>."""
 
     Options = DynamixelOptions
-    driver_name = "dynamixel"
 
     def __init__(self, options: DynamixelOptions) -> None:
         super().__init__(options)

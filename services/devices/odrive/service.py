@@ -40,7 +40,6 @@ from services.devices.odrive.supervisor import AxisSupervisor, GeometryError, Wh
 
 @dataclass
 class OdriveOptions(DeviceOptions):
-    driver: str = option("odrive", "device driver")
     robot: str = option("robot1", "robot id: subscribes cmd/<robot>, publishes state/<robot>")
     port: str | None = option(None, "CAN channel, as --channel (which it overrides)", metavar="URL")
     interface: str = option("socketcan", "python-can interface (DEVICES.md)", choices=INTERFACES)
@@ -94,7 +93,6 @@ class OdriveService(DeviceService[OdriveDriver]):
     """Two ODrive axes as a differential-drive base: drive, watchdog, heartbeat supervision, odometry."""
 
     Options = OdriveOptions
-    driver_name = "odrive"
 
     def __init__(self, options: OdriveOptions) -> None:
         self.opts = options

@@ -1,10 +1,11 @@
 """A simulated iRobot Create body: a differential drive on a walled floor, time injected.
 
 It behaves the way the device service for the real Create must: wheel speeds clamped to ``±max_wheel_speed``
-(curvature kept), wheels that speed up at ``max_accel`` at most, no sideways motion, and a watchdog that stops
-the robot by itself when no command came for ``watchdog_s`` (WIRE.md, Commands: 0.25 s). The floor is an arena
-whose walls the robot cannot pass: a step that would take the robot's disc through a wall keeps its rotation
-but not its translation, and sets ``bump``. Motion is integrated as exact arcs over sub-steps of at most
+(curvature kept), wheels that speed up at ``max_accel`` at most, and no sideways motion. It has no watchdog of
+its own: it keeps its last command until told otherwise; the device service that puts it on the bus stops it
+with the watchdog every device shares (``services.devices.base``), and the benches and tests that drive it on
+simulated time command it every tick. The floor is an arena whose walls the robot cannot pass: a step that
+would take the robot's disc through a wall keeps its rotation but not its translation, and sets ``bump``. Motion is integrated as exact arcs over sub-steps of at most
 ``max_substep_s``; with constant wheel speeds the result is exact whatever the sub-step.
 
 Two kinds of imperfection, both off by default and seeded: actuation error (each wheel's true speed is off by a
@@ -45,8 +46,6 @@ class DiffDriveBodyConfig:
     wheel_base: float = option(_CREATE.wheel_base, "m between the wheels (bodies/create.toml)", gt=0)
     max_wheel_speed: float = option(_CREATE.max_wheel_speed, "m/s per wheel (bodies/create.toml)", gt=0)
     max_accel: float = option(_CREATE.max_accel, "m/s² per wheel (bodies/create.toml)", gt=0)
-    watchdog_s: float = option(0.25, "s without a command before the body stops itself; WIRE.md, Commands",
-                               gt=0)
     radius: float = option(_CREATE.radius, "m, the body's disc (bodies/create.toml)", ge=0)
     arena: tuple[float, float, float, float] | None = (-3.0, 3.0, -3.0, 3.0)  # xmin, xmax, ymin, ymax; our choice
     initial_pose: Pose = (0.0, 0.0, 0.0)  # x, y, theta at start; our choice
@@ -91,9 +90,7 @@ class DiffDriveBody:
         self._t: float | None = None
         self._cmd = Wheels(0.0, 0.0)  # commanded wheel speeds, m/s
         self._wheels = Wheels(0.0, 0.0)  # actual wheel speeds, m/s
-        self._last_cmd_t: float | None = None
         self.bump = False  # a wall blocked the body during the last step
-        self.watchdog_tripped = False  # the watchdog stopped the body since the last command
         self.distance = 0.0  # m, total true travel (for telemetry and tests)
 
     # ----------------------------------------------------------------------------------------- readings
@@ -101,11 +98,6 @@ class DiffDriveBody:
     @property
     def t(self) -> float | None:
         return self._t
-
-    @property
-    def last_command_t(self) -> float | None:
-        """Clock time of the last command (drive or stop): the watchdog fires ``watchdog_s`` after it."""
-        return self._last_cmd_t
 
     @property
     def pose(self) -> Pose:
@@ -137,7 +129,6 @@ class DiffDriveBody:
         return {
             "ok": True,
             "bump": self.bump,
-            "watchdog": self.watchdog_tripped,
             "v": v,
             "omega": omega,
             "wheels": list(self._wheels),
@@ -158,16 +149,10 @@ class DiffDriveBody:
         self.step(now)
         c = self.config
         self._cmd = limit_wheels(wheel_speeds(v, omega, c.wheel_base), c.max_wheel_speed)
-        self._last_cmd_t = self._t
-        self.watchdog_tripped = False
 
     def stop(self, now: float) -> None:
         """Stop now and hold (the Create brakes at once; no ramp down)."""
         self.step(now)
-        self._halt()
-        self._last_cmd_t = self._t
-
-    def _halt(self) -> None:
         self._cmd = Wheels(0.0, 0.0)
         self._wheels = Wheels(0.0, 0.0)
 
@@ -179,13 +164,6 @@ class DiffDriveBody:
         if now <= self._t:
             return
         self.bump = False
-        if self.moving and self._last_cmd_t is not None:
-            deadline = self._last_cmd_t + self.config.watchdog_s
-            if now > deadline:
-                if deadline > self._t:
-                    self._integrate(deadline)
-                self._halt()
-                self.watchdog_tripped = True
         if self.moving:
             self._integrate(now)
         self._t = float(now)

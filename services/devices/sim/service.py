@@ -1,7 +1,9 @@
 """Simulated devices on the bus, indistinguishable on the wire from the real ones.
 
-- ``sbd run device --driver sim-create --robot R``: a Create's body driven by ``cmd/R`` (drive, stop),
-  publishing ``pose/R`` at 40 Hz (as a tracker would) and ``state/R`` at 10 Hz.
+- ``sbd run device --driver sim-create --robot R [--body create|create2|FILE]``: a Create's body (its wheel
+  base, limits and size from ``bodies/``) driven by ``cmd/R`` (drive, stop), publishing ``pose/R`` at 40 Hz (as
+  a tracker would) and ``state/R`` at 10 Hz; it stops by itself when commands stop for 0.25 s (the base's
+  watchdog, which wakes the loop at the deadline; the body is stopped where it was at the deadline).
 - ``sbd run device --driver sim-servos --robot R --joints a,b,c,d``: a servo chain driven by ``cmd/R``
   (joints), publishing ``joints/R`` at 40 Hz; limp (holds, takes no command) in ``record`` and ``idle`` and
   when commands stop for 0.25 s in ``play``, like the real Dynamixel follower.
@@ -12,8 +14,8 @@ import threading
 import time
 from dataclasses import dataclass
 
+from bodies import load_body
 from common.config import ConfigError, option
-from common.service import Service
 from services.devices.base import DeviceOptions, DeviceService
 from services.devices.sim.diff_drive_body import DiffDriveBody, DiffDriveBodyConfig
 from services.devices.sim.servo_chain import ServoChain
@@ -23,12 +25,12 @@ STATE_EVERY = 4  # ticks between state/R messages: 10 Hz at 40 Hz
 
 @dataclass
 class SimCreateOptions(DeviceOptions):
-    driver: str = option("sim-create", "device driver")
     robot: str = option("robot1", "robot id: subscribes cmd/<robot>, publishes pose/<robot> and state/<robot>")
+    body: str = option("create", "the body simulated: a shipped body (create, create2) or a body file",
+                       metavar="create|create2|FILE")
     rate: float = option(40.0, "pose rate, Hz (a tracker's rate, seed 000)", gt=0)
-    wheel_base: float = option(0.26, "m (Create: 0.26, Create 2: 0.235)", gt=0)
-    max_wheel_speed: float = option(0.5, "m/s per wheel (Open Interface limit)", gt=0)
-    max_accel: float = option(1.0, "m/s² per wheel (our choice)", gt=0)
+    watchdog: float = option(0.25, "s without a command before the robot stops by itself (docs/WIRE.md §9.0)",
+                             gt=0)
     arena: float = option(6.0, "side of the square arena, m, centred on the origin (walls hold)", gt=0)
     x: float = option(0.0, "initial x, m")
     y: float = option(0.0, "initial y, m")
@@ -37,76 +39,88 @@ class SimCreateOptions(DeviceOptions):
     seed: int = option(0, "seed of the noise")
 
 
-class SimCreateService(Service):
-    """A simulated iRobot Create: differential drive, wheel and acceleration limits, walls, watchdog."""
+class SimCreateService(DeviceService[None]):
+    """A simulated iRobot Create: differential drive, wheel and acceleration limits, walls; the base's watchdog
+    stops it."""
 
-    name = "device"
     Options = SimCreateOptions
+    supervised = False  # nothing to connect to
 
     def __init__(self, options: SimCreateOptions) -> None:
-        self.rate_hz = options.rate
         super().__init__(options)
+        try:
+            facts = load_body(options.body)
+        except ConfigError as exc:
+            raise ConfigError(f"option 'body': {exc}") from None
+        if facts.kind != "diff_drive":
+            raise ConfigError(f"option 'body': {facts.name!r} is a {facts.kind} body, not a diff_drive one")
         half = options.arena / 2
-        self.body = DiffDriveBody(DiffDriveBodyConfig(
-            wheel_base=options.wheel_base, max_wheel_speed=options.max_wheel_speed, max_accel=options.max_accel,
-            arena=(-half, half, -half, half), initial_pose=(options.x, options.y, options.theta),
+        self.body = DiffDriveBody(DiffDriveBodyConfig.for_body(
+            facts, arena=(-half, half, -half, half), initial_pose=(options.x, options.y, options.theta),
             odom_noise=options.odom_noise, seed=options.seed))
         self._lock = threading.Lock()  # the body is stepped by the loop and commanded from Zenoh's thread
         self.commands = 0
-        self.watchdog_stops = 0
         self.last_stopped_at: float | None = None  # wall time the robot was last brought to rest (stop or watchdog)
 
-    def default_id(self) -> str:
-        return self.options.robot
-
-    def setup(self) -> None:
+    def declare(self) -> None:
         robot = self.options.robot
         self.pose_pub = self.publisher("pose", robot)
         self.state_pub = self.publisher("state", robot)
         self.bus.subscribe("cmd", self._on_cmd, robot)
 
     def _on_cmd(self, key: str, msg: dict) -> None:
-        now = time.monotonic()
+        self.command_at(msg, time.time(), time.monotonic())
+
+    def command_at(self, msg: dict, now: float, mono: float) -> None:
+        """A ``cmd/<robot>`` message arriving at wall time ``now``, monotonic ``mono`` (the clock passed in, as
+        ``tick_at`` takes it)."""
+        if msg["kind"] not in ("drive", "stop"):
+            return  # a joints command means nothing to a wheeled base
         with self._lock:
-            self._step_body(now)  # a watchdog stop since the last tick is noted before a command clears it
+            self._watch(now, mono)  # a watchdog stop the loop has not acted on yet comes before this command
             if msg["kind"] == "drive":
-                self.body.command(msg["v"], msg["omega"], now)
-            elif msg["kind"] == "stop":
-                if self.body.moving:
-                    self.last_stopped_at = time.time()
-                self.body.stop(now)
+                self.body.command(msg["v"], msg["omega"], mono)
+                self.watchdog.feed(mono)
             else:
-                return  # a joints command means nothing to a wheeled base
+                if self.body.moving:
+                    self.last_stopped_at = now
+                self.body.stop(mono)
+                self.watchdog.disarm()
             self.commands += 1
 
-    def _step_body(self, mono: float) -> None:
-        """Integrate the body up to ``mono`` and count a watchdog stop that happened meanwhile (caller holds the
-        lock)."""
-        tripped = self.body.watchdog_tripped
-        self.body.step(mono)
-        if self.body.watchdog_tripped and not tripped:  # wall time it stopped (the body's clock is monotonic)
-            self.watchdog_stops += 1
-            self.last_stopped_at = time.time() - (mono - self.body.last_command_t - self.body.config.watchdog_s)
+    def _watch(self, now: float, mono: float) -> None:
+        """If the watchdog's deadline has passed, stop the body where it was at the deadline (it drove up to
+        it, not up to this tick) and note when that was in wall time (caller holds the lock)."""
+        deadline = self.watchdog.deadline
+        if deadline is None or not self.watchdog.expired(mono):
+            return
+        moving = self.body.moving
+        self.body.stop(deadline)
+        if moving:
+            self.last_stopped_at = now - (mono - deadline)
 
-    def tick(self, now: float) -> None:
+    def control(self, now: float, mono: float, driver: None) -> None:
         with self._lock:
-            self._step_body(time.monotonic())
+            self._watch(now, mono)
+            self.body.step(mono)
             x, y, theta = self.body.pose
-            state = self.body.state() if self.loop.ticks % STATE_EVERY == 0 else None
+            state = self._state() if self.loop.ticks % STATE_EVERY == 0 else None
         self.pose_pub.put({"t": now, "x": x, "y": y, "theta": theta})
         if state is not None:
             self.state_pub.put({"t": now, **state})
 
-    def status(self) -> dict:
+    def _state(self) -> dict:
+        """``state/<robot>`` without ``t``: the body's telemetry and whether the watchdog stopped it."""
+        return {**self.body.state(), "watchdog": self.watchdog.tripped}
+
+    def device_status(self) -> dict:
         with self._lock:
-            return {"driver": "sim-create", "pose": list(self.body.pose), "commands": self.commands,
-                    "bump": self.body.bump, "watchdog": self.body.watchdog_tripped,
-                    "watchdog_stops": self.watchdog_stops, "last_stopped_at": self.last_stopped_at}
+            return {"pose": list(self.body.pose), "commands": self.commands, "bump": self.body.bump,
+                    "watchdog": self.watchdog.tripped, "last_stopped_at": self.last_stopped_at}
 
 
 @dataclass
 class SimServosOptions(DeviceOptions):
-    driver: str = option("sim-servos", "device driver")
     robot: str = option("robot1", "robot id: subscribes cmd/<robot>, publishes joints/<robot> and state/<robot>")
     joints: list[str] = option(["head_tilt", "body_roll", "body_pan", "body_tilt"], "joint names (seed 001)")
     rate: float = option(40.0, "joints rate, Hz (seed 001)", gt=0)
@@ -124,7 +138,6 @@ class SimServosService(DeviceService[None]):
     """A simulated servo spine: limits, speed limit, limp unless playing and commanded (the base's watchdog)."""
 
     Options = SimServosOptions
-    driver_name = "sim-servos"
     supervised = False  # nothing to connect to
 
     def __init__(self, options: SimServosOptions) -> None:

@@ -63,20 +63,13 @@ def test_arc_integration_is_exact():
     assert math.remainder(body.pose[2] - start[2] - 2.0, 2 * math.pi) == pytest.approx(0.0, abs=1e-9)
 
 
-def test_watchdog_stops_within_0_25_s():
+def test_keeps_its_last_command_until_told_otherwise():
+    # no watchdog of its own: the device service's stops it (tests/devices/sim/test_sim_services.py)
     body = DiffDriveBody()
-    t = drive(body, 0.3, 0.2, 0.0, 1.0)
-    last = t - TICK  # time of the last command
-    body.step(last + 0.2)
-    assert body.velocity[0] > 0.25 and not body.watchdog_tripped  # still going
-    body.step(last + 0.25 + 1e-6)
-    assert body.velocity == (0.0, 0.0) and body.watchdog_tripped
-    here = body.pose
-    body.step(last + 10.0)
-    assert body.pose == here
-    assert body.state()["watchdog"] is True
-    body.command(0.1, 0.0, last + 10.0)
-    assert not body.watchdog_tripped
+    t = drive(body, 0.3, 0.0, 0.0, 1.0)
+    body.step(t + 1.0)
+    assert body.velocity[0] == pytest.approx(0.3) and body.moving
+    assert "watchdog" not in body.state()
 
 
 def test_stop_is_immediate_and_holds():
@@ -91,8 +84,9 @@ def test_stop_is_immediate_and_holds():
 def test_a_long_idle_gap_costs_nothing():
     body = DiffDriveBody()
     body.command(0.3, 0.0, 1.7e9)
+    body.stop(1.7e9 + 0.25)    # what the device's watchdog does
     body.step(1.7e9 + 3600.0)  # would be 7e8 sub-steps if it integrated standing still
-    assert body.pose[0] == pytest.approx(0.3 * 0.25 - 0.3 * 0.3 / 2, abs=2e-3)  # ramp, cruise, watchdog
+    assert body.pose[0] == pytest.approx(0.3 * 0.25 - 0.3 * 0.3 / 2, abs=2e-3)  # ramp, cruise, stop
 
 
 def test_wheel_speed_clamp_keeps_curvature():

@@ -3,7 +3,11 @@ import time
 
 import pytest
 
-from support import Collector, wait_for, wait_status
+from bodies import load_body
+from common.config import ConfigError
+from sbd.registry import options_for
+from services.devices.sim.diff_drive_body import DiffDriveBody
+from support import Collector, run_device_loop, wait_for, wait_status
 
 
 def drive_for(pub, seconds, v, omega=0.0, rate=20.0):
@@ -155,16 +159,65 @@ def test_servos_follow_commands_in_play_within_their_speed_limit(servos):
     assert final[0] > 1.0 and final[1] < -1.0
 
 
+def sim_create(*argv: str):
+    """A simulated Create built as ``sbd run device --driver sim-create`` builds it, not served."""
+    cls, options = options_for("device", ["--driver", "sim-create", "--robot", "r1", *argv])
+    return cls(options)
+
+
+def drive(v: float) -> dict:
+    return {"t": 0.0, "kind": "drive", "v": v, "omega": 0.0}
+
+
+def test_the_watchdog_stops_the_body_where_it_was_at_its_deadline_on_a_controlled_clock(buses):
+    # 10 Hz: ticks at 0.2 and 0.3, the deadline between them gets a tick of its own (the base's wake-up)
+    device = sim_create("--rate", "10")
+    device.bus = buses([])
+    device.declare()
+    states = Collector()
+    device.bus.subscribe("state", states, "r1")
+    reference = DiffDriveBody(device.body.config)  # the same body, stopped by hand at the deadline
+    reference.command(0.3, 0.0, 0.0)
+    reference.stop(0.25)
+    device.command_at(drive(0.3), 1000.0, 0.0)
+    times = run_device_loop(device, 1.0)
+    assert 0.25 in times
+    assert device.body.pose == pytest.approx(reference.pose, abs=1e-12)  # not 0.3 s of driving: 0.045 m
+    assert device.body.pose[0] == pytest.approx(0.25 * 0.25 / 2)          # 0.25 s at 1 m/s², never at 0.3 m/s
+    status = device.status()
+    assert (status["driver"], status["watchdog_trips"], status["watchdog"]) == ("sim-create", 1, True)
+    assert status["last_stopped_at"] == 1000.25
+    assert states.wait(where=lambda m: m["watchdog"])[0]["t"] == 1000.25
+
+
 def test_a_watchdog_stop_is_counted_when_the_next_command_beats_the_tick():
     """A restarted kinematics may send its first command before the device's next tick: the watchdog stop in
     between must still be reported (the fault bench reads last_stopped_at)."""
-    from services.devices.sim.service import SimCreateOptions, SimCreateService
-
-    device = SimCreateService(SimCreateOptions(robot="r1"))
-    then = time.monotonic() - 1.0
-    device.body.step(then)
-    device.body.command(0.2, 0.0, then)  # driving; its last command came 1 s ago
-    device._on_cmd("cmd/r1", {"t": time.time(), "kind": "drive", "v": 0.2, "omega": 0.0})
+    device = sim_create()
+    device.command_at(drive(0.2), 1000.0, 50.0)
+    device.command_at(drive(0.2), 1001.0, 51.0)  # 1 s later; the loop never ticked in between
     status = device.status()
-    assert status["watchdog_stops"] == 1
-    assert status["last_stopped_at"] == pytest.approx(time.time() - 1.0 + 0.25, abs=0.05)
+    assert status["watchdog_trips"] == 1 and status["last_stopped_at"] == 1000.25
+    assert not status["watchdog"]  # driving again
+
+
+def test_a_stop_command_is_not_a_watchdog_stop():
+    device = sim_create()
+    device.command_at(drive(0.2), 1000.0, 50.0)
+    device.command_at({"t": 0.0, "kind": "stop"}, 1000.1, 50.1)
+    device.command_at(drive(0.0), 1001.0, 51.0)
+    status = device.status()
+    assert status["watchdog_trips"] == 0 and status["last_stopped_at"] == 1000.1 and status["commands"] == 3
+
+
+def test_the_body_comes_from_bodies(tmp_path):
+    assert sim_create().body.config.wheel_base == load_body("create").wheel_base
+    assert sim_create("--body", "create2").body.config.wheel_base == load_body("create2").wheel_base
+    roomba = tmp_path / "roomba.toml"
+    roomba.write_text('kind = "diff_drive"\nwheel_base = 0.23\nmax_wheel_speed = 0.4\nmax_accel = 0.8\n')
+    config = sim_create("--body", str(roomba)).body.config
+    assert (config.wheel_base, config.max_wheel_speed, config.max_accel) == (0.23, 0.4, 0.8)
+    with pytest.raises(ConfigError, match=r"option 'body': 'spine' is a spine body"):
+        sim_create("--body", "spine")
+    with pytest.raises(ConfigError, match=r"option 'body': body 'legs': no such body"):
+        sim_create("--body", "legs")
