@@ -4,8 +4,10 @@ used; other packages add their own through the entry point groups ``sbd.services
 ``sbd.drivers`` (see ``common.plugins``).
 
 A service chosen by an option takes that option from the flags or, failing them, from its ``--config`` file
-(``driver = "sim-create"``); the options dataclass of the chosen class has a field of the option's name,
-which then holds the name it was chosen by.
+(``driver = "sim-create"``); the options dataclass of the chosen class has a field of the option's name
+(``DeviceOptions.driver``, ``TrackerOptions.source``), which then holds the name it was chosen by. That is
+what a device or a tracker reports as status ``driver`` / ``source``: its name is written here and nowhere
+else.
 """
 from __future__ import annotations
 

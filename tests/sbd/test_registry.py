@@ -36,6 +36,7 @@ def test_the_config_file_chooses_the_driver_and_flags_override(tmp_path):
 def test_the_config_file_chooses_the_tracker_source(tmp_path):
     cls, options = registry.options_for("tracker", ["--config", _toml(tmp_path, 'source = "sim-walker"\n')])
     assert cls is registry.SOURCES.get("sim-walker") and options.source == "sim-walker"
+    assert cls(options).status()["source"] == "sim-walker"  # the name it was chosen by, written once
 
 
 def test_a_missing_or_bad_choice_names_the_option(tmp_path):
