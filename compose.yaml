@@ -1,6 +1,6 @@
 # The service graph of one robot pair, for containers (`docker compose --profile sim up`) and for local
 # processes (`sbd up --profile sim`, which reads this file and runs each command as a child process in
-# client mode against its own router). Every command is an `sbd …` line from WIRE.md.
+# client mode against its own router). Every command is an `sbd …` line of docs/WIRE.md §6.
 
 x-sbd: &sbd
   image: sbd:latest

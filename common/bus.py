@@ -1,7 +1,7 @@
 """The Zenoh layer every service uses: session factory, publishers with per-channel QoS, validating
 subscribers that count rejections per key, queryables, queries and liveliness.
 
-Read ../shared/design/ZENOH.md first: peers only talk to peers they are connected to (gossip finds them),
+docs/ZENOH.md says why: peers only talk to peers they are connected to (gossip finds them),
 callbacks run on Zenoh's threads (keep them short; never let an exception reach Zenoh), and a session must
 be closed or the process hangs at exit.
 """
@@ -44,8 +44,8 @@ class BusConfig:
     mode: str = "peer"                 # peer | client | router
     connect: list[str] = field(default_factory=list)  # endpoints such as tcp/127.0.0.1:7447
     listen: list[str] = field(default_factory=list)
-    multicast_scouting: bool = False   # off by default: multicast leaks between unrelated runs (ZENOH.md)
-    gossip: bool = True                # peers find each other through the first peer they reach (ZENOH.md)
+    multicast_scouting: bool = False   # off by default: multicast leaks between unrelated runs (docs/ZENOH.md §1)
+    gossip: bool = True                # peers find each other through the first peer they reach (docs/ZENOH.md §1)
 
 
 def zenoh_config(cfg: BusConfig) -> zenoh.Config:

@@ -1,5 +1,5 @@
-"""The teaching buttons, by the names they have on the wire (``device/<dev>/button`` messages, DEVICES.md); a
-button's light has the button's name. The button service's state machine and the dashboard's on-screen buttons
+"""The teaching buttons, by the names they have on the wire (``device/<dev>/button`` messages, docs/DEVICES.md §4);
+a button's light has the button's name. The button service's state machine and the dashboard's on-screen buttons
 both use these names."""
 from __future__ import annotations
 

@@ -90,7 +90,7 @@ def _violation(value: Any, bounds: dict[str, float], choices: Sequence[Any] | No
 
 @dataclass
 class CommonOptions:
-    """The options every ``sbd run <service>`` takes (WIRE.md, "The sbd command")."""
+    """The options every ``sbd run <service>`` takes (docs/WIRE.md §6.1)."""
 
     session: str = option(DEFAULT_SESSION, "session id")
     id: str | None = option(None, "instance id (default: the robot/entity it serves)")

@@ -24,9 +24,8 @@ the floors.
 
 Mirror invariance (``mirror=True``, the default): a style seen in a mirror is the same style, but the features in
 ``MIRRORED`` (bearing, turn rate) change sign under a left-right mirror, and in a one-minute demonstration their
-signed distributions mostly record which way the person happened to walk around (measured on the four simulated
-styles of ``services/tracker/sim_demonstrator``, demonstration seed i against generation seed i+100, i < 30: the
-confusion diagonal missed its row minimum in 9 of 120 rows with signed features, 3 of 120 mirror-invariant).
+signed distributions mostly record which way the person happened to walk around (the confusion counts with and
+without: docs/ALGORITHMS.md §4.1).
 So each of those features is compared as the distribution of the samples together with their mirror image (x and
 -x): exactly the Wasserstein distance between |x| distributions, divided by the demonstration's root-mean-square
 value (the standard deviation of the mirrored set).
@@ -60,7 +59,7 @@ SCALE_FLOOR: dict[str, float] = {
 }
 DEFAULT_FLOOR = 1e-9  # floor for a feature not in SCALE_FLOOR; our choice
 
-STILL_SPEED = 0.05  # m/s; |speed| below this counts as standing still in `summary` (brief, our choice)
+STILL_SPEED = 0.05  # m/s; |speed| below this counts as standing still in `summary` (our choice)
 
 Signature = dict[str, np.ndarray]
 

@@ -1,4 +1,4 @@
-"""Key expressions of the wire contract (WIRE.md, "Keys"): builders and a parser.
+"""Key expressions of the wire contract (docs/WIRE.md §1): builders and a parser.
 
 Every key is ``sbd/<session>/<channel>[/<id>...]``; the session and every id match ``ID_PATTERN``.
 """
@@ -35,7 +35,7 @@ class InvalidIdError(ValueError):
 
 
 class InvalidKeyError(ValueError):
-    """A key that is not one of WIRE.md's keys."""
+    """A key that is not one of the contract's keys (docs/WIRE.md §1)."""
 
 
 def check_id(value: object, what: str = "id") -> str:
@@ -129,7 +129,7 @@ class Keys:
 
 
 def parse_key(key: str) -> ParsedKey:
-    """Split a concrete key into session, channel and ids; ``InvalidKeyError`` if it is not a WIRE.md key."""
+    """Split a concrete key into session, channel and ids; ``InvalidKeyError`` if it is not a contract key."""
     parts = key.split("/")
     if len(parts) < 3 or parts[0] != ROOT:
         raise InvalidKeyError(f"not an sbd key: {key!r}")

@@ -1,4 +1,5 @@
-"""Logging set-up and rate-limited warnings (WIRE.md: a bad message is logged at most once a second per key)."""
+"""Logging set-up and rate-limited warnings (a bad message is logged at most once a second per key,
+docs/WIRE.md §2.2)."""
 from __future__ import annotations
 
 import logging

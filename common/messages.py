@@ -1,7 +1,7 @@
-"""Payload schemas of the wire contract (WIRE.md, "Payloads") and their MessagePack encoding.
+"""Payload schemas of the wire contract (docs/WIRE.md §2) and their MessagePack encoding.
 
-``decode(channel, data)`` drops a message for exactly the reasons WIRE.md lists — missing field, wrong type,
-non-finite number, mismatched array lengths, unknown enum value, over 64 KiB — by raising one
+``decode(channel, data)`` drops a message for exactly the reasons docs/WIRE.md §2.2 lists — missing field,
+wrong type, non-finite number, mismatched array lengths, unknown enum value, over 64 KiB — by raising one
 ``MessageError`` that names the field. Unknown extra fields are kept and ignored.
 """
 from __future__ import annotations
@@ -12,9 +12,9 @@ from typing import Any, Callable
 
 import msgpack
 
-MAX_PAYLOAD = 64 * 1024          # a published message, a query's request or reply (docs/WIRE.md §2)
+MAX_PAYLOAD = 64 * 1024          # a published message, a query's request or reply (docs/WIRE.md §2.2)
 MAX_DATASET_PAYLOAD = 64 * 1024 * 1024  # the request or reply of a query that carries a whole dataset
-DATASET_OPS = ("export", "import")       # those queries' ops (docs/WIRE.md §5)
+DATASET_OPS = ("export", "import")       # those queries' ops (docs/WIRE.md §5.2)
 MODES = ("idle", "record", "play")
 UI_EVENTS = ("approve", "disapprove", "undo", "reset", "action")
 LED_STATES = ("on", "off", "blink")

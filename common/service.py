@@ -53,7 +53,7 @@ class Service:
         self.options = options
         self.id = options.id or self.default_id()
         self.log = get_logger(f"sbd.{self.name}.{self.id}")
-        self.mode = "idle"  # every service starts in idle (WIRE.md, "Mode")
+        self.mode = "idle"  # every service starts in idle (docs/WIRE.md §7)
         self.bus: Bus | None = None
         self.loop = RateLoop(self.rate_hz)
         self.started = time.monotonic()
