@@ -1,5 +1,5 @@
 """``sbd router --listen EP``: a Zenoh router (a Python process in router mode is a working router;
-there is no zenohd on PyPI — ZENOH.md)."""
+there is no zenohd on PyPI — docs/ZENOH.md §1)."""
 from __future__ import annotations
 
 import argparse

@@ -28,7 +28,7 @@ from services.devices.sim.diff_drive_body import DiffDriveBody, DiffDriveBodyCon
 from services.kinematics.diff_drive import DiffDriveModel, PlanarTarget, arc_to_point, clamp_to_profile
 from services.kinematics.profiles import DiffDriveProfile, load_diff_drive_profile
 
-TEXTURE_CUTOFF_HZ = 0.5  # turn-rate energy above this counts as texture; the brief's figure, our choice
+TEXTURE_CUTOFF_HZ = 0.5  # turn-rate energy above this counts as texture; our choice
 DEFAULT_RATIOS = (0.0, 0.3, 0.5, 0.7, 0.9, 1.0)
 
 
@@ -38,7 +38,7 @@ class Demo:
 
     leader: np.ndarray  # (N, 3) leader poses, world frame
     follower: np.ndarray  # (N, 3) follower poses, world frame
-    rate_hz: float = 40.0  # ticks per second; ALGORITHMS.md §1 (40 Hz, seeds 000 and 001)
+    rate_hz: float = 40.0  # ticks per second (40 Hz, seeds 000 and 001: docs/ALGORITHMS.md §1.1)
 
     def __post_init__(self) -> None:
         lead, fol = np.asarray(self.leader, float), np.asarray(self.follower, float)

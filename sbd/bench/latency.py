@@ -5,7 +5,7 @@ The graph: a router, a simulated walker (``person``, 40 Hz), a matcher for ``rob
 minutes of synthetic demonstrations (``polite``, written into a temporary data directory before it starts),
 kinematics and a simulated Create, every one an ``sbd run … --mode client --connect <router>`` process; the
 bench publishes ``mode play`` (once a second, as a mode owner must) and measures ``time.time() − cause_t`` of
-every ``cmd/robot1`` on its own client session (WIRE-EXTENSIONS.md, ``cause_t``).
+every ``cmd/robot1`` on its own client session (``cause_t``, docs/WIRE.md §4.3).
 
 The baseline: two relay processes forward the same ``pose/person`` samples, raw bytes with no decoding,
 ``pose → relay1 → relay2 → bench`` through the same router — three passes through the router, as in the graph
@@ -44,7 +44,7 @@ from sbd.procs import GraphError, Harness
 
 RATE = 40.0              # Hz: the walker's and the matcher's rate (defaults of both services)
 CHUNK_S = 120.0          # s per pre-written dataset (training arrives as several recordings; our choice)
-MODE_PERIOD_S = 1.0      # s between mode messages (WIRE.md: at least once a second; ui-buttons' period)
+MODE_PERIOD_S = 1.0      # s between mode messages (at least once a second, docs/WIRE.md §7; ui-buttons' period)
 WARMUP_S = 1.0           # s of flowing commands discarded before measuring (routes, caches; our choice)
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 
@@ -232,7 +232,7 @@ def measure_window(tap, graph: Harness, mode, seconds: float, progress) -> dict:
 
 
 class ModeOwner:
-    """Publishes ``mode`` at least once a second (WIRE.md: the owner republishes latched state)."""
+    """Publishes ``mode`` at least once a second (the owner republishes latched state: docs/WIRE.md §7)."""
 
     def __init__(self, bus: Bus, mode: str) -> None:
         self.pub, self.mode, self.last = bus.publisher("mode"), mode, 0.0

@@ -16,10 +16,10 @@ synthetic demonstrations pre-written into its own data directory, kinematics ``r
   (``/proc/<pid>/status`` VmRSS, VmHWM), summed up by service kind; the machine's busy time beside it (the
   machine is shared: what the others used is part of the figure).
 
-The goal (issue 10): 10 pairs on a 2-core machine with under 0.1 % missed ticks and latency p99 under 10 ms,
-both for the worst pair. ``--find-max`` runs a fresh graph of ``--pairs`` pairs, doubles N while it holds (up
-to ``--max-pairs``), then bisects between the largest N that held and the smallest that failed, within
-``--budget`` seconds, and reports the largest N that held.
+The goal (ours): a lab's 10 pairs on one 2-core machine with under 0.1 % missed ticks and latency p99 under 10 ms
+(under half a 25 ms tick), both for the worst pair. ``--find-max`` runs a fresh graph of ``--pairs`` pairs,
+doubles N while it holds (up to ``--max-pairs``), then bisects between the largest N that held and the smallest
+that failed, within ``--budget`` seconds, and reports the largest N that held.
 """
 from __future__ import annotations
 
@@ -39,8 +39,8 @@ from sbd.bench.latency import (LatencyTap, ModeOwner, bench_graph, hold, machine
                                write_training)
 from sbd.procs import GraphError
 
-GOAL_MISSED_PCT = 0.1    # % of ticks (issue 10)
-GOAL_P99_MS = 10.0       # pose → command latency p99, ms (issue 10)
+GOAL_MISSED_PCT = 0.1    # % of ticks (the goal above)
+GOAL_P99_MS = 10.0       # pose → command latency p99, ms (the goal above)
 SETTLE_S = 2.0           # s after every pair commands before measuring (late starters finish importing; ours)
 KINDS = ("router", "walker", "matcher", "kinematics", "device", "bench")
 

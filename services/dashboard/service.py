@@ -28,7 +28,7 @@ from services.dashboard.state import DashboardConfig, DashboardState
 DATASETS_EVERY_S = 2.0  # the datasets list is refreshed at least this often (our choice)
 DRAG_TIMEOUT_S = 0.5    # a drag the page stopped updating (closed, frozen) ends after this long (our choice; the
                         # page sends at least every 0.2 s while the mouse is held still)
-MODE_SILENT_S = 2.5     # no mode message for this long: the page says nobody owns the mode (WIRE.md: ≥1 Hz)
+MODE_SILENT_S = 2.5     # no mode message for this long: the page says nobody owns it (≥1 Hz: docs/WIRE.md §7)
 
 
 def parse_http(value: str) -> tuple[str, int]:
@@ -69,7 +69,7 @@ class DashboardOptions(CommonOptions):
 
 
 class DashboardService(Service):
-    """The live web page of a session (issue 11); see the module docstring."""
+    """The live web page of a session; see the module docstring."""
 
     name = "dashboard"
     Options = DashboardOptions

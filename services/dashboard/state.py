@@ -17,15 +17,15 @@ from typing import Any
 
 from common.config import check_fields, option
 
-# Fields of a matcher's status reply that the page shows (WIRE-EXTENSIONS / the matcher's status).
+# Fields of a matcher's status reply that the page shows (docs/WIRE.md §8).
 MATCHER_FIELDS = ("robot", "role", "mode", "match", "patch_switches", "datasets", "frames", "seconds",
                   "recording", "playing", "algorithm", "features", "problems")
 
 
 @dataclass(frozen=True)
 class DashboardConfig:
-    arena_m: float = option(6.0, gt=0)  # side of the square arena centred on the origin, m (brief: 6×6 m)
-    trail_s: float = option(5.0, gt=0)  # pose trails cover this many seconds (brief: ~5 s)
+    arena_m: float = option(6.0, gt=0)  # side of the square arena centred on the origin, m (the simulated 6×6 m arena)
+    trail_s: float = option(5.0, gt=0)  # pose trails cover this many seconds (our choice)
     # at most one trail point per this many seconds (our choice: the page's 25 Hz)
     trail_step_s: float = option(0.04, gt=0)
     joints_s: float = option(10.0, gt=0)  # joint plots cover this many seconds (our choice)

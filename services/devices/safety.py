@@ -28,7 +28,7 @@ class Backoff:
 
 
 class CommandWatchdog:
-    """WIRE.md, Commands: a device stops by itself when no command arrived for ``timeout_s``. ``feed(now)`` on
+    """docs/WIRE.md §4.2: a device stops by itself when no command arrived for ``timeout_s``. ``feed(now)`` on
     every motion command, ``disarm()`` on a stop; ``expired(now)`` is True once when the deadline passes."""
 
     TOLERANCE_S = 0.001  # a timer may wake a hair early; never a reason to wait a whole further tick

@@ -1,4 +1,4 @@
-"""Kinematic models: turn matcher targets into commands a robot's body can really perform (ALGORITHMS.md §2)."""
+"""Kinematic models: turn matcher targets into commands a robot's body can really perform (docs/ALGORITHMS.md §2)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Differential-drive kinematic model (iRobot Create, seed 000; ALGORITHMS.md §2).
+"""Differential-drive kinematic model (iRobot Create, seed 000; docs/ALGORITHMS.md §2.1).
 
 Seed 000 found that copying the matcher's output onto a Create fails (it cannot move sideways and accelerates
 slowly), and split the wanted motion in two, both expressed as robot commands ``(v, omega)``:
@@ -19,8 +19,8 @@ How the two are mixed is the profile's ``blend``, a name of ``BLEND`` (profiles.
   generally unchanged"): the low command is the texture *plus* a correction toward the goal
   (`localisation_correction`), which fades in beyond ``deadband_m``, and a turn of ``look_gain`` rad/s per rad
   of `look_error` (the leader should appear where the teacher saw it); the blend then gives the texture
-  untouched plus 30% of the correction. Measured with ``sbd bench style`` (10 seeds, 4 styles), it brings the mean
-  fidelity from 0.47 to 0.27 (see the README).
+  untouched plus 30% of the correction. It keeps the styles much closer to their demonstrations (``sbd bench
+  style``; the figures in README.md, "How the Create keeps a style").
 
 `DiffDriveModel` does the whole chain for one robot and remembers its last command for the acceleration limit. Everything here is pure: poses are ``(x, y, theta)`` tuples in metres and radians,
 time is passed in.
@@ -213,7 +213,7 @@ def clamp_to_profile(
 
 @dataclass(frozen=True)
 class PlanarTarget:
-    """The parts of a planar `target/<robot>` message the model uses (WIRE.md, Targets)."""
+    """The parts of a planar `target/<robot>` message the model uses (docs/WIRE.md §4.1)."""
 
     rel: Pose  # where the follower stood relative to the leader, in the leader's frame
     delta: Pose  # how the follower moved during the next tick, in its own frame at the start of the tick
@@ -293,7 +293,7 @@ class DiffDriveModel:
         self.ratio_high = profile.blend_high if ratio_high is None else float(ratio_high)
         if not 0.0 <= self.ratio_high <= 1.0:
             raise ValueError(f"ratio_high must be within [0, 1], got {ratio_high!r}")
-        self.stale_after_s = stale_after_s  # s; the device watchdog of WIRE.md, Commands
+        self.stale_after_s = stale_after_s  # s; the device watchdog of docs/WIRE.md §4.2
         self._last_cmd: Command = (0.0, 0.0)
         self._last_t: float | None = None
         self.last_low: Command = (0.0, 0.0)  # last localisation command, for telemetry

@@ -61,11 +61,11 @@ class DiffDriveProfile(_Profile):
     body: DiffDriveBody = _CREATE  # the Create of seed 000
     blend_high: float = option(0.7, "share of the high-frequency (texture) command in the blend; seed 000's 70/30",
                                ge=0, le=1)
-    horizon_s: float = option(1.0, "s to reach the low-frequency goal along one arc; our choice (ALGORITHMS.md "
-                                   "§2)", gt=0)
-    allow_reverse: bool = option(True, "may drive backwards to reach a goal behind; ALGORITHMS.md §2")
-    # closer than deadband_m to its goal the robot is not steered there; our choice: the matcher's goal wanders
-    # ~0.7 m (median) around the robot, a pull toward each wobble costs style (sbd bench style)
+    horizon_s: float = option(1.0, "s to reach the low-frequency goal along one arc; our choice "
+                                   "(docs/ALGORITHMS.md §2.1)", gt=0)
+    allow_reverse: bool = option(True, "may drive backwards to reach a goal behind; docs/ALGORITHMS.md §2.1")
+    # closer than deadband_m to its goal the robot is not steered there; our choice: the matcher's goal wobbles
+    # as patches switch, and a pull toward each wobble costs style (README.md, "How the Create keeps a style")
     deadband_m: float = option(1.0, "m within which the goal does not steer", ge=0)
     # "correction" (ours): the texture kept whole plus the low-frequency share of a correction toward the goal;
     # "average": seed 000's weighted average of the two commands (diff_drive.py); one of BLEND's names

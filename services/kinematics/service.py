@@ -29,8 +29,8 @@ class KinematicsOptions(CommonOptions):
     leader: str | None = option(None, "leader entity (default: the target's 'leader' field)")
     profile: str | None = option(None, "robot body: a shipped name (create, create2, spine) or a body TOML file "
                                        "(default: create for --model create, spine for --model joints)")
-    stale: float = option(0.2, "s after which a pose is too old to steer by (stricter than WIRE.md's 0.25 s, so "
-                               "that the robot has stopped by then)", gt=0)
+    stale: float = option(0.2, "s after which a pose is too old to steer by (under the devices' 0.25 s "
+                               "watchdog, docs/WIRE.md §4.2, so the robot has stopped by then)", gt=0)
     target_timeout: float = option(0.1, "s without a target (the matcher stopped) before the robot is stopped",
                                    gt=0)
 
@@ -42,7 +42,7 @@ class KinematicsOptions(CommonOptions):
 
 
 class KinematicsService(Service):
-    """Targets in, commands the body can perform out (ALGORITHMS.md §2)."""
+    """Targets in, commands the body can perform out (docs/ALGORITHMS.md §2)."""
 
     name = "kinematics"
     Options = KinematicsOptions
@@ -123,7 +123,7 @@ class KinematicsService(Service):
                 out = self.model.command(target, current)
                 cmd = {"t": time.time(), "kind": "joints", "name": list(out.name), "position": list(out.position),
                        "velocity": list(out.velocity)}
-            if "cause_t" in target:  # pass on what caused it (for end-to-end latency, WIRE-EXTENSIONS)
+            if "cause_t" in target:  # pass on what caused it (for end-to-end latency, docs/WIRE.md §4.3)
                 cmd["cause_t"] = target["cause_t"]
             self.cmd_pub.put(cmd)
             self._commanding = True

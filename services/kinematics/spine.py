@@ -1,4 +1,4 @@
-"""Servo-spine kinematic model (Puppet Dancer, seed 001; ALGORITHMS.md §2).
+"""Servo-spine kinematic model (Puppet Dancer, seed 001; docs/ALGORITHMS.md §2.2).
 
 Per joint, independently: the training delta is applied to the joint's *current* position, so a movement taught
 at one place is performed at the current place; a delta that moves away from the target position is damped to
@@ -25,7 +25,7 @@ class JointTargetError(ValueError):
 
 @dataclass(frozen=True)
 class JointsTarget:
-    """The parts of a joints `target/<robot>` message the model uses (WIRE.md, Targets)."""
+    """The parts of a joints `target/<robot>` message the model uses (docs/WIRE.md §4.1)."""
 
     name: tuple[str, ...]  # joint names
     position: tuple[float, ...]  # rad, the follower's joint positions at the matched moment
@@ -75,7 +75,7 @@ class JointsTarget:
 
 @dataclass(frozen=True)
 class JointsCommand:
-    """A joints command; field names are those of `cmd/<robot>` (WIRE.md, Commands)."""
+    """A joints command; field names are those of `cmd/<robot>` (docs/WIRE.md §4.2)."""
 
     name: tuple[str, ...]  # joint names, in the profile's order
     position: tuple[float, ...]  # rad, goal positions

@@ -44,7 +44,9 @@ class DatasetError(ValueError):
 
 @dataclass
 class StoreConfig:
-    fsync_s: float = 1.0   # a recording is flushed and fsynced at least this often (by the caller's clock); brief
+    # a recording is flushed and fsynced at least this often (by the caller's clock); our choice: a crash loses
+    # at most the last second
+    fsync_s: float = 1.0
 
 
 @dataclass

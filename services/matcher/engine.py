@@ -1,6 +1,6 @@
 """The matcher's pure per-tick core: recording, matching, targets, actions, feedback (no Zenoh, time injected).
 
-The service calls, by the mode it follows (WIRE.md "Mode"):
+The service calls, by the mode it follows (docs/WIRE.md §7):
 
 - start-up: ``MatcherEngine(config, store)`` then ``load_from_store(now)`` (recovers crashed recordings);
 - entering ``record``: ``start_recording(now)``; every tick: ``record_tick(now, leader, follower, actions)``;
@@ -45,18 +45,18 @@ class MatcherConfig:
     features: str = "planar"         # "planar" (seed 000) or "joints" (seed 001)
     rate: float = 40.0               # tick rate, Hz (seeds 000 and 001)
     window_s: float = 1.0            # live window compared, s (seeds 000 and 001: 1 s)
-    recompute_s: float = 5.0         # exact refresh of the cost vector, s (ALGORITHMS.md "every few seconds"; ours)
+    recompute_s: float = 5.0         # exact refresh of the cost vector, s (docs/ALGORITHMS.md §1.3; ours)
     amortised_refresh: bool = True   # refresh without a blocking recompute (see search.py); ours
     velocity_alpha: float = 0.5      # smoothing of finite-difference velocities; ours ("lightly filtered", 000)
-    group_weights: dict[str, float] = field(default_factory=dict)  # feature group weights, default 1 (ALGORITHMS.md)
-    algorithm: str = "dancer"        # default algorithm (ALGORITHMS.md: dancer is the default)
+    group_weights: dict[str, float] = field(default_factory=dict)  # group weights, default 1 (docs/ALGORITHMS.md §1.2)
+    algorithm: str = "dancer"        # default algorithm (docs/ALGORITHMS.md §1.4)
     algorithm_options: dict[str, Any] = field(default_factory=dict)  # overrides of the algorithm's config
     seed: int | None = 0             # seed of algorithm randomness (random-patches); ours
     leader: str = "leader"           # the leader entity named in planar targets (the service's --leader)
     gap_reset_s: float = 1.0         # a play tick this long after the previous one restarts the live window; ours
     action_refractory_s: float = 1.0  # an action frame is not emitted again within this, s; ours ("once per pass")
     reinforcement: ReinforcementConfig = field(default_factory=ReinforcementConfig)  # seed 001 constants
-    store: StoreConfig = field(default_factory=StoreConfig)  # fsync period of recordings (brief: 1 s)
+    store: StoreConfig = field(default_factory=StoreConfig)  # fsync period of recordings (1 s, docs/DATASETS.md)
 
     @property
     def window(self) -> int:
@@ -323,7 +323,7 @@ class MatcherEngine:
         self._last_play = None
 
     def play_tick(self, now: float, leader_state: Any, follower_state: Any) -> Target | None:
-        """One tick of generation: the target per WIRE.md "Targets" (with ``t = now``), or None when there is
+        """One tick of generation: the target of docs/WIRE.md §4.1 (with ``t = now``), or None when there is
         no training data or no frame can be matched yet. Afterwards ``pop_actions()`` gives the actions due.
         Raises ``FeatureError`` (a ``ValueError``) for a bad state; the tick is then not used."""
         if self._last_play is not None and not 0 <= now - self._last_play <= self.config.gap_reset_s:
@@ -447,8 +447,8 @@ class MatcherEngine:
 
     # -- the store --------------------------------------------------------------------------------------------
     def reset(self, now: float) -> str | None:
-        """Forget all training (WIRE.md ``reset``): datasets are moved to the trash, never deleted. Returns the
-        trash folder (None without a store or without datasets)."""
+        """Forget all training (``reset``, docs/WIRE.md §5.4): datasets are moved to the trash, never deleted.
+        Returns the trash folder (None without a store or without datasets)."""
         if self._recording is not None:
             self.commit_recording(now)
         folder = self.store.reset(now) if self.store is not None else None

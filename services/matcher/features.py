@@ -1,4 +1,4 @@
-"""Per-tick feature vectors of the style matcher (ALGORITHMS.md §1 "Features") and their normalisation.
+"""Per-tick feature vectors of the style matcher (docs/ALGORITHMS.md §1.2) and their normalisation.
 
 planar (seed 000), from the leader's and the follower's floor poses ``(x, y, theta)``, in this order:
 
@@ -64,7 +64,7 @@ class FeatureConfig:
     kind: str = option("planar", choices=KINDS)  # "planar" (seed 000) or "joints" (seed 001)
     rate: float = option(40.0, gt=0)  # nominal tick rate, Hz (seeds 000 and 001); dt when two ticks share a time
     velocity_alpha: float = option(0.5, gt=0, le=1)  # exponential smoothing factor of finite-difference velocities; ours ("lightly")
-    group_weights: dict[str, float] = field(default_factory=dict)  # per-group weight, default 1 (ALGORITHMS.md)
+    group_weights: dict[str, float] = field(default_factory=dict)  # group weights, default 1 (docs/ALGORITHMS.md §1.2)
 
     def check(self) -> None:
         check_fields(self, FeatureError, "{}")

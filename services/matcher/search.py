@@ -1,4 +1,4 @@
-"""Windowed nearest-neighbour search over the training frames (ALGORITHMS.md §1 "Distance").
+"""Windowed nearest-neighbour search over the training frames (docs/ALGORITHMS.md §1.3).
 
 The cost of training frame ``i`` at live tick ``t`` is the squared distance between the live window and the
 window of training data that *ends at* ``i``::
@@ -55,7 +55,7 @@ class SearchError(ValueError):
 @dataclass
 class SearchConfig:
     window: int = option(40, ge=1)  # W, live ticks compared: 1 s at 40 Hz (seeds 000 and 001)
-    recompute_s: float = option(5.0, gt=0)  # exact refresh period against float drift, s (ALGORITHMS.md "every few s"; ours)
+    recompute_s: float = option(5.0, gt=0)  # exact refresh against float drift, s (docs/ALGORITHMS.md §1.3; ours)
     amortised_refresh: bool = True  # refresh by a fresh accumulator over W ticks instead of blocking; our choice
 
     def check(self) -> None:

@@ -46,7 +46,7 @@ class MatcherOptions(CommonOptions):
     rate: float = option(40.0, "tick rate, Hz (seeds 000 and 001)", gt=0)
     window: float = option(1.0, "live window, s (seeds 000 and 001)", gt=0)
     data_dir: str | None = option(None, "where datasets live (default data/<robot>)")
-    stale: float = option(0.25, "an input older than this skips the tick, s (ALGORITHMS.md)", gt=0)
+    stale: float = option(0.25, "an input older than this skips the tick, s (docs/ALGORITHMS.md §1.1)", gt=0)
     weight: list[str] = option([], "feature group weight GROUP=W, repeatable (default 1)", repeat=True)
     standby: bool = option(False, "keep a synced copy and take over when the active matcher goes away")
     seed: int = option(0, "seed of algorithm randomness (random-patches)")
@@ -221,7 +221,7 @@ class MatcherService(Service):
         if target is None:
             return
         target["t"] = time.time()
-        target["cause_t"] = self.leader.msg["t"]  # the leader state this answers (for latency, WIRE-EXTENSIONS)
+        target["cause_t"] = self.leader.msg["t"]  # the leader state this answers (for latency, docs/WIRE.md §4.3)
         self.target_pub.put(target)
         self.counts["targets"] += 1
         for action in self.engine.pop_actions():

@@ -1,7 +1,7 @@
 """``sbd run tracker --source aruco --camera 0|FILE|URL --markers 7+8:person,12:robot1 --calibration FILE``, or
 for one entity ``--markers 12 --entity robot1`` (docs/WIRE.md §6: every tracker source takes ``--entity``).
 
-People and robots wearing ArUco markers, seen by one camera, become ``pose/<entity>`` on the floor (WIRE.md),
+People and robots wearing ArUco markers, seen by one camera, become ``pose/<entity>`` on the floor (docs/WIRE.md §3.1),
 stamped with the frame's capture time. One marker: its centre and the direction its top edge faces; two markers
 (``L+R``, a person's shoes): their midpoint, heading from the person's motion. A marker missing for up to
 ``--max-gap`` seconds is predicted; after that nothing is published for it until it is seen again.
@@ -30,7 +30,7 @@ class ArucoOptions(CameraOptions):
                                 metavar="SPEC,...")
     entity: str | None = option(None, "entity of the --markers items that name none (ID, L+R, ID@HEIGHT)")
     dictionary: str = option(DEFAULT_DICTIONARY, "ArUco dictionary", choices=DICTIONARIES, metavar="DICT_...")
-    refine: str = option(DEFAULT_REFINE, "corner refinement (contour: the most accurate heading measured here, "
+    refine: str = option(DEFAULT_REFINE, "corner refinement (contour: the most accurate heading, "
                                     "docs/TRACKERS.md)", choices=tuple(REFINEMENTS))
     max_gap: float = option(DEFAULTS.max_gap, "s a missing marker is predicted before it counts as lost "
                                               "(0: never predicted)")

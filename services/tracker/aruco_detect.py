@@ -9,7 +9,7 @@ Conventions (docs/TRACKERS.md):
   the top-minus-bottom and the right-minus-left edge midpoints together (the right edge vector turned by ±90°,
   the sign from the handedness of the mapping, so a mirrored floor frame still works).
 
-No Zenoh here (CONVENTIONS.md).
+No Zenoh here (docs/CONVENTIONS.md).
 """
 from __future__ import annotations
 
@@ -26,7 +26,7 @@ from services.tracker.floor import Calibration
 DICTIONARIES = tuple(sorted(n for n in dir(cv2.aruco) if n.startswith("DICT_")))
 REFINEMENTS = {"none": cv2.aruco.CORNER_REFINE_NONE, "subpix": cv2.aruco.CORNER_REFINE_SUBPIX,
                "contour": cv2.aruco.CORNER_REFINE_CONTOUR, "apriltag": cv2.aruco.CORNER_REFINE_APRILTAG}
-DEFAULT_DICTIONARY = "DICT_4X4_50"  # the issue's default: 4×4 bits, 50 ids (large cells, read from far away)
+DEFAULT_DICTIONARY = "DICT_4X4_50"  # our choice: 4×4 bits, 50 ids (large cells, read from far away)
 DEFAULT_REFINE = "contour"  # corner refinement: the most accurate on synthetic JPEG frames (sbd bench tracker)
 
 _SPEC = re.compile(r"^(?P<ids>\d+(?:\+\d+)?):(?P<entity>[^@]+)(?:@(?P<height>[-+0-9.eE]+))?$")

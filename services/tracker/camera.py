@@ -8,7 +8,7 @@ Each frame carries its capture time ``t`` (``time.time()`` when the grab returne
 the driver handed the frame over; for a file the moment the frame was due) — trackers stamp their messages with
 it, so a message's ``t`` is when the scene looked like that, not when it was published.
 
-No Zenoh here (CONVENTIONS.md).
+No Zenoh here (docs/CONVENTIONS.md).
 """
 from __future__ import annotations
 

@@ -10,7 +10,7 @@ A marker's position is the centroid (sub-pixel) of the largest connected blob of
 3×3 morphological opening that removes speckle; blobs under ``min_area`` pixels are not markers. Pixel
 coordinates: x to the right, y down, the centre of the top-left pixel at (0, 0).
 
-No Zenoh here (CONVENTIONS.md).
+No Zenoh here (docs/CONVENTIONS.md).
 """
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """Image ↔ floor mapping for camera trackers: the calibration file, and how a pixel becomes metres on the floor.
 
-A calibration maps image pixels to a *plane* in world metres (the floor, ``x``/``y`` of WIRE.md; for body
+A calibration maps image pixels to a *plane* in world metres (the floor, ``x``/``y`` of docs/WIRE.md §2.1; for body
 markers it may be a vertical board in the demonstrator's plane). Two kinds:
 
 - ``homography``: a 3×3 homography from image pixels to plane metres, fitted to four (or more) reference points
@@ -25,7 +25,7 @@ The file is JSON (``.json``) or TOML (``.toml``) with the same keys::
     image = [[u, v], ...]
     floor = [[x, y], ...]
 
-No Zenoh here (CONVENTIONS.md).
+No Zenoh here (docs/CONVENTIONS.md).
 """
 from __future__ import annotations
 

@@ -11,7 +11,7 @@ File layout (written by ``sbd record``, read by ``sbd run tracker --source repla
   to the disk with fsync, so a crash loses at most the last interval; such a file has no summary or footer, and
   ``read_session`` reads it anyway, up to its last whole chunk.
 
-No Zenoh here (CONVENTIONS.md).
+No Zenoh here (docs/CONVENTIONS.md).
 """
 from __future__ import annotations
 

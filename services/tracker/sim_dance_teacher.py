@@ -47,9 +47,9 @@ class DanceTeacherError(ValueError):
 class DanceTeacherConfig:
     """Settings of ``SimDanceTeacher``."""
 
-    delay: tuple[float, float] = (0.15, 0.25)  # s, reaction delay range; brief (~0.2 s human reaction)
+    delay: tuple[float, float] = (0.15, 0.25)  # s, reaction delay range; our choice (a person reacts in ~0.2 s)
     max_speed: float = 6.0  # rad/s per joint; our choice (below a Dynamixel AX-12's ~11 rad/s no-load)
-    joint_limit: float = 1.0  # rad, every joint stays within ±this; brief (servo spine range)
+    joint_limit: float = 1.0  # rad, every joint stays within ±this; our choice (a servo spine's range)
     gain: tuple[float, float] = (0.85, 1.0)  # per-joint copying gain range; our choice (imperfect teacher)
     drift: float = 0.03  # rad, size of the slow random drift added to every joint; our choice
     drift_tau: float = 2.0  # s, time constant of that drift; our choice

@@ -15,7 +15,7 @@ Styles (seed 000's design critique names them; the figures are our choices):
 - ``polite``: follows about 1.0-1.2 m behind the person, slowly (<= 0.28-0.35 m/s), facing them; stops when the
   person stops (gives way if they stop right next to it) and waits a polite beat before following again; backs off
   slowly when the person comes toward it.
-- ``stalker``: keeps its distance (aims at 2.8-3.2 m; measured mean ~2.5 m because the person walks toward it);
+- ``stalker``: keeps its distance (aims at 2.8-3.2 m, ends up nearer: the person walks toward it);
   freezes while the person faces it (within 35-50°; slinks back if they come closer than 1.8 m); creeps closer
   (down to 2.1-2.4 m) while the person's back is turned; hesitates now and then.
 - ``happy``: comes fast (0.5 m/s), wiggles (a 0.8-1.4 Hz turn-rate oscillation), circles the person at 0.7-0.95 m,
@@ -23,19 +23,8 @@ Styles (seed 000's design critique names them; the figures are our choices):
 - ``burglar``: attacks: snaps round to aim, charges straight at full speed, stops hard at ~0.5 m, backs off fast
   (0.42-0.5 m/s) to 2.3-3.2 m, freezes 0.6-2 s, repeats; with feints (a charge broken off). Jerky.
 
-Measured signatures (``common.fidelity.summary``) of ``run_demonstration`` (60 s at 40 Hz, a ``SimWalker`` person),
-seeds 0-29, mean [min, max] over seeds; ``STYLE_RANGES`` holds the documented ranges the tests check:
-
-    style    mean distance m    mean |speed| m/s   still share        mean |turn rate| rad/s
-    polite   1.60 [1.43, 2.02]  0.13 [0.09, 0.17]  0.47 [0.32, 0.63]  0.20 [0.16, 0.28]
-    stalker  2.46 [2.16, 2.86]  0.16 [0.13, 0.19]  0.28 [0.19, 0.38]  0.15 [0.09, 0.22]
-    happy    1.50 [1.30, 1.67]  0.37 [0.32, 0.39]  0.03 [0.00, 0.16]  0.69 [0.61, 0.79]
-    burglar  1.73 [1.32, 2.02]  0.36 [0.33, 0.38]  0.12 [0.09, 0.16]  0.21 [0.12, 0.30]
-
-(still share: |speed| < 0.05 m/s.) Told apart: nearest-centroid on these four figures (z-scored, centroids from 6
-seeds) classified 120 of 120 other runs; the fidelity confusion matrix (demo seed i, generation seed i+100, i < 30)
-had its row minimum on the diagonal in 117 of 120 rows (misses: a polite, a stalker and a happy row nearest burglar:
-one minute of one walk is a small sample).
+``STYLE_RANGES`` holds the ranges of each style's signature (``common.fidelity.summary``) that the tests check; the
+measured signatures, and how well the styles are told apart, are in docs/ALGORITHMS.md §4.2.
 """
 
 from __future__ import annotations

@@ -44,12 +44,12 @@ class PuppetConfigError(ValueError):
 class PuppetConfig:
     """Settings of ``SimPuppet``."""
 
-    tempo_bpm: tuple[float, float] = (100.0, 120.0)  # range the tempo is drawn from; brief / seed 001 (dance music)
+    tempo_bpm: tuple[float, float] = (100.0, 120.0)  # range the tempo is drawn from; our choice (dance music, seed 001)
     bars_per_move: tuple[int, int] = (2, 4)  # a move lasts this many bars (inclusive range); our choice
     beats_per_bar: int = 4  # beats in a bar; common time, our choice
     crossfade_beats: float = 1.0  # beats to blend one move into the next; our choice
     moves: tuple[str, ...] = ("nod", "sway", "twist", "bounce")  # moves danced, from MOVES; our choice
-    joint_limit: float = 1.0  # rad, every joint stays within ±this; brief (servo spine range)
+    joint_limit: float = 1.0  # rad, every joint stays within ±this; our choice (a servo spine's range)
 
     def __post_init__(self) -> None:
         lo, hi = self.tempo_bpm

@@ -10,7 +10,7 @@ Two walkers share one interface (``step(dt) -> (x, y, theta)``, plus ``t`` and `
   ``personal_space`` ahead on the way, they pick a new waypoint away from it.
 - ``ScriptedWalker``: a path from a file, linearly interpolated in time (see ``load_path`` for the formats).
 
-Poses are world-frame metres and radians (WIRE.md), theta counter-clockwise from +x, wrapped to (-pi, pi].
+Poses are world-frame metres and radians (docs/WIRE.md §2.1), theta counter-clockwise from +x, wrapped to (-pi, pi].
 """
 
 from __future__ import annotations
@@ -98,7 +98,7 @@ class WalkerConfig:
     """Settings of ``SimWalker``."""
 
     arena: Arena = field(default_factory=Arena)  # the floor; 6×6 m, our choice
-    margin: float = 0.4  # m kept from the walls by waypoints; brief / our choice
+    margin: float = 0.4  # m kept from the walls by waypoints; our choice
     min_speed: float = 0.3  # m/s, slowest walking leg; our choice (slow stroll)
     max_speed: float = 1.2  # m/s, fastest walking leg; our choice (brisk walk, ~1.4 m/s is typical)
     min_pause: float = 0.5  # s, shortest pause at a waypoint; our choice

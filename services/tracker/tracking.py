@@ -11,7 +11,7 @@ short-gap smoother.
   a constant-velocity prediction (velocity over the same window); after that the entity is *lost*: nothing is
   published (no stale poses) until a marker is seen again, and its motion history starts afresh.
 
-Time is injected: every call takes the frame's capture time ``t`` (CONVENTIONS.md).
+Time is injected: every call takes the frame's capture time ``t`` (docs/CONVENTIONS.md).
 """
 from __future__ import annotations
 

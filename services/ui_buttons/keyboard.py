@@ -41,11 +41,11 @@ HELP = "keys: t training (record/play), a approve, d disapprove, u undo, h happy
 
 @dataclass(frozen=True)
 class KeyboardConfig:
-    reset_confirm_s: float = option(1.0, gt=0)  # the second r must come this soon after the first (brief)
+    reset_confirm_s: float = option(1.0, gt=0)  # the second r must come this soon after the first (our choice)
     # a confirmed reset holds the button this much longer than the machine's hold (our choice)
     reset_margin_s: float = option(0.05, gt=0)
-    happy_button: str = "happy"  # the button h taps (DEVICES.md)
-    sad_button: str = "sad"  # the button s taps (DEVICES.md)
+    happy_button: str = "happy"  # the button h taps (docs/DEVICES.md §4)
+    sad_button: str = "sad"  # the button s taps (docs/DEVICES.md §4)
 
     def __post_init__(self) -> None:
         check_fields(self, ValueError, "KeyboardConfig.{}")

@@ -41,21 +41,21 @@ IDLE, RECORD, PLAY = "idle", "record", "play"
 
 @dataclass(frozen=True)
 class MachineConfig:
-    training_button: str = buttons.TRAINING  # toggles record/play (DEVICES.md names)
-    reset_button: str = buttons.RESET  # hold to reset (DEVICES.md)
-    approve_button: str = buttons.APPROVE  # DEVICES.md
-    disapprove_button: str = buttons.DISAPPROVE  # DEVICES.md
+    training_button: str = buttons.TRAINING  # toggles record/play (names: docs/DEVICES.md §4)
+    reset_button: str = buttons.RESET  # hold to reset
+    approve_button: str = buttons.APPROVE
+    disapprove_button: str = buttons.DISAPPROVE
     action_buttons: tuple[str, ...] = buttons.ACTIONS  # buttons that emit `action` events named after them
-    training_led: str = buttons.TRAINING  # DEVICES.md: a button's light has the button's name
-    approve_led: str = buttons.APPROVE  # DEVICES.md
-    disapprove_led: str = buttons.DISAPPROVE  # DEVICES.md
-    record_blink_s: float = option(0.5, gt=0)  # training light blink period while recording (brief)
-    flash_s: float = option(0.3, gt=0)  # approve/disapprove light on-time after their event (brief)
-    chord_s: float = option(0.15, gt=0)  # approve+disapprove pressed this close together is undo (brief)
-    reset_hold_s: float = option(1.0, gt=0)  # hold time before reset fires (brief)
-    reset_blink_s: float = option(0.1, gt=0)  # training light fast-flash period while reset is held / confirmed (brief)
-    reset_confirm_s: float = option(1.0, gt=0)  # fast flash continues this long after reset fired (brief)
-    republish_s: float = option(1.0, gt=0)  # mode republish interval (WIRE.md: at least once a second)
+    training_led: str = buttons.TRAINING  # a button's light has the button's name
+    approve_led: str = buttons.APPROVE
+    disapprove_led: str = buttons.DISAPPROVE
+    record_blink_s: float = option(0.5, gt=0)  # training light blink period while recording (our choice)
+    flash_s: float = option(0.3, gt=0)  # approve/disapprove light on-time after their event (our choice)
+    chord_s: float = option(0.15, gt=0)  # approve+disapprove pressed this close together is undo (our choice)
+    reset_hold_s: float = option(1.0, gt=0)  # hold time before reset fires (our choice: no reset by a brush)
+    reset_blink_s: float = option(0.1, gt=0)  # training light fast-flash period while reset is held / confirmed (ours)
+    reset_confirm_s: float = option(1.0, gt=0)  # fast flash continues this long after reset fired (our choice)
+    republish_s: float = option(1.0, gt=0)  # mode republish interval (at least once a second: docs/WIRE.md §7)
 
     def __post_init__(self) -> None:
         check_fields(self, ValueError, "MachineConfig.{}")

@@ -68,7 +68,7 @@ class ArduinoCommandError(ArduinoError):
 
 @dataclass(frozen=True)
 class DriverConfig:
-    baudrate: int = 115200  # DEVICES.md: 115200 8N1
+    baudrate: int = 115200  # 115200 8N1 (docs/DEVICES.md §4)
     hello_timeout_s: float = 3.0  # open -> HELLO: an Uno's bootloader takes ~1.6 s after the DTR reset (our margin)
     reply_timeout_s: float = 0.5  # command -> OK/ERR; the sketch answers in ms (our choice)
     poll_s: float = 0.02  # serial read timeout, the granularity of waits (our choice)

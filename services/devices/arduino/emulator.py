@@ -55,14 +55,14 @@ from services.devices.arduino.protocol import (
     Hello, Led, LedCommand, Ok, Ping, Pong, StateQuery, format_line, parse_command,
 )
 
-DEFAULT_BUTTONS = ("training", "reset", "approve", "disapprove", "happy", "sad")  # DEVICES.md
-DEFAULT_LEDS = ("training", "approve", "disapprove")  # DEVICES.md
+DEFAULT_BUTTONS = ("training", "reset", "approve", "disapprove", "happy", "sad")  # docs/DEVICES.md §4
+DEFAULT_LEDS = ("training", "approve", "disapprove")  # docs/DEVICES.md §4
 
 
 @dataclass(frozen=True)
 class EmulatorConfig:
-    buttons: tuple[str, ...] = DEFAULT_BUTTONS  # button names in the sketch's table order (DEVICES.md)
-    leds: tuple[str, ...] = DEFAULT_LEDS  # LED names in the sketch's table order (DEVICES.md)
+    buttons: tuple[str, ...] = DEFAULT_BUTTONS  # button names in the sketch's table order
+    leds: tuple[str, ...] = DEFAULT_LEDS  # LED names in the sketch's table order
     fw: str = "1.0.0-emu"  # firmware version in HELLO (the sketch's FW_VERSION, marked as emulated)
     debounce_s: float = 0.015  # the sketch's DEBOUNCE_MS
     boot_s: float = 0.05  # reset -> HELLO delay (real Uno ~1.6 s; short for tests, our choice)

@@ -1,4 +1,4 @@
-"""The Arduino buttons line protocol (DEVICES.md, "Arduino buttons"): a pure codec, no I/O.
+"""The Arduino buttons line protocol (docs/DEVICES.md §4): a pure codec, no I/O.
 
 Device -> host lines parse into typed messages with :func:`parse_line`; host -> device commands are built
 with :func:`format_led`, :func:`format_state_query`, :func:`format_ping`. The device side (what the sketch
@@ -32,7 +32,7 @@ from common.messages import LED_STATES
 
 PROTO_VERSION = 1  # the protocol version this codec speaks (HELLO ... proto=1)
 DEVICE_KIND = "buttons"  # the device word of the HELLO line
-MAX_LINE = 64  # longest line in characters, without the newline (DEVICES.md)
+MAX_LINE = 64  # longest line in characters, without the newline (docs/DEVICES.md §4)
 MIN_PERIOD_MS = 10  # shortest blink period the sketch accepts (our choice)
 MAX_PERIOD_MS = 60000  # longest blink period the sketch accepts (our choice)
 

@@ -13,7 +13,7 @@ is the box id (every device takes ``--robot``); ``--device BOX`` is the same opt
   brings the differences as events (a button still held comes back as pressed) and re-applies the LEDs. A
   reset of the box mid-session (a HELLO) is handled the same way by the driver.
 - ``state/BOX``: ``{t, ok, connected, hello, garbage, reconnects, resets, error}`` at 1 Hz and at once when
-  ``ok``/``connected``/``hello``/``reconnects``/``resets`` change (docs/WIRE-EXTENSIONS.md).
+  ``ok``/``connected``/``hello``/``reconnects``/``resets`` change (docs/WIRE.md §9.5).
 - Garbage lines from the box are skipped by the driver and counted (``garbage`` in state and status).
 
 All serial I/O happens on the base's link thread ("arduino-link"): connect, read events, apply LEDs, ping.
@@ -36,7 +36,7 @@ from services.devices.arduino.protocol import Hello, ProtocolError, format_led, 
 from services.devices.base import DeviceOptions, DeviceService
 from services.devices.safety import Backoff
 
-STATE_PERIOD_S = 1.0  # state/<dev> republish period (brief: 1 Hz, and on change)
+STATE_PERIOD_S = 1.0  # state/<dev> republish period (1 Hz, and at once on a change: docs/WIRE.md §9.5)
 READ_SLICE_S = 0.02  # longest wait for button lines before pending LED requests are looked at (our choice)
 
 

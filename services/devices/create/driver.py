@@ -50,11 +50,11 @@ class CreateDriverConfig:
     """How the driver talks to the robot."""
 
     full_mode: bool = False           # enter Full (no cliff/wheel-drop safety) instead of Safe (our choice)
-    mode_pause_s: float = 0.05        # s after Start and after Safe/Full (DEVICES.md "a short pause"; 50 ms our choice)
+    mode_pause_s: float = 0.05        # s after Start and Safe/Full (a short pause, docs/DEVICES.md §2.1; 50 ms ours)
     read_timeout_s: float = 0.05      # s serial read timeout; bounds how long close() waits for the reader (our choice)
     first_frame_timeout_s: float = 1.0  # s start() waits for a frame, else CreateConnectionError; 0: none (our choice)
     reader_thread: bool = True        # True: a daemon thread reads; False: the owner calls poll() (our choice)
-    stream_packets: tuple[int, ...] | None = None  # stream packet ids; None: the profile's (DEVICES.md)
+    stream_packets: tuple[int, ...] | None = None  # stream packet ids; None: the profile's (docs/DEVICES.md §2.5)
 
 
 @dataclass(frozen=True)

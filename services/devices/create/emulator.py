@@ -43,9 +43,9 @@ _MAX_STEP = 0.005  # s: longest integration step of the wheels and the pose (our
 class EmulatorConfig:
     """The emulated robot."""
 
-    wheel_base: float = 0.235                   # m (DEVICES.md, Create 2)
+    wheel_base: float = 0.235                   # m (Create 2, docs/DEVICES.md §2.1)
     accel_limit: float = 1.0                    # m/s² per wheel towards the commanded speed (our choice)
-    frame_period: float = 0.015                 # s between stream frames (DEVICES.md)
+    frame_period: float = 0.015                 # s between stream frames (docs/DEVICES.md §2.4)
     initial_mode: str = "off"                   # mode at power-up: Off until 128 Start (OI spec)
     initial_encoders: tuple[int, int] = (0, 0)  # (left, right) counts at power-up (our choice; near 65535 tests wrap)
     voltage: float = 15.6                       # V reported in packet 22 (our choice)

@@ -1,4 +1,4 @@
-"""Robot profiles: what differs between the iRobot Create and the Create 2 (DEVICES.md). The body's facts
+"""Robot profiles: what differs between the iRobot Create and the Create 2 (docs/DEVICES.md §2). The body's facts
 (wheel base, wheel speed limit) come from its description, ``bodies/<name>.toml``; the rest is the device's."""
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from bodies import load_body
 from services.devices.create.protocol import Note
 
 # Stream packets both robots send: bumps, distance, angle, charging state, voltage, current, charge,
-# capacity, OI mode (DEVICES.md); the Create 2 adds the wheel encoders 43/44.
+# capacity, OI mode (docs/DEVICES.md §2.5); the Create 2 adds the wheel encoders 43/44.
 BASE_STREAM_PACKETS: tuple[int, ...] = (7, 19, 20, 21, 22, 23, 25, 26, 35)
 ENCODER_PACKETS: tuple[int, ...] = (43, 44)
 
@@ -35,14 +35,14 @@ class CreateProfile:
     """The facts of one robot model the driver needs."""
 
     name: str                                # profile name ("create" or "create2")
-    baud: int                                # serial rate (DEVICES.md: Create 57600, Create 2 115200)
+    baud: int                                # serial rate (Create 57600, Create 2 115200: docs/DEVICES.md §2.1)
     wheel_base: float                        # m between the wheels (bodies/<name>.toml)
-    has_encoders: bool                       # packets 43/44 exist (Create 2 only, DEVICES.md)
-    has_stop: bool                           # opcodes 173 Stop / 7 Reset exist (Create 2 only, DEVICES.md)
+    has_encoders: bool                       # packets 43/44 exist (Create 2 only, docs/DEVICES.md §2.5)
+    has_stop: bool                           # opcodes 173 Stop / 7 Reset exist (Create 2 only, docs/DEVICES.md §2.1)
     max_song_number: int                     # highest song slot (OI specs: Create 15, Create 2 4)
-    stream_packets: tuple[int, ...] = BASE_STREAM_PACKETS  # ids requested with 148 (DEVICES.md)
-    max_wheel_speed: float = 0.5             # m/s per wheel (bodies/<name>.toml; DEVICES.md: ±500 mm/s)
-    max_stream_frame: int = 172              # bytes per stream frame (DEVICES.md: 172 at 115200, 86 at 57600)
+    stream_packets: tuple[int, ...] = BASE_STREAM_PACKETS  # ids requested with 148 (docs/DEVICES.md §2.4)
+    max_wheel_speed: float = 0.5             # m/s per wheel (bodies/<name>.toml; ±500 mm/s: docs/DEVICES.md §2.2)
+    max_stream_frame: int = 172              # bytes per frame (172 at 115200, 86 at 57600; docs/DEVICES.md §2.4)
     song_slot: int = 0                       # slot songs are stored into before playing (our choice)
     songs: Mapping[str, tuple[Note, ...]] = field(default_factory=_default_songs)  # action -> notes (our choice)
 

@@ -1,4 +1,4 @@
-"""Pure codec of the iRobot Create / Create 2 Open Interface (DEVICES.md, "iRobot Create and Create 2").
+"""Pure codec of the iRobot Create / Create 2 Open Interface (docs/DEVICES.md §2).
 
 Commands are built from SI values (m/s, m, rad/s, s) and converted to the robot's units (mm/s, mm, 1/64 s)
 here and nowhere else. Sensor packets are decoded to SI (m, rad, V, A, Ah) or to names / booleans.

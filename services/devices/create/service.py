@@ -1,12 +1,13 @@
 """``sbd run device --driver create --robot R --port URL [--profile create|create2]``: a real iRobot Create on
-the bus (WIRE.md, DEVICES.md "iRobot Create and Create 2").
+the bus (docs/WIRE.md §9.2, docs/DEVICES.md §2).
 
 - ``cmd/R``: ``drive`` → Drive Direct (145) wheel speeds, clamped to the profile's wheel limit with the path
-  kept; ``stop`` → both wheels 0 at once. No command for ``--watchdog`` s (0.25 s, WIRE.md) → stop by itself.
+  kept; ``stop`` → both wheels 0 at once. No command for ``--watchdog`` s (0.25 s, docs/WIRE.md §4.2) → stop by
+  itself.
 - ``action/R``: plays the action's song (the profile's ``happy``/``sad`` unless ``--song`` says otherwise); an
   unknown action is counted (``unknown_actions`` in status and state) and logged at most once a second.
 - ``state/R`` at ``--state-rate`` (20 Hz): battery, bumps, wheel drops, cliffs, OI mode, stream errors,
-  odometry; the fields are listed in docs/WIRE-EXTENSIONS.md.
+  odometry; the fields are listed in docs/WIRE.md §9.2.
 - The robot drops from Safe to Passive by itself on a cliff or a wheel drop: the service reports
   ``fault: "passive"`` (``ok: false``) and refuses drive commands until the condition has been clear for
   ``--fault-clear`` s *and* a new drive command arrives; only then does it send 131 Safe again.
@@ -46,8 +47,8 @@ CHARGING = ("reconditioning_charging", "full_charging", "trickle_charging")  # p
 
 class PassiveGuard:
     """When may a Create be driven? It enters Safe on connection; it drops to Passive by itself on a cliff or a
-    wheel drop (DEVICES.md). Then it stays faulted until the condition has been clear for ``clear_s`` *and* a new
-    drive command arrives: ``on_drive`` answers ``"rearm"`` once (send 131 Safe, then drive).
+    wheel drop (docs/DEVICES.md §2.1). Then it stays faulted until the condition has been clear for ``clear_s``
+    *and* a new drive command arrives: ``on_drive`` answers ``"rearm"`` once (send 131 Safe, then drive).
 
     ``observe(oi_mode, hazard, now)`` with each newest sensor state; pure, time passed in.
     """
@@ -150,9 +151,9 @@ class CreateOptions(DeviceOptions):
                                        "adapter: /dev/ttyUSB0 is our choice)", metavar="URL")
     profile: str = option("create2", "robot model", choices=tuple(PROFILES))
     rate: float = option(40.0, "control loop rate, Hz (our choice: a tick is 25 ms)", gt=0)
-    state_rate: float = option(20.0, "state/<robot> rate, Hz (WIRE-EXTENSIONS: at least 10)", gt=0)
-    watchdog: float = option(0.25, "s without a command before the robot is stopped (WIRE.md)", gt=0)
-    max_wheel_speed: float = option(0.5, "m/s per wheel, at most the OI's 0.5 (DEVICES.md)", gt=0,
+    state_rate: float = option(20.0, "state/<robot> rate, Hz (at least 10: docs/WIRE.md §9.2)", gt=0)
+    watchdog: float = option(0.25, "s without a command before the robot is stopped (docs/WIRE.md §4.2)", gt=0)
+    max_wheel_speed: float = option(0.5, "m/s per wheel, at most the OI's 0.5 (docs/DEVICES.md §2.2)", gt=0,
                                     le=oi.MAX_VELOCITY_MM / 1000.0)
     fault_clear: float = option(0.3, "s a cliff/wheel drop must stay clear before a command re-enters Safe "
                                      "(our choice: wheels bounce when the robot is put down)", ge=0)
@@ -325,7 +326,7 @@ class CreateService(DeviceService[CreateDriver]):
             if decision == "rearm":
                 self.log.info("fault cleared (%s): re-entering Safe on a new command", self.guard.reason)
                 driver.send(oi.full() if self.driver_config.full_mode else oi.safe())
-                time.sleep(self.driver_config.mode_pause_s)  # DEVICES.md: a short pause after a mode change
+                time.sleep(self.driver_config.mode_pause_s)  # a short pause after a mode change (docs/DEVICES.md §2.1)
             self._wheels = tuple(driver.drive(cmd["v"], cmd["omega"]))  # (left, right)
             self.drives += 1
             self.watchdog.feed(cmd_at)

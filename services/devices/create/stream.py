@@ -55,7 +55,7 @@ class StreamParserConfig:
     """What the parser accepts."""
 
     expected_ids: tuple[int, ...] | None = None  # exact ids requested with 148; None: any known ids (our choice)
-    max_frame: int = oi.MAX_STREAM_FRAME          # longest frame in bytes (DEVICES.md: ≤ 172 at 115200 baud)
+    max_frame: int = oi.MAX_STREAM_FRAME          # longest frame, bytes (≤ 172 at 115200 baud: docs/DEVICES.md §2.4)
 
 
 @dataclass

@@ -1,7 +1,7 @@
 """Dynamixel Protocol 1.0 codec (AX-12A and the other servos of Robotis Bioloid kits).
 
 Instruction `FF FF id len inst params… chk`, status `FF FF id len err params… chk`, `len = params + 2`,
-`chk = ~(id + len + inst|err + Σparams) & 0xFF` (docs: shared/design/DEVICES.md, "Protocol 1.0"). Pure logic.
+`chk = ~(id + len + inst|err + Σparams) & 0xFF` (docs/DEVICES.md §3.1). Pure logic.
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
 `FF FF FD 00 id lenL lenH inst params… crcL crcH`, `len = (stuffed inst + params) + 2`. Status packets have
 `inst = 0x55` and an error byte first in the parameters. CRC-16 (poly 0x8005, init 0, no reflection, no final
 xor) over everything from the first FF to the last parameter, after stuffing. Stuffing: from `inst` to the end
-of the parameters every `FF FF FD` is followed by an extra `FD` (docs: shared/design/DEVICES.md). Pure logic.
+of the parameters every `FF FF FD` is followed by an extra `FD` (docs/DEVICES.md §3.3). Pure logic.
 """
 
 from __future__ import annotations

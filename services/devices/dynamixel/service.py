@@ -7,10 +7,10 @@
   engages it (goal = present position first, then torque on: torque on drives to the stored goal) and its
   positions, clamped to the limits, go out in one SYNC WRITE (optional ``velocity`` → moving speed, capped by
   the profile's ``max_speed``); between commands it holds its last goal; ``stop`` holds where it is; after
-  ``--watchdog`` (0.25 s) without a joints command it goes limp again (WIRE.md; ``safety.CommandWatchdog``, the
-  loop woken at the deadline itself).
+  ``--watchdog`` (0.25 s) without a joints command it goes limp again (docs/WIRE.md §4.2;
+  ``safety.CommandWatchdog``, the loop woken at the deadline itself).
 - ``state/<robot>`` at 10 Hz: ``ok``, ``connected``, ``limp``, ``missing`` ids and per-servo temperature, load,
-  voltage and errors (docs/WIRE-EXTENSIONS.md). Telemetry is read for one servo per tick (Protocol 1.0 has no
+  voltage and errors (docs/WIRE.md §9.4). Telemetry is read for one servo per tick (Protocol 1.0 has no
   sync read), so the whole chain is refreshed every N ticks.
 - A servo that stops answering is marked missing by the bus and re-probed once per ``--reprobe`` s with one
   ``--timeout`` (fits in one tick: the loop keeps its rate). A lost port (unplugged adapter) → ``ok: false``,
@@ -35,7 +35,7 @@ from services.devices.dynamixel.control_tables import DEFAULT_TABLE, ControlTabl
 from services.devices.dynamixel.profile import DxlJoint, DxlProfile, ProfileError, default_profile, load_profile
 from services.devices.safety import Backoff
 
-STATE_EVERY = 4  # ticks between state/<robot> messages: 10 Hz at 40 Hz (our choice; WIRE.md asks for telemetry)
+STATE_EVERY = 4  # ticks between state/<robot> messages: 10 Hz at 40 Hz (our choice; docs/WIRE.md §9.4)
 BACKOFF_FIRST_S = 0.25  # first wait before reopening a lost port (our choice)
 BACKOFF_MAX_S = 2.0  # longest wait between attempts (our choice: an adapter plugged back is found within 2 s)
 PORT_ERRORS = (OSError, termios.error)  # what a vanished port raises (serial.SerialException is an OSError)
@@ -55,7 +55,7 @@ class DynamixelOptions(DeviceOptions):
     profile: str | None = option(None, "joint profile TOML (offset, direction, limits; sbd calibrate dynamixel)",
                                  metavar="FILE")
     rate: float = option(40.0, "joints rate, Hz (seed 001)", gt=0)
-    watchdog: float = option(0.25, "s without a command in play before going limp (WIRE.md)", gt=0)
+    watchdog: float = option(0.25, "s without a command in play before going limp (docs/WIRE.md §4.2)", gt=0)
     timeout: float = option(0.01, "s of silence that ends a wait for a reply (our choice: a re-probe of a missing "
                                   "servo fits in one 25 ms tick; needs the adapter's latency timer at 1 ms)", gt=0)
     retries: int = option(1, "extra attempts after a failed transaction (our choice)", ge=0)

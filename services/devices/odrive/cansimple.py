@@ -1,4 +1,4 @@
-"""Pure codec of ODrive CANSimple (DEVICES.md, "CAN drives"). Nothing here does I/O or imports python-can.
+"""Pure codec of ODrive CANSimple (docs/DEVICES.md §5.2). Nothing here does I/O or imports python-can.
 
 - 11-bit arbitration id = ``node_id << 5 | cmd`` (node 0..63, cmd 0..31); payloads little-endian.
 - ``0x01`` heartbeat (node → host, cyclic): ``axis_error`` u32, ``axis_state`` u8, then three bytes whose meaning

@@ -7,7 +7,7 @@
     drv.axis(0).heartbeat            # newest Heartbeat, with its receive time
     drv.close()                      # 0x07 1 (idle) to every node, then the bus is shut down
 
-``interface``/``channel`` go to ``can.Bus`` (DEVICES.md: ``virtual`` joins buses of one process only; across
+``interface``/``channel`` go to ``can.Bus`` (docs/DEVICES.md §5.1: ``virtual`` joins buses of one process only; across
 processes ``udp_multicast``, whose ``channel`` is a multicast group and ``udp_port`` its port, or a Linux
 ``vcan``; ``socketcan`` for real hardware). An already-open ``can.BusABC`` may be injected instead (then the
 caller shuts it down).
@@ -46,10 +46,10 @@ class OdriveConnectionError(ConnectionError):
 class OdriveDriverConfig:
     """Which bus and which axes."""
 
-    interface: str = "socketcan"       # python-can interface (INTERFACES); socketcan for hardware (DEVICES.md)
+    interface: str = "socketcan"       # python-can interface (INTERFACES); socketcan: hardware (docs/DEVICES.md §5.1)
     channel: str = "can0"              # can0 / vcan0, a virtual channel name, or a multicast group
     nodes: tuple[int, ...] = (0, 1)    # CANSimple node ids of the axes (ODrive's defaults are 0 and 1)
-    firmware: str = "0.6"              # heartbeat layout, "0.5" or "0.6" (DEVICES.md: a setting)
+    firmware: str = "0.6"              # heartbeat layout, "0.5" or "0.6" (docs/DEVICES.md §5.2)
     udp_port: int = 43113              # udp_multicast only: the UDP port (python-can's default)
     bitrate: int | None = None         # socketcan: None leaves the interface's bitrate (set with ip link)
     receive_timeout_s: float = 0.05    # s per blocking receive; bounds how long close() waits (our choice)

@@ -1,18 +1,19 @@
 """``sbd run device --driver odrive --robot R --interface socketcan|virtual|udp_multicast --port CH
---nodes LEFT,RIGHT``: a differential-drive base on two ODrive axes over CAN (CANSimple, DEVICES.md).
+--nodes LEFT,RIGHT``: a differential-drive base on two ODrive axes over CAN (CANSimple, docs/DEVICES.md §5.2).
 
 - On start: closed loop (0x07 8) requested on both axes. ``cmd/R`` ``drive`` → wheel speeds from
   ``--wheel-base`` (clamped to ``--max-wheel-speed``, path kept) → motor turns/s from ``--wheel-radius``,
   ``--gear-ratio`` and ``--directions`` → 0x0D to each axis, repeated every tick (``--rate``, 40 Hz) so a lost
-  frame is repaired within a tick. ``stop`` → velocity 0 at once, held in closed loop (WIRE.md: stop and hold).
-  No command for ``--watchdog`` s (0.25 s, WIRE.md) → velocity 0 by itself.
+  frame is repaired within a tick. ``stop`` → velocity 0 at once, held in closed loop (stop and hold:
+  docs/WIRE.md §4.2).
+  No command for ``--watchdog`` s (0.25 s, docs/WIRE.md §4.2) → velocity 0 by itself.
 - Heartbeat supervision: a heartbeat missing for over ``--heartbeat-timeout`` s (0.5), an axis error, or an
   axis that is not in closed loop ``--arm-timeout`` s after the request → velocity 0 and idle on both axes,
   ``ok: false``, ``fault`` in state. Driving resumes only when the condition is gone and a new drive command
   arrives (closed loop is requested again). Axis errors are latched by the ODrive: clear them with
   ``srv/device/<id>/clear_errors`` (0x18 to every axis).
 - ``state/R`` at ``--state-rate`` (20 Hz): odometry from the encoder estimates, measured wheel speeds, per-axis
-  state and error, heartbeat ages (docs/WIRE-EXTENSIONS.md).
+  state and error, heartbeat ages (docs/WIRE.md §9.3).
 - A CAN interface that cannot be opened or is lost: ``ok: false``, reopened with backoff (0.2 s doubling to
   5 s), never a crash. On the way out: velocity 0 and idle on every axis.
 
@@ -43,12 +44,12 @@ class OdriveOptions(DeviceOptions):
     driver: str = option("odrive", "device driver")
     robot: str = option("robot1", "robot id: subscribes cmd/<robot>, publishes state/<robot>")
     port: str | None = option(None, "CAN channel, as --channel (which it overrides)", metavar="URL")
-    interface: str = option("socketcan", "python-can interface (DEVICES.md)", choices=INTERFACES)
+    interface: str = option("socketcan", "python-can interface (docs/DEVICES.md §5.1)", choices=INTERFACES)
     channel: str = option("can0", "CAN channel: can0/vcan0, a virtual channel name, or a multicast group")
     udp_port: int = option(43113, "udp_multicast port (python-can's default)", gt=0, lt=65536)
     bitrate: int = option(0, "socketcan bitrate, bit/s; 0 leaves the interface's (set with ip link)", ge=0)
     nodes: list[int] = option([0, 1], "CANSimple node ids of the left and right axes (ODrive defaults 0, 1)")
-    firmware: str = option("0.6", "ODrive firmware: heartbeat layout (DEVICES.md)", choices=cs.FIRMWARES)
+    firmware: str = option("0.6", "ODrive firmware: heartbeat layout (docs/DEVICES.md §5.2)", choices=cs.FIRMWARES)
     wheel_radius: float = option(0.0825, "m (a 6.5\" hub motor wheel; our choice)")
     wheel_base: float = option(0.40, "m between the wheels (our choice)")
     gear_ratio: float = option(1.0, "motor turns per wheel turn (hub motors: 1)")
@@ -57,7 +58,7 @@ class OdriveOptions(DeviceOptions):
     max_wheel_speed: float = option(1.0, "m/s per wheel (our choice)")
     rate: float = option(40.0, "control loop rate, Hz (our choice: a tick is 25 ms)", gt=0)
     state_rate: float = option(20.0, "state/<robot> rate, Hz (at least 10)", gt=0)
-    watchdog: float = option(0.25, "s without a command before velocity 0 (WIRE.md)", gt=0)
+    watchdog: float = option(0.25, "s without a command before velocity 0 (docs/WIRE.md §4.2)", gt=0)
     heartbeat_timeout: float = option(0.5, "s without a heartbeat before an axis counts as lost (ODrive sends "
                                            "one every 0.1 s by default)", gt=0)
     arm_timeout: float = option(0.5, "s for an axis to report closed loop after the request (our choice)", gt=0)

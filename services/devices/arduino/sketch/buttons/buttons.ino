@@ -1,4 +1,4 @@
-// Teaching box buttons and lights for an Arduino Uno: the "Arduino buttons" line protocol of DEVICES.md.
+// Teaching box buttons and lights for an Arduino Uno: the line protocol of docs/DEVICES.md §4.
 //
 //   115200 8N1, ASCII lines ending in '\n', at most 64 characters, names [a-z_]+.
 //   device -> host: HELLO buttons proto=1 fw=<version>   (once after every reset)
@@ -18,7 +18,7 @@
 #define FW_VERSION "1.0.0"
 
 static const unsigned long BAUD = 115200;
-static const unsigned long DEBOUNCE_MS = 15;       // DEVICES.md asks for 10-20 ms
+static const unsigned long DEBOUNCE_MS = 15;       // docs/DEVICES.md §4: 10-20 ms
 static const uint8_t MAX_LINE = 64;                // characters per line, without the newline
 static const unsigned int MIN_PERIOD_MS = 10;      // shortest blink period accepted
 static const unsigned int MAX_PERIOD_MS = 60000;   // longest blink period accepted
