@@ -158,7 +158,7 @@ def test_sigterm_exits_within_2s_with_code_0(spawn, buses):
     proc, endpoint = spawn.service("device", "--driver", "sim-create", "--robot", "r1")
     bus = buses([endpoint])
     wait_status(bus, "device", "r1")
-    # a connected subscriber (the exit-hang case of ZENOH.md)
+    # a connected subscriber (the exit-hang case of docs/ZENOH.md §6)
     poses = Collector()
     bus.subscribe("pose", poses, "r1")
     poses.wait(1)

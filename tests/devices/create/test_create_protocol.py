@@ -9,7 +9,7 @@ from services.devices.create.profiles import CREATE, CREATE2, UnknownProfileErro
 from services.devices.create.protocol import CreateValueError, Note, SpecialRadius
 
 
-# --- golden vectors of DEVICES.md ----------------------------------------------------------------------------
+# --- golden vectors of docs/DEVICES.md §2 --------------------------------------------------------------------
 
 def test_drive_golden_vectors() -> None:
     assert list(oi.drive(-0.2, 0.5)) == [137, 255, 56, 1, 244]
@@ -99,7 +99,7 @@ def test_choose_drive() -> None:
     assert cw.radius is SpecialRadius.SPIN_CW and cw.velocity == pytest.approx(b / 2)
     arc = oi.choose_drive(0.2, 0.4, b)
     assert arc.radius == pytest.approx(0.5) and arc.velocity == pytest.approx(0.2)
-    back = oi.choose_drive(-0.2, -0.4, b)  # reversing, turning right: positive radius (DEVICES.md vector)
+    back = oi.choose_drive(-0.2, -0.4, b)  # reversing, turning right: positive radius (docs/DEVICES.md §2.2)
     assert back.radius == pytest.approx(0.5)
     assert oi.drive(back.velocity, back.radius) == bytes([137, 255, 56, 1, 244])
     # radius 2.5 m is not representable: nearest curvature is 2 m; 10 m: straight

@@ -1,4 +1,4 @@
-"""Protocol 1.0 codec: golden vectors from DEVICES.md, error names, resynchronising parser, round trips."""
+"""Protocol 1.0 codec: golden vectors of docs/DEVICES.md §3.1, error names, resynchronising parser, round trips."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from services.devices.dynamixel.packets import InstructionPacket, PacketError, S
 H = bytes.fromhex
 
 
-# --- golden vectors (shared/design/DEVICES.md, "Protocol 1.0") -------------------------------------------------
+# --- golden vectors (docs/DEVICES.md §3.1) --------------------------------------------------------------------
 
 
 def test_golden_ping() -> None:

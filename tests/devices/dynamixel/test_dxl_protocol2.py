@@ -1,4 +1,4 @@
-"""Protocol 2.0 codec: CRC, golden vectors from DEVICES.md, byte stuffing, error names, parser, round trips."""
+"""Protocol 2.0 codec: CRC, golden vectors of docs/DEVICES.md §3.3, byte stuffing, error names, parser, round trips."""
 
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ def test_crc_check_value() -> None:
     assert p2.crc16(b"") == 0
 
 
-# --- golden vectors (shared/design/DEVICES.md, "Protocol 2.0") -------------------------------------------------
+# --- golden vectors (docs/DEVICES.md §3.3) --------------------------------------------------------------------
 
 
 def test_golden_ping() -> None:

@@ -1,4 +1,5 @@
-"""The CANSimple codec: DEVICES.md's golden vector, the firmware-dependent heartbeat, round trips, bad input."""
+"""The CANSimple codec: the golden vector of docs/DEVICES.md §5.2, the firmware-dependent heartbeat, round trips,
+bad input."""
 from __future__ import annotations
 
 import math

@@ -1,8 +1,8 @@
 """The ODrive device service on Zenoh against the fake ODrive node.
 
-python-can's ``virtual`` interface joins buses of one process only (DEVICES.md), so most tests run the service
-in this process (its loop in a thread, its own Zenoh session on a free port) with the fake node on a virtual
-bus; one test runs ``sbd run device --driver odrive`` as a separate process over ``udp_multicast``, where
+python-can's ``virtual`` interface joins buses of one process only (docs/DEVICES.md §5.1), so most tests run the
+service in this process (its loop in a thread, its own Zenoh session on a free port) with the fake node on a
+virtual bus; one test runs ``sbd run device --driver odrive`` as a separate process over ``udp_multicast``, where
 multicast loops back on this machine.
 """
 from __future__ import annotations
