@@ -405,8 +405,8 @@ def run(n_hostile: int, train_s: float, work_dir: str | None = None) -> list[Row
         work = Path(work_dir or tmp)
         work.mkdir(parents=True, exist_ok=True)
         data = work / "data"
-        # a happy teacher and a walking person: happy is always on the move (still 2% of the time), so "the robot
-        # was moving when it was killed" holds whenever a kill comes
+        # a happy teacher and a walking person: happy is always on the move (docs/ALGORITHMS.md §4.2), so "the
+        # robot was moving when it was killed" holds whenever a kill comes
         write_training(data, train_s / 60.0, seed=7, style="happy")
         graph = Graph(work, data)
         bus = None

@@ -1,5 +1,5 @@
 """``sbd run tracker --source aruco --camera 0|FILE|URL --markers 7+8:person,12:robot1 --calibration FILE``, or
-for one entity ``--markers 12 --entity robot1`` (docs/WIRE.md §6: every tracker source takes ``--entity``).
+for one entity ``--markers 12 --entity robot1`` (docs/WIRE.md §6.2: every tracker source takes ``--entity``).
 
 People and robots wearing ArUco markers, seen by one camera, become ``pose/<entity>`` on the floor (docs/WIRE.md §3.1),
 stamped with the frame's capture time. One marker: its centre and the direction its top edge faces; two markers
