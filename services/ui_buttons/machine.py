@@ -52,7 +52,7 @@ class MachineConfig:
     record_blink_s: float = option(0.5, gt=0)  # training light blink period while recording (our choice)
     flash_s: float = option(0.3, gt=0)  # approve/disapprove light on-time after their event (our choice)
     chord_s: float = option(0.15, gt=0)  # approve+disapprove pressed this close together is undo (our choice)
-    reset_hold_s: float = option(1.0, gt=0)  # hold time before reset fires (our choice: no reset by a brush)
+    reset_hold_s: float = option(1.0, gt=0)  # hold time before reset fires (our choice: a passing touch does not reset)
     reset_blink_s: float = option(0.1, gt=0)  # training light fast-flash period while reset is held / confirmed (ours)
     reset_confirm_s: float = option(1.0, gt=0)  # fast flash continues this long after reset fired (our choice)
     republish_s: float = option(1.0, gt=0)  # mode republish interval (at least once a second: docs/WIRE.md §7)
