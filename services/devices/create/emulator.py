@@ -45,9 +45,9 @@ _CREATE2 = load_body("create2")  # the body emulated: its wheel base and acceler
 class EmulatorConfig:
     """The emulated robot."""
 
-    wheel_base: float = _CREATE2.wheel_base     # m (bodies/create2.toml)
+    wheel_base: float = _CREATE2.wheel_base     # m (bodies/create2.toml; docs/DEVICES.md §2.1)
     accel_limit: float = _CREATE2.max_accel     # m/s² per wheel towards the commanded speed (bodies/create2.toml)
-    frame_period: float = 0.015                 # s between stream frames (DEVICES.md)
+    frame_period: float = 0.015                 # s between stream frames (docs/DEVICES.md §2.4)
     initial_mode: str = "off"                   # mode at power-up: Off until 128 Start (OI spec)
     initial_encoders: tuple[int, int] = (0, 0)  # (left, right) counts at power-up (our choice; near 65535 tests wrap)
     voltage: float = 15.6                       # V reported in packet 22 (our choice)
