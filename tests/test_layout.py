@@ -71,7 +71,7 @@ def test_common_imports_only_common() -> None:
 CITING = ("common", "services", "sbd", "bodies", "tests", "compose.yaml")  # code, configs and tests
 TEXT_SUFFIXES = {".py", ".toml", ".yaml", ".md", ".js", ".html", ".ino", ".txt"}
 # being rewritten elsewhere with its citations mapped; drop this entry once that rewrite is merged
-PENDING = ("services/devices/sim/",)
+PENDING: tuple[str, ...] = ()
 # a design file by its bare name (docs/<doc>.md is ours; README.md names a README beside it), the folder beside the
 # repository, the extensions file folded into docs/WIRE.md, an issue, the brief
 OUTSIDE = re.compile(r"(?<![\w/.-])(?!README\.md)[A-Z][A-Z_-]*\.md|\.\./shared|shared/design|WIRE-EXTENSIONS"

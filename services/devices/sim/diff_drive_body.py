@@ -5,8 +5,9 @@ It behaves the way the device service for the real Create must: wheel speeds cla
 its own: it keeps its last command until told otherwise; the device service that puts it on the bus stops it
 with the watchdog every device shares (``services.devices.base``), and the benches and tests that drive it on
 simulated time command it every tick. The floor is an arena whose walls the robot cannot pass: a step that
-would take the robot's disc through a wall keeps its rotation but not its translation, and sets ``bump``. Motion is integrated as exact arcs over sub-steps of at most
-``max_substep_s``; with constant wheel speeds the result is exact whatever the sub-step.
+would take the robot's disc through a wall keeps its rotation but not its translation, and sets ``bump``.
+Motion is integrated as exact arcs over sub-steps of at most ``max_substep_s``; with constant wheel speeds the
+result is exact whatever the sub-step.
 
 Two kinds of imperfection, both off by default and seeded: actuation error (each wheel's true speed is off by a
 fixed scale drawn once, ``wheel_scale_std``, plus white noise per sub-step, ``wheel_noise``), which makes the

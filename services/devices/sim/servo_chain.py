@@ -2,7 +2,7 @@
 
 Each joint moves toward its goal at no more than its speed limit (the chain's ``max_speed``, or a lower
 per-command ``velocity``), and goals and positions stay within the joint's limits. A ``limp`` chain is what an
-AX-12A with torque off is (DEVICES.md: torque enable 0 = limp, moved by hand, "that is how a puppet is read"):
+AX-12A with torque off is (docs/DEVICES.md §3.2: torque enable 0 = limp, moved by hand, how a puppet is read):
 it holds still on its own, ignores commands, and is moved with `move_by_hand`. Turning torque back on holds the
 position it was left at.
 """
