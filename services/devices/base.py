@@ -74,6 +74,11 @@ class DeviceOptions(CommonOptions):
     driver: str = option("", "device driver (sbd run fills it with the name --driver chose the class by)")
     robot: str = option("robot1", "robot id: the keys it serves (cmd/<robot>, state/<robot>, ...)")
     port: str | None = option(None, "device path or URL", metavar="URL")
+    watchdog: float = option(0.25, "s without a motion command before the device stops the robot (servos go limp; "
+                                   "docs/WIRE.md §4.2)", gt=0)
+    reconnect_min: float = option(0.2, "s before the first attempt to reopen a lost device, doubling after each "
+                                       "failed one (hardware devices; our choice)", gt=0)
+    reconnect_max: float = option(5.0, "longest s between attempts to reopen it (our choice)", gt=0)
 
     def validate(self) -> None:
         super().validate()
@@ -81,6 +86,8 @@ class DeviceOptions(CommonOptions):
             check_id(self.robot, "robot")
         except ValueError as exc:
             raise ConfigError(f"option 'robot': {exc}") from None
+        if self.reconnect_max < self.reconnect_min:
+            raise ConfigError("option 'reconnect_max': must be >= reconnect_min")
 
 
 class DeviceService(Service, Generic[D]):
@@ -93,7 +100,7 @@ class DeviceService(Service, Generic[D]):
     def __init__(self, options: Any) -> None:
         self.rate_hz = getattr(options, "rate", self.rate_hz)
         super().__init__(options)
-        self.watchdog = CommandWatchdog(getattr(options, "watchdog", 0.25))
+        self.watchdog = CommandWatchdog(options.watchdog)
         self.deadline_wake = DeadlineWake(self.wake)
         self.link = Link(self.backoff())
         self._warn = RateLimitedLog(self.log)
@@ -120,7 +127,7 @@ class DeviceService(Service, Generic[D]):
 
     def backoff(self) -> Backoff:
         """Delays between reconnection attempts."""
-        return Backoff()
+        return Backoff(self.options.reconnect_min, self.options.reconnect_max)
 
     def describe(self) -> str:
         """The device in a log line."""

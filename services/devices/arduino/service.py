@@ -8,7 +8,7 @@ is the box id (every device takes ``--robot``); ``--device BOX`` is the same opt
   ``ERR`` is counted in the status and logged (at most once a second per LED), never fatal.
 - Connection: the port is opened and HELLO awaited (an Uno resets when the port opens); a lost port (read or
   write error, a device that stops answering a command or the keep-alive ``PING``) is reported on
-  ``state/BOX`` and reopened with a back-off (``--backoff`` doubling to ``--backoff-max``). Buttons that were
+  ``state/BOX`` and reopened with a back-off (``--reconnect-min`` doubling to ``--reconnect-max``). Buttons that were
   down when the port was lost are published as released; after the reopen the driver's ``STATE?`` resync
   brings the differences as events (a button still held comes back as pressed) and re-applies the LEDs. A
   reset of the box mid-session (a HELLO) is handled the same way by the driver.
@@ -34,7 +34,6 @@ from services.devices.arduino.driver import (
 )
 from services.devices.arduino.protocol import Hello, ProtocolError, format_led, format_line
 from services.devices.base import DeviceOptions, DeviceService
-from services.devices.safety import Backoff
 
 STATE_PERIOD_S = 1.0  # state/<dev> republish period (1 Hz, and at once on a change: docs/WIRE.md §9.5)
 READ_SLICE_S = 0.02  # longest wait for button lines before pending LED requests are looked at (our choice)
@@ -52,8 +51,6 @@ class ArduinoOptions(DeviceOptions):
                                        "DriverConfig)", gt=0)
     reply_timeout: float = option(0.5, "s to wait for OK/ERR to a command before the port counts as lost "
                                        "(DriverConfig)", gt=0)
-    backoff: float = option(0.2, "s before the first reconnect try; doubles after each failed one", gt=0)
-    backoff_max: float = option(5.0, "longest s between reconnect tries", gt=0)
     keepalive: float = option(2.0, "s between PINGs that check that the box still answers; 0: never (our choice)",
                               ge=0)
     blink_period: float = option(0.5, "blink period, s, of a blink LED message without a period "
@@ -66,8 +63,6 @@ class ArduinoOptions(DeviceOptions):
         super().validate()
         if not self.port:
             raise ConfigError("option 'port': must not be empty")
-        if self.backoff_max < self.backoff:
-            raise ConfigError("option 'backoff_max': must be >= backoff")
 
 
 class ArduinoService(DeviceService[ArduinoButtons]):
@@ -98,9 +93,6 @@ class ArduinoService(DeviceService[ArduinoButtons]):
         self.led_rejected = 0  # requests the protocol cannot express (blink period out of range, bad name)
         self.led_errors = 0  # requests the box answered with ERR
         self.pings = 0  # keep-alive PINGs answered
-
-    def backoff(self) -> Backoff:
-        return Backoff(self.opts.backoff, self.opts.backoff_max)
 
     def join_s(self) -> float:
         return self.opts.hello_timeout + self.opts.reply_timeout + 1.0  # an open in progress finishes first

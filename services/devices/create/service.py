@@ -36,7 +36,6 @@ from services.devices.create.driver import CreateConnectionError, CreateDriver, 
 from services.devices.create.odometry import Pose
 from services.devices.create.profiles import PROFILES, CreateProfile, UnknownSongError, get_profile
 from services.devices.base import DeviceOptions, DeviceService
-from services.devices.safety import Backoff
 
 CLIFF_PACKETS: tuple[int, ...] = (9, 10, 11, 12)  # cliff left, front left, front right, right (OI spec)
 CLIFF_NAMES = ("left", "front_left", "front_right", "right")
@@ -151,15 +150,12 @@ class CreateOptions(DeviceOptions):
     profile: str = option("create2", "robot model", choices=tuple(PROFILES))
     rate: float = option(40.0, "control loop rate, Hz (our choice: a tick is 25 ms)", gt=0)
     state_rate: float = option(20.0, "state/<robot> rate, Hz (at least 10: docs/WIRE.md §9.2)", gt=0)
-    watchdog: float = option(0.25, "s without a command before the robot is stopped (docs/WIRE.md §4.2)", gt=0)
     max_wheel_speed: float = option(0.5, "m/s per wheel, at most the OI's 0.5 (docs/DEVICES.md §2.2)", gt=0,
                                     le=oi.MAX_VELOCITY_MM / 1000.0)
     fault_clear: float = option(0.3, "s a cliff/wheel drop must stay clear before a command re-enters Safe "
                                      "(our choice: wheels bounce when the robot is put down)", ge=0)
     stale: float = option(0.5, "s without a stream frame before the connection counts as lost (our choice; "
                                "frames come every 15 ms)", gt=0)
-    reconnect_min: float = option(0.2, "s before the first reconnection attempt (our choice)", gt=0)
-    reconnect_max: float = option(5.0, "s between attempts at most, doubling from reconnect-min (our choice)", gt=0)
     song: list[str] = option([], "ACTION=MIDI:SECONDS,... song for an action, repeatable (default: the "
                                  "profile's happy and sad)", repeat=True, metavar="SPEC")
 
@@ -211,9 +207,6 @@ class CreateService(DeviceService[CreateDriver]):
         self.songs_played = 0
         self.unknown_actions = 0
         self.dropped_actions = 0
-
-    def backoff(self) -> Backoff:
-        return Backoff(self.opts.reconnect_min, self.opts.reconnect_max)
 
     def describe(self) -> str:
         return f"Create on {self.opts.port}"

@@ -33,11 +33,8 @@ from services.devices.base import DeviceOptions, DeviceService
 from services.devices.dynamixel.bus import BusStats, DynamixelBus, DynamixelBusConfig, Telemetry
 from services.devices.dynamixel.control_tables import DEFAULT_TABLE, ControlTable, table_for
 from services.devices.dynamixel.profile import DxlJoint, DxlProfile, ProfileError, default_profile, load_profile
-from services.devices.safety import Backoff
 
 STATE_EVERY = 4  # ticks between state/<robot> messages: 10 Hz at 40 Hz (our choice; docs/WIRE.md §9.4)
-BACKOFF_FIRST_S = 0.25  # first wait before reopening a lost port (our choice)
-BACKOFF_MAX_S = 2.0  # longest wait between attempts (our choice: an adapter plugged back is found within 2 s)
 PORT_ERRORS = (OSError, termios.error)  # what a vanished port raises (serial.SerialException is an OSError)
 
 
@@ -54,7 +51,10 @@ class DynamixelOptions(DeviceOptions):
     profile: str | None = option(None, "joint profile TOML (offset, direction, limits; sbd calibrate dynamixel)",
                                  metavar="FILE")
     rate: float = option(40.0, "joints rate, Hz (seed 001)", gt=0)
-    watchdog: float = option(0.25, "s without a command in play before going limp (docs/WIRE.md §4.2)", gt=0)
+    reconnect_min: float = option(0.25, "s before the first attempt to reopen a lost port, doubling (our choice)",
+                                  gt=0)
+    reconnect_max: float = option(2.0, "longest s between attempts (our choice: an adapter plugged back is found "
+                                       "within 2 s)", gt=0)
     timeout: float = option(0.01, "s of silence that ends a wait for a reply (our choice: a re-probe of a missing "
                                   "servo fits in one 25 ms tick; needs the adapter's latency timer at 1 ms)", gt=0)
     retries: int = option(1, "extra attempts after a failed transaction (our choice)", ge=0)
@@ -127,9 +127,6 @@ class DynamixelService(DeviceService[DynamixelBus]):
         self.ignored = 0
         self.clamped = 0
         self._view: dict = {"connected": False, "limp": True, "engaged": [], "missing": []}
-
-    def backoff(self) -> Backoff:
-        return Backoff(BACKOFF_FIRST_S, BACKOFF_MAX_S)
 
     # -- set-up ------------------------------------------------------------------------------------------
     def declare(self) -> None:

@@ -33,7 +33,6 @@ from typing import Any
 from common.config import ConfigError, option
 from services.devices.create.odometry import Odometry
 from services.devices.base import DeviceOptions, DeviceService
-from services.devices.safety import Backoff
 from services.devices.odrive import cansimple as cs
 from services.devices.odrive.driver import INTERFACES, OdriveConnectionError, OdriveDriver, OdriveDriverConfig
 from services.devices.odrive.supervisor import AxisSupervisor, GeometryError, WheelGeometry
@@ -57,12 +56,9 @@ class OdriveOptions(DeviceOptions):
     max_wheel_speed: float = option(1.0, "m/s per wheel (our choice)")
     rate: float = option(40.0, "control loop rate, Hz (our choice: a tick is 25 ms)", gt=0)
     state_rate: float = option(20.0, "state/<robot> rate, Hz (at least 10)", gt=0)
-    watchdog: float = option(0.25, "s without a command before velocity 0 (docs/WIRE.md §4.2)", gt=0)
     heartbeat_timeout: float = option(0.5, "s without a heartbeat before an axis counts as lost (ODrive sends "
                                            "one every 0.1 s by default)", gt=0)
     arm_timeout: float = option(0.5, "s for an axis to report closed loop after the request (our choice)", gt=0)
-    reconnect_min: float = option(0.2, "s before the first attempt to reopen the CAN interface (our choice)", gt=0)
-    reconnect_max: float = option(5.0, "s between attempts at most (our choice)", gt=0)
 
     def validate(self) -> None:
         super().validate()
@@ -115,9 +111,6 @@ class OdriveService(DeviceService[OdriveDriver]):
         self.stops = 0
         self.refused = 0
         self.send_failures = 0
-
-    def backoff(self) -> Backoff:
-        return Backoff(self.opts.reconnect_min, self.opts.reconnect_max)
 
     def describe(self) -> str:
         return f"CAN {self.opts.interface} {self.opts.channel}"

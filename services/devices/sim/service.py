@@ -29,8 +29,6 @@ class SimCreateOptions(DeviceOptions):
     body: str = option("create", "the body simulated: a shipped body (create, create2) or a body file",
                        metavar="create|create2|FILE")
     rate: float = option(40.0, "pose rate, Hz (a tracker's rate, seed 000)", gt=0)
-    watchdog: float = option(0.25, "s without a command before the robot stops by itself (docs/WIRE.md §4.2)",
-                             gt=0)
     arena: float = option(6.0, "side of the square arena, m, centred on the origin (walls hold)", gt=0)
     x: float = option(0.0, "initial x, m")
     y: float = option(0.0, "initial y, m")
@@ -126,7 +124,6 @@ class SimServosOptions(DeviceOptions):
     rate: float = option(40.0, "joints rate, Hz (seed 001)", gt=0)
     limit: float = option(1.5, "joint limit, ±rad, for every joint (our choice; an AX-12A spans ±2.6 rad)", gt=0)
     max_speed: float = option(4.0, "rad/s (our choice; an AX-12A moves about 6 rad/s unloaded)", gt=0)
-    watchdog: float = option(0.25, "s without a command in play before going limp (docs/WIRE.md §4.2)", gt=0)
 
     def validate(self) -> None:
         super().validate()

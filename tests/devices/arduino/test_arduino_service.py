@@ -95,7 +95,7 @@ def box(emulators, spawn, buses):
         if not wait_ok:
             emu.vanish()  # unplugged before the service starts
         proc, endpoint = spawn.service("device", "--driver", "arduino", "--device", DEV, "--port", emu.port,
-                                       "--backoff-max", "0.4", *args)
+                                       "--reconnect-max", "0.4", *args)
         bus = buses([endpoint])
         buttons, states = Collector(), Collector()
         bus.subscribe("device/button", buttons, DEV)  # declared before state: known to the service first
