@@ -21,19 +21,20 @@ def test_walker_is_deterministic_for_a_seed(spawn, buses):
     _, _, a = run_walker(spawn, buses, "--seed", "3")
     _, _, b = run_walker(spawn, buses, "--seed", "3")
     _, _, c = run_walker(spawn, buses, "--seed", "4")
-    # a subscriber may join after the first poses: align on the steps each pose reports implicitly (order)
-    first_a = a.wait(40)
-    first_b = b.wait(40)
+    # a subscriber joins some way into its walk (a second or more on a loaded machine): take 4 s of each and
+    # align the two on the first pose both saw
+    first_a = a.wait(160, timeout=15)
+    first_b = b.wait(160, timeout=15)
     c.wait(5)
     xy = lambda m: (round(m["x"], 9), round(m["y"], 9), round(m["theta"], 9))  # noqa: E731
     seq_a = [xy(m) for m in first_a]
     seq_b = [xy(m) for m in first_b]
-    start = seq_a.index(seq_b[0]) if seq_b[0] in seq_a else None
-    if start is None:
-        start_b = seq_b.index(seq_a[0])
-        assert seq_b[start_b:start_b + 20] == seq_a[:20]
-    else:
+    if seq_b[0] in seq_a:
+        start = seq_a.index(seq_b[0])
         assert seq_a[start:start + 20] == seq_b[:20]
+    else:
+        start = seq_b.index(seq_a[0])  # ValueError: the walks share no pose
+        assert seq_b[start:start + 20] == seq_a[:20]
     assert xy(c.messages[0]) not in seq_a
 
 
@@ -49,9 +50,13 @@ def test_walker_scripted_path(spawn, buses, tmp_path):
     path = tmp_path / "path.csv"
     path.write_text("t,x,y\n0,0,0\n1,1,0\n2,1,1\n")
     _, bus, poses = run_walker(spawn, buses, "--path", str(path))
-    msgs = poses.wait(60)
+    # the path takes 2 s from whenever the walker started: wait for it to arrive at its end, and hold there
+    at_end = lambda m: m["x"] == pytest.approx(1.0) and m["y"] == pytest.approx(1.0)  # noqa: E731
+    poses.wait(10, timeout=10, where=at_end)
+    msgs = poses.messages
     assert all(-1e-9 <= m["x"] <= 1 + 1e-9 and -1e-9 <= m["y"] <= 1 + 1e-9 for m in msgs)
-    assert msgs[-1]["x"] == pytest.approx(1.0) and msgs[-1]["y"] == pytest.approx(1.0)
+    arrived = next(i for i, m in enumerate(msgs) if at_end(m))
+    assert all(at_end(m) for m in msgs[arrived:])  # and stays there
 
 
 def test_demonstrator_waits_for_its_leader_then_follows_within_the_create_limits(spawn, buses):
