@@ -17,6 +17,7 @@ Run: ``python -m sbd.bench.blend [--plot out.png] [--seed N]``.
 from __future__ import annotations
 
 import argparse
+import json
 import math
 from dataclasses import dataclass, field, replace
 from typing import Sequence
@@ -275,6 +276,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seed", type=int, default=0, help="demonstration and body-noise seed")
     parser.add_argument("--plot", metavar="PNG", help="write the trade-off plot here")
+    parser.add_argument("--json", action="store_true", help="print the figures as JSON (the last line)")
     args = parser.parse_args(argv)
     profile = load_diff_drive_profile("create")
     demo = synthesise_demo(seed=args.seed, profile=profile)
@@ -283,14 +285,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     print("texture: turn-rate energy above 0.5 Hz relative to the demonstration (baseline = 1.0); "
           "loc_err: mean distance from leader ⊕ rel; seed 000 chose ratio_high 0.7")
     rows = []
+    figures: dict[str, list[dict]] = {}
     for blend, label in (("average", f"seed 000's weighted average ({AVERAGE_SETTINGS})"),
                          (profile.blend, f"the shipped profile: blend {profile.blend!r}, horizon "
                                          f"{profile.horizon_s} s, deadband {profile.deadband_m} m")):
         rows = run_blend_bench(demo, seed=args.seed, config=BenchConfig(blend=blend))
         print(f"\n{label}")
         print(format_table(rows))
+        figures[blend] = [{"ratio_high": r.ratio_high, "texture": r.texture, "loc_error_m": r.loc_error_m,
+                           "max_error_m": r.max_error_m, "bumps": r.bumps} for r in rows]
     if args.plot:
         plot(rows, args.plot, demo)
+    if args.json:
+        print(json.dumps({"seed": args.seed, "blends": figures}))
     return 0
 
 

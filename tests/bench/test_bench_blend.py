@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import importlib.util
+import json
 from pathlib import Path
 
 import numpy as np
@@ -83,3 +84,14 @@ def test_plot(rows, demo, tmp_path: Path):
 def test_demo_validation():
     with pytest.raises(ValueError, match="leader"):
         Demo(leader=np.zeros((5, 2)), follower=np.zeros((5, 2)))
+
+
+def test_json_is_the_last_line_and_matches_the_table(capsys):
+    from sbd.bench.blend import main
+
+    assert main(["--json"]) == 0
+    out = capsys.readouterr().out.strip().splitlines()
+    figures = json.loads(out[-1])
+    assert set(figures["blends"]) == {"average", "correction"}
+    shipped = {r["ratio_high"]: r for r in figures["blends"]["correction"]}
+    assert shipped[0.7]["texture"] > figures["blends"]["average"][3]["texture"]  # the shipped blend keeps texture
