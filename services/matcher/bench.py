@@ -9,10 +9,15 @@ compare against) + the same selection. A second baseline, ``naive_expanded``, is
 the fast way (one BLAS matrix-vector product per window term, as the incremental search does per tick): the
 strongest naive implementation, so the honest lower bound of the speed-up. The naive searches are slow, so they
 run fewer ticks (``naive_ticks``); the report says how many of each.
+
+Goals (``goals``; the bench prints FAIL and exits 1 when one is not met): incremental p99 at most 1 ms per hour of
+training data (never under 1 ms), and exact: at every naive tick the same best frame as the naive search and
+costs within 1e-6 relative.
 """
 from __future__ import annotations
 
 import argparse
+import json
 import time
 from typing import Sequence
 
@@ -22,6 +27,8 @@ from common.timing import percentiles_ms
 
 from .search import DataIndex, SearchConfig, WindowedSearch, naive_costs
 from .selection import PatchSelector, Reinforcement, SelectionConfig
+
+MAX_REL_ERROR = 1e-6  # costs incremental vs naive, relative: the tests' tolerance
 
 
 def synthetic_data(frames: int, features: int, rng: np.random.Generator, datasets: int = 8) \
@@ -92,7 +99,7 @@ def run_bench(minutes: float = 60.0, features: int = 8, rate: float = 40.0, tick
     naive_sel.set_data(index)
     naive_times, expanded_times = [], []
     xx = np.einsum("ij,ij->i", X, X)
-    errs = []
+    errs, same_best = [], 0
     check = WindowedSearch(SearchConfig(window=W, recompute_s=recompute_s))
     check.set_data(X, index)
     start = total - naive_ticks
@@ -110,6 +117,7 @@ def run_bench(minutes: float = 60.0, features: int = 8, rate: float = 40.0, tick
         naive_sel.choose(k * dt, c_exp, reinforcement.inv_weights)
         expanded_times.append(time.perf_counter() - t0)
         fin = np.isfinite(c_naive)
+        same_best += int(np.argmin(c_inc)) == int(np.argmin(c_naive))
         errs.append(float(np.max(np.abs(c_inc[fin] - c_naive[fin]) / np.maximum(np.abs(c_naive[fin]), 1e-300))))
     inc = {**percentiles_ms(times), "ticks": len(times)}
     nai = {**percentiles_ms(naive_times), "ticks": len(naive_times)}
@@ -121,8 +129,19 @@ def run_bench(minutes: float = 60.0, features: int = 8, rate: float = 40.0, tick
     return {"frames": N, "features": features, "window": W, "datasets": len(index.names), "rate": rate,
             "incremental": inc, "naive": nai, "naive_expanded": exp,
             "ratio_p50": ratio(nai), "ratio_p50_expanded": ratio(exp),
-            "max_rel_error": max(errs) if errs else float("nan"), "refreshes": search.refreshes,
-            "dtype": "float64"}
+            "max_rel_error": max(errs) if errs else float("nan"), "same_best": same_best,
+            "refreshes": search.refreshes, "dtype": "float64"}
+
+
+def goals(result: dict) -> list[tuple[str, bool]]:
+    """``(what, met)`` for each goal of a ``run_bench`` result."""
+    hours = result["frames"] / result["rate"] / 3600
+    limit = max(1.0, hours)
+    p99 = result["incremental"]["p99_ms"]
+    err, same, ticks = result["max_rel_error"], result["same_best"], result["naive"]["ticks"]
+    return [(f"incremental p99 {p99:.3f} ms <= {limit:g} ms (1 ms per hour of training data)", p99 <= limit),
+            (f"exact: same best frame as naive at {same} of {ticks} ticks, max relative cost difference "
+             f"{err:.2e} <= {MAX_REL_ERROR:g}", same == ticks and err <= MAX_REL_ERROR)]
 
 
 def format_report(result: dict) -> str:
@@ -141,6 +160,7 @@ def format_report(result: dict) -> str:
         f"p99 {r['naive_expanded']['p99_ms']:.3f} ms  ({r['naive_expanded']['ticks']} ticks)",
         f"  speed-up at p50: {r['ratio_p50']}x over naive, {r['ratio_p50_expanded']}x over naive expanded; "
         f"max relative cost difference incremental vs naive: {r['max_rel_error']:.2e}",
+        *(f"  goal: {what}: {'ok' if met else 'FAIL'}" for what, met in goals(r)),
     ])
 
 
@@ -152,9 +172,17 @@ def main(argv: Sequence[str] = ()) -> int:
     p.add_argument("--ticks", type=int, default=2000, help="incremental ticks timed (default 2000)")
     p.add_argument("--naive-ticks", type=int, default=40, help="naive ticks timed (default 40)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", action="store_true", help="print the figures as one JSON object instead")
     a = p.parse_args(list(argv))
-    print(format_report(run_bench(a.minutes, a.features, a.rate, a.ticks, a.seed, naive_ticks=a.naive_ticks)))
-    return 0
+    result = run_bench(a.minutes, a.features, a.rate, a.ticks, a.seed, naive_ticks=a.naive_ticks)
+    failed = [what for what, met in goals(result) if not met]
+    if a.json:
+        print(json.dumps({**result, "goals_failed": failed}))
+    else:
+        print(format_report(result))
+        if failed:
+            print("sbd bench matcher: FAIL")
+    return 1 if failed else 0
 
 
 if __name__ == "__main__":

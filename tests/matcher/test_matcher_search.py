@@ -142,3 +142,24 @@ def test_incremental_equals_naive_property(lengths, W, F, ticks, seed):
         assert np.array_equal(np.isinf(c), np.isinf(ref))
         fin = np.isfinite(ref)
         np.testing.assert_allclose(c[fin], ref[fin], rtol=1e-6, atol=1e-9)
+
+
+@pytest.mark.parametrize("W", [1, 7, 256, 300])
+@pytest.mark.parametrize("amortised", [True, False])
+def test_compiled_pass_across_chunk_edges(W, amortised):
+    """The compiled pass works in chunks of frames: datasets just under, at and over a chunk and a window longer
+    than a chunk give the naive costs at every tick, through refreshes."""
+    from services.matcher.search import _CHUNK
+    rng = np.random.default_rng(W)
+    lengths = [_CHUNK - 1, _CHUNK, _CHUNK + 1, 1, 3 * _CHUNK + 5]
+    index = DataIndex([f"d{k}" for k in range(len(lengths))], lengths)
+    X = rng.standard_normal((index.n, 3))
+    search = WindowedSearch(SearchConfig(window=W, recompute_s=0.2, amortised_refresh=amortised))
+    search.set_data(X, index)
+    live = []
+    for t in range(2 * W + 30):
+        live.append(X[(t * 13) % index.n] + rng.standard_normal(3) * 0.05)
+        costs = search.update(live[-1], t / 40)
+        if t % 5 == 0 or t >= W - 2:
+            _compare(search, X, index, live[-W:], costs)
+    assert search.refreshes >= 1
