@@ -13,7 +13,7 @@ is the ``L`` live frames we have, compared against the ``L`` training frames end
 ``L``-window would cross a dataset start are ``+inf``. Costs are then on a smaller scale than full-window costs,
 which is harmless: selection only compares costs of the same tick.
 
-Incremental update, one fused pass per tick (the window slides by one tick on both sides)::
+Incremental update, one ``O(N·F)`` pass per tick (the window slides by one tick on both sides)::
 
     D_{t+1}(i+1) = D_t(i) + ||q_{t+1} - x_{i+1}||^2 - ||q_{t+1-W} - x_{i+1-W}||^2
 
@@ -21,20 +21,13 @@ Incremental update, one fused pass per tick (the window slides by one tick on bo
 first frame there is nothing to read. The first ``W`` frames of every dataset therefore keep, on the side, the
 sum truncated at the dataset start (``min(L, pos(i)+1)`` terms, always finite), from which their first full
 window (``pos(i) = W-1``) follows by the same recurrence; the cost vector itself holds ``+inf`` there until the
-window fits, so ``update`` returns it without a copy.
-
-The pass is one compiled loop (``_slide``, numba): per chunk of frames it computes the new and the dropped term
-by direct differences (as ``naive_costs`` does, so no ``||x||^2 - 2x·q`` cancellation), updates ``D`` in place
-and, during an amortised refresh, the fresh accumulator too. The training frames are stored feature-major
-(F×N float64) so that the inner loop runs over contiguous frames and vectorises; the dropped term reads frames
-``W`` behind the new one, still in cache. Measured here: about a third of the old tick, which made four NumPy
-passes (a 2×(F+2) BLAS product, a subtraction, an addition, the refresh's accumulation) and their temporaries.
-float32 storage would halve the bytes read, but rounding ``x`` to float32 moves a cost by up to ~1e-6 relative
-near a good match (the tests' tolerance), so the frames stay float64.
+window fits, so ``update`` returns it without a copy. The new and the dropped term come from one matrix
+product: the training frames are stored as ``A = [-2·x, 1, ||x||^2]`` ((F+2)×N), so ``[q, ||q||^2, 1] · A`` is
+``||q - x_i||^2`` for all ``i`` at once (one read of the training data per tick, float64 throughout).
 
 Drift: every ``recompute_s`` seconds (by the caller's clock) the vector is refreshed exactly. By default the
-refresh is amortised: a fresh accumulator starts from the tick's new term and sums new terms only (no
-subtraction) for ``W`` ticks, then replaces ``D``; it rides in the same pass instead of a blocking
+refresh is amortised: a fresh accumulator starts from zero and sums new terms only (no subtraction) for ``W``
+ticks, then replaces ``D``; it costs one extra pass per tick during those ticks instead of a blocking
 ``O(N·W·F)`` recompute, and its result is a from-scratch sum of the ``W`` terms. ``recompute()`` does the
 blocking version; ``set_data`` (datasets or normalisation changed, e.g. new feature group weights) and
 ``set_live`` call it. Reinforcement weights do not enter ``D`` (selection divides by them), so a press costs
@@ -45,82 +38,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Sequence
 
-import numba
 import numpy as np
 
 from common.config import check_fields, option
 
 
-_CHUNK = 256  # frames per inner loop of the compiled pass: its term buffers stay in L1; our choice
-_JIT = dict(cache=True, nogil=True, boundscheck=False)
-
-
-@numba.njit(**_JIT)
-def _terms(XT, q, c0, c1, out):  # pragma: no cover - compiled
-    """``out[j] = ||q - x_{c0+j}||^2`` for the frames ``[c0, c1)`` of the feature-major frames ``XT``."""
-    m = c1 - c0
-    for j in range(m):
-        out[j] = 0.0
-    for f in range(XT.shape[0]):
-        qf = q[f]
-        xf = XT[f, c0:c1]
-        for j in range(m):
-            d = qf - xf[j]
-            out[j] += d * d
-
-
-@numba.njit(**_JIT)
-def _shift_add(V, c0, c1, carry, a, b, t):  # pragma: no cover - compiled
-    """In place, ascending: ``V[i] = V_old[i-1] + (a - b)`` on ``[c0, c1)``, ``carry`` being ``V_old[c0-1]``;
-    returns ``V_old[c1-1]``, the next chunk's carry (``t`` is scratch)."""
-    m = c1 - c0
-    t[0] = carry
-    for j in range(1, m):
-        t[j] = V[c0 + j - 1]
-    nxt = V[c1 - 1]
-    v = V[c0:c1]
-    for j in range(m):
-        v[j] = t[j] + (a[j] - b[j])
-    return nxt
-
-
-@numba.njit(**_JIT)
-def _slide(XT, q, old, has_old, D, Dh, S, shadow, starts, ends, W, n_live):  # pragma: no cover - compiled
-    """One tick over every dataset ``[starts[k], ends[k])``, in one pass: ``D`` by the recurrence (``old``, the
-    live frame that left the window, subtracted when ``has_old``), the truncated sums ``Dh`` of each dataset's
-    first ``W`` frames, and the fresh accumulator ``S`` when ``shadow`` is 1 (its first term) or 2 (add)."""
-    a = np.empty(max(_CHUNK, W))
-    b = np.zeros(max(_CHUNK, W))
-    z = np.zeros(_CHUNK)  # the accumulator subtracts nothing
-    t = np.empty(_CHUNK)
-    h0 = 0
-    for k in range(starts.shape[0]):
-        s, e = starts[k], ends[k]
-        hend = min(s + W, e)
-        if hend < e:  # frames W or more after the dataset start: the recurrence, ascending in place
-            carry = D[hend - 1]
-            scarry = S[hend - 1]
-            for c0 in range(hend, e, _CHUNK):
-                c1 = min(c0 + _CHUNK, e)
-                _terms(XT, q, c0, c1, a)
-                if has_old:
-                    _terms(XT, old, c0 - W, c1 - W, b)
-                carry = _shift_add(D, c0, c1, carry, a, b, t)
-                if shadow == 1:
-                    S[c0:c1] = a[:c1 - c0]
-                elif shadow == 2:
-                    scarry = _shift_add(S, c0, c1, scarry, a, z, t)
-        # the first W frames: truncated sums, descending in place; +inf while the window crosses the start
-        _terms(XT, q, s, hend, a)
-        for p in range(hend - s - 1, -1, -1):
-            v = a[p] if p == 0 else Dh[h0 + p - 1] + a[p]
-            Dh[h0 + p] = v
-            D[s + p] = v if p >= n_live - 1 else np.inf
-            if shadow == 1 or (shadow == 2 and p == 0):
-                S[s + p] = a[p]
-            elif shadow == 2:
-                S[s + p] = S[s + p - 1] + a[p]
-        h0 += hend - s
+# M·N·K of a matrix product at or below which OpenBLAS stays on the calling thread (65536 × its default
+# GEMM_MULTITHREAD_THRESHOLD of 4), halved for margin; our choice
+_BLAS_SINGLE_THREAD_MNK = 131072
 
 
 class SearchError(ValueError):
@@ -219,14 +144,29 @@ class WindowedSearch:
         self.index = index
         n, f = X.shape
         self.n_features = f
-        self._XT = np.ascontiguousarray(X.T)       # feature-major: the compiled pass reads frames contiguously
+        # A = [-2 x, 1, ||x||^2]^T, so that [q, ||q||^2, 1] @ A = ||q - x_i||^2 for all i
+        A = np.empty((f + 2, n))
+        A[:f] = -2.0 * X.T
+        A[f] = 1.0
+        A[f + 1] = np.einsum("ij,ij->i", X, X)
+        self._A = A
         self._D = np.zeros(n)
-        self._S = np.zeros(n)                      # the amortised refresh's fresh accumulator
-        self._starts = index.starts.astype(np.int64)
-        self._ends = index.ends.astype(np.int64)
+        self._Dn = np.zeros(n)
+        self._S = np.zeros(n)
+        self._Sn = np.zeros(n)
+        self._tmp = np.zeros(n)
+        self._R = np.zeros((2, n))
+        self._Q = np.zeros((2, f + 2))
+        self._Q[:, f + 1] = 1.0
+        # column blocks small enough that OpenBLAS runs each product on the calling thread: its worker threads
+        # cost little on an idle machine but add millisecond wake-up outliers on a busy one
+        block = max(1024, _BLAS_SINGLE_THREAD_MNK // (2 * (f + 2)))
+        self._blocks = [slice(a, min(a + block, n)) for a in range(0, n, block)]
         hidx = index.heads(self.W)                 # frames less than W after their dataset's start
         self._hidx = hidx
         self._hpos = index.pos[hidx]
+        self._hcont = self._hpos > 0               # not a dataset's first frame: continues from hidx - 1
+        self._hprev = np.maximum(np.arange(hidx.shape[0]) - 1, 0)
         self._Dh = np.zeros(hidx.shape[0])         # truncated sums at those frames
         self._inf_h = np.full(hidx.shape[0], np.inf)
 
@@ -302,60 +242,111 @@ class WindowedSearch:
         (``+inf`` where no window exists) as a read-only view, valid until the next call."""
         q = self._check_q(q)
         old = self._push_live(q)
-        if self.index.n == 0:
+        n = self.index.n
+        if n == 0:
             return self._view()
-        due = self._shadow_terms < 0 and self._refresh_due(now)
-        amortised = self.config.amortised_refresh
-        shadow = 2 if self._shadow_terms >= 0 else 1 if due and amortised else 0
-        _slide(self._XT, q, q if old is None else old, old is not None, self._D, self._Dh, self._S, shadow,
-               self._starts, self._ends, self.W, self._n_live)
-        if shadow:
-            self._shadow_terms = max(self._shadow_terms, 0) + 1
-            if self._shadow_terms >= self.W:
-                self._shadow_terms = -1
-                self._install()
-        elif due:
-            self.recompute(now)
+        f = self.n_features
+        Q = self._Q
+        Q[0, :f] = q
+        Q[0, f] = q @ q
+        if old is None:
+            self._product(Q[:1], self._R[:1])
+        else:
+            Q[1, :f] = old
+            Q[1, f] = old @ old
+            self._product(Q, self._R)
+        e_new = self._R[0]
+        D, Dn = self._D, self._Dn
+        if old is None:   # the window grows: add the new term
+            np.add(D[:-1], e_new[1:], out=Dn[1:])
+        else:             # add the new term, subtract the one that left the window
+            W = self.W
+            tmp = self._tmp
+            np.subtract(e_new[W:], self._R[1, :-W], out=tmp[W:])
+            np.add(D[:-1], tmp[1:], out=Dn[1:])
+        # the first W frames of each dataset: truncated sums on the side, +inf where the window crosses the start
+        h = self._hidx
+        Dh = np.where(self._hcont, self._Dh[self._hprev], 0.0)
+        Dh += e_new[h]
+        self._Dh = Dh
+        Dn[h] = np.where(self._hpos >= self._n_live - 1, Dh, self._inf_h)
+        self._D, self._Dn = Dn, D
+        self._refresh_step(e_new, now)
         return self._view()
+
+    def _product(self, Q: np.ndarray, out: np.ndarray) -> None:
+        """``out = Q @ A``, block by block (see ``_blocks``)."""
+        A = self._A
+        for b in self._blocks:
+            np.matmul(Q, A[:, b], out=out[:, b])
 
     def _view(self) -> np.ndarray:
         v = self._D.view()
         v.flags.writeable = False
         return v
 
-    def _install(self) -> None:
-        """Make the fresh accumulator ``_S`` (truncated sums, all finite) the cost vector."""
-        S, h = self._S, self._hidx
+    def _accumulate(self, S: np.ndarray, out: np.ndarray, e: np.ndarray) -> None:
+        """``out(i) = S(i-1) + e(i)`` inside a dataset, ``e(i)`` at its first frame (no subtraction)."""
+        np.add(S[:-1], e[1:], out=out[1:])
+        s = self.index.nonempty_starts
+        out[s] = e[s]
+
+    def _install(self, S: np.ndarray) -> None:
+        """Make the truncated sums ``S`` (fresh, all finite; one of the shadow buffers) the cost vector."""
+        h = self._hidx
         self._Dh = S[h].copy()
         S[h] = np.where(self._hpos >= self._n_live - 1, self._Dh, self._inf_h)
-        self._D, self._S = S, self._D
+        if S is self._S:
+            self._D, self._S = S, self._D
+        else:
+            self._D, self._Sn = S, self._D
         self.refreshes += 1
 
-    def _refresh_due(self, now: float) -> bool:
-        """Whether an exact refresh starts at this tick (and if so, its time is noted)."""
+    def _refresh_step(self, e_new: np.ndarray, now: float) -> None:
+        if self._shadow_terms >= 0:
+            self._accumulate(self._S, self._Sn, e_new)
+            self._S, self._Sn = self._Sn, self._S
+            self._shadow_terms += 1
+            if self._shadow_terms >= self.W:
+                self._shadow_terms = -1
+                self._install(self._S)
+            return
         if self._last_refresh is None:
             self._last_refresh = now
-            return False
+            return
         if self._n_live < self.W or now - self._last_refresh < self.config.recompute_s:
-            return False  # while the window grows there is no subtraction, hence no drift
+            return  # while the window grows there is no subtraction, hence no drift
         self._last_refresh = now
-        return True
+        if self.config.amortised_refresh:
+            self._S[:] = e_new
+            self._shadow_terms = 1
+            if self.W == 1:
+                self._shadow_terms = -1
+                self._install(self._S)
+        else:
+            self.recompute(now)
 
     def recompute(self, now: float | None = None) -> None:
         """Exact ``O(N·W·F)`` recomputation of ``D`` from the live window."""
         self._shadow_terms = -1
         if now is not None:
             self._last_refresh = now
-        if not self.index.n:
+        live = self.live_window()
+        f = self.n_features
+        S, Sn = self._S, self._Sn
+        S[:] = 0.0
+        Q = self._Q
+        for q in live:
+            Q[0, :f] = q
+            Q[0, f] = q @ q
+            self._product(Q[:1], self._R[:1])
+            self._accumulate(S, Sn, self._R[0])
+            S, Sn = Sn, S
+        self._S, self._Sn = S, Sn
+        if self.index.n:
+            self._install(S)
+        else:
             self.refreshes += 1
-            return
-        scratch, scratch_h = np.empty_like(self._D), np.empty_like(self._Dh)
-        for k, q in enumerate(self.live_window()):  # the accumulator of the same pass, term by term
-            _slide(self._XT, q, q, False, scratch, scratch_h, self._S, 1 if k == 0 else 2,
-                   self._starts, self._ends, self.W, self.W)
-        if self._n_live == 0:
-            self._S[:] = 0.0
-        self._install()
 
     def costs(self) -> np.ndarray:
         """A copy of the current cost vector (all ``+inf`` before the first live frame)."""

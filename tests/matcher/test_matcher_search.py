@@ -146,12 +146,11 @@ def test_incremental_equals_naive_property(lengths, W, F, ticks, seed):
 
 @pytest.mark.parametrize("W", [1, 7, 256, 300])
 @pytest.mark.parametrize("amortised", [True, False])
-def test_compiled_pass_across_chunk_edges(W, amortised):
-    """The compiled pass works in chunks of frames: datasets just under, at and over a chunk and a window longer
-    than a chunk give the naive costs at every tick, through refreshes."""
-    from services.matcher.search import _CHUNK
+def test_long_windows_and_dataset_edges(W, amortised):
+    """Datasets just under, at and over a window, one frame long, and a window longer than some datasets give
+    the naive costs, through refreshes (each mode's refresh completes at least once)."""
     rng = np.random.default_rng(W)
-    lengths = [_CHUNK - 1, _CHUNK, _CHUNK + 1, 1, 3 * _CHUNK + 5]
+    lengths = [255, 256, 257, 1, 773]
     index = DataIndex([f"d{k}" for k in range(len(lengths))], lengths)
     X = rng.standard_normal((index.n, 3))
     search = WindowedSearch(SearchConfig(window=W, recompute_s=0.2, amortised_refresh=amortised))
