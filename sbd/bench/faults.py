@@ -155,8 +155,14 @@ class Watch:
 
 def kill_cases(graph: Graph, watch: Watch, bus: Bus, rows: list[Row]) -> None:
     mode = bus.publisher("mode")
-    mode.put({"t": time.time(), "mode": "play"})
-    if not wait_until(watch.moving, 20):
+
+    def playing() -> bool:
+        # said again each time round, as a mode owner does (docs/WIRE.md §7): a publisher's first message can
+        # go before the router has matched it to the subscribers, and then one put would never be seen
+        mode.put({"t": time.time(), "mode": "play"})
+        return watch.moving()
+
+    if not wait_until(playing, 20, interval=0.5):
         raise RuntimeError("the robot never started moving in play")
     # what shows that each part works again, and whether the robot must stop when it dies
     cases = [("walker", "person", True, 1.0), ("matcher", "target", True, 1.0),
