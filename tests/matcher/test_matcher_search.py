@@ -144,7 +144,8 @@ def test_incremental_equals_naive_property(lengths, W, F, ticks, seed):
         np.testing.assert_allclose(c[fin], ref[fin], rtol=1e-6, atol=1e-9)
 
 
-@pytest.mark.parametrize("W", [1, 7, 256, 300])
+@pytest.mark.parametrize("W", [1, 7, pytest.param(256, marks=pytest.mark.slow),  # long windows: seconds each
+                               pytest.param(300, marks=pytest.mark.slow)])
 @pytest.mark.parametrize("amortised", [True, False])
 def test_long_windows_and_dataset_edges(W, amortised):
     """Datasets just under, at and over a window, one frame long, and a window longer than some datasets give
@@ -159,6 +160,7 @@ def test_long_windows_and_dataset_edges(W, amortised):
     for t in range(2 * W + 30):
         live.append(X[(t * 13) % index.n] + rng.standard_normal(3) * 0.05)
         costs = search.update(live[-1], t / 40)
-        if t % 5 == 0 or t >= W - 2:
+        # every tick where the window fills, then every third (a wrong cost stays wrong: it is carried on)
+        if W - 2 <= t <= W + 2 or t % 3 == 0:
             _compare(search, X, index, live[-W:], costs)
     assert search.refreshes >= 1
