@@ -4,7 +4,7 @@
 Typical use (one thread, or several: every call takes one lock around the port)::
 
     drv = ArduinoButtons("/dev/ttyACM0")      # or a pyserial URL, or an open serial object
-    state = drv.open()                        # waits for HELLO, then STATE?; raises ArduinoTimeoutError
+    state = drv.open()                        # waits for HELLO (else asks PING), then STATE?; raises ArduinoTimeoutError
     drv.set_led("training", "blink", 0.5)
     while True:
         try:
@@ -15,6 +15,11 @@ Typical use (one thread, or several: every call takes one lock around the port):
 
 Guarantees:
 
+- A board that does not reset when the port opens (a Leonardo, a Micro, DTR reset off) sends no HELLO: after
+  ``hello_timeout_s`` the driver asks ``PING`` and carries on when the board answers
+  (:attr:`ArduinoButtons.answered_without_reset`; ``hello`` is None then).
+- ``OK <cmd> ...``: the command word decides; replies with more after it (a firmware that echoes the whole
+  line) are counted in ``stats.ok_extra``.
 - Lines before the first HELLO are ignored (an Uno prints bootloader junk; a port can hold stale bytes).
 - Garbage lines (unparsable, over 64 characters, non-ASCII) are counted in ``stats.garbage`` and skipped;
   they never raise. Duplicate BTN lines (a state the driver already knows) are absorbed.
@@ -94,6 +99,8 @@ class DriverStats:
     duplicates: int = 0  # BTN lines that repeated the known state
     resets: int = 0  # HELLOs in the middle of a session (the device reset by itself)
     reconnects: int = 0  # successful reopen() calls
+    no_reset_opens: int = 0  # opens where no HELLO came and the board answered PING (it did not reset)
+    ok_extra: int = 0  # OK replies with more after the command word (a firmware echoing the host line)
     command_errors: int = 0  # ERR replies met while re-applying LED states (skipped)
     last_garbage: str = ""  # the last garbage line (repr, truncated) and why, for diagnostics
 
@@ -102,7 +109,7 @@ class DriverStats:
 class DeviceState:
     """What ``STATE?`` reported (button -> pressed, LED name -> Led), after LED states were re-applied."""
 
-    hello: Hello
+    hello: Hello | None  # None: the board answered without resetting (no HELLO on this connection)
     buttons: dict[str, bool]
     leds: dict[str, Led]
 
@@ -131,18 +138,20 @@ class ArduinoButtons:
         self._listing = False  # inside a STATE? reply
         self._discarding = False  # dropping the rest of an overlong line
         self.held_when_closed: list[str] = []  # buttons that were down when the port last closed or was lost
+        self.answered_without_reset = False  # the last open got no HELLO and the board answered PING instead
 
     # --- life cycle ----------------------------------------------------------------------------------------
 
     def open(self) -> DeviceState:
-        """Open the port (if needed), wait for HELLO, resync and re-apply remembered LED states."""
+        """Open the port (if needed), wait for HELLO (or, after the HELLO timeout, for an answer to PING), resync
+        and re-apply remembered LED states."""
         with self._lock:
             if self._connected:
                 return self._snapshot()
             self._open_port()
             self._connected = True
             try:
-                self._wait_hello()
+                self._greet()
                 return self._recover()
             except BaseException:
                 self._close_port()  # idempotent: a lost port is closed already
@@ -234,11 +243,7 @@ class ArduinoButtons:
         """``PING``; returns the round-trip time in seconds."""
         with self._lock:
             self._require_open()
-            t0 = time.monotonic()
-            seen = self._command(format_ping(), CMD_PING)
-            if not any(isinstance(m, Pong) for m in seen):
-                raise ArduinoError(f"{self._name}: OK PING without PONG")
-            rtt = time.monotonic() - t0
+            rtt = self._ping()
             self._maybe_recover()
             return rtt
 
@@ -365,17 +370,42 @@ class ArduinoButtons:
         self.stats.garbage += 1
         self.stats.last_garbage = f"{raw[:40]!r}: {why}"
 
-    def _wait_hello(self) -> None:
+    def _greet(self) -> None:
+        """The board's HELLO after the reset that opening the port causes; a board that does not reset then
+        says nothing, so after the HELLO timeout it is asked (``PING``) and counts when it answers."""
+        ignored = self._wait_hello()
+        self.answered_without_reset = False
+        if ignored is None:
+            return
+        self._write("")  # a blank line ends any half line the board holds from before; it gets no reply
+        try:
+            self._ping()
+        except ArduinoTimeoutError as exc:
+            raise ArduinoTimeoutError(
+                f"no HELLO from {self._name} within {self.config.hello_timeout_s} s ({ignored} other lines) and "
+                f"no answer to PING (is the buttons sketch flashed, and the port at {self.config.baudrate} "
+                f"baud?)") from exc
+        if self._hello is None:  # else a late HELLO came meanwhile: it did reset
+            self.answered_without_reset = True
+            self.stats.no_reset_opens += 1
+
+    def _ping(self) -> float:
+        """``PING`` -> ``PONG``, ``OK PING``: the round trip in seconds."""
+        t0 = time.monotonic()
+        seen = self._command(format_ping(), CMD_PING)
+        if not any(isinstance(m, Pong) for m in seen):
+            raise ArduinoError(f"{self._name}: OK PING without PONG")
+        return time.monotonic() - t0
+
+    def _wait_hello(self) -> int | None:
+        """Wait up to the HELLO timeout: None once a HELLO came, else the number of other lines seen."""
         deadline = time.monotonic() + self.config.hello_timeout_s
         self._hello = None
         ignored = 0
         while True:
             raw = self._read_line(deadline)
             if raw is None:
-                self._close_port()
-                raise ArduinoTimeoutError(
-                    f"no HELLO from {self._name} within {self.config.hello_timeout_s} s ({ignored} other lines; "
-                    f"is the buttons sketch flashed, and the port at {self.config.baudrate} baud?)")
+                return ignored
             start = raw.rfind(b"HELLO ")  # bootloader junk may precede HELLO on the same line
             try:
                 message = parse_line(raw[start:] if start > 0 else raw)
@@ -391,6 +421,7 @@ class ArduinoButtons:
                                f"speaking proto={PROTO_VERSION}")
         self._hello = message
         self._reset_seen = False
+        return None
 
     def _dispatch(self, raw: bytes) -> DeviceLine | None:
         """Apply one line to the known state; returns the message (None for garbage)."""
@@ -409,6 +440,8 @@ class ArduinoButtons:
                 self._events.append(message)
         elif isinstance(message, Led):
             self._device_leds[message.name] = message
+        elif isinstance(message, Ok) and message.rest:
+            self.stats.ok_extra += 1
         elif isinstance(message, Hello):
             self.stats.resets += 1
             self._hello = message

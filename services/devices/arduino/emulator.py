@@ -10,7 +10,7 @@ Behaviour, as the sketch:
   watches the master for the hang-up that Linux reports while no process has the slave open: when that
   clears, a host has opened the port, and the emulator resets (then HELLO). pyserial flushes its input when it
   opens a port, so a HELLO sent before the open would be lost; this is what makes the HELLO arrive after it.
-  It also sends HELLO at start (to nobody, usually). With ``reset_on_open=False`` the emulator keeps the slave
+  It also sends HELLO at start (to nobody, usually). With ``reset_on_open=False`` (a Leonardo, a Micro, a board with DTR reset off) the emulator keeps the slave
   open, sends HELLO at start only, and :meth:`reset` is the only other way to get one.
 - Debounced ``BTN <name> down|up`` (``debounce_s``, 15 ms): :meth:`press` / :meth:`release` move the raw
   "pin"; with ``bounce=N`` the contact chatters N extra times, ``bounce_interval_s`` apart, and the debounce
@@ -19,6 +19,8 @@ Behaviour, as the sketch:
   same ``OK``/``ERR``/``PONG``/``STATE?`` lines, the same 64-character limit, blank lines ignored.
 - LEDs: state (on/off/blink + period) kept and queryable (:meth:`led`, :meth:`led_lit` computes the blink
   phase like ``updateLeds()``). A reset turns them off.
+- ``echo_ok=True``: a firmware that echoes the whole host line in its ``OK`` (``OK LED approve on``; cut to
+  the 64-character line limit).
 - Faults: :meth:`send_garbage` (raw bytes to the host), :meth:`send_line`, ``boot_noise`` (junk before
   every HELLO), :meth:`reset` (``boot_s=`` a long one: a board that hangs and answers nothing),
   :meth:`vanish` (the USB cable is pulled: the pty closes, the host's port fails, the path disappears) and
@@ -70,6 +72,7 @@ class EmulatorConfig:
     boot_noise: bytes = b""  # bytes sent just before HELLO (a bootloader's junk; our choice: none)
     open_poll_s: float = 0.005  # how often to look for a host opening the port (our choice)
     link: bool = True  # expose a stable symlink as .port (False: .port is the /dev/pts/N path itself)
+    echo_ok: bool = False  # OK replies repeat the whole host line (`OK LED approve on`), as some firmwares do
 
     def __post_init__(self) -> None:
         for what, names in (("buttons", self.buttons), ("leds", self.leds)):
@@ -460,19 +463,25 @@ class ArduinoEmulator:
         self._host_lines.append(line)
         if isinstance(command, Ping):
             self._send(format_line(Pong()))
-            self._send(format_line(Ok(CMD_PING)))
+            self._ok(CMD_PING, line)
         elif isinstance(command, StateQuery):
             for name, pin in self._pins.items():
                 self._send(format_line(Button(name, pin.stable)))
             for name in self._leds:
                 self._send(format_line(self.led(name)))
-            self._send(format_line(Ok(CMD_STATE)))
+            self._ok(CMD_STATE, line)
         elif isinstance(command, LedCommand):
             out = self._leds[command.name]
             period = command.period_ms or 0
             if not (command.state == "blink" and out.mode == "blink" and out.period_ms == period):
                 out.mode, out.period_ms, out.start = command.state, period, time.monotonic()
-            self._send(format_line(Ok(CMD_LED)))
+            self._ok(CMD_LED, line)
+
+    def _ok(self, cmd: str, line: str) -> None:
+        if self.config.echo_ok:
+            self._send(f"OK {' '.join(line.split())}"[:MAX_LINE].rstrip())
+        else:
+            self._send(format_line(Ok(cmd)))
 
     def _next_timeout(self, now: float) -> float:
         deadlines = [now + 0.2]
@@ -547,9 +556,12 @@ def _main(argv: list[str] | None = None) -> int:
     parser.add_argument("--boot-s", type=float, default=1.6, help="reset -> HELLO delay (default 1.6, an Uno)")
     parser.add_argument("--fw", default=EmulatorConfig.fw, help="firmware version in HELLO")
     parser.add_argument("--no-reset-on-open", action="store_true",
-                        help="do not reset when a host opens the port (HELLO at start only)")
+                        help="do not reset when a host opens the port (HELLO at start only: a Leonardo, a Micro)")
+    parser.add_argument("--echo-ok", action="store_true",
+                        help="OK replies echo the whole host line (OK LED approve on)")
     args = parser.parse_args(argv)
-    config = EmulatorConfig(boot_s=args.boot_s, fw=args.fw, reset_on_open=not args.no_reset_on_open)
+    config = EmulatorConfig(boot_s=args.boot_s, fw=args.fw, reset_on_open=not args.no_reset_on_open,
+                            echo_ok=args.echo_ok)
     with ArduinoEmulator(config) as emu:
         print(f"arduino buttons emulator on {emu.port} (-> {emu.pty_path})", flush=True)
         try:

@@ -11,13 +11,14 @@ Wire format (ASCII, one line per message, ``\\n``-terminated, at most 64 charact
     HELLO buttons proto=1 fw=<version>     LED <name> on|off|blink <period_ms>
     BTN <name> down|up                     STATE?
     LED <name> on|off|blink <period_ms>    PING
-    OK <cmd>          (LED, STATE?, PING)
+    OK <cmd> [...]    (LED, STATE?, PING)
     ERR <code> <text>
     PONG
 
 Every non-blank host line gets exactly one ``OK <cmd>`` or ``ERR <code> <text>`` (``PING`` gets ``PONG`` and
 then ``OK PING``; ``STATE?`` gets one ``BTN`` line per button, one ``LED`` line per LED, then
-``OK STATE?``). A blank host line is ignored without a reply. Blink periods are a full on+off cycle; they are
+``OK STATE?``). The command word after ``OK`` decides: a firmware that echoes the whole line
+(``OK LED approve on``) is understood, the rest kept in :attr:`Ok.rest`. A blank host line is ignored without a reply. Blink periods are a full on+off cycle; they are
 milliseconds on the wire and seconds (SI) in the typed messages: this module is the only place that converts.
 """
 from __future__ import annotations
@@ -106,9 +107,11 @@ class Led:
 
 @dataclass(frozen=True)
 class Ok:
-    """``OK <cmd>``: the command word (``LED``, ``STATE?``, ``PING``) of the host line that succeeded."""
+    """``OK <cmd> [...]``: the command word (``LED``, ``STATE?``, ``PING``) of the host line that succeeded;
+    ``rest``: anything after it (a firmware that echoes the whole host line), ``""`` from our sketch."""
 
     cmd: str
+    rest: str = ""
 
 
 @dataclass(frozen=True)
@@ -190,9 +193,9 @@ def parse_line(line: str | bytes) -> DeviceLine:
             return Led(name, state)
         raise ProtocolError(f"LED state {state!r} is not on|off|blink")
     if kind == "OK":
-        if len(args) != 1 or not _CMD_WORD.fullmatch(args[0]):
-            raise ProtocolError(f"OK takes one command word, got {text!r}")
-        return Ok(args[0])
+        if not args or not _CMD_WORD.fullmatch(args[0]):
+            raise ProtocolError(f"OK takes a command word first, got {text!r}")
+        return Ok(args[0], " ".join(args[1:]))
     if kind == "ERR":
         if len(args) < 2:
             raise ProtocolError(f"ERR takes a code and a text, got {text!r}")
@@ -234,7 +237,7 @@ def format_line(message: DeviceLine) -> str:
             return f"LED {message.name} blink {period_to_ms(message.period_s)}"
         return f"LED {message.name} {message.state}"
     if isinstance(message, Ok):
-        return f"OK {message.cmd}"
+        return f"OK {message.cmd} {message.rest}" if message.rest else f"OK {message.cmd}"
     if isinstance(message, Err):
         return f"ERR {message.code} {message.text}"
     if isinstance(message, Pong):

@@ -6,7 +6,10 @@ is the box id (every device takes ``--robot``); ``--device BOX`` is the same opt
 - LEDs: ``device/BOX/led`` ``{t, led, state, period?}`` is applied to the box (a blink without ``period``
   blinks at ``--blink-period``). An LED the box does not have, a period out of the sketch's range or a device
   ``ERR`` is counted in the status and logged (at most once a second per LED), never fatal.
-- Connection: the port is opened and HELLO awaited (an Uno resets when the port opens); a lost port (read or
+- Connection: the port is opened and HELLO awaited (an Uno resets when the port opens); a board that does not
+  reset then (a Leonardo, a Micro, DTR reset off) is asked ``PING`` after ``--hello-timeout`` and served when it
+  answers (the log says which it was; ``hello`` stays empty). ``OK <cmd> ...`` replies (a firmware that echoes
+  the line) are understood and counted (``ok_extra``). A lost port (read or
   write error, a device that stops answering a command or the keep-alive ``PING``) is reported on
   ``state/BOX`` and reopened with a back-off (``--reconnect-min`` doubling to ``--reconnect-max``). Buttons that were
   down when the port was lost are published as released; after the reopen the driver's ``STATE?`` resync
@@ -152,7 +155,8 @@ class ArduinoService(DeviceService[ArduinoButtons]):
         return {"device": self.opts.robot, "ok": state["ok"], "connected": state["connected"],
                 "hello": state["hello"], "garbage": stats.garbage, "last_garbage": stats.last_garbage,
                 "pre_hello": stats.pre_hello, "duplicates": stats.duplicates, "unexpected": stats.unexpected,
-                "resets": stats.resets, "events": self.events, "down": down,
+                "resets": stats.resets, "no_reset_opens": stats.no_reset_opens,
+                "ok_extra": stats.ok_extra, "events": self.events, "down": down,
                 "led_messages": self.led_messages, "leds_applied": self.leds_applied,
                 "led_pending": pending, "led_unknown": self.led_unknown, "led_rejected": self.led_rejected,
                 "led_errors": self.led_errors + stats.command_errors, "pings": self.pings}
@@ -173,8 +177,13 @@ class ArduinoService(DeviceService[ArduinoButtons]):
         self._led_names = list(state.leds)
         self._last_ok = time.monotonic()
         self._resets = self.box.stats.resets
-        self.log.info("%s: %s, buttons %s, LEDs %s", self.opts.port, format_line(state.hello),
-                      ",".join(state.buttons), ",".join(state.leds))
+        if state.hello is None:
+            greeting = (f"no HELLO within {self.opts.hello_timeout} s: the box answered PING without resetting "
+                        "(a board that does not reset when the port opens)")
+        else:
+            greeting = f"{format_line(state.hello)} (a HELLO after the reset that opening the port causes)"
+        self.log.info("%s: %s; buttons %s, LEDs %s", self.opts.port, greeting, ",".join(state.buttons),
+                      ",".join(state.leds))
         return self.box
 
     def exchange(self, box: ArduinoButtons) -> str | None:

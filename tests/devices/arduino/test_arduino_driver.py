@@ -236,3 +236,52 @@ def test_injected_serial_object(emu: ArduinoEmulator) -> None:
     assert emu.led("approve") == Led("approve", "on")
     drv.close()
     assert not ser.is_open
+
+
+def test_a_board_that_does_not_reset_on_open_is_asked_instead() -> None:
+    # a Leonardo, a Micro, DTR reset off: its HELLO went out at power-up, to nobody
+    with ArduinoEmulator(EmulatorConfig(boot_s=0.01, reset_on_open=False)) as emu:
+        assert wait_for(lambda: emu.stats.hellos == 1, 1.0)
+        config = DriverConfig(hello_timeout_s=0.2, reply_timeout_s=0.3, poll_s=0.01, reopen_pause_s=0.02)
+        drv = ArduinoButtons(emu.port, config)
+        state = drv.open()
+        assert drv.answered_without_reset and drv.hello is None and state.hello is None
+        assert list(state.leds) == ["training", "approve", "disapprove"]
+        assert emu.host_lines[:2] == ["PING", "STATE?"]
+        drv.set_led("approve", "on")
+        emu.press("sad")
+        assert collect(drv, 1) == [Button("sad", True)]
+        drv.close()
+        emu.release("sad")
+        state = drv.reopen()  # after a reconnect: still no HELLO, the board answers again
+        assert drv.answered_without_reset and drv.stats.no_reset_opens == 2 and drv.stats.reconnects == 1
+        assert state.buttons["sad"] is False and emu.led("approve") == Led("approve", "on")
+        emu.reset()  # a reset on this board still says HELLO, and the driver recovers as ever
+        assert wait_for(lambda: emu.stats.hellos == 2, 1.0)
+        drv.ping()
+        assert drv.hello is not None and drv.stats.resets == 1
+        drv.close()
+
+
+def test_a_board_that_says_nothing_at_all_is_a_timeout_naming_both_tries() -> None:
+    master, slave = os.openpty()  # nothing answers: no HELLO, no PONG
+    try:
+        drv = ArduinoButtons(os.ttyname(slave), DriverConfig(hello_timeout_s=0.1, reply_timeout_s=0.1, poll_s=0.01))
+        with pytest.raises(ArduinoTimeoutError, match="no HELLO .* within 0.1 s.* no answer to PING"):
+            drv.open()
+        assert not drv.is_open
+    finally:
+        os.close(master)
+        os.close(slave)
+
+
+def test_a_firmware_that_echoes_the_whole_line_in_its_ok_is_understood() -> None:
+    with ArduinoEmulator(EmulatorConfig(boot_s=0.01, echo_ok=True)) as emu:
+        with ArduinoButtons(emu.port, FAST) as drv:
+            drv.set_led("approve", "on")
+            drv.set_led("training", "blink", 0.5)
+            assert emu.sent_lines[-2:] == ["OK LED approve on", "OK LED training blink 500"]
+            assert emu.led("training") == Led("training", "blink", 0.5)
+            assert drv.ping() < FAST.reply_timeout_s
+            assert drv.stats.ok_extra == 2 and drv.stats.garbage == 0 and drv.stats.reconnects == 0
+            assert drv.stats.unexpected == 0

@@ -162,3 +162,12 @@ def test_bad_names_are_value_errors(emu: ArduinoEmulator) -> None:
         emu.led("nope")
     with pytest.raises(ValueError, match="buttons"):
         EmulatorConfig(buttons=("Bad",))
+
+
+def test_an_echoing_firmware_repeats_the_whole_line_in_its_ok() -> None:
+    with ArduinoEmulator(EmulatorConfig(boot_s=0.01, echo_ok=True)) as emu:
+        with serial.Serial(emu.port, 115200, timeout=0.05) as ser:
+            assert read_line(ser) == HELLO
+            assert ask(ser, b"LED approve on", b"OK LED approve on") == [b"OK LED approve on"]
+            assert ask(ser, b"PING", b"OK PING") == [b"PONG", b"OK PING"]
+            assert ask(ser, b"LED nope on", b"ERR 3 unknown led") == [b"ERR 3 unknown led"]

@@ -21,6 +21,7 @@ LEDS = ("training", "approve", "disapprove")
     ("LED training blink 500", Led("training", "blink", 0.5)),
     ("OK LED", Ok("LED")),
     ("OK STATE?", Ok("STATE?")),
+    ("OK LED approve on", Ok("LED", "approve on")),  # a firmware that echoes the line: the word decides
     ("ERR 3 unknown led", Err(3, "unknown led")),
     ("ERR 2 usage LED <name> on|off|blink <ms>", Err(2, "usage LED <name> on|off|blink <ms>")),
     ("PONG", Pong()),
@@ -33,7 +34,7 @@ def test_parse_valid_lines(line: str, expected: object) -> None:
 
 @pytest.mark.parametrize("message", [
     Hello("buttons", 1, "1.0.0"), Button("happy", True), Button("happy", False), Led("training", "blink", 0.1),
-    Led("approve", "on"), Led("approve", "off"), Ok("PING"), Err(1, "unknown command"), Pong(),
+    Led("approve", "on"), Led("approve", "off"), Ok("PING"), Ok("LED", "training blink 500"), Err(1, "unknown command"), Pong(),
 ])
 def test_format_line_round_trips(message: object) -> None:
     assert parse_line(format_line(message)) == message  # type: ignore[arg-type]
@@ -52,6 +53,7 @@ def test_format_line_round_trips(message: object) -> None:
     ("LED training dim", "'dim'"),
     ("LED training on 500", "no period"),
     ("OK", "command word"),
+    ("OK led approve on", "command word"),
     ("ERR x oops", "'x'"),
     ("ERR 2", "code and a text"),
     ("PONG now", "no fields"),

@@ -269,3 +269,29 @@ def test_the_box_id_is_robot_and_device_is_its_old_name():
         opts = ArduinoOptions(**given)
         opts.validate()
         assert (opts.robot, opts.device) == (want, want), given
+
+
+def test_a_box_that_does_not_reset_on_open_is_served_after_the_hello_timeout(box):
+    # a Leonardo or Micro: its HELLO went out at power-up, before the service opened the port
+    b = box(args=("--hello-timeout", "0.3"), reset_on_open=False)
+    ok = b.states.messages[-1] if b.states.messages[-1]["ok"] else b.wait_state(0, ok=True)
+    assert ok["hello"] == "" and ok["reconnects"] == 0  # no HELLO line to report
+    assert b.emu.host_lines[:2] == ["PING", "STATE?"]
+    assert "answered PING without resetting" in b.proc.output()
+    assert b.status()["no_reset_opens"] == 1
+    b.led("approve", "on")
+    wait_for(lambda: b.emu.led("approve").state == "on", 3, "approve on")
+    assert b.marker() == [("happy", True), ("happy", False)]
+
+
+def test_an_echoing_firmware_is_not_reset_every_half_second(box):
+    b = box(echo_ok=True)
+    b.led("approve", "on")
+    wait_for(lambda: b.emu.led("approve").state == "on", 3, "approve on")
+    wait_for(lambda: b.status()["ok_extra"] >= 1, 3, "the echoed OK counted")
+    b.led("approve", "off")
+    wait_for(lambda: b.emu.led("approve").state == "off", 3, "approve off")
+    st = b.status()
+    assert st["ok"] is True and (st["connects"], st["losses"]) == (1, 0) and st["garbage"] == 0
+    assert st["ok_extra"] == 2 and st["unexpected"] == 0
+    assert "a HELLO after the reset" in b.proc.output()
