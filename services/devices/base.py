@@ -45,6 +45,7 @@ from __future__ import annotations
 import threading
 import time
 from dataclasses import dataclass
+from collections.abc import Collection
 from typing import Any, ClassVar, Generic, Protocol, TypeVar
 
 from common.config import CommonOptions, ConfigError, option
@@ -111,6 +112,7 @@ class DeviceService(Service, Generic[D]):
         self._quit = threading.Event()
         self._link_thread: threading.Thread | None = None
         self.active_driver: D | None = None  # loop-owned: the driver the loop works with
+        self.rejected_joints = 0  # joints commands rejected for naming a joint the device lacks
 
     def default_id(self) -> str:
         return self.options.robot
@@ -192,6 +194,17 @@ class DeviceService(Service, Generic[D]):
                 self.connected(driver, mono)
         self.control(now, mono, driver)
         self.deadline_wake.before(self.watchdog.deadline, mono, self.loop.period)
+
+    def unknown_joints(self, names: list[str], known: Collection[str]) -> list[str]:
+        """The names of a ``joints`` command that are not among the device's joints. When there are any, the
+        caller rejects the whole command (a mis-addressed command is a configuration error, and half of it must
+        not move the robot): it is counted in ``rejected_joints`` and logged at most once a second."""
+        unknown = [n for n in names if n not in known]
+        if unknown:
+            self.rejected_joints += 1
+            self._warn.warning("unknown_joints", f"joints command rejected: {', '.join(map(repr, unknown))} not "
+                                                 f"among this device's joints ({', '.join(known)})")
+        return unknown
 
     def report_lost(self, driver: D, reason: str) -> None:
         """From any thread: ``driver`` failed (an I/O error). The loop stops using it from the next tick on;

@@ -526,6 +526,21 @@ class DynamixelBus:
         data = self.sync_read(address, size, servo_ids)
         return {sid: self.table.decode("present_position", raw) for sid, raw in data.items()}
 
+    def read_position_limits(self, servo_id: int) -> tuple[int, int]:
+        """The servo's own goal range in ticks, (lowest, highest): CW/CCW Angle Limit on Protocol 1.0, Min/Max
+        Position Limit on 2.0, in one read. A servo rejects a goal outside it (an AX with both limits 0 is in
+        wheel mode and has none: the whole range)."""
+        t = self.table
+        low, high = ("cw_angle_limit", "ccw_angle_limit") if self.protocol == 1 else ("min_position_limit",
+                                                                                       "max_position_limit")
+        start = min(t.address(low), t.address(high))
+        end = max(t.address(n) + t.size(n) for n in (low, high))
+        data = self.read(servo_id, start, end - start)
+        lo, hi = _field(t, data, start, low), _field(t, data, start, high)
+        if self.protocol == 1 and lo == hi == 0:
+            return 0, t.ticks_max
+        return lo, hi
+
     def write_goal_positions(self, goals: Mapping[int, int]) -> None:
         """Goal positions in ticks, in one SYNC WRITE (servos with torque off store them and do not move)."""
         if not goals:

@@ -7,6 +7,11 @@ honoured, broadcast packets unanswered (except a Protocol 2.0 broadcast ping and
 servo answers in turn), torque off = limp, torque on = present position moves towards the goal at the moving
 speed. Test switches: `move_by_hand`, `set_error`, `set_missing`, `corrupt_replies`, `inject_garbage`.
 
+Per-servo position limits (`limits={id: (lowest, highest)}` in ticks: CW/CCW Angle Limit on 1.0, Min/Max Position
+Limit on 2.0) make a goal outside them rejected as a real servo does: not applied, and the status (to a unicast
+write) carries Protocol 1.0's Angle Limit Error bit or Protocol 2.0's Data Limit Error (result code 6, "the data
+value exceeds the limit value"). A SYNC WRITE has no status: the servo just does not take that goal.
+
 Run one by hand: `python -m services.devices.dynamixel.emulator --protocol 1 --ids 1,2,3,4` prints the pty path.
 """
 
@@ -95,6 +100,7 @@ class DynamixelEmulator:
         config: DynamixelEmulatorConfig | None = None,
         clock: Callable[[], float] = time.monotonic,
         start: bool = True,
+        limits: Mapping[int, tuple[int, int]] | None = None,
     ) -> None:
         if protocol not in (1, 2):
             raise ValueError(f"protocol {protocol!r} is not 1 or 2")
@@ -111,6 +117,8 @@ class DynamixelEmulator:
                 raise ValueError(f"servo id {servo_id} out of range 0..{self._codec.MAX_ID}")
             self._servos.append(_Servo(table, servo_id, self.config.return_delay_us))
         self._lock = threading.RLock()
+        for servo_id, (lowest, highest) in (limits or {}).items():
+            self.set_limits(servo_id, lowest, highest)
         self._bad_ids: list[int] = []
         self._parser = self._codec.parser("instruction", on_bad=self._on_bad)
         self._corrupt = 0
@@ -160,6 +168,19 @@ class DynamixelEmulator:
             servo.set(name, value)
             if name == "present_position":
                 servo.pos = float(value)
+
+    def set_limits(self, servo_id: int, lowest: int, highest: int) -> None:
+        """Set a servo's own position limits in ticks (its EEPROM: CW/CCW Angle Limit or Min/Max Position Limit)."""
+        with self._lock:
+            servo = self._servo(servo_id)
+            servo.table.check_ticks(lowest, "lowest limit")
+            servo.table.check_ticks(highest, "highest limit")
+            if not lowest <= highest:
+                raise ValueError(f"servo {servo_id}: lowest limit {lowest} above highest {highest}")
+            low, high = ("cw_angle_limit", "ccw_angle_limit") if self.protocol == 1 else ("min_position_limit",
+                                                                                           "max_position_limit")
+            servo.set(low, lowest)
+            servo.set(high, highest)
 
     def move_by_hand(self, servo_id: int, ticks: int) -> None:
         """Turn the horn to `ticks`. A limp servo stays there; a servo with torque on drives back to its goal."""

@@ -8,7 +8,10 @@
   positions, clamped to the limits, go out in one SYNC WRITE (optional ``velocity`` → moving speed, capped by
   the profile's ``max_speed``); between commands it holds its last goal; ``stop`` holds where it is; after
   ``--watchdog`` (0.25 s) without a joints command it goes limp again (docs/WIRE.md §4.2;
-  ``safety.CommandWatchdog``, the loop woken at the deadline itself).
+  ``safety.CommandWatchdog``, the loop woken at the deadline itself). Each goal is also clamped to the servo's
+  own limits (CW/CCW Angle Limit, Min/Max Position Limit), read when the servo first answers and again after it
+  was missing: a servo rejects a goal outside them, so a joint commanded past one would not move at all. A
+  command naming a joint the chain does not have is rejected whole and counted (``rejected_joints``).
 - ``state/<robot>`` at 10 Hz: ``ok``, ``connected``, ``limp``, ``missing`` ids and per-servo temperature, load,
   voltage and errors (docs/WIRE.md §9.4). Telemetry is read for one servo per tick (Protocol 1.0 has no
   sync read), so the whole chain is refreshed every N ticks.
@@ -30,7 +33,7 @@ from dataclasses import dataclass
 
 from common.config import ConfigError, option
 from services.devices.base import DeviceOptions, DeviceService
-from services.devices.dynamixel.bus import BusStats, DynamixelBus, DynamixelBusConfig, Telemetry
+from services.devices.dynamixel.bus import BusStats, DynamixelBus, DynamixelBusConfig, DynamixelError, Telemetry
 from services.devices.dynamixel.control_tables import DEFAULT_TABLE, ControlTable, table_for
 from services.devices.dynamixel.profile import DxlJoint, DxlProfile, ProfileError, default_profile, load_profile
 
@@ -118,6 +121,7 @@ class DynamixelService(DeviceService[DynamixelBus]):
         self._goals: dict[int, int] = {}  # last goal written per servo, ticks
         self._speeds: dict[int, int] = {}  # last moving speed written per servo, raw
         self._positions: dict[int, int] = {}  # last positions read, ticks (this tick's answering servos)
+        self._limits: dict[int, tuple[int, int]] = {}  # each servo's own goal range, ticks (read when it answers)
         self._telemetry: dict[int, Telemetry] = {}
         self._missing: frozenset[int] = frozenset()
         self._tele_next = 0  # round-robin index of the next servo whose telemetry is read
@@ -126,7 +130,8 @@ class DynamixelService(DeviceService[DynamixelBus]):
         self.stops = 0
         self.ignored = 0
         self.clamped = 0
-        self._view: dict = {"connected": False, "limp": True, "engaged": [], "missing": []}
+        self._view: dict = {"connected": False, "limp": True, "engaged": [], "missing": [],
+                            "servo_limits": [None] * len(self.ids)}
 
     # -- set-up ------------------------------------------------------------------------------------------
     def declare(self) -> None:
@@ -169,6 +174,7 @@ class DynamixelService(DeviceService[DynamixelBus]):
         self.dxl = None
         self._positions = {}
         self._telemetry = {}
+        self._limits = {}  # another adapter, maybe other servos: read them again
         self._disengaged()
 
     # -- inputs (Zenoh's threads) ------------------------------------------------------------------------
@@ -180,6 +186,8 @@ class DynamixelService(DeviceService[DynamixelBus]):
             if not self.follower or self.mode != "play":
                 self.ignored += 1
                 return
+            if kind == "joints" and self.unknown_joints(msg["name"], self.by_name):
+                return  # half of a mis-addressed command must not move the robot
             self._pending, self._pending_at = msg, time.monotonic()
             if kind == "joints":
                 self.commands += 1
@@ -211,7 +219,8 @@ class DynamixelService(DeviceService[DynamixelBus]):
             self.state_pub.put(self._state(now))
         with self._lock:  # what the status query reports, taken here so that it never reads a set being changed
             self._view = {"connected": self.dxl is not None, "limp": not self.active,
-                          "engaged": sorted(self._engaged), "missing": sorted(self._missing)}
+                          "engaged": sorted(self._engaged), "missing": sorted(self._missing),
+                          "servo_limits": [list(self._limits[i]) if i in self._limits else None for i in self.ids]}
 
     def _cycle(self, mono: float) -> None:
         dxl = self.dxl
@@ -221,6 +230,10 @@ class DynamixelService(DeviceService[DynamixelBus]):
         returned = self._missing - missing
         self._missing = missing
         self._engaged -= missing
+        for sid in missing:
+            self._limits.pop(sid, None)  # it may come back power-cycled or replaced: read its limits again
+        for sid in self._positions.keys() - self._limits.keys():
+            self._read_limits(sid)
         if returned and not self.active:
             dxl.set_torque(sorted(returned), False)  # it may have kept its torque through a flaky link
         if self.follower:
@@ -243,7 +256,7 @@ class DynamixelService(DeviceService[DynamixelBus]):
             self._engage()
             self._command(cmd)
         elif cmd is not None and cmd["kind"] == "stop" and self.active:
-            hold = {i: t for i, t in self._positions.items() if i in self._engaged}
+            hold = {i: self._within_servo(i, t) for i, t in self._positions.items() if i in self._engaged}
             dxl.write_goal_positions(hold)
             self._goals.update(hold)
         elif self.active:
@@ -257,7 +270,7 @@ class DynamixelService(DeviceService[DynamixelBus]):
         dxl = self.dxl
         assert dxl is not None
         self.active = True
-        todo = {i: t for i, t in self._positions.items() if i not in self._engaged}
+        todo = {i: self._within_servo(i, t) for i, t in self._positions.items() if i not in self._engaged}
         if not todo:
             return
         dxl.write_goal_positions(todo)  # torque on drives to the stored goal: make it the present position
@@ -274,17 +287,38 @@ class DynamixelService(DeviceService[DynamixelBus]):
         goals: dict[int, int] = {}
         speeds: dict[int, int] = {}
         for k, (name, rad) in enumerate(zip(cmd["name"], cmd["position"])):
-            joint = self.by_name.get(name)
-            if joint is None or joint.id not in self._engaged:
+            joint = self.by_name[name]  # every name is the chain's: _on_cmd rejected the others
+            if joint.id not in self._engaged:
                 continue
-            if joint.clamp(rad) != rad:
+            ticks = joint.to_ticks(self.table, rad)
+            goals[joint.id] = self._within_servo(joint.id, ticks)
+            if joint.clamp(rad) != rad or goals[joint.id] != ticks:
                 self.clamped += 1
-            goals[joint.id] = joint.to_ticks(self.table, rad)
             speeds[joint.id] = self._speed_raw(joint, None if velocity is None else abs(velocity[k]))
         self._write_speeds(speeds)
         changed = {i: t for i, t in goals.items() if self._goals.get(i) != t}
         dxl.write_goal_positions(changed)
         self._goals.update(changed)
+
+    def _read_limits(self, servo_id: int) -> None:
+        """Read one servo's own limits; one that fails is read again next tick (the profile's clamp still holds)."""
+        assert self.dxl is not None
+        try:
+            self._limits[servo_id] = lo, hi = self.dxl.read_position_limits(servo_id)
+        except DynamixelError as exc:
+            self._warn.warning(f"limits:{servo_id}", f"servo {servo_id}: its position limits unread: {exc}")
+            return
+        joint = self._joint(servo_id)
+        rad = sorted(joint.to_rad(self.table, t) for t in (lo, hi))
+        if rad[0] > joint.lower or rad[1] < joint.upper:
+            self.log.info("servo %d (%s): its own limits %d..%d ticks (%.3f..%.3f rad) are tighter than the "
+                          "profile's %.3f..%.3f rad: goals are clamped to them", servo_id, joint.name, lo, hi,
+                          rad[0], rad[1], joint.lower, joint.upper)
+
+    def _within_servo(self, servo_id: int, ticks: int) -> int:
+        """A goal clamped to the servo's own limits (unchanged while they are unknown)."""
+        lo, hi = self._limits.get(servo_id, (ticks, ticks))
+        return min(max(ticks, lo), hi)
 
     def _speed_raw(self, joint: DxlJoint, rad_s: float | None) -> int:
         """Moving speed register value: the command's limit capped by the profile's; 0 = the servo's maximum."""
@@ -350,7 +384,8 @@ class DynamixelService(DeviceService[DynamixelBus]):
         if dxl is not None:
             _add_stats(total, dxl.stats)
         with self._lock:
-            counters = {"commands": self.commands, "stops": self.stops, "ignored": self.ignored, **self._view}
+            counters = {"commands": self.commands, "stops": self.stops, "ignored": self.ignored,
+                        "rejected_joints": self.rejected_joints, **self._view}
         return {"role": self.options.role, "protocol": self.options.protocol, "model": self.table.model,
                 "joints": [j.name for j in self.joints], "ids": list(self.ids), **counters,
                 "clamped": self.clamped, "bus": dataclasses.asdict(total)}

@@ -6,7 +6,8 @@
   watchdog, which wakes the loop at the deadline; the body is stopped where it was at the deadline).
 - ``sbd run device --driver sim-servos --robot R --joints a,b,c,d``: a servo chain driven by ``cmd/R``
   (joints), publishing ``joints/R`` at 40 Hz; limp (holds, takes no command) in ``record`` and ``idle`` and
-  when commands stop for 0.25 s in ``play``, like the real Dynamixel follower.
+  when commands stop for 0.25 s in ``play``, like the real Dynamixel follower. A command naming a joint it does
+  not have is rejected whole and counted (``rejected_joints``), as the Dynamixel chain does.
 """
 from __future__ import annotations
 
@@ -162,12 +163,12 @@ class SimServosService(DeviceService[None]):
             if self.mode != "play":
                 self.ignored += 1
                 return
+            if self.unknown_joints(msg["name"], self.chain.names):
+                return  # half of a mis-addressed command must not move the robot
             if self.chain.limp:
                 self.chain.set_limp(False, now)
-            wanted = {n: p for n, p in zip(msg["name"], msg["position"]) if n in self.chain.names}
-            speeds = None
-            if "velocity" in msg:
-                speeds = {n: v for n, v in zip(msg["name"], msg["velocity"]) if n in self.chain.names}
+            wanted = dict(zip(msg["name"], msg["position"]))
+            speeds = dict(zip(msg["name"], msg["velocity"])) if "velocity" in msg else None
             self.chain.command(wanted, now, speeds)
             self.watchdog.feed(now)
             self.commands += 1
@@ -195,5 +196,5 @@ class SimServosService(DeviceService[None]):
 
     def device_status(self) -> dict:
         with self._lock:
-            return {"limp": self.chain.limp, "commands": self.commands,
-                    "ignored": self.ignored, "position": list(self.chain.positions)}
+            return {"limp": self.chain.limp, "commands": self.commands, "ignored": self.ignored,
+                    "rejected_joints": self.rejected_joints, "position": list(self.chain.positions)}

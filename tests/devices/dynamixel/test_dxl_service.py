@@ -96,8 +96,9 @@ class Rig:
 def rig(spawn, buses, tmp_path):
     emus: list[DynamixelEmulator] = []
 
-    def start(protocol: int, role: str, *extra: str, port: str | None = None) -> Rig:
-        emu = DynamixelEmulator(protocol, {i: DEFAULT_TABLE[protocol] for i in IDS})
+    def start(protocol: int, role: str, *extra: str, port: str | None = None,
+              limits: dict[int, tuple[int, int]] | None = None) -> Rig:
+        emu = DynamixelEmulator(protocol, {i: DEFAULT_TABLE[protocol] for i in IDS}, limits=limits)
         emus.append(emu)
         profile = write_profile(tmp_path / f"profile{len(emus)}.toml", protocol)
         proc, endpoint = spawn.service("device", "--driver", "dynamixel", "--robot", "r1", "--port",
@@ -201,6 +202,41 @@ def test_follower_limp_outside_play_actuated_in_play_clamped_and_limp_after_the_
     r.mode.put({"t": time.time(), "mode": "idle"})
     wait_for(lambda: r.torque() == [0, 0, 0, 0], 1, "limp on leaving play")
     assert time.monotonic() - last < 0.2  # at once, not by the watchdog
+
+
+def test_a_joint_commanded_past_its_servos_own_limit_moves_to_that_limit(rig, protocol):
+    top = CENTRE[protocol] * 2 - 1
+    # head_tilt's servo stops below the profile's upper 0.8 rad; body_roll's (direction -1) below its upper 0.6
+    head_hi = goal_ticks(protocol, "head_tilt", 0.4)
+    roll_lo = goal_ticks(protocol, "body_roll", 0.3)
+    r = rig(protocol, "follower", limits={1: (0, head_hi), 2: (roll_lo, top)})
+    r.set_mode("play")
+    wanted = [0.7, 0.5, 0.2, 0.0]  # within the profile; the first two past their servo's limit
+    expected = [head_hi, roll_lo, goal_ticks(protocol, "body_pan", 0.2), goal_ticks(protocol, "body_tilt", 0.0)]
+    deadline = time.monotonic() + 5
+    while r.goals() != expected or [r.emu.register(i, "present_position") for i in IDS] != expected:
+        assert time.monotonic() < deadline, f"goals {r.goals()}, positions not at {expected}"
+        r.send(wanted)
+        time.sleep(0.05)  # the command rate (20 Hz), not a synchronisation
+    msg = r.joints.wait(where=lambda m: m["position"][:2] == pytest.approx(
+        [joint_rad(protocol, "head_tilt", head_hi), joint_rad(protocol, "body_roll", roll_lo)], abs=1e-9))[-1]
+    assert msg["position"][0] == pytest.approx(0.4, abs=RAD_PER_TICK[protocol])
+    assert msg["position"][1] == pytest.approx(0.3, abs=RAD_PER_TICK[protocol])
+    st = r.status()
+    assert st["clamped"] >= 2 and st["servo_limits"] == [[0, head_hi], [roll_lo, top], [0, top], [0, top]]
+
+
+def test_a_command_naming_a_joint_the_chain_lacks_is_rejected_whole(rig):
+    r = rig(1, "follower")
+    r.set_mode("play")
+    goals = r.goals()
+    bad = {"kind": "joints", "name": NAMES[:2] + ["tail"], "position": [0.5, 0.5, 0.5]}
+    for _ in range(5):  # sent across several ticks: none of it may engage or move a servo
+        r.cmd.put({"t": time.time(), **bad})
+        r.joints.wait(len(r.joints.messages) + 2)
+    assert r.torque() == [0, 0, 0, 0] and r.goals() == goals
+    st = wait_for(lambda: (x := r.status())["rejected_joints"] == 5 and x, 5, "the commands counted as rejected")
+    assert st["commands"] == 0 and st["limp"] is True
 
 
 def test_a_missing_servo_is_reported_and_the_loop_keeps_40_hz(rig):

@@ -159,6 +159,21 @@ def test_servos_follow_commands_in_play_within_their_speed_limit(servos):
     assert final[0] > 1.0 and final[1] < -1.0
 
 
+@pytest.mark.slow
+def test_servos_reject_a_command_naming_a_joint_they_do_not_have(servos):
+    bus, cmd, mode, joints = servos
+    set_mode(bus, mode, "play", "s1")
+    bad = {"kind": "joints", "name": NAMES[:2] + ["tail"], "position": [1.0, -1.0, 1.0]}
+    joints.clear()
+    for _ in range(6):  # sent across several ticks, long enough for a move to show
+        cmd.put({"t": time.time(), **bad})
+        joints.wait(len(joints.messages) + 2)
+    assert all(p == 0.0 for m in joints.messages for p in m["position"])  # no half of it was applied
+    status = wait_for(lambda: (x := wait_status(bus, "device", "s1"))["rejected_joints"] == 6 and x, 5,
+                      "the commands counted as rejected")
+    assert status["commands"] == 0 and status["limp"] is True
+
+
 def sim_create(*argv: str):
     """A simulated Create built as ``sbd run device --driver sim-create`` builds it, not served."""
     cls, options = options_for("device", ["--driver", "sim-create", "--robot", "r1", *argv])
