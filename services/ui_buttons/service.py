@@ -10,6 +10,7 @@ import os
 import sys
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass
 
 from common.config import CommonOptions, ConfigError, option
@@ -40,9 +41,13 @@ class UiButtonsService(Service):
         self.rate_hz = options.rate
         super().__init__(options)
         self.machine = TeachingMachine(MachineConfig())
-        self._lock = threading.Lock()  # the machine is fed from Zenoh's thread and the loop
-        self._last_mode_t = -float("inf")
+        # the machine is fed from Zenoh's threads and the loop; reentrant because a put can deliver our own
+        # message to our own mode subscriber on the same thread
+        self._lock = threading.RLock()
+        self._last_change_t = -float("inf")  # the stamp of the newest mode change, ours or followed (no republish)
+        self._said: deque[float] = deque(maxlen=64)  # the stamps of our latest mode messages: their echoes
         self.keyboard: KeyboardInput | None = None
+        self._started = False  # setup published the first mode and lights: effects can be published
         self.counts = {"buttons": 0, "events": 0, "modes": 0, "leds": 0}
 
     def default_id(self) -> str:
@@ -67,6 +72,7 @@ class UiButtonsService(Service):
                 self.machine.follow(running, time.monotonic())
                 self.log.info("the session is in %s: keeping it", running)
             self._apply(self.machine.start(time.monotonic()))
+            self._started = True
 
     def _running_mode(self) -> str | None:
         """The mode the other services of the session are in (the most common one), if any is not idle."""
@@ -78,16 +84,25 @@ class UiButtonsService(Service):
     def _on_button(self, key: str, msg: dict) -> None:
         with self._lock:
             self.counts["buttons"] += 1
+            before = self.machine.mode
             self._apply(self.machine.button(msg["button"], msg["pressed"], time.monotonic()))
+            if self.machine.mode != before:
+                self.log.info("%s pressed: mode %s -> %s", msg["button"], before, self.machine.mode)
 
     def _on_mode_message(self, key: str, msg: dict) -> None:
-        if msg["t"] <= self._last_mode_t:
-            return  # our own echo, or older than what we said last
-        super()._on_mode_message(key, msg)
-
-    def on_mode(self, old: str, new: str) -> None:
+        # Followed here, under the lock, not deferred to the loop as other services do: a mode deferred there
+        # could be applied after a press that came later and undo it.
         with self._lock:
-            self._apply(self.machine.follow(new, time.monotonic()))
+            if msg["t"] in self._said or msg["t"] <= self._last_change_t or msg["mode"] == self.machine.mode:
+                # our own echo, or older than the last change. Only a change counts: a mode another client
+                # stamped just before one of our republishes is still newer than what we decided
+                return
+            self._last_change_t = msg["t"]
+            self.log.info("mode %s -> %s (published by another client)", self.machine.mode, msg["mode"])
+            self.mode = msg["mode"]
+            effects = self.machine.follow(msg["mode"], time.monotonic())
+            if self._started:  # before that, start() publishes the lights of the mode followed here
+                self._apply(effects)
 
     def tick(self, now: float) -> None:
         mono = time.monotonic()
@@ -114,8 +129,10 @@ class UiButtonsService(Service):
         for effect in effects:
             t = time.time()
             if isinstance(effect, SetMode):
+                if effect.mode != self.mode:
+                    self._last_change_t = t
                 self.mode = effect.mode
-                self._last_mode_t = t
+                self._said.append(t)
                 self.mode_pub.put({"t": t, "mode": effect.mode})
                 self.counts["modes"] += 1
             elif isinstance(effect, Event):
