@@ -37,7 +37,8 @@ def test_two_hundred_training_presses_each_toggle_the_mode(box):
             lost.append(k)
             expected = served.service.machine.mode
     assert not lost, f"presses {lost} did not toggle the mode"
-    assert served.service.machine.held == frozenset()
+    # the last ups may still be on their way: every down found its up in the end
+    wait_for(lambda: served.service.machine.held == frozenset(), 3, "every button released")
 
 
 def test_a_mode_stamped_just_before_a_republish_is_followed(box):
