@@ -32,13 +32,14 @@ _BOUNDS = {"gt": (lambda v, b: v > b, ">"), "ge": (lambda v, b: v >= b, ">="),
 
 def option(default: Any = dataclasses.MISSING, help: str = "", *, repeat: bool = False,
            choices: Sequence[str] | None = None, metavar: str | None = None, gt: float | None = None,
-           ge: float | None = None, lt: float | None = None, le: float | None = None) -> Any:
+           ge: float | None = None, lt: float | None = None, le: float | None = None, id: bool = False) -> Any:
     """A dataclass field that is also a command-line option and a TOML key. ``repeat``: a list given as
     repeated flags (``--connect A --connect B``) instead of one comma-separated value (``--ids 1,2,3``).
     ``choices``, ``gt``/``ge``/``lt``/``le``: the allowed values (each item of a list), checked by
-    ``check_fields``; numbers must also be finite."""
+    ``check_fields``; numbers must also be finite. ``id``: a key id (docs/WIRE.md §1.1), or each item of a
+    list; ``None`` passes."""
     bounds = {k: v for k, v in (("gt", gt), ("ge", ge), ("lt", lt), ("le", le)) if v is not None}
-    meta = {"help": help, "repeat": repeat, "choices": choices, "metavar": metavar, "bounds": bounds}
+    meta = {"help": help, "repeat": repeat, "choices": choices, "metavar": metavar, "bounds": bounds, "id": id}
     if isinstance(default, (list, tuple, dict)) or dataclasses.is_dataclass(default):
         return field(default_factory=lambda d=default: _copy_default(d), metadata=meta)
     return field(default=default, metadata=meta)
@@ -61,13 +62,13 @@ def check_fields(obj: Any, error: type[ValueError] | None = None, label: str = "
     error = error or ConfigError
     for f in dataclasses.fields(obj):
         meta = f.metadata
-        bounds, choices = meta.get("bounds") or {}, meta.get("choices")
-        if not bounds and not choices:
+        bounds, choices, is_id = meta.get("bounds") or {}, meta.get("choices"), meta.get("id", False)
+        if not bounds and not choices and not is_id:
             continue
         value = getattr(obj, f.name)
         integer = f.type in (int, "int")  # a bounded int field takes no float (e.g. a window of 1.5 frames)
         for item in value if isinstance(value, (list, tuple)) else (value,):
-            problem = _violation(item, bounds, choices, integer)
+            problem = _violation(item, bounds, choices, integer) or (_id_violation(item) if is_id else "")
             if problem:
                 raise error(f"{label.format(f.name)}: {problem}")
 
@@ -88,12 +89,22 @@ def _violation(value: Any, bounds: dict[str, float], choices: Sequence[Any] | No
     return ""
 
 
+def _id_violation(value: Any) -> str:
+    if value is None:
+        return ""
+    try:
+        check_id(value, "id")
+    except InvalidIdError as exc:
+        return str(exc)
+    return ""
+
+
 @dataclass
 class CommonOptions:
     """The options every ``sbd run <service>`` takes (docs/WIRE.md §6.1)."""
 
-    session: str = option(DEFAULT_SESSION, "session id")
-    id: str | None = option(None, "instance id (default: the robot/entity it serves)")
+    session: str = option(DEFAULT_SESSION, "session id", id=True)
+    id: str | None = option(None, "instance id (default: the robot/entity it serves)", id=True)
     mode: str = option("peer", "Zenoh mode", choices=("peer", "client"))
     connect: list[str] = option([], "Zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447", repeat=True,
                                 metavar="EP")
@@ -105,16 +116,6 @@ class CommonOptions:
         """Checks across fields; subclasses extend it (call super). The declared constraints of every
         field are checked first."""
         check_fields(self, label="option {!r}")
-        _check_id_option("session", self.session)
-        if self.id is not None:
-            _check_id_option("id", self.id)
-
-
-def _check_id_option(name: str, value: str) -> None:
-    try:
-        check_id(value, name)
-    except InvalidIdError as exc:
-        raise ConfigError(f"option {name!r}: {exc}") from None
 
 
 O = TypeVar("O", bound=CommonOptions)

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from common.bus import Publisher
 from common.buttons import BUTTONS, UNDO_CHORD
 from common.config import CommonOptions, ConfigError, option
-from common.keys import InvalidIdError, check_id
+from common.keys import check_id
 from common.service import Service
 from services.dashboard.server import DashboardServer
 from services.dashboard.state import DashboardConfig, DashboardState
@@ -49,9 +49,9 @@ class DashboardOptions(CommonOptions):
     http: str = option("127.0.0.1:8080", "HOST:PORT to serve the page on (port 0: any free port)",
                        metavar="HOST:PORT")
     arena: float = option(6.0, "side of the square arena centred on the origin, m", gt=0)
-    device: str = option("box", "the button box the on-screen buttons press (device/<device>/button)")
+    device: str = option("box", "the button box the on-screen buttons press (device/<device>/button)", id=True)
     puppets: list[str] = option(["person", "robot1"],
-                                "entities the page offers to drag before any pose of theirs is heard")
+                                "entities the page offers to drag before any pose of theirs is heard", id=True)
     fps: float = option(25.0, "Hz of the live frames sent to the page", gt=0)
     drag_rate: float = option(40.0, "Hz of the poses of a dragged marker (seed 000's motion capture ran at 40 Hz)",
                               gt=0)
@@ -60,12 +60,6 @@ class DashboardOptions(CommonOptions):
     def validate(self) -> None:
         super().validate()
         parse_http(self.http)
-        for name, values in (("device", [self.device]), ("puppets", self.puppets)):
-            try:
-                for value in values:
-                    check_id(value, name)
-            except InvalidIdError as exc:
-                raise ConfigError(f"option {name!r}: {exc}") from None
 
 
 class DashboardService(Service):

@@ -49,7 +49,6 @@ from collections.abc import Collection
 from typing import Any, ClassVar, Generic, Protocol, TypeVar
 
 from common.config import CommonOptions, ConfigError, option
-from common.keys import check_id
 from common.log import RateLimitedLog
 from common.service import Service
 from services.devices.safety import Backoff, CommandWatchdog, DeadlineWake, Link
@@ -73,7 +72,7 @@ class DeviceOptions(CommonOptions):
     """The options every device takes: ``sbd run device --driver D --robot R [--port URL]``."""
 
     driver: str = option("", "device driver (sbd run fills it with the name --driver chose the class by)")
-    robot: str = option("robot1", "robot id: the keys it serves (cmd/<robot>, state/<robot>, ...)")
+    robot: str = option("robot1", "robot id: the keys it serves (cmd/<robot>, state/<robot>, ...)", id=True)
     port: str | None = option(None, "device path or URL", metavar="URL")
     watchdog: float = option(0.25, "s without a motion command before the device stops the robot (servos go limp; "
                                    "docs/WIRE.md §4.2)", gt=0)
@@ -83,10 +82,6 @@ class DeviceOptions(CommonOptions):
 
     def validate(self) -> None:
         super().validate()
-        try:
-            check_id(self.robot, "robot")
-        except ValueError as exc:
-            raise ConfigError(f"option 'robot': {exc}") from None
         if self.reconnect_max < self.reconnect_min:
             raise ConfigError("option 'reconnect_max': must be >= reconnect_min")
 

@@ -13,7 +13,6 @@ from dataclasses import dataclass
 
 from common.bus import Latest
 from common.config import CommonOptions, ConfigError, option
-from common.keys import check_id
 from common.service import Service
 from services.kinematics.diff_drive import DiffDriveModel
 from services.kinematics.profiles import MODELS, load_profile
@@ -24,21 +23,15 @@ MODEL_KINDS = {"create": ("diff_drive", "create"), "joints": ("spine", "spine")}
 
 @dataclass
 class KinematicsOptions(CommonOptions):
-    robot: str = option("robot1", "robot id: subscribes target/<robot>, publishes cmd/<robot>")
+    robot: str = option("robot1", "robot id: subscribes target/<robot>, publishes cmd/<robot>", id=True)
     model: str = option("create", "body model", choices=tuple(MODEL_KINDS))
-    leader: str | None = option(None, "leader entity (default: the target's 'leader' field)")
+    leader: str | None = option(None, "leader entity (default: the target's 'leader' field)", id=True)
     profile: str | None = option(None, "robot body: a shipped name (create, create2, spine) or a body TOML file "
                                        "(default: create for --model create, spine for --model joints)")
     stale: float = option(0.2, "s after which a pose is too old to steer by (under the devices' 0.25 s "
                                "watchdog, docs/WIRE.md §4.2, so the robot has stopped by then)", gt=0)
     target_timeout: float = option(0.1, "s without a target (the matcher stopped) before the robot is stopped",
                                    gt=0)
-
-    def validate(self) -> None:
-        super().validate()
-        check_id(self.robot, "robot")
-        if self.leader is not None:
-            check_id(self.leader, "leader")
 
 
 class KinematicsService(Service):

@@ -26,7 +26,6 @@ from pathlib import Path
 
 from common.bus import Latest
 from common.config import CommonOptions, ConfigError, option
-from common.keys import check_id
 from common.service import Service
 from services.matcher import algorithms
 from services.matcher.datasets import DatasetStore, parse_export
@@ -37,10 +36,11 @@ SYNC_S = 0.5  # how often a standby asks the active matcher for its datasets
 
 @dataclass
 class MatcherOptions(CommonOptions):
-    robot: str = option("robot1", "robot id: publishes target/<robot> and action/<robot>")
-    leader: str = option("person", "the entity the robot reacts to")
+    robot: str = option("robot1", "robot id: publishes target/<robot> and action/<robot>", id=True)
+    leader: str = option("person", "the entity the robot reacts to", id=True)
     features: str = option("planar", "what is matched", choices=("planar", "joints"))
-    teacher: str | None = option(None, "entity recorded as the follower in record (default: the robot itself)")
+    teacher: str | None = option(None, "entity recorded as the follower in record (default: the robot itself)",
+                                 id=True)
     algorithm: str = option(algorithms.DEFAULT, "matching algorithm (a built-in or a plug-in)",
                             choices=algorithms.ALGORITHMS)
     rate: float = option(40.0, "tick rate, Hz (seeds 000 and 001)", gt=0)
@@ -53,8 +53,6 @@ class MatcherOptions(CommonOptions):
 
     def validate(self) -> None:
         super().validate()
-        for name in ("robot", "leader") + (("teacher",) if self.teacher else ()):
-            check_id(getattr(self, name), name)
         self.group_weights()
 
     def group_weights(self) -> dict[str, float]:

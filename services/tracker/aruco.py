@@ -27,7 +27,7 @@ class ArucoOptions(CameraOptions):
     markers: list[str] = option([], "who wears which markers: ID:ENTITY, L+R:ENTITY (a person's two shoes), "
                                     "ID:ENTITY@HEIGHT (m above the floor), e.g. 7+8:person,12:robot1",
                                 metavar="SPEC,...")
-    entity: str | None = option(None, "entity of the --markers items that name none (ID, L+R, ID@HEIGHT)")
+    entity: str | None = option(None, "entity of the --markers items that name none (ID, L+R, ID@HEIGHT)", id=True)
     dictionary: str = option(DEFAULT_DICTIONARY, "ArUco dictionary", choices=DICTIONARIES, metavar="DICT_...")
     refine: str = option(DEFAULT_REFINE, "corner refinement (contour: the most accurate heading, "
                                     "docs/TRACKERS.md)", choices=tuple(REFINEMENTS))

@@ -14,7 +14,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from common.config import ConfigError, option
-from common.keys import InvalidIdError, check_id
 from services.tracker.camera import Frame
 from services.tracker.camera_tracker import CameraOptions, CameraTracker
 from services.tracker.color_detect import HsvRangeError, detect_colors, parse_color_markers
@@ -22,7 +21,8 @@ from services.tracker.color_detect import HsvRangeError, detect_colors, parse_co
 
 @dataclass
 class ColorOptions(CameraOptions):
-    entity: str = option("demonstrator", "entity: publishes points/<entity> (pixels/<entity> without a calibration)")
+    entity: str = option("demonstrator", "entity: publishes points/<entity> (pixels/<entity> without a calibration)",
+                         id=True)
     markers: list[str] = option([], "body markers NAME:H0-H1/S0-S1/V0-V1 (OpenCV HSV: hue 0-179, s, v 0-255; "
                                     "H0 > H1 wraps around red; * for a whole span), e.g. head:170-10/120-255/70-255",
                                 metavar="NAME:HSV,...")
@@ -30,10 +30,6 @@ class ColorOptions(CameraOptions):
 
     def validate(self) -> None:
         super().validate()
-        try:
-            check_id(self.entity, "entity")
-        except InvalidIdError as exc:
-            raise ConfigError(f"option 'entity': {exc}") from None
         if not self.markers:
             raise ConfigError("option 'markers': give each marker's colour, e.g. --markers head:170-10/120-255/70-255 "
                               "(sample one with: sbd calibrate color)")

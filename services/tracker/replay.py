@@ -19,7 +19,7 @@ from typing import Iterator
 from common import messages
 from common.bus import Publisher
 from common.config import ConfigError, option
-from common.keys import CHANNEL_IDS, InvalidKeyError, check_id, parse_key
+from common.keys import CHANNEL_IDS, InvalidKeyError, parse_key
 from common.service import Service
 from services.tracker.options import TrackerOptions
 from services.tracker.session_file import Recorded, ReplayClock, SessionFileError, read_metadata, read_session
@@ -33,8 +33,9 @@ SPIN_S = 0.002  # a message due within this is sent now (our choice: well under 
 class ReplayOptions(TrackerOptions):
     file: str = option("", "recording to replay (sbd record --out FILE)", metavar="FILE")
     speed: float = option(1.0, "replay speed: 2 plays twice as fast", gt=0)
-    entity: str | None = option(None, "replay only this entity / robot (the key's id; with --entities: one more)")
-    entities: list[str] = option([], "replay only these entities / robots (the key's id; default: all)")
+    entity: str | None = option(None, "replay only this entity / robot (the key's id; with --entities: one more)",
+                                id=True)
+    entities: list[str] = option([], "replay only these entities / robots (the key's id; default: all)", id=True)
     channels: list[str] = option(TRACKER_CHANNELS, "channels to replay", choices=REPLAYABLE)
     keep_time: bool = option(False, "keep each message's t instead of shifting it to now")
     loop: bool = option(False, "start again at the end")
@@ -45,11 +46,6 @@ class ReplayOptions(TrackerOptions):
         super().validate()
         if not self.file:
             raise ConfigError("option 'file': say which recording to replay (--file FILE)")
-        for e in self.selected_entities():
-            try:
-                check_id(e, "entity")
-            except ValueError as exc:
-                raise ConfigError(f"option 'entities': {exc}") from None
 
     def selected_entities(self) -> set[str]:
         """The ids ``--entity`` and ``--entities`` keep (empty: every id)."""

@@ -14,7 +14,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from common.config import ConfigError, option
-from common.keys import check_id
 from common.service import Service
 from services.tracker.options import TrackerOptions
 from services.tracker.sim_dance_teacher import DANCE_STYLES, SimDanceTeacher
@@ -25,32 +24,27 @@ from services.tracker.sim_walker import SimWalker, make_walker
 
 @dataclass
 class SimTrackerOptions(TrackerOptions):
-    entity: str = option("person", "entity whose pose (or joints) this tracker publishes")
+    entity: str = option("person", "entity whose pose (or joints) this tracker publishes", id=True)
     rate: float = option(40.0, "publish rate, Hz (seed 000's motion capture ran at 40 Hz)", gt=0)
     seed: int = option(0, "seed of the simulation (same seed, same run)")
-
-    def validate(self) -> None:
-        super().validate()
-        check_id(self.entity, "entity")
 
 
 @dataclass
 class WalkerOptions(SimTrackerOptions):
     path: str | None = option(None, "scripted path file (CSV t,x,y[,theta] or JSON); default: random waypoints")
     loop: bool = option(False, "repeat the scripted path")
-    avoid: str | None = option(None, "entity the walker steps around (e.g. the robot)")
+    avoid: str | None = option(None, "entity the walker steps around (e.g. the robot)", id=True)
 
 
 @dataclass
 class DemonstratorOptions(SimTrackerOptions):
-    entity: str = option("broom", "the teacher's entity (the broomstick robot, or the follower spine)")
-    leader: str = option("person", "the entity the teacher reacts to")
+    entity: str = option("broom", "the teacher's entity (the broomstick robot, or the follower spine)", id=True)
+    leader: str = option("person", "the entity the teacher reacts to", id=True)
     style: str = option("polite", "style: polite, stalker, happy, burglar (planar); mirror, counter, sway (joints)")
     features: str = option("planar", "what the teacher moves", choices=("planar", "joints"))
 
     def validate(self) -> None:
         super().validate()
-        check_id(self.leader, "leader")
         styles = STYLES if self.features == "planar" else DANCE_STYLES
         if self.style not in styles:
             raise ConfigError(f"option 'style': unknown {self.features} style {self.style!r}; "
@@ -59,7 +53,7 @@ class DemonstratorOptions(SimTrackerOptions):
 
 @dataclass
 class PuppetOptions(SimTrackerOptions):
-    entity: str = option("cat", "the puppet's entity")
+    entity: str = option("cat", "the puppet's entity", id=True)
 
 
 class _SimTracker(Service):

@@ -14,7 +14,6 @@ from collections import deque
 from dataclasses import dataclass
 
 from common.config import CommonOptions, ConfigError, option
-from common.keys import check_id
 from common.service import Service
 from services.ui_buttons.keyboard import KeyboardInput
 from services.ui_buttons.machine import Event, MachineConfig, SetLed, SetMode, TeachingMachine
@@ -22,13 +21,10 @@ from services.ui_buttons.machine import Event, MachineConfig, SetLed, SetMode, T
 
 @dataclass
 class UiButtonsOptions(CommonOptions):
-    device: str = option("box", "the button box whose device/<device>/button this follows and whose LEDs it drives")
+    device: str = option("box", "the button box whose device/<device>/button this follows and whose LEDs it drives",
+                         id=True)
     keyboard: bool = option(False, "also take the buttons from this terminal's keys (t, a, d, u, h, s, r r, q)")
     rate: float = option(40.0, "Hz of the machine's timers (holds, chords, blinking)", gt=0)
-
-    def validate(self) -> None:
-        super().validate()
-        check_id(self.device, "device")
 
 
 class UiButtonsService(Service):

@@ -147,3 +147,17 @@ def test_choices_of_list_items_and_of_a_registry_are_named_errors():
     assert parse(Chosen, ["--algorithm", "master"]).algorithm == "master"
     with pytest.raises(ConfigError, match="option 'window': expected an integer, got 1.5"):
         Chosen(window=1.5).validate()
+
+
+def test_an_id_option_is_checked_where_it_is_declared():
+    @_dataclass
+    class Ids(CommonOptions):
+        robot: str = option("robot1", "robot id", id=True)
+        puppets: list[str] = option(["person"], "entities", id=True)
+        leader: str | None = option(None, "leader", id=True)
+
+    assert build(Ids, {"robot": "r2", "puppets": "a,b"}).puppets == ["a", "b"]
+    for cli, name in (({"robot": "Robot 1"}, "robot"), ({"puppets": "a,B!"}, "puppets"), ({"leader": "-x"}, "leader"),
+                      ({"session": "Lab"}, "session")):
+        with pytest.raises(ConfigError, match=f"option '{name}': invalid id"):
+            build(Ids, cli)

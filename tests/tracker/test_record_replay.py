@@ -101,7 +101,7 @@ def test_replay_entity_and_entities_choose_the_ids(tmp_path):
     assert chosen == [("pose", ("person",)), ("pose", ("cat",)), ("mode", ())]
     assert len(ReplayTracker(parse(ReplayOptions, base)).keys) == 5
     assert "pixels" in parse(ReplayOptions, ["--file", str(path)]).channels  # a trackers' channel by default
-    with pytest.raises(ConfigError, match="entities"):
+    with pytest.raises(ConfigError, match="option .entity.: invalid id"):
         parse(ReplayOptions, base + ["--entity", "Bad!"])
 
 

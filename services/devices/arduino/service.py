@@ -45,9 +45,9 @@ READ_SLICE_S = 0.02  # longest wait for button lines before pending LED requests
 @dataclass
 class ArduinoOptions(DeviceOptions):
     robot: str = option("box", "box id: device/<robot>/button, device/<robot>/led, state/<robot> "
-                               "(compose.yaml's box)")
+                               "(compose.yaml's box)", id=True)
     device: str | None = option(None, "the box id under its old name: the same as --robot, and wins over it "
-                                      "(compose.yaml gives --device box)", metavar="BOX")
+                                      "(compose.yaml gives --device box)", metavar="BOX", id=True)
     port: str = option("/dev/ttyACM0", "serial port: a device path (a pseudo-terminal works) or a pyserial URL "
                                        "(an Uno's usual path)", metavar="URL")
     hello_timeout: float = option(3.0, "s to wait for HELLO after opening the port (an Uno boots in ~1.6 s; "
