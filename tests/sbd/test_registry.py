@@ -92,3 +92,21 @@ def test_a_third_party_driver_installed_by_an_entry_point_runs(tmp_path, spawn, 
     assert reply["driver"] == "toy" and reply["toy"] is True
     assert wait_for(lambda: ("device", "t1") in bus.alive(), 10.0, "the toy device's liveliness token")
     assert proc.alive()
+
+
+ID_FIELDS = {"robot", "entity", "leader", "teacher", "device", "avoid", "puppets", "entities", "session", "id"}
+
+
+def test_every_id_option_of_every_service_is_declared_as_an_id():
+    # a subclass that redeclares `robot` for its own help text must keep the id check (id=True)
+    import dataclasses
+
+    from sbd import registry
+
+    classes = [registry.resolve(s) for s in registry.service_names() if registry.chooser(s) is None]
+    for name in ("tracker", "device"):
+        chosen = registry.chooser(name)
+        classes += [chosen.registry.get(n) for n in chosen.registry.names() if n != "toy"]
+    missing = [f"{cls.__name__}.{f.name}" for cls in classes for f in dataclasses.fields(cls.Options)
+               if f.name in ID_FIELDS and not f.metadata.get("id")]
+    assert classes and missing == []

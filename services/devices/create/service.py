@@ -144,7 +144,8 @@ def hazard_of(state: Any) -> str | None:
 
 @dataclass
 class CreateOptions(DeviceOptions):
-    robot: str = option("robot1", "robot id: subscribes cmd/<robot> and action/<robot>, publishes state/<robot>")
+    robot: str = option("robot1", "robot id: subscribes cmd/<robot> and action/<robot>, publishes state/<robot>",
+                        id=True)
     port: str = option("/dev/ttyUSB0", "serial device path or pyserial URL (the Create 2 cable is an FTDI "
                                        "adapter: /dev/ttyUSB0 is our choice)", metavar="URL")
     profile: str = option("create2", "robot model", choices=tuple(PROFILES))

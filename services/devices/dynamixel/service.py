@@ -43,7 +43,7 @@ PORT_ERRORS = (OSError, termios.error)  # what a vanished port raises (serial.Se
 
 @dataclass
 class DynamixelOptions(DeviceOptions):
-    robot: str = option("robot1", "robot id: publishes joints/<robot> and state/<robot>, subscribes cmd/<robot>")
+    robot: str = option("robot1", "robot id: publishes joints/<robot> and state/<robot>, subscribes cmd/<robot>", id=True)
     port: str | None = option(None, "serial device path or pyserial URL (required)", metavar="URL")
     protocol: int = option(1, "Dynamixel protocol: 1 (AX-12A, seed 001) or 2 (X series)", ge=1, le=2)
     baud: int = option(1_000_000, "bit/s (AX-12A factory default; X series ship at 57600)", gt=0)

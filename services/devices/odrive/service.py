@@ -40,7 +40,7 @@ from services.devices.odrive.supervisor import AxisSupervisor, GeometryError, Wh
 
 @dataclass
 class OdriveOptions(DeviceOptions):
-    robot: str = option("robot1", "robot id: subscribes cmd/<robot>, publishes state/<robot>")
+    robot: str = option("robot1", "robot id: subscribes cmd/<robot>, publishes state/<robot>", id=True)
     port: str | None = option(None, "CAN channel, as --channel (which it overrides)", metavar="URL")
     interface: str = option("socketcan", "python-can interface (docs/DEVICES.md §5.1)", choices=INTERFACES)
     channel: str = option("can0", "CAN channel: can0/vcan0, a virtual channel name, or a multicast group")

@@ -26,7 +26,7 @@ STATE_EVERY = 4  # ticks between state/R messages: 10 Hz at 40 Hz
 
 @dataclass
 class SimCreateOptions(DeviceOptions):
-    robot: str = option("robot1", "robot id: subscribes cmd/<robot>, publishes pose/<robot> and state/<robot>")
+    robot: str = option("robot1", "robot id: subscribes cmd/<robot>, publishes pose/<robot> and state/<robot>", id=True)
     body: str = option("create", "the body simulated: a shipped body (create, create2) or a body file",
                        metavar="create|create2|FILE")
     rate: float = option(40.0, "pose rate, Hz (a tracker's rate, seed 000)", gt=0)
@@ -120,7 +120,7 @@ class SimCreateService(DeviceService[None]):
 
 @dataclass
 class SimServosOptions(DeviceOptions):
-    robot: str = option("robot1", "robot id: subscribes cmd/<robot>, publishes joints/<robot> and state/<robot>")
+    robot: str = option("robot1", "robot id: subscribes cmd/<robot>, publishes joints/<robot> and state/<robot>", id=True)
     joints: list[str] = option(["head_tilt", "body_roll", "body_pan", "body_tilt"], "joint names (seed 001)")
     rate: float = option(40.0, "joints rate, Hz (seed 001)", gt=0)
     limit: float = option(1.5, "joint limit, ±rad, for every joint (our choice; an AX-12A spans ±2.6 rad)", gt=0)
