@@ -138,6 +138,7 @@ class Demo:
         w = self.world
         self.latest = {e: self.bus.latest(w.channel, e) for e in (w.leader, w.teacher, ROBOT)}
         self.mode_pub = self.bus.publisher("mode")
+        self.mode = self.bus.latest("mode")
         self.button_pub = self.bus.publisher("device/button", "box")
         self.cmd_pub = self.bus.publisher("cmd", ROBOT)
         self._latencies: list[float] | None = None
@@ -156,10 +157,21 @@ class Demo:
     def wait_mode(self, mode: str) -> None:
         self.graph.wait_for(lambda: self.matcher()["mode"] == mode, 10, f"the matcher to enter {mode}")
 
-    def press(self, button: str) -> None:
-        """A tap on the teaching box, as the person teaching would do it."""
+    def press(self, button: str, expect: str) -> None:
+        """A tap on the teaching box, as the person teaching would do it, confirmed one step at a time (the box
+        heard, ui-buttons changed the mode to ``expect``, the matcher followed): a press that was lost says
+        where it was lost instead of failing later as a matcher that never played."""
+        ui = self.bus.keys.srv("ui-buttons", "box", "status")
+        self.graph.wait_for(lambda: self.button_pub.matched, 10, "ui-buttons to subscribe to the box's buttons")
+        heard = self.bus.call(ui, timeout=5.0)["buttons"]
+        t0 = time.time()
         for pressed in (True, False):
-            self.button_pub.put({"t": time.time(), "button": button, "pressed": pressed})
+            self.button_pub.put({"t": t0, "button": button, "pressed": pressed})
+        self.graph.wait_for(lambda: self.bus.call(ui, timeout=5.0)["buttons"] >= heard + 2, 5,
+                            f"ui-buttons to hear the {button} press (down and up)")
+        self.graph.wait_for(lambda: (m := self.mode.msg) is not None and m["t"] >= t0 and m["mode"] == expect, 5,
+                            f"ui-buttons to publish mode {expect} after the {button} press")
+        self.wait_mode(expect)
 
     def set_mode(self, mode: str) -> None:
         self.mode_pub.put({"t": time.time(), "mode": mode})
@@ -223,8 +235,7 @@ class Demo:
         specs = [w.leader_spec(a.seed), w.teacher_spec(self.style, a.seed)]
         g.start_all(specs)
         g.wait_alive(self.bus, specs)
-        self.press("training")  # idle -> record
-        self.wait_mode("record")
+        self.press("training", "record")
         run = self.sample(f"{self.style}: record", a.record_s, w.teacher)
         g.stop("leader", "teacher")
         return run
@@ -233,8 +244,7 @@ class Demo:
         """Play the unseen path with ``algorithm`` (or the pursuit reference) from the same start."""
         a, g = self.args, self.graph
         if first:
-            self.press("training")  # record -> play: the recording is committed
-            self.wait_mode("play")
+            self.press("training", "play")  # the recording is committed
         else:
             self.set_mode("idle")
         w = self.world
