@@ -7,6 +7,7 @@ wrong type, non-finite number, mismatched array lengths, unknown enum value, ove
 from __future__ import annotations
 
 import math
+from math import isfinite
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
@@ -120,14 +121,23 @@ class Schema:
     same_length: tuple[str, ...] = ()
     rules: tuple[Callable[[dict], None], ...] = ()
 
+    def __post_init__(self) -> None:
+        # every message of the bus passes here twice (encode, decode): iterate tuples, not dict views
+        object.__setattr__(self, "_required", tuple(self.required.items()))
+        object.__setattr__(self, "_optional", tuple(self.optional.items()))
+
     def validate(self, msg: Any) -> dict:
         if type(msg) is not dict:
             raise MessageError("<payload>", f"expected a map, got {type(msg).__name__}")
-        for name, check in self.required.items():
-            if name not in msg:
-                raise MessageError(name, "missing")
-            msg[name] = check(name, msg[name])
-        for name, check in self.optional.items():
+        for name, check in self._required:
+            try:
+                value = msg[name]
+            except KeyError:
+                raise MessageError(name, "missing") from None
+            if check is number and type(value) is float and isfinite(value):
+                continue  # the common case, already normalised
+            msg[name] = check(name, value)
+        for name, check in self._optional:
             if name in msg:
                 msg[name] = check(name, msg[name])
         if self.same_length:
