@@ -2,7 +2,7 @@
 facts reads it (the kinematic model, the device that drives it, the simulator that stands in for it).
 
 ``load_body("create")`` finds a shipped body (``bodies/<name>.toml``); a path loads any other file. The file's
-``kind`` (``diff_drive``, ``spine``) picks the dataclass that reads it, through ``BODY_KINDS``; every key is
+``kind`` (``diff_drive``, ``spine``, ``arm``, ``humanoid``) picks the dataclass that reads it, through ``BODY_KINDS``; every key is
 checked by ``common.config.from_mapping``, so a bad one is a ``ConfigError`` naming the file and key
 (``option 'joints[2].max_speed' in spine.toml: must be > 0, got -1``). A table named after a consumer
 (``[kinematics]``: how the kinematic model shapes targets for this body) is kept as it is, for that consumer to
@@ -93,7 +93,10 @@ class SpineBody(_BodyBase):
         raise KeyError(name)
 
 
-Body = Union[DiffDriveBody, SpineBody]
+# the articulated kinds (arm, humanoid) register themselves; their module needs Joint and _BodyBase above
+from bodies.articulated import ArmBody, ArticulatedBody, HumanoidBody, Link  # noqa: E402
+
+Body = Union[DiffDriveBody, SpineBody, ArticulatedBody]
 
 
 def body_path(name_or_path: str | Path) -> Path:
