@@ -14,7 +14,7 @@ from services.kinematics.profiles import load_profile
 
 
 def test_shipped_bodies() -> None:
-    assert {"create", "create2", "spine"} <= set(available_bodies())
+    assert {"create", "create2", "spine", "so101", "op3"} <= set(available_bodies())
     create = load_body("create")
     assert isinstance(create, DiffDriveBody) and (create.wheel_base, create.max_wheel_speed) == (0.26, 0.5)
     assert isinstance(load_body("spine"), SpineBody)
@@ -41,7 +41,7 @@ def test_errors_name_the_file_and_key(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match=r"option 'joints\[1\]\.max_speed' in limp\.toml: must be > 0, got -1"):
         load_body(bad)
     bad.write_text('kind = "hovercraft"\n')
-    with pytest.raises(ConfigError, match="known: diff_drive, spine"):
+    with pytest.raises(ConfigError, match="known: arm, diff_drive, humanoid, spine"):
         load_body(bad)
     with pytest.raises(ConfigError, match="no such body"):
         load_body("no_such_robot")
