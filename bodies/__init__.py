@@ -66,9 +66,25 @@ class Joint:
             raise ConfigError(f"option 'upper': must be above lower ({self.lower:g}), got {self.upper!r}")
 
 
+class _JointLookup:
+    """``names`` and ``joint(name)`` of a body with ``joints`` (a spine, an arm, a humanoid)."""
+
+    joints: tuple[Joint, ...]
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(j.name for j in self.joints)
+
+    def joint(self, name: str) -> Joint:
+        for j in self.joints:
+            if j.name == name:
+                return j
+        raise KeyError(name)
+
+
 @BODY_KINDS.register("spine")
 @dataclass(frozen=True, kw_only=True)
-class SpineBody(_BodyBase):
+class SpineBody(_JointLookup, _BodyBase):
     """A chain of servo joints (seed 001's Bioloid spine)."""
 
     kind: ClassVar[str] = "spine"
@@ -82,15 +98,6 @@ class SpineBody(_BodyBase):
             if names.count(n) > 1:
                 raise ConfigError(f"option 'joints': duplicate joint name {n!r}")
 
-    @property
-    def names(self) -> tuple[str, ...]:
-        return tuple(j.name for j in self.joints)
-
-    def joint(self, name: str) -> Joint:
-        for j in self.joints:
-            if j.name == name:
-                return j
-        raise KeyError(name)
 
 
 # the articulated kinds (arm, humanoid) register themselves; their module needs Joint and _BodyBase above

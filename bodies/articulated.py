@@ -6,7 +6,7 @@ A file lists its links in tree order (``[[links]]``, each parent before its chil
 is ``w x y z`` (normalised on load), the hinge ``axis`` is in the link's own frame, ranges in radians (the
 MuJoCo conventions). ``size`` gives the half-sizes of the link's box (its collision geometry, its mass
 distribution and its six touch faces); a link without one is a point mass. The servo model (``[servo]``:
-position gain, damping, force limit) applies to every joint.
+position gain, damping, force limit) applies to every joint. The format: docs/BODIES.md §2.
 """
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ import re
 from dataclasses import dataclass, field
 from typing import ClassVar
 
-from bodies import BODY_KINDS, Joint, _BodyBase
+from bodies import BODY_KINDS, Joint, _BodyBase, _JointLookup
 from common.config import ConfigError, check_fields, option
 
 FACES = ("front", "back", "left", "right", "top", "bottom")  # +x -x +y -y +z -z of the link's frame (REP-103)
@@ -88,7 +88,7 @@ class Link:
 
 
 @dataclass(frozen=True, kw_only=True)
-class ArticulatedBody(_BodyBase):
+class ArticulatedBody(_JointLookup, _BodyBase):
     """A tree of links with hinge joints and position servos (an arm, a humanoid)."""
 
     kind: ClassVar[str] = "articulated"
@@ -138,16 +138,6 @@ class ArticulatedBody(_BodyBase):
     def joints(self) -> tuple[Joint, ...]:
         """The joints in wire order (the links' tree order)."""
         return tuple(link.spec for link in self.links if link.spec is not None)
-
-    @property
-    def names(self) -> tuple[str, ...]:
-        return tuple(j.name for j in self.joints)
-
-    def joint(self, name: str) -> Joint:
-        for j in self.joints:
-            if j.name == name:
-                return j
-        raise KeyError(name)
 
     def link(self, name: str) -> Link:
         for link in self.links:
