@@ -25,6 +25,10 @@ CHANNEL_IDS: dict[str, int] = {
     "state": 1,
     "device/button": 1,  # sbd/<s>/device/<dev>/button
     "device/led": 1,     # sbd/<s>/device/<dev>/led
+    "hand": 1,           # version 1.1: a tracked hand
+    "touch": 1,          # version 1.1: touch sensor edges of a robot
+    "ui/command": 0,     # version 1.1: recognised spoken, signed or typed commands
+    "program": 1,        # version 1.1: a robot's motion-programming session (latched)
     "srv": 3,
     "alive": 2,
 }
@@ -138,8 +142,8 @@ def parse_key(key: str) -> ParsedKey:
         check_id(session, "session")
     except InvalidIdError as exc:
         raise InvalidKeyError(str(exc)) from None
-    if rest[0] == "ui" and rest[1:] == ["event"]:
-        return ParsedKey(session, "ui/event", ())
+    if rest[0] == "ui" and rest[1:] in (["event"], ["command"]):
+        return ParsedKey(session, f"ui/{rest[1]}", ())
     if rest[0] == "device" and len(rest) == 3 and rest[2] in ("button", "led"):
         channel, ids = f"device/{rest[2]}", (rest[1],)
     elif rest[0] in CHANNEL_IDS and "/" not in rest[0]:

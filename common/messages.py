@@ -16,7 +16,7 @@ import msgpack
 MAX_PAYLOAD = 64 * 1024          # a published message, a query's request or reply (docs/WIRE.md §2.2)
 MAX_DATASET_PAYLOAD = 64 * 1024 * 1024  # the request or reply of a query that carries a whole dataset
 DATASET_OPS = ("export", "import")       # those queries' ops (docs/WIRE.md §5.2)
-MODES = ("idle", "record", "play")
+MODES = ("idle", "record", "play", "imitate", "edit", "move")  # the last three: version 1.1 (arms)
 UI_EVENTS = ("approve", "disapprove", "undo", "reset", "action")
 LED_STATES = ("on", "off", "blink")
 ENCODING = "application/msgpack"
@@ -99,6 +99,30 @@ def vec3(name: str, value: Any) -> list[float]:
     if len(out) != 3:
         raise MessageError(name, f"expected 3 numbers, got {len(out)}")
     return out
+
+
+def vec4(name: str, value: Any) -> list[float]:
+    out = numbers(name, value)
+    if len(out) != 4:
+        raise MessageError(name, f"expected 4 numbers, got {len(out)}")
+    return out
+
+
+def vec3s(name: str, value: Any) -> list[list[float]]:
+    return [vec3(f"{name}[{i}]", item) for i, item in enumerate(_array(name, value))]
+
+
+def unit(name: str, value: Any) -> float:
+    value = number(name, value)
+    if not 0.0 <= value <= 1.0:
+        raise MessageError(name, "must be within 0..1")
+    return value
+
+
+def nullable(check: Check) -> Check:
+    def maybe(name: str, value: Any) -> Any:
+        return None if value is None else check(name, value)
+    return maybe
 
 
 def point_map(name: str, value: Any) -> dict[str, list[float]]:
@@ -191,15 +215,25 @@ SCHEMAS: dict[str, Schema | Variant] = {
         "joints": Schema({**T, "kind": string, "name": strings, "position": numbers, "delta": numbers,
                           "dt": positive, "dataset": string, "frame": number}, {"cost": number},
                          same_length=("name", "position", "delta")),
+        "effector": Schema({**T, "kind": string, "position": vec3},
+                           {"orientation": vec4, "gripper": unit, "dt": positive}),
     }),
     "cmd": Variant({
         "drive": Schema({**T, "kind": string, "v": number, "omega": number}),
         "joints": Schema({**T, "kind": string, "name": strings, "position": numbers}, {"velocity": numbers},
                          same_length=("name", "position", "velocity")),
         "stop": Schema({**T, "kind": string}),
+        "limp": Schema({**T, "kind": string}, {"name": strings}),
     }),
     "action": Schema({**T, "action": string}),
-    "state": Schema({**T, "ok": boolean}),
+    "state": Schema({**T, "ok": boolean}, {"effector": vec3, "orientation": vec3, "cog_velocity": vec3}),
+    "hand": Schema({**T, "position": vec3, "closed": boolean},
+                   {"landmarks": vec3s, "side": enum("left", "right"), "confidence": unit, "frame": string}),
+    "touch": Schema({**T, "sensor": string, "pressed": boolean}),
+    "ui/command": Schema({**T, "command": string, "source": enum("speech", "sign", "typed", "button")},
+                         {"robot": string, "args": strings, "confidence": unit}),
+    "program": Schema({**T, "mode": enum(*MODES), "program": nullable(string), "version": number,
+                       "playing": boolean, "progress": unit}),
     "device/button": Schema({**T, "button": string, "pressed": boolean}),
     "device/led": Schema({**T, "led": string, "state": enum(*LED_STATES)}, {"period": positive}),
 }

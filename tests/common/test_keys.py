@@ -1,6 +1,6 @@
 import pytest
 
-from common.keys import InvalidIdError, InvalidKeyError, Keys, check_id, parse_key
+from common.keys import InvalidIdError, InvalidKeyError, Keys, ParsedKey, check_id, parse_key
 
 
 def test_builders_make_wire_keys():
@@ -70,3 +70,10 @@ def test_parse_round_trip(key, channel, ids):
 def test_parse_rejects(bad):
     with pytest.raises(InvalidKeyError):
         parse_key(bad)
+
+
+def test_version_1_1_keys_parse():
+    keys = Keys("lab")
+    for channel, ids in (("hand", ("hand",)), ("touch", ("op3",)), ("ui/command", ()), ("program", ("arm1",))):
+        key = keys.channel_key(channel, *ids)
+        assert parse_key(key) == ParsedKey("lab", channel, ids)

@@ -123,3 +123,43 @@ def test_a_target_may_leave_its_cost_out_but_a_given_cost_is_a_number():
     with pytest.raises(MessageError) as info:
         decode("target", msgpack.packb({**target, "cost": None}))
     assert info.value.field == "cost"
+
+
+# -- version 1.1 (arms, humanoids, hands, touch, commands, programs) --------------------------------------------
+
+V11_VALID = {
+    "target": {"t": 1.0, "kind": "effector", "position": [0.2, 0.0, 0.1], "orientation": [1, 0, 0, 0],
+               "gripper": 0.5},
+    "cmd": {"t": 1.0, "kind": "limp", "name": ["gripper"]},
+    "state": {"t": 1.0, "ok": True, "effector": [0.1, 0.2, 0.3], "orientation": [0, 0, 0.5],
+              "cog_velocity": [0, 0, 0]},
+    "hand": {"t": 1.0, "position": [0.0, 0.1, 0.5], "closed": False, "landmarks": [[0, 0, 0]] * 21,
+             "side": "left", "confidence": 0.9},
+    "touch": {"t": 1.0, "sensor": "l_knee/front", "pressed": True},
+    "ui/command": {"t": 1.0, "command": "bigger", "source": "speech", "robot": "arm1", "args": ["2"]},
+    "program": {"t": 1.0, "mode": "edit", "program": None, "version": 0, "playing": False, "progress": 0.0},
+    "mode": {"t": 1.0, "mode": "imitate"},
+}
+
+
+@pytest.mark.parametrize("channel", sorted(V11_VALID))
+def test_version_1_1_messages_round_trip(channel):
+    msg = V11_VALID[channel]
+    assert messages.decode(channel, messages.encode(channel, msg)) == messages.validate(channel, dict(msg))
+
+
+@pytest.mark.parametrize("channel, changes, field", [
+    ("target", {"orientation": [1, 0, 0]}, "orientation"),   # a quaternion has four numbers
+    ("target", {"gripper": 1.5}, "gripper"),                 # 0..1
+    ("target", {"position": [0, 0]}, "position"),
+    ("hand", {"landmarks": [[0, 0]]}, "landmarks[0]"),
+    ("hand", {"side": "middle"}, "side"),
+    ("touch", {"pressed": 1}, "pressed"),
+    ("ui/command", {"source": "telepathy"}, "source"),
+    ("program", {"program": 3}, "program"),
+    ("mode", {"mode": "dance"}, "mode"),
+])
+def test_version_1_1_invalid_messages_name_the_field(channel, changes, field):
+    with pytest.raises(messages.MessageError) as exc:
+        messages.validate(channel, {**V11_VALID[channel], **changes})
+    assert exc.value.field == field
