@@ -21,6 +21,9 @@ import numpy as np
 from bodies.articulated import ArticulatedBody
 from bodies.mjcf import build_model
 
+# s from rest to a joint's max_speed (our choice: long against the stiffest servo's oscillation (about 40 ms), so
+# that the SO-101's lightly damped servo follows its ramp without overshooting the speed limit)
+ACCEL_TIME_S = 0.2
 TOUCH_THRESHOLD_N = 0.05  # N of normal force on a face before it reads pressed (our choice: above solver noise)
 
 
@@ -45,9 +48,11 @@ class UnknownSensor(KeyError):
 
 class BodySim:
     """``body`` in MuJoCo, starting at rest in its neutral pose. ``fixed_base``: a floating trunk is welded at its
-    start height; ``touch``: the face sensors (off saves a little time where nothing reads them)."""
+    start height; ``touch``: the face sensors (off saves a little time where nothing reads them);
+    ``accel_time``: s for a goal's ramp to reach a joint's speed limit from rest."""
 
-    def __init__(self, body: ArticulatedBody, *, fixed_base: bool = False, touch: bool = True) -> None:
+    def __init__(self, body: ArticulatedBody, *, fixed_base: bool = False, touch: bool = True,
+                 accel_time: float = ACCEL_TIME_S) -> None:
         self.body = body
         self.model: mujoco.MjModel = build_model(body, fixed_base=fixed_base, touch=touch)
         self.data: mujoco.MjData = mujoco.MjData(self.model)
@@ -63,6 +68,11 @@ class BodySim:
         self._upper = np.array([j.upper for j in joints])
         self.max_speed = np.array([j.max_speed for j in joints])
         self._speed = self.max_speed.copy()          # per-joint ramp speed of the current command
+        if not accel_time > 0:
+            raise ValueError(f"accel_time: must be > 0, got {accel_time!r}")
+        self._accel = self.max_speed / accel_time    # rad/s², the ramps' acceleration
+        self._u = np.zeros(len(self.names))          # rad/s, the ramps' speed now
+        self._ramping = False
         self._kp = m.actuator_gainprm[self._aid, 0].copy()
         self._bias = m.actuator_biasprm[self._aid, 1:3].copy()   # (-kp, -kv): the position servo's bias
         self._limp = np.zeros(len(self.names), bool)
@@ -98,17 +108,30 @@ class BodySim:
             return
         self._carry -= n * dt
         m, d, aid = self.model, self.data, self._aid
-        ctrl = d.ctrl[aid]
-        gap = self.goal - ctrl
-        reach = self._speed * dt
-        # steps until every ramp arrives; after that the goals stand still and MuJoCo steps on its own
-        ramp = int(min(n, math.ceil(float(np.max(np.abs(gap) / reach)) - 1e-9))) if np.any(gap) else 0
-        for k in range(1, ramp + 1):
-            d.ctrl[aid] = ctrl + np.clip(gap, -reach * k, reach * k)
+        k = 0
+        while k < n and (self._ramping or np.any(self.goal != d.ctrl[aid])):
+            self._ramp(dt)
             mujoco.mj_step(m, d)
-        if ramp < n:
-            d.ctrl[aid] = self.goal
-            mujoco.mj_step(m, d, nstep=n - ramp)
+            k += 1
+        if k < n:  # every goal reached: nothing to ramp, MuJoCo steps on its own
+            mujoco.mj_step(m, d, nstep=n - k)
+
+    def _ramp(self, dt: float) -> None:
+        """Move each actuator's goal one timestep toward the commanded goal: a speed profile that accelerates
+        at ``_accel``, cruises at the joint's speed limit and decelerates to stop on the goal (a servo's
+        profile; a step in the goal's speed would make the servo overshoot that speed)."""
+        ctrl = self.data.ctrl[self._aid]
+        gap = self.goal - ctrl
+        want = np.sign(gap) * np.minimum(self._speed, np.sqrt(2.0 * self._accel * np.abs(gap)))
+        step = self._accel * dt
+        u = self._u + np.clip(want - self._u, -step, step)
+        new = ctrl + u * dt
+        arrived = np.sign(self.goal - new) != np.sign(gap)   # crossed or on the goal
+        new[arrived] = self.goal[arrived]
+        u[arrived] = 0.0
+        self._u = u
+        self._ramping = bool(np.any(u))
+        self.data.ctrl[self._aid] = new
 
     # -------------------------------------------------------------------------------------------- commands
     def command(self, positions: Mapping[str, float], velocity: Mapping[str, float] | None = None) -> list[str]:
@@ -137,10 +160,19 @@ class BodySim:
         return clamped
 
     def hold(self) -> None:
-        """Stop where the joints are now: the goals become the current positions (a ``stop`` command)."""
-        q = np.clip(self.data.qpos[self._qadr], self._lower, self._upper)
-        self.goal[:] = q
-        self.data.ctrl[self._aid] = q
+        """Stop where the actuators' goals are now (a ``stop`` command, the watchdog): every ramp ends there.
+        The goal, not the measured position: a joint that sags under gravity must not be told to sag further."""
+        self.goal[:] = self.data.ctrl[self._aid]
+        self._u[:] = 0.0
+        self._ramping = False
+
+    def engage(self, names: Iterable[str] | None = None) -> None:
+        """Torque on again for the limp ones of ``names`` (all when None), holding where they are now."""
+        idx = range(len(self.names)) if names is None else [self._index_of(n) for n in list(names)]
+        for i in idx:
+            if self._limp[i]:
+                self._engage(i)
+                self.goal[i] = self.data.ctrl[self._aid[i]]
 
     def limp(self, names: Iterable[str] | None = None) -> None:
         """Torque off for ``names`` (all joints when None): zero gains; the joints still read back."""
@@ -150,6 +182,7 @@ class BodySim:
             self.model.actuator_gainprm[a, 0] = 0.0
             self.model.actuator_biasprm[a, 1:3] = 0.0
             self.goal[i] = self.data.ctrl[a]  # no ramp runs for a limp joint
+            self._u[i] = 0.0
             self._limp[i] = True
 
     def _index_of(self, name: str) -> int:
