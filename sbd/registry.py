@@ -42,6 +42,8 @@ SOURCES: Registry[type] = Registry("--source", "sbd.sources", {
 DRIVERS: Registry[type] = Registry("--driver", "sbd.drivers", {
     "sim-create": "services.devices.sim.service:SimCreateService",
     "sim-servos": "services.devices.sim.service:SimServosService",
+    "sim-arm": "services.devices.sim.body_service:SimArmService",
+    "sim-humanoid": "services.devices.sim.body_service:SimHumanoidService",
     "create": "services.devices.create.service:CreateService",
     "dynamixel": "services.devices.dynamixel.service:DynamixelService",
     "arduino": "services.devices.arduino.service:ArduinoService",

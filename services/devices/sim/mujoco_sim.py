@@ -18,7 +18,7 @@ from typing import Iterable, Mapping
 import mujoco
 import numpy as np
 
-from bodies.articulated import ArticulatedBody
+from bodies.articulated import FACES, ArticulatedBody
 from bodies.mjcf import build_model
 
 # s from rest to a joint's max_speed (our choice: long against the stiffest servo's oscillation (about 40 ms), so
@@ -81,6 +81,8 @@ class BodySim:
         self.sensors: tuple[str, ...] = tuple(body.touch_faces()) if touch else ()
         self._sadr = {s: int(m.sensor_adr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, s)])
                       for s in self.sensors}
+        self._geom_link = {mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, link.name): link.name
+                           for link in body.links if link.size is not None}
         self._poke_until: dict[str, float] = {}
         self._carry = 0.0   # simulated seconds asked for but not yet a whole timestep
         rest = np.array([body.rest[n] for n in self.names])
@@ -235,11 +237,28 @@ class BodySim:
         return float(x), float(y), float(z)
 
     def touches(self) -> dict[str, bool]:
-        """Every face sensor → pressed now (a contact force over ``TOUCH_THRESHOLD_N``, or an active poke).
-        A foot on the floor reads pressed, as a real sole pad would."""
+        """Every face sensor → pressed now: its touch sensor over ``TOUCH_THRESHOLD_N`` from a contact pushing on
+        that face, or an active poke. A foot on the floor reads pressed on its sole, as a real pad would."""
         data, now = self.data.sensordata, self.time
-        return {s: bool(data[a] > TOUCH_THRESHOLD_N) or self._poke_until.get(s, -1.0) > now
+        faces = self._contact_faces()
+        return {s: bool(data[a] > TOUCH_THRESHOLD_N and s in faces) or self._poke_until.get(s, -1.0) > now
                 for s, a in self._sadr.items()}
+
+    def _contact_faces(self) -> set[str]:
+        """The faces that contacts push on, by the contact normal in the box's frame. A touch site spans its
+        whole face, so a box's corner on the floor lies in the sites of three faces: the normal says which
+        one is pressed (the sole, not the sides)."""
+        out = set()
+        d = self.data
+        for c in d.contact[:d.ncon]:
+            for geom, sign in ((c.geom1, 1.0), (c.geom2, -1.0)):  # the normal points from geom1 to geom2
+                link = self._geom_link.get(int(geom))
+                if link is None:
+                    continue
+                n = d.geom_xmat[geom].reshape(3, 3).T @ (sign * c.frame[:3])  # outward, in the box's frame
+                axis = int(np.argmax(np.abs(n)))
+                out.add(f"{link}/{FACES[2 * axis + (0 if n[axis] > 0 else 1)]}")
+        return out
 
     def poke(self, sensor: str, seconds: float) -> None:
         """Make ``sensor`` read pressed for ``seconds`` of simulated time from now."""
