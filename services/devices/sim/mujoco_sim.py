@@ -71,11 +71,15 @@ class BodySim:
         if not accel_time > 0:
             raise ValueError(f"accel_time: must be > 0, got {accel_time!r}")
         self._accel = self.max_speed / accel_time    # rad/s², the ramps' acceleration
+        self._two_accel = 2.0 * self._accel
         self._u = np.zeros(len(self.names))          # rad/s, the ramps' speed now
         self._ramping = False
         self._kp = m.actuator_gainprm[self._aid, 0].copy()
         self._bias = m.actuator_biasprm[self._aid, 1:3].copy()   # (-kp, -kv): the position servo's bias
         self._limp = np.zeros(len(self.names), bool)
+        first = int(self._aid[0]) if len(self._aid) else 0
+        in_order = np.array_equal(self._aid, np.arange(first, first + len(self._aid)))
+        self._ctrl = self.data.ctrl[first:first + len(self._aid)] if in_order else None  # a view, not a copy
         self._root = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, body.links[0].name)
         self._tcp = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "tcp") if body.tcp is not None else -1
         self.sensors: tuple[str, ...] = tuple(body.touch_faces()) if touch else ()
@@ -111,29 +115,36 @@ class BodySim:
         self._carry -= n * dt
         m, d, aid = self.model, self.data, self._aid
         k = 0
-        while k < n and (self._ramping or np.any(self.goal != d.ctrl[aid])):
+        moving = self._ramping or not np.array_equal(self.goal, d.ctrl[aid])
+        while k < n and moving:
             self._ramp(dt)
             mujoco.mj_step(m, d)
             k += 1
+            moving = self._ramping  # a ramp still short of its goal always has a speed
         if k < n:  # every goal reached: nothing to ramp, MuJoCo steps on its own
             mujoco.mj_step(m, d, nstep=n - k)
 
     def _ramp(self, dt: float) -> None:
         """Move each actuator's goal one timestep toward the commanded goal: a speed profile that accelerates
         at ``_accel``, cruises at the joint's speed limit and decelerates to stop on the goal (a servo's
-        profile; a step in the goal's speed would make the servo overshoot that speed)."""
-        ctrl = self.data.ctrl[self._aid]
+        profile; a step in the goal's speed would make the servo overshoot that speed). Runs every timestep
+        of a motion: few numpy calls, on a view of ``data.ctrl`` where the actuators are in joint order."""
+        ctrl = self._ctrl if self._ctrl is not None else self.data.ctrl[self._aid]
         gap = self.goal - ctrl
-        want = np.sign(gap) * np.minimum(self._speed, np.sqrt(2.0 * self._accel * np.abs(gap)))
+        want = np.copysign(np.minimum(self._speed, np.sqrt(self._two_accel * np.abs(gap))), gap)
         step = self._accel * dt
-        u = self._u + np.clip(want - self._u, -step, step)
+        u = self._u + np.minimum(np.maximum(want - self._u, -step), step)
         new = ctrl + u * dt
-        arrived = np.sign(self.goal - new) != np.sign(gap)   # crossed or on the goal
-        new[arrived] = self.goal[arrived]
-        u[arrived] = 0.0
+        arrived = (self.goal - new) * gap <= 0.0   # crossed or on the goal
+        if arrived.any():
+            new[arrived] = self.goal[arrived]
+            u[arrived] = 0.0
         self._u = u
-        self._ramping = bool(np.any(u))
-        self.data.ctrl[self._aid] = new
+        self._ramping = bool(u.any())
+        if self._ctrl is not None:
+            self._ctrl[:] = new
+        else:
+            self.data.ctrl[self._aid] = new
 
     # -------------------------------------------------------------------------------------------- commands
     def command(self, positions: Mapping[str, float], velocity: Mapping[str, float] | None = None) -> list[str]:
