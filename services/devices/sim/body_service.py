@@ -31,6 +31,9 @@ MAX_LAG_S = 0.25      # wall s of simulation a late tick catches up at most (a s
                       # flat out to make up for it: the simulation falls behind instead, realtime_factor says so)
 
 
+ROBOT_HELP = "robot id: subscribes cmd/<robot>, publishes joints/, state/ and touch/<robot>"
+
+
 @dataclass
 class BodyDeviceOptions(DeviceOptions):
     body: str = option("", "the body simulated: a shipped body name or a body file (docs/BODIES.md)",
@@ -185,8 +188,7 @@ class BodyDevice(DeviceService[None]):
 
 @dataclass
 class SimArmOptions(BodyDeviceOptions):
-    robot: str = option("arm1", "robot id: subscribes cmd/<robot>, publishes joints/, state/ and touch/<robot>",
-                        id=True)
+    robot: str = option("arm1", ROBOT_HELP, id=True)
     body: str = option("so101", "the arm simulated: a shipped arm (so101) or an arm body file (docs/BODIES.md)",
                        metavar="NAME|FILE")
     limp_in_record: bool = option(False, "go limp when the mode becomes record (off: an arm programmed by "
@@ -202,8 +204,7 @@ class SimArmService(BodyDevice):
 
 @dataclass
 class SimHumanoidOptions(BodyDeviceOptions):
-    robot: str = option("op3", "robot id: subscribes cmd/<robot>, publishes joints/, state/ and touch/<robot>",
-                        id=True)
+    robot: str = option("op3", ROBOT_HELP, id=True)
     body: str = option("op3", "the humanoid simulated: a shipped humanoid (op3) or a humanoid body file",
                        metavar="NAME|FILE")
     fixed_base: bool = option(False, "hang the trunk where it starts (a robot on a rubber band or a stand)")
