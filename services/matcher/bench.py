@@ -3,20 +3,22 @@
 
 Training data: ``minutes`` of random-walk features at ``rate`` Hz split into several datasets of different
 lengths. Live input: a stretch of training data with noise, so the costs look like play. One incremental tick is
-``WindowedSearch.update`` + ``PatchSelector.choose`` (dancer: weights, sticky patches, blacklist) +
-``Reinforcement.note_used``; one naive tick is ``naive_costs`` (direct differences, the reference the tests
+``WindowedSearch.step`` + ``PatchSelector.choose`` (dancer: weights, sticky patches, blacklist) +
+``Reinforcement.note_used``, by the search's own choice of method (``incremental`` or ``pruned``, by size); one naive tick is ``naive_costs`` (direct differences, the reference the tests
 compare against) + the same selection. A second baseline, ``naive_expanded``, is the same ``O(N·W·F)`` sum done
 the fast way (one BLAS matrix-vector product per window term, as the incremental search does per tick): the
 strongest naive implementation, so the honest lower bound of the speed-up. The naive searches are slow, so they
 run fewer ticks (``naive_ticks``); the report says how many of each.
 
 Goals (``goals``; the bench prints FAIL and exits 1 when one is not met): incremental p99 at most 1 ms per hour of
-training data (never under 1 ms), and exact: at every naive tick the same best frame as the naive search and
-costs within 1e-6 relative.
+training data (never under 1 ms), and exact: at every naive tick the same best frame as the naive search, the
+same dancer choice as dancer selection over the naive cost vector (same selection state), and all costs within
+1e-6 relative.
 """
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import time
 from typing import Sequence
@@ -86,7 +88,7 @@ def run_bench(minutes: float = 60.0, features: int = 8, rate: float = 40.0, tick
     for k in range(total):
         now = k * dt
         t0 = time.perf_counter()
-        costs = search.update(live[k], now)
+        costs = search.step(live[k], now)
         i = selector.choose(now, costs, reinforcement.inv_weights)
         if i is not None:
             reinforcement.note_used(now, i)
@@ -99,14 +101,23 @@ def run_bench(minutes: float = 60.0, features: int = 8, rate: float = 40.0, tick
     naive_sel.set_data(index)
     naive_times, expanded_times = [], []
     xx = np.einsum("ij,ij->i", X, X)
-    errs, same_best = [], 0
+    errs, same_best, same_choice = [], 0, 0
     check = WindowedSearch(SearchConfig(window=W, recompute_s=recompute_s))
     check.set_data(X, index)
+    check_sel = PatchSelector(SelectionConfig(region_frames=W))
+    check_sel.set_data(index)
+    check_rein = Reinforcement()
+    check_rein.set_data(index)
     start = total - naive_ticks
     for k in range(total):
-        c_inc = check.update(live[k], k * dt)
+        costs = check.step(live[k], k * dt)
+        before = copy.deepcopy(check_sel) if k >= start else None
+        i = check_sel.choose(k * dt, costs, check_rein.inv_weights)
+        if i is not None:
+            check_rein.note_used(k * dt, i)
         if k < start:
             continue
+        c_inc = costs.vector()
         window_live = live[max(0, k - W + 1):k + 1]
         t0 = time.perf_counter()
         c_naive = naive_costs(X, index, window_live, W)
@@ -117,7 +128,8 @@ def run_bench(minutes: float = 60.0, features: int = 8, rate: float = 40.0, tick
         naive_sel.choose(k * dt, c_exp, reinforcement.inv_weights)
         expanded_times.append(time.perf_counter() - t0)
         fin = np.isfinite(c_naive)
-        same_best += int(np.argmin(c_inc)) == int(np.argmin(c_naive))
+        same_best += costs.best()[0] == int(np.argmin(c_naive))
+        same_choice += before.choose(k * dt, c_naive, check_rein.inv_weights) == i
         errs.append(float(np.max(np.abs(c_inc[fin] - c_naive[fin]) / np.maximum(np.abs(c_naive[fin]), 1e-300))))
     inc = {**percentiles_ms(times), "ticks": len(times)}
     nai = {**percentiles_ms(naive_times), "ticks": len(naive_times)}
@@ -130,7 +142,8 @@ def run_bench(minutes: float = 60.0, features: int = 8, rate: float = 40.0, tick
             "incremental": inc, "naive": nai, "naive_expanded": exp,
             "ratio_p50": ratio(nai), "ratio_p50_expanded": ratio(exp),
             "max_rel_error": max(errs) if errs else float("nan"), "same_best": same_best,
-            "refreshes": search.refreshes, "dtype": "float64"}
+            "same_choice": same_choice, "refreshes": search.refreshes, "dtype": "float64",
+            "method": search.method, "block": search.config.block}
 
 
 def goals(result: dict) -> list[tuple[str, bool]]:
@@ -139,9 +152,11 @@ def goals(result: dict) -> list[tuple[str, bool]]:
     limit = max(1.0, hours)
     p99 = result["incremental"]["p99_ms"]
     err, same, ticks = result["max_rel_error"], result["same_best"], result["naive"]["ticks"]
+    chose = result.get("same_choice", ticks)
     return [(f"incremental p99 {p99:.3f} ms <= {limit:g} ms (1 ms per hour of training data)", p99 <= limit),
-            (f"exact: same best frame as naive at {same} of {ticks} ticks, max relative cost difference "
-             f"{err:.2e} <= {MAX_REL_ERROR:g}", same == ticks and err <= MAX_REL_ERROR)]
+            (f"exact: same best frame as naive at {same} of {ticks} ticks, same dancer choice at {chose}, max "
+             f"relative cost difference {err:.2e} <= {MAX_REL_ERROR:g}",
+             same == ticks and chose == ticks and err <= MAX_REL_ERROR)]
 
 
 def format_report(result: dict) -> str:
@@ -151,7 +166,8 @@ def format_report(result: dict) -> str:
     minutes = r["frames"] / r["rate"] / 60
     return "\n".join([
         f"matcher search: {r['frames']} frames ({minutes:.1f} min at {r['rate']:g} Hz, {r['datasets']} datasets), "
-        f"{r['features']} features, window {r['window']}, {r['dtype']}",
+        f"{r['features']} features, window {r['window']}, {r['dtype']}, {r.get('method', 'incremental')} search"
+        + (f" (blocks of {r['block']})" if r.get("method") == "pruned" else ""),
         f"  incremental + dancer selection: p50 {inc['p50_ms']:.3f} ms  p99 {inc['p99_ms']:.3f} ms  "
         f"({inc['ticks']} ticks, {r['refreshes']} exact refreshes)",
         f"  naive windowed search + selection: p50 {nai['p50_ms']:.3f} ms  p99 {nai['p99_ms']:.3f} ms  "

@@ -335,7 +335,7 @@ class MatcherEngine:
         self._raw_live.append(raw)
         if self.index.n == 0:
             return None
-        costs = self.search.update(self.normaliser.apply(raw), now)
+        costs = self.search.step(self.normaliser.apply(raw), now)
         i = self.algorithm.choose(now, costs, self.reinforcement.inv_weights)
         if i is None:
             return None
@@ -351,7 +351,7 @@ class MatcherEngine:
         self.reinforcement.note_used(now, i)
         self._emit_actions(now, prev, i)
         self._prev = i
-        cost = float(costs[i])
+        cost = costs.at(i)
         self._last_cost = max(0.0, cost) if math.isfinite(cost) else cost  # rounding can give -1e-15
         return self._target(now, i, self._last_cost, jumped)
 

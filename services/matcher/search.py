@@ -32,9 +32,20 @@ ticks, then replaces ``D``; it costs one extra pass per tick during those ticks 
 blocking version; ``set_data`` (datasets or normalisation changed, e.g. new feature group weights) and
 ``set_live`` call it. Reinforcement weights do not enter ``D`` (selection divides by them), so a press costs
 nothing here.
+
+Pruned search (large training data, ``method``; docs/ALGORITHMS.md §1.3): every pass above reads all ``N·F``
+values, which at hours of training is longer than a tick. The frames are cut into blocks of ``B`` consecutive
+frames with their bounding box per feature. A window ending in block ``k`` only touches frames of blocks
+``k - s .. k`` (``s = ceil((W-1)/B)``), so ``||q - x||^2 >= h_k(q) = min over those boxes of dist(q, box)^2`` for
+every term, and ``LB_k = sum of h_k over the live window`` bounds every cost in the block from below (a sliding
+sum: one ``O(N/B·F)`` pass per tick for the newest live frame). Selection asks ``Costs.best`` for its one
+answer; blocks are evaluated exactly (a product per block) in the order of their bound until the bound of the
+next exceeds the best found, so a tick touches a few blocks instead of all frames; nothing drifts (every value
+is computed afresh), and a block is only skipped when its bound exceeds the best by more than rounding could.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -57,6 +68,9 @@ class SearchConfig:
     window: int = option(40, ge=1)  # W, live ticks compared: 1 s at 40 Hz (seeds 000 and 001)
     recompute_s: float = option(5.0, gt=0)  # exact refresh against float drift, s (docs/ALGORITHMS.md §1.3; ours)
     amortised_refresh: bool = True  # refresh by a fresh accumulator over W ticks instead of blocking; our choice
+    method: str = option("auto", choices=("auto", "incremental", "pruned"))  # auto: by the number of frames
+    pruned_from: int = option(20000, ge=0)  # auto: the pruned search from this many frames (bench matcher); ours
+    block: int = option(128, ge=1)  # B, frames per block of the pruned search (bench matcher); ours
 
     def check(self) -> None:
         check_fields(self, SearchError, "{}")
@@ -124,8 +138,293 @@ def _check_frames(X: np.ndarray, index: DataIndex) -> np.ndarray:
     return X
 
 
+_REL_SLACK = 1e-9  # a block is skipped only when its bound exceeds the best by more than this, relative; ours
+_ABS_SLACK = 1e-12  # and by more than this × L·(max ||x||^2 + max ||q||^2): the rounding of a product; ours
+
+
+def _ranges(exclude: Sequence[tuple[int, int]]) -> tuple[np.ndarray, np.ndarray]:
+    """Excluded ``[lo, hi)`` ranges, sorted and merged, behind a sentinel: (los, his)."""
+    los, his = [-1], [-1]
+    for lo, hi in sorted((int(a), int(b)) for a, b in exclude if b > a):
+        if lo <= his[-1]:
+            his[-1] = max(his[-1], hi)
+        else:
+            los.append(lo)
+            his.append(hi)
+    return np.array(los, dtype=np.int64), np.array(his, dtype=np.int64)
+
+
+class Costs:
+    """The windowed costs ``D(i)`` of one tick, valid until the next ``WindowedSearch.step``; asked for as
+    selection needs them: ``best`` (its one answer), ``at`` (one frame), ``vector()`` (all ``N``, the slow way
+    for the pruned search). Array-like (``np.asarray(costs)``, ``costs[i]``) for algorithms that want the vector."""
+
+    index: DataIndex
+
+    @property
+    def n(self) -> int:
+        return self.index.n
+
+    def at(self, i: int) -> float:
+        """``D(i)`` (``+inf`` where the window crosses the dataset start)."""
+        raise NotImplementedError
+
+    def best(self, scale: np.ndarray | None = None, exclude: Sequence[tuple[int, int]] = (),
+             skip_last: bool = False, limit: float = math.inf) -> tuple[int | None, float]:
+        """The frame with the smallest ``D(i)·scale(i)`` (``scale``: N positive factors, default 1) outside the
+        ``exclude`` ranges ``[lo, hi)`` (and the last frame of each dataset with ``skip_last``), the lowest such
+        frame on a tie (as ``np.argmin``), and that value; ``(None, inf)`` when none is finite. ``limit``: only a
+        best value at or below it is needed; above it the answer may be any frame or ``(None, inf)``."""
+        raise NotImplementedError
+
+    def vector(self) -> np.ndarray:
+        """All ``N`` costs (read-only)."""
+        raise NotImplementedError
+
+    @property
+    def shape(self) -> tuple[int]:
+        return (self.n,)
+
+    def __len__(self) -> int:
+        return self.n
+
+    def __getitem__(self, key):  # noqa: ANN001 (an int, or anything ndarray indexing takes)
+        if isinstance(key, (int, np.integer)):
+            return self.at(int(key))
+        return self.vector()[key]
+
+    def __array__(self, dtype=None, copy=None):  # noqa: ANN001 (numpy's protocol)
+        v = self.vector()
+        return v.astype(dtype) if dtype is not None else v
+
+
+class VectorCosts(Costs):
+    """Costs held as the whole vector (the incremental search, or a vector given to selection)."""
+
+    def __init__(self, costs: np.ndarray, index: DataIndex, scratch: np.ndarray | None = None) -> None:
+        self.costs = costs
+        self.index = index
+        self._scratch = scratch if scratch is not None and scratch.shape == costs.shape else np.empty(costs.shape)
+
+    def at(self, i: int) -> float:
+        return float(self.costs[i])
+
+    def best(self, scale: np.ndarray | None = None, exclude: Sequence[tuple[int, int]] = (),
+             skip_last: bool = False, limit: float = math.inf) -> tuple[int | None, float]:
+        if self.index.n == 0:
+            return None, math.inf
+        eff = self._scratch
+        if scale is not None:
+            np.multiply(self.costs, scale, out=eff)
+        else:
+            eff[:] = self.costs
+        if skip_last:
+            eff[self.index.last_frames] = np.inf
+        for lo, hi in exclude:
+            eff[lo:hi] = np.inf
+        i = int(np.argmin(eff))
+        v = float(eff[i])
+        return (i, v) if math.isfinite(v) else (None, math.inf)
+
+    def vector(self) -> np.ndarray:
+        return self.costs
+
+
+class _Blocks:
+    """The training frames for the pruned search: blocks of ``B`` consecutive frames and their boxes, the
+    frames padded in front by ``W-1`` rows (so a block's window rows are one slice), and per-frame flags."""
+
+    def __init__(self, X: np.ndarray, index: DataIndex, W: int, B: int) -> None:
+        n, f = X.shape
+        self.n, self.F, self.W, self.B = n, f, W, B
+        nb = max(1, -(-n // B))
+        self.nb = nb
+        ext = nb * B
+        Xe = np.empty((ext, f))
+        Xe[:n] = X
+        Xe[n:] = X[-1] if n else 0.0  # the last block padded with its last frame: its box is unchanged
+        cube = Xe.reshape(nb, B, f)
+        self.lo = np.ascontiguousarray(cube.min(axis=1).T)  # F × nb
+        self.hi = np.ascontiguousarray(cube.max(axis=1).T)
+        self.span = -(-(W - 1) // B)  # a window ending in block k reaches back into blocks k - span .. k
+        self.Xp = np.zeros((W - 1 + ext, f))
+        self.Xp[W - 1:W - 1 + n] = X
+        self.xxp = np.einsum("ij,ij->i", self.Xp, self.Xp)
+        self.xx_max = float(self.xxp.max(initial=0.0))
+        # sum of ||x||^2 over the full window ending at each frame (static: the data does not move)
+        self.xxw = np.lib.stride_tricks.sliding_window_view(self.xxp, W).sum(axis=1)
+        self.posp = np.full(ext, -1, dtype=np.int64)  # -1 past the last frame: never a window
+        self.posp[:n] = index.pos
+        self.lastp = np.zeros(ext, dtype=bool)
+        self.lastp[index.last_frames] = True
+        self.block_starts = np.arange(nb, dtype=np.int64) * B
+        self.offsets = np.arange(B + W, dtype=np.int64)
+        self._a = np.empty((f, nb))
+        self._b = np.empty((f, nb))
+        self._scale: np.ndarray | None = None
+        self._scale_minmax = (np.ones(nb), 1.0)
+        # blocks per product so that OpenBLAS stays on the calling thread (see _BLAS_SINGLE_THREAD_MNK)
+        self.per_product = max(1, _BLAS_SINGLE_THREAD_MNK // (W * (B + W - 1) * max(1, f)))
+
+    def terms(self, q: np.ndarray) -> np.ndarray:
+        """``h_k(q)``: the least squared distance from ``q`` to the boxes of blocks ``k - span .. k``."""
+        a, b = self._a, self._b
+        np.subtract(self.lo, q[:, None], out=a)
+        np.subtract(q[:, None], self.hi, out=b)
+        np.maximum(a, b, out=a)
+        np.maximum(a, 0.0, out=a)
+        g = np.einsum("ij,ij->j", a, a)
+        h = g.copy()
+        for j in range(1, min(self.span, self.nb - 1) + 1):
+            np.minimum(h[j:], g[:-j], out=h[j:])
+        return h
+
+    def scale_minmax(self, scale: np.ndarray) -> tuple[np.ndarray, float]:
+        """Per-block minimum and overall maximum of ``scale``; cached for a read-only array (reinforcement
+        weights are replaced, not changed in place, so the same read-only array means the same values)."""
+        if scale is self._scale and not scale.flags.writeable:
+            return self._scale_minmax
+        scale = np.asarray(scale, dtype=np.float64)
+        if scale.shape != (self.n,):
+            raise SearchError(f"scale: expected {self.n} factors, got shape {scale.shape}")
+        got = (np.minimum.reduceat(scale, self.block_starts), float(scale.max()))
+        if not scale.flags.writeable:
+            self._scale, self._scale_minmax = scale, got
+        return got
+
+    def evaluate(self, ks: np.ndarray, Q: np.ndarray, qq: float) -> np.ndarray:
+        """Exact ``D`` of the ``B`` frames of each block in ``ks`` for the live window ``Q`` (L×F, oldest
+        first): ``sum_l ||x||^2 + sum_l ||q_l||^2 - 2 sum_l x·q_l`` with the cross term from one product,
+        summed along its diagonals. Windows reaching before a dataset's start are not masked here."""
+        B, W, L = self.B, self.W, Q.shape[0]
+        R = B + L - 1
+        out = np.empty((ks.shape[0], B))
+        for a in range(0, ks.shape[0], self.per_product):
+            kk = ks[a:a + self.per_product]
+            nc = kk.shape[0]
+            rows = (kk * B + (W - L))[:, None] + self.offsets[:R]
+            seg = self.Xp[rows].reshape(nc * R, self.F)
+            P = Q @ seg.T                      # (L, nc·R): P[l, c·R + m + l] = q_l · x(frame m of block c, lag l)
+            cross = np.ndarray((L, nc, B), np.float64, P, 0, (P.strides[0] + 8, R * 8, 8)).sum(axis=0)
+            if L == W:
+                xw = self.xxw[kk[:, None] * B + self.offsets[:B]]
+            else:
+                xr = self.xxp[rows]
+                xw = np.ndarray((L, nc, B), np.float64, xr, 0, (8, R * 8, 8)).sum(axis=0)
+            o = out[a:a + nc]
+            np.multiply(cross, -2.0, out=o)
+            o += xw
+            o += qq
+        return out
+
+
+class PrunedCosts(Costs):
+    """Costs of the pruned search: nothing is computed until asked (see the module docstring)."""
+
+    def __init__(self, search: "WindowedSearch", tick: int) -> None:
+        self._search = search
+        self._tick = tick
+        self.index = search.index
+        self._Q: np.ndarray | None = None
+
+    def _live(self) -> tuple[np.ndarray, float]:
+        if self._search._tick != self._tick:
+            raise SearchError("costs: stale (a later step replaced them)")
+        if self._Q is None:
+            self._Q = self._search.live_window()
+            rows = np.einsum("ij,ij->i", self._Q, self._Q)
+            self._qq, self._qq_max = float(rows.sum()), float(rows.max(initial=0.0))
+        return self._Q, self._qq
+
+    def at(self, i: int) -> float:
+        Q, _ = self._live()
+        L = Q.shape[0]
+        if not 0 <= i < self.index.n:
+            raise SearchError(f"frame: {i} outside 0..{self.index.n - 1}")
+        if L == 0 or self.index.pos[i] < L - 1:
+            return math.inf
+        bl = self._search._pruned
+        d = bl.Xp[i - L + bl.W:i + bl.W] - Q
+        return float(np.einsum("ij,ij->", d, d))
+
+    def vector(self) -> np.ndarray:
+        Q, qq = self._live()
+        n, L = self.index.n, Q.shape[0]
+        if L == 0 or n == 0:
+            out = np.full(n, np.inf)
+        else:
+            bl = self._search._pruned
+            out = bl.evaluate(np.arange(bl.nb, dtype=np.int64), Q, qq).reshape(-1)[:n]
+            out[self.index.pos < L - 1] = np.inf
+        out.flags.writeable = False
+        return out
+
+    def best(self, scale: np.ndarray | None = None, exclude: Sequence[tuple[int, int]] = (),
+             skip_last: bool = False, limit: float = math.inf) -> tuple[int | None, float]:
+        Q, qq = self._live()
+        L = Q.shape[0]
+        if L == 0 or self.index.n == 0:
+            return None, math.inf
+        bl = self._search._pruned
+        bound = self._search._lb
+        smax = 1.0
+        if scale is not None:
+            smin, smax = bl.scale_minmax(scale)
+            bound = bound * smin
+        los, his = _ranges(exclude)
+        slack = _ABS_SLACK * L * (bl.xx_max + self._qq_max) * smax
+        found_v, found_i = math.inf, -1
+        B = bl.B
+        frame_offsets = bl.offsets[:B]
+
+        def evaluate(ks: np.ndarray) -> None:
+            nonlocal found_v, found_i
+            D = bl.evaluate(ks, Q, qq)
+            idx = ks[:, None] * B + frame_offsets
+            bad = bl.posp[idx] < L - 1
+            if skip_last:
+                bad |= bl.lastp[idx]
+            if los.shape[0] > 1:
+                bad |= his[np.searchsorted(los, idx, side="right") - 1] > idx
+            if scale is not None:
+                D *= np.take(scale, idx, mode="clip")
+            D[bad] = np.inf
+            v = float(D.min())
+            if not math.isfinite(v):
+                return
+            i = int(idx[D == v].min())
+            if v < found_v or (v == found_v and i < found_i):
+                found_v, found_i = v, i
+
+        nb = bl.nb
+        done = None
+        if not math.isfinite(limit):  # no bound to start from: the blocks with the smallest bounds first
+            k0 = min(8, nb)
+            first = np.argpartition(bound, k0 - 1)[:k0] if nb > k0 else np.arange(nb)
+            evaluate(first)
+            done = first
+        cut = min(limit, found_v) * (1.0 + _REL_SLACK) + slack
+        cand = np.flatnonzero(bound <= cut) if math.isfinite(cut) else np.arange(nb)
+        if done is not None and cand.size:
+            cand = cand[~np.isin(cand, done)]
+        cand = cand[np.argsort(bound[cand], kind="stable")]
+        at, size = 0, 8
+        while at < cand.shape[0]:
+            cut = min(limit, found_v) * (1.0 + _REL_SLACK) + slack
+            ks = cand[at:at + size]
+            ks = ks[bound[ks] <= cut]  # sorted: once the first is above the best, so is every later one
+            if ks.shape[0] == 0:
+                break
+            evaluate(ks)
+            at += size
+            size *= 2
+        if found_i < 0:
+            return None, math.inf
+        return found_i, found_v
+
+
 class WindowedSearch:
-    """The incremental windowed search; holds the training frames and the cost vector between ticks.
+    """The windowed search (incremental or pruned, ``SearchConfig.method``); holds the training frames and the cost vector between ticks.
 
     Layout: ``D`` is the cost vector itself (``+inf`` where no window exists), so ``update`` returns it without
     a copy. Only the first ``W`` frames of each dataset need the truncated sums the recurrence starts from;
@@ -136,6 +435,7 @@ class WindowedSearch:
         self.config.check()
         self.W = self.config.window
         self.refreshes = 0          # exact refreshes done (amortised or blocking)
+        self._tick = 0              # steps taken: a PrunedCosts answers only for its own tick
         self._set_arrays(np.zeros((0, 0)), DataIndex.empty())
         self.reset_live()
 
@@ -144,6 +444,20 @@ class WindowedSearch:
         self.index = index
         n, f = X.shape
         self.n_features = f
+        cfg = self.config
+        self.method = cfg.method if cfg.method != "auto" else \
+            ("pruned" if n >= max(1, cfg.pruned_from) else "incremental")
+        self._pruned: _Blocks | None = None
+        if self.method == "pruned":
+            self._pruned = _Blocks(X, index, self.W, cfg.block)
+            self._ring = np.zeros((self.W, self._pruned.nb))  # h_k of each live frame, by its live ring slot
+            # LB_k is the ring summed afresh each tick (a bound must not drift), by groups of g slots: the group
+            # of the new slot, then the group sums (W/g + g rows instead of W)
+            self._group = max(1, int(round(math.sqrt(self.W))))
+            self._gsum = np.zeros((-(-self.W // self._group), self._pruned.nb))
+            self._lb = np.zeros(self._pruned.nb)
+            X = X[:0]                                         # the incremental arrays stay empty
+            n = 0
         # A = [-2 x, 1, ||x||^2]^T, so that [q, ||q||^2, 1] @ A = ||q - x_i||^2 for all i
         A = np.empty((f + 2, n))
         A[:f] = -2.0 * X.T
@@ -169,6 +483,7 @@ class WindowedSearch:
         self._hprev = np.maximum(np.arange(hidx.shape[0]) - 1, 0)
         self._Dh = np.zeros(hidx.shape[0])         # truncated sums at those frames
         self._inf_h = np.full(hidx.shape[0], np.inf)
+        self._scratch = np.empty(n)                # selection's effective costs (VectorCosts.best)
 
     def set_data(self, X: np.ndarray, index: DataIndex, now: float | None = None,
                  live: np.ndarray | None = None) -> None:
@@ -194,6 +509,11 @@ class WindowedSearch:
         self._Dh[:] = 0.0
         self._shadow_terms = -1      # -1: no amortised refresh in progress
         self._last_refresh = now
+        self._tick += 1
+        if self._pruned is not None:
+            self._ring[:] = 0.0
+            self._gsum[:] = 0.0
+            self._lb[:] = 0.0
 
     def set_live(self, live: np.ndarray, now: float | None = None) -> None:
         """Replace the live window by ``live`` (L×F, oldest first, L ≤ W) and recompute ``D`` exactly."""
@@ -237,9 +557,32 @@ class WindowedSearch:
             raise SearchError("q: non-finite feature")
         return q
 
+    def step(self, q: np.ndarray, now: float) -> Costs:
+        """Slide the live window by one tick with the normalised live frame ``q``; returns this tick's costs
+        (valid until the next call): what selection asks of them is all a tick computes in the pruned search."""
+        if self._pruned is None:
+            return VectorCosts(self.update(q, now), self.index, self._scratch)
+        q = self._check_q(q)
+        slot = self._head
+        self._push_live(q)
+        self._tick += 1
+        self._ring[slot] = self._pruned.terms(q)
+        g = slot // self._group
+        np.sum(self._ring[g * self._group:(g + 1) * self._group], axis=0, out=self._gsum[g])
+        np.sum(self._gsum, axis=0, out=self._lb)
+        return PrunedCosts(self, self._tick)
+
+    def _sum_ring(self) -> None:
+        for g in range(self._gsum.shape[0]):
+            np.sum(self._ring[g * self._group:(g + 1) * self._group], axis=0, out=self._gsum[g])
+        np.sum(self._gsum, axis=0, out=self._lb)
+
     def update(self, q: np.ndarray, now: float) -> np.ndarray:
         """Slide the live window by one tick with the normalised live frame ``q``; returns the cost vector
-        (``+inf`` where no window exists) as a read-only view, valid until the next call."""
+        (``+inf`` where no window exists) as a read-only view, valid until the next call. The pruned search
+        computes the whole vector for it (``O(N·W·F)``): use ``step`` there."""
+        if self._pruned is not None:
+            return self.step(q, now).vector()
         q = self._check_q(q)
         old = self._push_live(q)
         n = self.index.n
@@ -327,11 +670,19 @@ class WindowedSearch:
             self.recompute(now)
 
     def recompute(self, now: float | None = None) -> None:
-        """Exact ``O(N·W·F)`` recomputation of ``D`` from the live window."""
+        """Exact ``O(N·W·F)`` recomputation of ``D`` from the live window (the pruned search: of its bounds)."""
         self._shadow_terms = -1
         if now is not None:
             self._last_refresh = now
         live = self.live_window()
+        if self._pruned is not None:
+            self._tick += 1
+            self._ring[:] = 0.0
+            for k, q in enumerate(live):  # slots as _push_live filled them
+                self._ring[(self._head - live.shape[0] + k) % self.W] = self._pruned.terms(q)
+            self._sum_ring()
+            self.refreshes += 1
+            return
         f = self.n_features
         S, Sn = self._S, self._Sn
         S[:] = 0.0
@@ -352,6 +703,8 @@ class WindowedSearch:
         """A copy of the current cost vector (all ``+inf`` before the first live frame)."""
         if self._n_live == 0:
             return np.full(self.index.n, np.inf)
+        if self._pruned is not None:
+            return PrunedCosts(self, self._tick).vector().copy()
         return self._D.copy()
 
 

@@ -24,7 +24,7 @@ import numpy as np
 
 from common.config import check_fields, option
 
-from .search import DataIndex
+from .search import Costs, DataIndex, VectorCosts
 
 
 class SelectionError(ValueError):
@@ -90,9 +90,15 @@ class Reinforcement:
                     w[index.starts[k]:index.ends[k]] = src
         self.index = index
         self.weights = w
-        self.inv_weights = 1.0 / w
+        self._set_inv(1.0 / w)
         self._by_name = {name: w[index.starts[k]:index.ends[k]] for k, name in enumerate(index.names)}
         self._used.clear()
+
+    def _set_inv(self, inv: np.ndarray) -> None:
+        """``inv_weights`` is replaced, never changed in place, and read-only: the pruned search keeps its
+        per-block minimum for as long as it gets the same array (see ``search._Blocks.scale_minmax``)."""
+        inv.flags.writeable = False
+        self.inv_weights = inv
 
     def weights_of(self, name: str) -> np.ndarray:
         """A copy of the weights of one dataset."""
@@ -130,7 +136,9 @@ class Reinforcement:
             entry.append((name, g - self.index.starts[k], self.weights[g].copy()))
         c = self.config
         self.weights[frames] = np.clip(self.weights[frames] * factor, c.min_weight, c.max_weight)
-        self.inv_weights[frames] = 1.0 / self.weights[frames]
+        inv = self.inv_weights.copy()
+        inv[frames] = 1.0 / self.weights[frames]
+        self._set_inv(inv)
         if c.undo_depth > 0:
             self._undo.append((kind, entry))
             while len(self._undo) > c.undo_depth:
@@ -154,6 +162,7 @@ class Reinforcement:
             return []
         _, entry = self._undo.pop()
         changed = []
+        inv = self.inv_weights.copy()
         for name, local, old in entry:
             arr = self._by_name.get(name)
             if arr is None or arr.shape[0] <= int(local.max(initial=-1)):
@@ -161,8 +170,10 @@ class Reinforcement:
             arr[local] = old
             k = self.index.names.index(name)
             g = local + self.index.starts[k]
-            self.inv_weights[g] = 1.0 / self.weights[g]
+            inv[g] = 1.0 / self.weights[g]
             changed.append(name)
+        if changed:
+            self._set_inv(inv)
         return changed
 
     @property
@@ -218,39 +229,40 @@ class PatchSelector:
         return max(int(self.index.starts[k]), frame - r), min(int(self.index.ends[k]), frame + r + 1)
 
     # -- per tick ---------------------------------------------------------------------------------------------
-    def choose(self, now: float, costs: np.ndarray, inv_weights: np.ndarray | None = None) -> int | None:
-        """The frame to play now, or None when no frame has a finite cost."""
+    def choose(self, now: float, costs: Costs | np.ndarray, inv_weights: np.ndarray | None = None) -> int | None:
+        """The frame to play now, or None when no frame has a finite cost. ``costs``: this tick's ``Costs``
+        (``WindowedSearch.step``) or the cost vector. The continuation is weighed on its own and the rest is
+        one ``Costs.best`` question, bounded by the continuation's value: the same frame as ``np.argmin`` over
+        the effective costs, lowest frame on a tie."""
         n = self.index.n
-        if costs.shape[0] != n:
-            raise SelectionError(f"costs: {costs.shape[0]} entries for {n} frames")
+        if not isinstance(costs, Costs):
+            costs = np.asarray(costs)
+            if costs.shape[0] != n:
+                raise SelectionError(f"costs: {costs.shape[0]} entries for {n} frames")
+            costs = VectorCosts(costs, self.index, self._eff)
+        elif costs.n != n:
+            raise SelectionError(f"costs: {costs.n} entries for {n} frames")
         if n == 0:
             return None
         cfg = self.config
-        eff = self._eff
-        use_w = cfg.use_weights and inv_weights is not None
-        if use_w:
-            np.multiply(costs, inv_weights, out=eff)
-        else:
-            eff[:] = costs
-        eff[self.index.last_frames] = np.inf
+        scale = inv_weights if cfg.use_weights and inv_weights is not None else None
         c = self.continuation() if cfg.sticky or cfg.blacklist else None
-        c_cost = float(eff[c]) if c is not None else math.inf
+        exclude: list[tuple[int, int]] = []
         if cfg.blacklist and self._black:
             self._black = [b for b in self._black if b[2] > now]
-            for lo, hi, _ in self._black:
-                eff[lo:hi] = np.inf
+            exclude = [(lo, hi) for lo, hi, _ in self._black]
+        c_val = math.inf
         if c is not None:
-            eff[c] = c_cost / (1.0 + self.bonus(now)) if cfg.sticky else c_cost
-        best = int(np.argmin(eff))
-        if not math.isfinite(eff[best]) and cfg.blacklist and self._black:
+            c_cost = costs.at(c) * float(scale[c]) if scale is not None else costs.at(c)
+            c_val = c_cost / (1.0 + self.bonus(now)) if cfg.sticky else c_cost
+            exclude.append((c, c + 1))
+        best, value = costs.best(scale, exclude, skip_last=True, limit=c_val)
+        if c is not None and (best is None or c_val < value or (c_val == value and c < best)):
+            best, value = c, c_val
+        if not math.isfinite(value) and cfg.blacklist and self._black:
             # everything barred: ignore the blacklist this tick rather than stall
-            if use_w:
-                np.multiply(costs, inv_weights, out=eff)
-            else:
-                eff[:] = costs
-            eff[self.index.last_frames] = np.inf
-            best = int(np.argmin(eff))
-        if not math.isfinite(eff[best]):
+            best, value = costs.best(scale, (), skip_last=True)
+        if best is None or not math.isfinite(value):
             self.prev = None
             self.last_event = "none"
             return None
