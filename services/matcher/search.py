@@ -326,6 +326,7 @@ class PrunedCosts(Costs):
         self._tick = tick
         self.index = search.index
         self._Q: np.ndarray | None = None
+        self.evaluated = 0  # blocks evaluated exactly by the last ``best`` (the rest were pruned)
 
     def _live(self) -> tuple[np.ndarray, float]:
         if self._search._tick != self._tick:
@@ -377,8 +378,11 @@ class PrunedCosts(Costs):
         B = bl.B
         frame_offsets = bl.offsets[:B]
 
+        self.evaluated = 0
+
         def evaluate(ks: np.ndarray) -> None:
             nonlocal found_v, found_i
+            self.evaluated += ks.shape[0]
             D = bl.evaluate(ks, Q, qq)
             idx = ks[:, None] * B + frame_offsets
             bad = bl.posp[idx] < L - 1

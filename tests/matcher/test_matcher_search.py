@@ -164,3 +164,89 @@ def test_long_windows_and_dataset_edges(W, amortised):
         if W - 2 <= t <= W + 2 or t % 3 == 0:
             _compare(search, X, index, live[-W:], costs)
     assert search.refreshes >= 1
+
+
+def _reference_best(ref: np.ndarray, index: DataIndex, scale, exclude, skip_last: bool):
+    """What selection computes over a cost vector: argmin of cost × scale outside the excluded frames."""
+    eff = ref * (scale if scale is not None else 1.0)
+    if skip_last:
+        eff[index.last_frames] = np.inf
+    for lo, hi in exclude:
+        eff[lo:hi] = np.inf
+    i = int(np.argmin(eff)) if eff.size else 0
+    return (i, float(eff[i])) if eff.size and np.isfinite(eff[i]) else (None, np.inf)
+
+
+@settings(max_examples=40, deadline=None)
+@given(lengths=st.lists(st.integers(0, 120), min_size=1, max_size=6), W=st.integers(1, 12),
+       F=st.integers(1, 4), B=st.integers(1, 20), ticks=st.integers(1, 50), seed=st.integers(0, 10_000),
+       walk=st.booleans())
+def test_pruned_equals_naive_property(lengths, W, F, B, ticks, seed, walk):
+    """The pruned search gives the naive costs (vector, single frames) and the naive best under selection's
+    questions (scale, excluded ranges, last frames), through a short window, set_data and reset_live."""
+    rng = np.random.default_rng(seed)
+    index = DataIndex([f"d{k}" for k in range(len(lengths))], lengths)
+    X = rng.standard_normal((index.n, F))
+    if walk:  # smooth data: tight boxes, so most blocks are pruned
+        X = np.cumsum(X * 0.1, axis=0)
+    search = WindowedSearch(SearchConfig(window=W, method="pruned", block=B))
+    search.set_data(X, index)
+    live = []
+    for t in range(ticks):
+        if t == ticks // 2 and index.n:  # new data mid-way: a dataset more, the live window kept
+            index = DataIndex(index.names + ("new",), list(index.lengths) + [17])
+            X = np.concatenate([X, rng.standard_normal((17, F))])
+            search.set_data(X, index)
+        if t == 2 * ticks // 3:
+            search.reset_live()
+            live = []
+        src = X[rng.integers(index.n)] if index.n and t % 4 else rng.standard_normal(F)
+        live.append(src + rng.standard_normal(F) * 0.05)
+        costs = search.step(live[-1], t * 0.025)
+        ref = naive_costs(X, index, np.array(live[-W:]))
+        vec = costs.vector()
+        assert np.array_equal(np.isinf(vec), np.isinf(ref))
+        fin = np.isfinite(ref)
+        np.testing.assert_allclose(vec[fin], ref[fin], rtol=1e-6, atol=1e-9)
+        if index.n:
+            i = int(rng.integers(index.n))
+            assert costs.at(i) == pytest.approx(ref[i], rel=1e-9, abs=1e-9) if fin[i] else np.isinf(costs.at(i))
+        scale = rng.uniform(0.2, 3.0, index.n) if t % 2 else None
+        exclude = [(int(a), int(a) + int(rng.integers(0, 30))) for a in rng.integers(0, max(1, index.n), 2)]
+        for args in ((None, (), False), (scale, exclude, True)):
+            want = _reference_best(ref, index, *args)
+            got = costs.best(*args)
+            assert got[0] == want[0]
+            if want[0] is not None:
+                assert got[1] == pytest.approx(want[1], rel=1e-9, abs=1e-9)
+
+
+def test_pruning_skips_far_blocks_but_not_the_one_holding_the_best():
+    """Decoy blocks whose boxes contain the query (bound 0) but whose frames all cost 1, the best frame in a
+    block with a larger bound (0.01), and far blocks (bound 100): the search must evaluate past the decoys to
+    the best, and prunes the far blocks. Stopping at the first blocks, or skipping a block whose bound is below
+    the best found so far, gives a decoy."""
+    B, decoys = 4, 40
+    values = [[-1.0, 1.0, -1.0, 1.0]] * decoys + [[0.1, 5.0, 5.0, 5.0]] + [[10.0] * 4] * 60
+    X = np.array(values).reshape(-1, 1)
+    index = DataIndex(["a"], [X.shape[0]])
+    search = WindowedSearch(SearchConfig(window=1, method="pruned", block=B))
+    search.set_data(X, index)
+    costs = search.step(np.zeros(1), 0.0)
+    assert costs.best() == (decoys * B, pytest.approx(0.01))
+    assert decoys + 1 <= costs.evaluated < X.shape[0] // B
+    assert int(np.argmin(naive_costs(X, index, np.zeros((1, 1))))) == decoys * B
+
+
+def test_auto_method_by_size_and_stale_costs():
+    rng = np.random.default_rng(3)
+    small, large = DataIndex(["a"], [50]), DataIndex(["a"], [500])
+    search = WindowedSearch(SearchConfig(window=5, pruned_from=400))
+    search.set_data(rng.standard_normal((50, 2)), small)
+    assert search.method == "incremental"
+    search.set_data(rng.standard_normal((500, 2)), large)
+    assert search.method == "pruned"
+    costs = search.step(np.zeros(2), 0.0)
+    search.step(np.ones(2), 0.025)
+    with pytest.raises(SearchError, match="stale"):
+        costs.best()

@@ -201,3 +201,34 @@ def test_config_errors_name_the_field():
     sel = _selector(10)
     with pytest.raises(SelectionError, match="costs"):
         sel.choose(0.0, np.zeros(5), None)
+
+
+@pytest.mark.parametrize("sticky", [True, False])
+def test_pruned_search_gives_the_same_choices_as_the_cost_vector(sticky):
+    """Dancer selection over the pruned search's ``Costs`` and over the incremental search's cost vector
+    choose the same frame at every tick: sticky patches, blacklist (regions left), weights after presses."""
+    from services.matcher.search import SearchConfig, WindowedSearch
+    rng = np.random.default_rng(11)
+    lengths = [700, 90, 1200, 41, 500]
+    index = DataIndex([f"d{k}" for k in range(len(lengths))], lengths)
+    X = np.cumsum(rng.standard_normal((index.n, 4)) * 0.1, axis=0)
+    searches = [WindowedSearch(SearchConfig(window=20, method=m, block=16)) for m in ("incremental", "pruned")]
+    sels = [PatchSelector(SelectionConfig(sticky=sticky, region_frames=20)) for _ in searches]
+    r = Reinforcement()
+    r.set_data(index)
+    for s, sel in zip(searches, sels):
+        s.set_data(X, index)
+        sel.set_data(index)
+    src, events = 100, set()
+    for k in range(600):
+        now = k * DT
+        if k % 120 == 0:
+            src = int(rng.integers(index.n - 60))
+        q = X[src + k % 120] + rng.standard_normal(4) * 0.05
+        got = [sel.choose(now, s.step(q, now), r.inv_weights) for s, sel in zip(searches, sels)]
+        assert got[0] == got[1], f"tick {k}"
+        events.add(sels[0].last_event)
+        r.note_used(now, got[0])
+        if k % 90 == 45:
+            (r.approve if k % 180 == 45 else r.disapprove)(now)
+    assert {"continue", "leave"} <= events
