@@ -1,10 +1,11 @@
 """Joint profiles of a Dynamixel chain: which servo is which joint, and how its ticks map to the joint's radians.
 
-A profile is a TOML file (``sbd calibrate dynamixel`` writes one; ``profiles/spine_ax12.toml`` ships)::
+A profile is a TOML file (``sbd calibrate dynamixel`` writes one; ``profiles/spine_ax12.toml`` and ``profiles/koch_arm.toml``
+ship)::
 
     model = "AX-12A"          # optional: servo model (control_tables.MODELS); default: the protocol's default
-    body = "spine"            # optional: the body (bodies/<name>.toml) whose joints these servos drive; a
-                              # joint without lower/upper/max_speed takes the body's
+    body = "spine"            # optional: the body (bodies/<name>.toml: a spine, an arm, a humanoid) whose joints
+                              # these servos drive; a joint without lower/upper/max_speed takes the body's
     [[joints]]                # one table per joint, in wire order
     name = "head_tilt"        # joint name on the wire (joints/<robot>, cmd/<robot>)
     id = 1                    # servo id on the bus
@@ -30,7 +31,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from bodies import SpineBody, load_body
+from bodies import ArticulatedBody, SpineBody, load_body
 from common.config import ConfigError, check_fields, from_mapping, load_toml, option
 
 from .control_tables import ControlTable, RegisterError, table_for
@@ -141,8 +142,9 @@ def _with_body_limits(rows: list[dict], body_name: Any, source: str) -> list[dic
         body = load_body(body_name)
     except ConfigError as exc:
         raise ProfileError(f"option 'body'{where}: {exc}") from None
-    if not isinstance(body, SpineBody):
-        raise ProfileError(f"option 'body'{where}: {body_name!r} is a {body.kind} body, not a spine")
+    if not isinstance(body, (SpineBody, ArticulatedBody)):
+        raise ProfileError(f"option 'body'{where}: {body_name!r} is a {body.kind} body, not one with servo joints "
+                           "(spine, arm, humanoid)")
     out = []
     for k, row in enumerate(rows):
         name = row.get("name")
