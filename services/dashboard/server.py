@@ -7,8 +7,10 @@
     GET  /events        SSE: ``snapshot`` first (with this page's client id), then ``live`` and ``status``
                         events as the service broadcasts them, and a ``: ping`` comment after a quiet second
     GET  /api/state     the snapshot as JSON (no client id)
+    GET  /api/body/R    the body of robot R for the 3-D view (404 when it has none)
     POST /api/press     {button, pressed?, client?}: a press of the virtual button box
     POST /api/pose      {entity, x, y, theta?, end?, client?}: a dragged marker
+    POST /api/touch     {robot, sensor, pressed, client?}: a face of the drawn robot pressed or let go
     POST /api/release   {client}: the page is going away; release what it holds
 
 A handler's ``ValueError`` is a 400 reply ``{error}`` naming the field; anything else a 500. A page that
@@ -50,6 +52,10 @@ class Handlers(Protocol):
              end: bool) -> dict: ...
 
     def release(self, client: str) -> dict: ...
+
+    def body(self, robot: str) -> dict: ...
+
+    def touch(self, client: str | None, robot: str, sensor: str, pressed: bool) -> dict: ...
 
     def client_gone(self, client: str) -> None: ...
 
@@ -198,6 +204,11 @@ class _Handler(BaseHTTPRequestHandler):
             self.end_headers()
         elif path == "/api/state":
             self._json(200, self.server.dashboard.handlers.snapshot())
+        elif path.startswith("/api/body/"):
+            try:
+                self._json(200, self.server.dashboard.handlers.body(path[len("/api/body/"):]))
+            except LookupError as exc:
+                self._json(404, {"error": str(exc)})
         else:
             self._json(404, {"error": f"no such page: {path}"})
 
@@ -242,7 +253,8 @@ class _Handler(BaseHTTPRequestHandler):
     # -- POST ----------------------------------------------------------------------------------------------
     def do_POST(self) -> None:
         path = self.path.split("?", 1)[0]
-        routes = {"/api/press": self._press, "/api/pose": self._pose, "/api/release": self._release}
+        routes = {"/api/press": self._press, "/api/pose": self._pose, "/api/touch": self._touch,
+                  "/api/release": self._release}
         route = routes.get(path)
         if route is None:
             self._json(404, {"error": f"no such control: {path}"})
@@ -285,6 +297,13 @@ class _Handler(BaseHTTPRequestHandler):
             raise ValueError("field 'end': expected true or false")
         return self.server.dashboard.handlers.pose(_client(body), _text(body, "entity"), _number(body, "x"),
                                                    _number(body, "y"), theta, end)
+
+    def _touch(self, body: dict) -> dict:
+        pressed = body.get("pressed")
+        if not isinstance(pressed, bool):
+            raise ValueError("field 'pressed': expected true or false")
+        return self.server.dashboard.handlers.touch(_client(body), _text(body, "robot"), _text(body, "sensor"),
+                                                    pressed)
 
     def _release(self, body: dict) -> dict:
         return self.server.dashboard.handlers.release(_text(body, "client"))

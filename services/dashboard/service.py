@@ -5,6 +5,11 @@ Follows ``pose/*``, ``joints/*``, ``mode`` and the liveliness tokens ``alive/**`
 own thread; serves the page and its SSE stream (``server``) and sends it a ``live`` frame ``--fps`` times a
 second and a ``status`` event after every poll and on every liveliness change.
 
+Arms and humanoids are drawn in 3-D from their body (``bodies.load_body``) and ``joints/<robot>``, with the
+effector target (``target/<robot>`` kind ``effector``) and the faces ``touch/<robot>`` says are pressed; which body a
+robot has comes from its device's status (``body``, polled from ``srv/device/*/status``) or ``--body ROBOT=NAME``.
+A face of the drawing held down with the mouse is a touch: ``touch/<robot>`` pressed, then released.
+
 The page's controls go to the bus as a real box's would: the teaching buttons are presses of the virtual box
 ``device/<--device>/button`` (ui-buttons decides chords, holds and modes exactly as for the Arduino box; undo is
 the approve+disapprove chord), and a dragged marker is published as ``pose/<entity>`` by the service's loop at a
@@ -17,13 +22,14 @@ import threading
 import time
 from dataclasses import dataclass
 
+from bodies import ArticulatedBody, load_body
 from common.bus import Publisher
 from common.buttons import BUTTONS, UNDO_CHORD
 from common.config import CommonOptions, ConfigError, option
 from common.keys import check_id
 from common.service import Service
 from services.dashboard.server import DashboardServer
-from services.dashboard.state import DashboardConfig, DashboardState
+from services.dashboard.state import DashboardConfig, DashboardState, body_view
 
 DATASETS_EVERY_S = 2.0  # the datasets list is refreshed at least this often (our choice)
 DRAG_TIMEOUT_S = 0.5    # a drag the page stopped updating (closed, frozen) ends after this long (our choice; the
@@ -55,11 +61,37 @@ class DashboardOptions(CommonOptions):
     fps: float = option(25.0, "Hz of the live frames sent to the page", gt=0)
     drag_rate: float = option(40.0, "Hz of the poses of a dragged marker (seed 000's motion capture ran at 40 Hz)",
                               gt=0)
-    poll: float = option(2.0, "Hz of the matcher status polls", gt=0)
+    poll: float = option(2.0, "Hz of the matcher and device status polls", gt=0)
+    body: list[str] = option([], "ROBOT=NAME: the body (a shipped name or a .toml path) of a robot whose device "
+                                 "status names none; repeatable", repeat=True, metavar="ROBOT=NAME")
 
     def validate(self) -> None:
         super().validate()
         parse_http(self.http)
+        for robot, name in parse_bodies(self.body).items():
+            load_articulated(name, f"option 'body' ({robot}={name})")
+
+
+def parse_bodies(values: list[str]) -> dict[str, str]:
+    """``["arm1=so101", ...]`` → ``{"arm1": "so101"}``; ConfigError naming the bad entry."""
+    out = {}
+    for value in values:
+        robot, sep, name = value.partition("=")
+        if not sep or not name:
+            raise ConfigError(f"option 'body': expected ROBOT=NAME such as arm1=so101, got {value!r}")
+        try:
+            out[check_id(robot, "robot")] = name
+        except ValueError as exc:
+            raise ConfigError(f"option 'body': {exc}") from None
+    return out
+
+
+def load_articulated(name: str, where: str) -> ArticulatedBody:
+    """The arm or humanoid body ``name``; ConfigError (``where`` first) for another kind or a bad file."""
+    body = load_body(name)
+    if not isinstance(body, ArticulatedBody):
+        raise ConfigError(f"{where}: {name!r} is a {body.kind} body; the 3-D view draws arms and humanoids")
+    return body
 
 
 class DashboardService(Service):
@@ -84,7 +116,12 @@ class DashboardService(Service):
         self._poll_now = threading.Event()  # a liveliness change: poll and send the status at once
         self._poller: threading.Thread | None = None
         self._ds_signature: dict[str, tuple] = {}
-        self.counts = {"poses": 0, "presses": 0, "released": 0, "polls": 0, "poll_errors": 0, "refused": 0}
+        self._option_bodies = parse_bodies(options.body)
+        self._bodies: dict[str, dict | str] = {}  # body name -> body_view, or the error loading it gave
+        self._touching: dict[str, set[tuple[str, str]]] = {}  # page -> (robot, sensor) it holds pressed
+        self._touch_pubs: dict[str, Publisher] = {}
+        self.counts = {"poses": 0, "presses": 0, "released": 0, "polls": 0, "poll_errors": 0, "refused": 0,
+                       "touches": 0}
 
     def setup(self) -> None:
         assert self.bus is not None
@@ -93,6 +130,10 @@ class DashboardService(Service):
                            "*")
         self.bus.subscribe("joints",
                            lambda key, msg: self.state.on_joints(key.rsplit("/", 1)[1], msg, time.time()), "*")
+        self.bus.subscribe("target",
+                           lambda key, msg: self.state.on_target(key.rsplit("/", 1)[1], msg, time.time()), "*")
+        self.bus.subscribe("touch",
+                           lambda key, msg: self.state.on_touch(key.rsplit("/", 1)[1], msg, time.time()), "*")
         self.mode_heard = self.bus.latest("mode")
         self.bus.watch_alive(self._on_alive)
         host, port = parse_http(self.options.http)
@@ -130,7 +171,7 @@ class DashboardService(Service):
         if self.server is not None:
             self.server.close()  # ends every stream: their held buttons are released on the way
         with self._lock:
-            clients = list(self._held)
+            clients = set(self._held) | set(self._touching)
         for client in clients:
             self.release(client)
         if self._poller is not None:
@@ -158,6 +199,7 @@ class DashboardService(Service):
             self._poll_now.clear()
             try:
                 changed = self._poll_matchers(timeout=min(period * 0.8, 1.0))
+                self._poll_devices(timeout=min(period * 0.8, 1.0))
                 if changed or started >= datasets_due:
                     self._poll_datasets(timeout=min(period * 0.8, 1.0))
                     datasets_due = started + DATASETS_EVERY_S
@@ -189,6 +231,20 @@ class DashboardService(Service):
                 changed = True
         return changed
 
+    def _poll_devices(self, timeout: float) -> None:
+        """The body each device says its robot has (a ``body`` field in its status)."""
+        for key, reply in self.bus.query(f"{self.bus.keys.prefix}/srv/device/*/status", timeout=timeout):
+            body = reply.get("body") if key and "error" not in reply else None
+            if isinstance(body, str) and body:
+                instance = key.split("/")[-2]
+                robot = str(reply.get("robot") or (reply.get("id") if instance == "*" else instance) or "")
+                if robot:
+                    self.state.on_device_body(robot, body)
+
+    def bodies(self) -> dict[str, str]:
+        """Robot → body name: what its device says, else ``--body``."""
+        return {**self._option_bodies, **self.state.device_bodies()}
+
     def _poll_datasets(self, timeout: float) -> None:
         """The datasets of every robot a matcher answered for (its active matcher answers under the robot)."""
         for robot in self.state.robots():
@@ -206,7 +262,7 @@ class DashboardService(Service):
         status = self.state.status(time.time())
         age = self._mode_age()
         status.update({"mode": self.mode, "mode_age": age, "mode_owned": age is not None and age <= MODE_SILENT_S,
-                       "clients": self.server.client_count() if self.server else 0})
+                       "clients": self.server.client_count() if self.server else 0, "bodies": self.bodies()})
         return status
 
     # -- the page's side (Handlers of the server; called on HTTP threads) ----------------------------------
@@ -219,6 +275,56 @@ class DashboardService(Service):
                           "puppets": list(self.options.puppets), "buttons": list(self.buttons),
                           "http": self.server.url if self.server else None}
         return snap
+
+    def body(self, robot: str) -> dict:
+        """The drawing of ``robot``'s body (``body_view``); LookupError when it has none or it cannot be read."""
+        name = self.bodies().get(robot)
+        if name is None:
+            raise LookupError(f"robot {robot!r} has no known body (its device's status names none and no "
+                              f"--body {robot}=NAME was given)")
+        with self._lock:
+            view = self._bodies.get(name)
+        if view is None:
+            try:
+                view = body_view(load_articulated(name, f"body of {robot!r}"))
+            except ConfigError as exc:
+                view = str(exc)
+            with self._lock:
+                self._bodies[name] = view
+        if isinstance(view, str):
+            raise LookupError(view)
+        return {"robot": robot, **view}
+
+    def touch(self, client: str | None, robot: str, sensor: str, pressed: bool) -> dict:
+        """A face of the drawn robot pressed (True) or let go (False): ``touch/<robot>`` ``{t, sensor, pressed}``,
+        as a real touch pad's edges."""
+        if self._quit.is_set():
+            raise ValueError("the dashboard is stopping")
+        check_id(robot, "robot")
+        try:
+            faces = self.body(robot)
+        except LookupError as exc:
+            raise ValueError(f"field 'robot': {exc}") from None
+        link, _, face = sensor.partition("/")
+        if face not in faces["faces"] or not any(k["name"] == link and k["size"] for k in faces["links"]):
+            raise ValueError(f"field 'sensor': {sensor!r} is not a face of {robot}'s body {faces['name']!r} "
+                             f"(<link>/<face>, faces {', '.join(faces['faces'])})")
+        owner = client or ""
+        with self._lock:
+            held = self._touching.setdefault(owner, set())
+            (held.add if pressed else held.discard)((robot, sensor))
+            if not held:
+                self._touching.pop(owner, None)
+            self._put_touch(robot, sensor, pressed)
+        return {"ok": True, "published": {"robot": robot, "sensor": sensor, "pressed": pressed}}
+
+    def _put_touch(self, robot: str, sensor: str, pressed: bool) -> None:
+        with self._lock:
+            pub = self._touch_pubs.get(robot)
+            if pub is None:
+                pub = self._touch_pubs[robot] = self.publisher("touch", robot)
+            pub.put({"t": time.time(), "sensor": sensor, "pressed": pressed})
+            self.counts["touches"] += 1
 
     def press(self, client: str | None, button: str, pressed: bool | None) -> dict:
         """A press of the virtual box: ``pressed`` True/False mirrors the page's button going down/up, None is
@@ -252,9 +358,14 @@ class DashboardService(Service):
             for name in held:
                 self.button_pub.put({"t": time.time(), "button": name, "pressed": False})
                 self.counts["released"] += 1
-        if held:
-            self.log.info("page %s went away holding %s: released", client or "(anonymous)", ", ".join(held))
-        return {"ok": True, "released": held}
+            touching = sorted(self._touching.pop(client, set()))
+            for robot, sensor in touching:
+                self._put_touch(robot, sensor, False)
+                self.counts["released"] += 1
+        let_go = held + [f"{robot}:{sensor}" for robot, sensor in touching]
+        if let_go:
+            self.log.info("page %s went away holding %s: released", client or "(anonymous)", ", ".join(let_go))
+        return {"ok": True, "released": let_go}
 
     def client_gone(self, client: str) -> None:
         self.release(client)  # the bus is still open: teardown closes the server first

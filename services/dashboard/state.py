@@ -15,6 +15,8 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Any
 
+from bodies import ArticulatedBody
+from bodies.articulated import FACES
 from common.config import check_fields, option
 
 # Fields of a matcher's status reply that the page shows (docs/WIRE.md §8).
@@ -40,6 +42,18 @@ class DashboardConfig:
 
     def __post_init__(self) -> None:
         check_fields(self, ValueError, "DashboardConfig.{}")
+
+
+def body_view(body: ArticulatedBody) -> dict:
+    """What the page needs to draw an arm or humanoid (``GET /api/body/<robot>``): its links in tree order with
+    their frames, hinges and boxes (docs/BODIES.md §2), the tool centre point and the touch faces."""
+    tcp = body.tcp
+    return {"name": body.name, "kind": body.kind, "floating": body.floating, "start_height": body.start_height,
+            "joints": list(body.names), "rest": body.rest, "faces": list(FACES),
+            "tcp": {"link": tcp[0], "pos": list(tcp[1])} if tcp else None,
+            "links": [{"name": k.name, "parent": k.parent, "pos": list(k.pos), "quat": list(k.quat),
+                       "joint": k.joint, "axis": list(k.axis), "size": list(k.size) if k.size else None,
+                       "geom_pos": list(k.geom_pos)} for k in body.links]}
 
 
 class _Track:
@@ -96,6 +110,9 @@ class DashboardState:
         self._timeline: deque[dict] = deque(maxlen=int(self.config.timeline_len))
         self._services: dict[tuple[str, str], dict] = {}
         self._anchors: dict[str, tuple[float, float]] = {}  # entity -> where its drag heading was last set
+        self._targets: dict[str, tuple[dict, float]] = {}  # robot -> (newest effector target, now it came)
+        self._touch: dict[str, set[str]] = {}  # robot -> sensors pressed now (from touch/<robot> edges)
+        self._device_bodies: dict[str, str] = {}  # robot -> body its device's status names
         self._drag_theta: dict[str, float] = {}
 
     # -- inputs --------------------------------------------------------------------------------------------
@@ -121,6 +138,30 @@ class DashboardState:
             if not track.history or now - track.history[-1][0] >= self.config.joints_step_s:
                 track.history.append((now, list(msg["position"])))
             self._trim(track.history, now - self.config.joints_s)
+
+    def on_target(self, robot: str, msg: dict, now: float) -> None:
+        """A ``target/<robot>``; effector targets are drawn (a point in the robot's base frame), another kind
+        means the effector target is no longer the current one."""
+        with self._lock:
+            if msg.get("kind") == "effector":
+                self._targets[robot] = (msg, now)
+            else:
+                self._targets.pop(robot, None)
+
+    def on_touch(self, robot: str, msg: dict, now: float) -> None:
+        """A ``touch/<robot>`` edge: the sensor is lit from its press to its release."""
+        with self._lock:
+            pressed = self._touch.setdefault(robot, set())
+            (pressed.add if msg["pressed"] else pressed.discard)(msg["sensor"])
+
+    def on_device_body(self, robot: str, body: str) -> None:
+        """The body a device's status names for its robot (sim-arm, sim-humanoid, a servo chain's profile)."""
+        with self._lock:
+            self._device_bodies[robot] = body
+
+    def device_bodies(self) -> dict[str, str]:
+        with self._lock:
+            return dict(self._device_bodies)
 
     def on_alive(self, service: str, instance: str, present: bool, now: float) -> None:
         """A liveliness token ``alive/<service>/<id>`` appeared (``present``) or went away."""
@@ -243,7 +284,17 @@ class DashboardState:
                 continue
             joints[entity] = {"name": list(jt.names), "position": [_r(p) for p in jt.msg["position"]],
                               "age": _r(age, 3), "stale": age > c.stale_s, "n": jt.count}
-        return {"now": _r(now, 3), "mode": mode, "poses": poses, "joints": joints}
+        targets = {}
+        for robot, (msg, received) in list(self._targets.items()):
+            age = now - received
+            if age > c.forget_s:
+                del self._targets[robot]
+                continue
+            targets[robot] = {"position": [_r(p) for p in msg["position"]], "age": _r(age, 3),
+                              "stale": age > c.stale_s}
+        touch = {robot: sorted(s) for robot, s in self._touch.items() if s}
+        return {"now": _r(now, 3), "mode": mode, "poses": poses, "joints": joints, "targets": targets,
+                "touch": touch}
 
     def _status(self, now: float) -> dict:
         c = self.config

@@ -1,5 +1,5 @@
 // The SBD dashboard page: one SSE stream in (/events: snapshot, live, status), JSON POSTs out (/api/press,
-// /api/pose, /api/release). No build step, no library. `window.sbd` holds what the page knows (tests read it).
+// /api/pose, /api/touch, /api/release), and GET /api/body/<robot> for the 3-D view. No build step, no library. `window.sbd` holds what the page knows (tests read it).
 "use strict";
 
 const $ = (sel) => document.querySelector(sel);
@@ -10,6 +10,10 @@ const sbd = (window.sbd = {
   joints: {},     // entity -> {name: [..], t: [..], position: [[..], ..]}
   seen: {},       // entity -> message count of the last frame (a new count means a new message)
   drag: null,     // {entity, x, y} while a marker is dragged
+  bodies: {},     // robot -> {name, body (GET /api/body/<robot>), trail: [[t, x, y, z]], cam, faces, error}
+  targets: {},    // robot -> {position, age, stale}: its effector target (newest live frame)
+  touch: {},      // robot -> [sensor, ...] pressed now (touch/<robot> edges)
+  touching: null, // {robot, sensor} while the mouse holds a face down
   frames: 0, snapshots: 0, posted: 0, postErrors: 0, now: 0,
 });
 
@@ -75,12 +79,20 @@ function onLive(live) {
   for (const [e, j] of Object.entries(live.joints)) {
     let h = sbd.joints[e];
     if (!h || h.name.join() !== j.name.join()) h = sbd.joints[e] = { name: j.name, t: [], position: [] };
-    if (sbd.seen["joints:" + e] !== j.n) { h.t.push(live.now); h.position.push(j.position); }
+    if (sbd.seen["joints:" + e] !== j.n) {
+      h.t.push(live.now); h.position.push(j.position);
+      if (sbd.bodies[e] && sbd.bodies[e].body) pushTrail(e, live.now, j.name, j.position);
+    }
     sbd.seen["joints:" + e] = j.n;
     while (h.t.length && h.t[0] < live.now - cfg.joints_s) { h.t.shift(); h.position.shift(); }
     h.stale = j.stale;
   }
   for (const e of Object.keys(sbd.joints)) if (!live.joints[e]) delete sbd.joints[e];
+  sbd.targets = live.targets || {};
+  sbd.touch = live.touch || {};
+  for (const b of Object.values(sbd.bodies)) {
+    while (b.trail.length && b.trail[0][0] < live.now - cfg.trail_s) b.trail.shift();
+  }
 }
 
 function setMode(mode) {
@@ -333,6 +345,7 @@ function onStatus(st) {
   renderMatchers(st);
   renderDatasets(st);
   renderServices(st);
+  loadBodies(st.bodies || {});
 }
 
 function renderMatchers(st) {
@@ -442,11 +455,330 @@ function drawPlot(c, h) {
   g.fillText(`${lo.toFixed(2)} rad`, r.width - 60, r.height - 2);
 }
 
+// ---- arms and humanoids in 3-D --------------------------------------------------------------------------
+// Drawn from the body (GET /api/body/<robot>: links with pos, quat w x y z, hinge axis, box) and joints/<robot>,
+// with MuJoCo's kinematics: a link's pose = its parent's ∘ (pos, quat) ∘ rotation(axis, joint angle). No 3-D
+// library: each link box's six faces are projected (perspective) and painted back to front on a 2-D canvas.
+const FACE_AXES = { front: [0, 1], back: [0, -1], left: [1, 1], right: [1, -1], top: [2, 1], bottom: [2, -1] };
+const LINK_COLOURS = ["#78909c", "#b0bec5", "#90a4ae", "#cfd8dc"];
+const TOUCH_COLOUR = "#ff6d00";
+
+const v3 = {
+  add: (a, b) => [a[0] + b[0], a[1] + b[1], a[2] + b[2]],
+  sub: (a, b) => [a[0] - b[0], a[1] - b[1], a[2] - b[2]],
+  scale: (a, k) => [a[0] * k, a[1] * k, a[2] * k],
+  dot: (a, b) => a[0] * b[0] + a[1] * b[1] + a[2] * b[2],
+  cross: (a, b) => [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]],
+  unit: (a) => { const n = Math.hypot(...a) || 1; return [a[0] / n, a[1] / n, a[2] / n]; },
+};
+function qmul(a, b) {  // Hamilton product, w x y z
+  return [a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3], a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
+          a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1], a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0]];
+}
+function qrot(q, v) {  // q v q*
+  const u = [q[1], q[2], q[3]], t = v3.scale(v3.cross(u, v), 2);
+  return v3.add(v3.add(v, v3.scale(t, q[0])), v3.cross(u, t));
+}
+function qaxis(axis, angle) {
+  const a = v3.unit(axis), s = Math.sin(angle / 2);
+  return [Math.cos(angle / 2), a[0] * s, a[1] * s, a[2] * s];
+}
+
+// World pose {q, p} of every link for joint angles `q` (name -> rad; a joint not given is at its rest angle).
+function linkPoses(body, q) {
+  const poses = {};
+  for (const link of body.links) {
+    const parent = poses[link.parent] ||
+      { q: [1, 0, 0, 0], p: [0, 0, body.floating ? body.start_height : 0] };  // the root (a humanoid's trunk hangs)
+    let rot = qmul(parent.q, link.quat);
+    if (link.joint) rot = qmul(rot, qaxis(link.axis, q[link.joint] ?? body.rest[link.joint] ?? 0));
+    poses[link.name] = { q: rot, p: v3.add(parent.p, qrot(parent.q, link.pos)) };
+  }
+  return poses;
+}
+sbd.linkPoses = linkPoses;
+
+function jointMap(names, positions) {
+  const q = {};
+  names.forEach((n, k) => { q[n] = positions[k]; });
+  return q;
+}
+
+function tcpOf(body, poses) {
+  if (!body.tcp) return null;
+  const pose = poses[body.tcp.link];
+  return v3.add(pose.p, qrot(pose.q, body.tcp.pos));
+}
+
+// The robot's joints now: the newest joints/<robot> (the body's rest pose before any is heard).
+function currentJoints(robot) {
+  const h = sbd.joints[robot];
+  return h && h.position.length ? jointMap(h.name, h.position[h.position.length - 1]) : {};
+}
+sbd.tcp = (robot) => { const b = sbd.bodies[robot].body; return tcpOf(b, linkPoses(b, currentJoints(robot))); };
+
+function pushTrail(robot, now, names, positions) {
+  const b = sbd.bodies[robot];
+  const p = tcpOf(b.body, linkPoses(b.body, jointMap(names, positions)));
+  if (p) b.trail.push([now, ...p]);
+}
+
+// The boxes' corners in their link's frame, and where the camera looks: the rest pose's middle.
+function boxCorners(link, sign) {
+  return link.geom_pos.map((c, i) => c + sign[i] * link.size[i]);
+}
+function framing(body) {
+  const poses = linkPoses(body, {}), pts = [];
+  for (const link of body.links) {
+    if (!link.size) { pts.push(poses[link.name].p); continue; }
+    for (const sx of [-1, 1]) for (const sy of [-1, 1]) for (const sz of [-1, 1]) {
+      const pose = poses[link.name];
+      pts.push(v3.add(pose.p, qrot(pose.q, boxCorners(link, [sx, sy, sz]))));
+    }
+  }
+  const lo = [0, 1, 2].map((i) => Math.min(...pts.map((p) => p[i])));
+  const hi = [0, 1, 2].map((i) => Math.max(...pts.map((p) => p[i])));
+  const centre = lo.map((l, i) => (l + hi[i]) / 2);
+  // the arm may reach anywhere around its base: frame a sphere of its whole length, not only the rest pose
+  const reach = Math.max(0.05, ...pts.map((p) => Math.hypot(...v3.sub(p, centre))));
+  return { centre, reach, yaw: -2.3, pitch: 0.45 };
+}
+
+function loadBodies(bodies) {
+  for (const [robot, name] of Object.entries(bodies)) {
+    const have = sbd.bodies[robot];
+    if (have && have.name === name) continue;
+    sbd.bodies[robot] = { name, body: null, trail: [], cam: null, faces: [], error: null };
+    fetch(`/api/body/${encodeURIComponent(robot)}`).then((r) => r.json()).then((reply) => {
+      const b = sbd.bodies[robot];
+      if (!b || b.name !== name) return;  // it changed meanwhile: the newer fetch wins
+      if (reply.error) { b.error = reply.error; return; }
+      b.body = reply;
+      b.cam = framing(reply);
+      const h = sbd.joints[robot];  // the trail of the history the page already has
+      if (h) h.t.forEach((t, k) => pushTrail(robot, t, h.name, h.position[k]));
+    }).catch((err) => { if (sbd.bodies[robot]) sbd.bodies[robot].error = String(err); });
+  }
+}
+
+// Camera: orbiting `cam.centre` at (yaw, pitch), z up; perspective with the whole reach in view.
+function camera(cam, w, h) {
+  const d = [Math.cos(cam.pitch) * Math.cos(cam.yaw), Math.cos(cam.pitch) * Math.sin(cam.yaw), Math.sin(cam.pitch)];
+  const dist = cam.reach * 3.2 * (cam.zoom || 1);
+  const eye = v3.add(cam.centre, v3.scale(d, dist));
+  const f = v3.scale(d, -1), r = v3.unit(v3.cross(f, [0, 0, 1])), u = v3.cross(r, f);
+  const focal = Math.min(w, h) * 1.25;
+  const project = (p) => {
+    const v = v3.sub(p, eye), z = Math.max(v3.dot(v, f), 1e-3);
+    return [w / 2 + focal * v3.dot(v, r) / z, h / 2 - focal * v3.dot(v, u) / z, z];
+  };
+  return { eye, project };
+}
+
+function bodyPanel(robot) {
+  const box = $("#bodies");
+  let el = box.querySelector(`.body3d[data-robot="${CSS.escape(robot)}"]`);
+  if (!el) {
+    el = document.createElement("div");
+    el.className = "body3d"; el.dataset.robot = robot;
+    el.innerHTML = `<h3>${esc(robot)} <span class="dim name"></span></h3><canvas></canvas>
+      <div class="dim touching">drag to turn · wheel to zoom · hold a face down to touch it</div>`;
+    box.appendChild(el);
+    setupBodyCanvas(robot, el.querySelector("canvas"));
+  }
+  return el;
+}
+
+function drawBodies() {
+  const robots = Object.keys(sbd.bodies);
+  $("#bodies-panel").hidden = !robots.length;
+  for (const el of document.querySelectorAll(".body3d")) if (!sbd.bodies[el.dataset.robot]) el.remove();
+  for (const robot of robots) {
+    const el = bodyPanel(robot), b = sbd.bodies[robot];
+    el.querySelector(".name").textContent = b.body ? `${b.name} (${b.body.kind})` : b.error || `${b.name}…`;
+    if (b.body) drawBody(el.querySelector("canvas"), robot, b);
+    const lit = sbd.touch[robot] || [];
+    el.querySelector(".touching").textContent = lit.length ? `touched: ${lit.join(", ")}` :
+      "drag to turn · wheel to zoom · hold a face down to touch it";
+  }
+}
+
+function drawBody(c, robot, b) {
+  const r = c.getBoundingClientRect(), dpr = window.devicePixelRatio || 1;
+  if (c.width !== Math.round(r.width * dpr) || c.height !== Math.round(r.height * dpr)) {
+    c.width = Math.round(r.width * dpr); c.height = Math.round(r.height * dpr);
+  }
+  const g = c.getContext("2d");
+  g.setTransform(dpr, 0, 0, dpr, 0, 0);
+  g.fillStyle = "#fbfbf8"; g.fillRect(0, 0, r.width, r.height);
+  const body = b.body, cam = camera(b.cam, r.width, r.height), P = cam.project;
+  const stale = sbd.joints[robot] ? sbd.joints[robot].stale : true;
+  // the floor: a grid every 5 cm around the base, and the base frame's axes (x red, y green, z blue)
+  const step = 0.05, n = Math.ceil(b.cam.reach * 1.2 / step);
+  g.strokeStyle = "#e4e4e0"; g.lineWidth = 1; g.beginPath();
+  for (let k = -n; k <= n; k++) {
+    for (const [a, bb] of [[[k * step, -n * step, 0], [k * step, n * step, 0]], [[-n * step, k * step, 0], [n * step, k * step, 0]]]) {
+      const [x0, y0] = P(a), [x1, y1] = P(bb);
+      g.moveTo(x0, y0); g.lineTo(x1, y1);
+    }
+  }
+  g.stroke();
+  const o = P([0, 0, 0]);
+  [["#e57373", [1, 0, 0]], ["#81c784", [0, 1, 0]], ["#64b5f6", [0, 0, 1]]].forEach(([col, a]) => {
+    const e = P(v3.scale(a, b.cam.reach * 0.4));
+    g.strokeStyle = col; g.lineWidth = 2; g.beginPath(); g.moveTo(o[0], o[1]); g.lineTo(e[0], e[1]); g.stroke();
+  });
+  // the links' faces: the ones facing the camera, far to near
+  const poses = linkPoses(body, currentJoints(robot));
+  const lit = new Set(sbd.touch[robot] || []);
+  const held = sbd.touching && sbd.touching.robot === robot ? sbd.touching.sensor : null;
+  const faces = [];
+  body.links.forEach((link, li) => {
+    if (!link.size) return;
+    const pose = poses[link.name];
+    for (const [face, [axis, sign]] of Object.entries(FACE_AXES)) {
+      const [i, j] = [0, 1, 2].filter((a) => a !== axis);
+      const corners = [[-1, -1], [1, -1], [1, 1], [-1, 1]].map(([si, sj]) => {
+        const s = [0, 0, 0]; s[axis] = sign; s[i] = si; s[j] = sj;
+        return v3.add(pose.p, qrot(pose.q, boxCorners(link, s)));
+      });
+      const normal = qrot(pose.q, [0, 1, 2].map((a) => (a === axis ? sign : 0)));
+      const mid = v3.scale(corners.reduce(v3.add), 0.25);
+      if (v3.dot(normal, v3.sub(cam.eye, mid)) <= 0) continue;  // facing away
+      const pts = corners.map(P);
+      faces.push({ sensor: `${link.name}/${face}`, pts, depth: P(mid)[2], normal, li });
+    }
+  });
+  faces.sort((a, b2) => b2.depth - a.depth);
+  const light = v3.unit(v3.add(v3.sub(cam.eye, b.cam.centre), [0, 0, b.cam.reach * 2]));
+  for (const f of faces) {
+    const shade = 0.55 + 0.45 * Math.max(0, v3.dot(f.normal, light));
+    const base = lit.has(f.sensor) ? TOUCH_COLOUR : LINK_COLOURS[f.li % LINK_COLOURS.length];
+    g.fillStyle = shadeColour(base, lit.has(f.sensor) ? 1 : shade);
+    g.globalAlpha = stale ? 0.5 : 1;
+    g.beginPath(); f.pts.forEach(([x, y], k) => (k ? g.lineTo(x, y) : g.moveTo(x, y))); g.closePath();
+    g.fill();
+    g.strokeStyle = f.sensor === held ? "#e65100" : "#455a64"; g.lineWidth = f.sensor === held ? 2.5 : 0.8;
+    g.stroke();
+  }
+  g.globalAlpha = 1;
+  b.faces = faces;  // near last: hit tests go from the end
+  // the effector's trail, the tool centre point and the current target, over the body
+  if (b.trail.length > 1) {
+    g.strokeStyle = "#1565c0"; g.lineWidth = 2;
+    for (let k = 1; k < b.trail.length; k++) {
+      const [x0, y0] = P(b.trail[k - 1].slice(1)), [x1, y1] = P(b.trail[k].slice(1));
+      g.globalAlpha = 0.15 + 0.75 * (k / b.trail.length);
+      g.beginPath(); g.moveTo(x0, y0); g.lineTo(x1, y1); g.stroke();
+    }
+    g.globalAlpha = 1;
+  }
+  const tcp = tcpOf(body, poses);
+  if (tcp) {
+    const [x, y] = P(tcp);
+    g.fillStyle = "#1565c0"; g.beginPath(); g.arc(x, y, 4, 0, 2 * Math.PI); g.fill();
+  }
+  const target = sbd.targets[robot];
+  if (target) {
+    const root = poses[body.links[0].name];  // the target is in the robot's base frame
+    const wp = v3.add(root.p, qrot(root.q, target.position));
+    const [x, y] = P(wp), d = 7, col = target.stale ? "#9e9e9e" : "#c62828";
+    g.strokeStyle = col; g.lineWidth = 2;
+    g.beginPath(); g.moveTo(x - d, y); g.lineTo(x + d, y); g.moveTo(x, y - d); g.lineTo(x, y + d); g.stroke();
+    g.beginPath(); g.arc(x, y, d, 0, 2 * Math.PI); g.stroke();
+    if (tcp) {
+      const [tx, ty] = P(tcp);
+      g.setLineDash([4, 3]); g.lineWidth = 1;
+      g.beginPath(); g.moveTo(tx, ty); g.lineTo(x, y); g.stroke(); g.setLineDash([]);
+    }
+    g.fillStyle = col; g.font = "11px system-ui, sans-serif"; g.textAlign = "left";
+    g.fillText(target.stale ? `target, ${target.age.toFixed(0)} s old` : "target", x + d + 3, y + 4);
+  }
+  g.fillStyle = "#999"; g.font = "11px system-ui, sans-serif"; g.textAlign = "left";
+  g.fillText(stale ? "no joints heard (rest pose)" : "", 6, r.height - 6);
+}
+
+function shadeColour(hex, k) {
+  const n = parseInt(hex.slice(1), 16);
+  const c = [(n >> 16) & 255, (n >> 8) & 255, n & 255].map((v) => Math.round(Math.min(255, v * k)));
+  return `rgb(${c[0]},${c[1]},${c[2]})`;
+}
+
+// The nearest face under a point (CSS px in the canvas), as last drawn; null for none.
+function faceAt(robot, px, py) {
+  const faces = (sbd.bodies[robot] && sbd.bodies[robot].faces) || [];
+  for (let k = faces.length - 1; k >= 0; k--) {
+    const pts = faces[k].pts;
+    let inside = true, side = 0;
+    for (let i = 0; i < 4 && inside; i++) {
+      const [x0, y0] = pts[i], [x1, y1] = pts[(i + 1) % 4];
+      const z = (x1 - x0) * (py - y0) - (y1 - y0) * (px - x0);
+      if (Math.abs(z) < 1e-9) continue;
+      if (!side) side = Math.sign(z); else if (Math.sign(z) !== side) inside = false;
+    }
+    if (inside && side) return faces[k].sensor;
+  }
+  return null;
+}
+sbd.faceAt = faceAt;
+// Where a face is drawn (its middle, CSS px in the canvas), if it faces the camera; for tests.
+sbd.faceCentre = (robot, sensor) => {
+  const f = (sbd.bodies[robot].faces || []).find((x) => x.sensor === sensor);
+  return f ? [f.pts.reduce((s, p) => s + p[0], 0) / 4, f.pts.reduce((s, p) => s + p[1], 0) / 4] : null;
+};
+
+// Press on a face: touch/<robot> pressed until the mouse is let go (the press's length is the touch's);
+// press elsewhere and drag: turn the view.
+function setupBodyCanvas(robot, c) {
+  let orbit = null;
+  const release = () => {
+    orbit = null;
+    c.classList.remove("turning");
+    const t = sbd.touching;
+    if (!t || t.robot !== robot) return;
+    sbd.touching = null;
+    post("/api/touch", { client: sbd.client, robot, sensor: t.sensor, pressed: false });
+  };
+  c.addEventListener("pointerdown", (ev) => {
+    const b = sbd.bodies[robot];
+    if (!b || !b.body) return;
+    const r = c.getBoundingClientRect();
+    c.setPointerCapture(ev.pointerId);
+    const sensor = faceAt(robot, ev.clientX - r.left, ev.clientY - r.top);
+    if (sensor) {
+      sbd.touching = { robot, sensor };
+      post("/api/touch", { client: sbd.client, robot, sensor, pressed: true }).then((reply) => {
+        if (reply && reply.error) c.parentElement.querySelector(".touching").textContent = reply.error;
+      });
+    } else {
+      orbit = { x: ev.clientX, y: ev.clientY };
+      c.classList.add("turning");
+    }
+  });
+  c.addEventListener("pointermove", (ev) => {
+    const b = sbd.bodies[robot];
+    if (!orbit || !b || !b.cam) return;
+    b.cam.yaw -= (ev.clientX - orbit.x) * 0.01;
+    b.cam.pitch = Math.min(1.5, Math.max(-1.5, b.cam.pitch + (ev.clientY - orbit.y) * 0.01));
+    orbit = { x: ev.clientX, y: ev.clientY };
+  });
+  c.addEventListener("pointerup", release);
+  c.addEventListener("pointercancel", release);
+  c.addEventListener("lostpointercapture", release);
+  c.addEventListener("wheel", (ev) => {
+    const b = sbd.bodies[robot];
+    if (!b || !b.cam) return;
+    ev.preventDefault();
+    b.cam.zoom = Math.min(4, Math.max(0.3, (b.cam.zoom || 1) * Math.exp(ev.deltaY * 0.001)));
+  }, { passive: false });
+}
+
 // ---- main loop ------------------------------------------------------------------------------------------
 function frame() {
   showConnection();
   drawArena();
   drawJoints();
+  drawBodies();
   requestAnimationFrame(frame);
 }
 connect();
