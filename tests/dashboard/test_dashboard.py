@@ -24,16 +24,24 @@ CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic"
 class Dash:
     """A running dashboard, a test bus beside it, and helpers for its HTTP side."""
 
-    def __init__(self, spawn, buses, port=None):
+    def __init__(self, spawn, buses, port=None, extra=()):
         self.port = port or free_port()
         self.url = f"http://127.0.0.1:{self.port}/"
-        self.proc, self.endpoint = spawn.service("dashboard", "--http", f"127.0.0.1:{self.port}")
+        self.proc, self.endpoint = spawn.service("dashboard", "--http", f"127.0.0.1:{self.port}", *extra)
         self.bus = buses([self.endpoint])
         wait_status(self.bus, "dashboard", "dashboard")
         wait_for(lambda: "dashboard at http://127.0.0.1:" in self.proc.output(), 5, "the URL printed")
 
     def status(self):
         return wait_status(self.bus, "dashboard", "dashboard")
+
+    def get(self, path):
+        """(HTTP status, JSON reply) of a GET."""
+        try:
+            with urllib.request.urlopen(self.url + path.lstrip("/"), timeout=5) as resp:
+                return resp.status, json.loads(resp.read())
+        except urllib.error.HTTPError as exc:
+            return exc.code, json.loads(exc.read())
 
     def post(self, path, body):
         """(HTTP status, JSON reply) of a POST; ``body`` bytes are sent as they are."""
@@ -240,6 +248,15 @@ def browser():
             b.close()
 
 
+def new_page(browser):
+    """A 1280×900 page and the list its uncaught errors go to (a test asserts it stays empty)."""
+    page = browser.new_page(viewport={"width": 1280, "height": 900})
+    page.set_default_timeout(10_000)
+    errors = []
+    page.on("pageerror", lambda exc: errors.append(str(exc)))
+    return page, errors
+
+
 def screenshot(page, name):
     ARTIFACTS.mkdir(parents=True, exist_ok=True)
     page.screenshot(path=str(ARTIFACTS / name))
@@ -254,10 +271,7 @@ def test_the_page_shows_live_poses_teaches_with_buttons_and_drags_markers(spawn,
     dash.bus.subscribe("ui/event", events)
     dash.bus.subscribe("pose", person, "person")
     mover = Mover(dash.bus)
-    page = browser.new_page(viewport={"width": 1280, "height": 900})
-    page.set_default_timeout(10_000)
-    errors = []
-    page.on("pageerror", lambda exc: errors.append(str(exc)))
+    page, errors = new_page(browser)
     try:
         page.goto(dash.url)
         page.wait_for_function("window.sbd && sbd.connected && sbd.frames > 3")

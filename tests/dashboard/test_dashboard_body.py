@@ -1,12 +1,8 @@
 """The dashboard's 3-D view of arms and humanoids: the body served as JSON, touch edges from the page, and the
 drawing in a real headless Chromium (pixels that follow joints/<robot>, lit touch faces, the effector target,
 clicks on a face that reach the bus as touch/<robot> edges). Screenshots go to out/test-artifacts/."""
-import json
-import math
 import threading
 import time
-import urllib.error
-import urllib.request
 
 import mujoco
 import pytest
@@ -16,39 +12,16 @@ from bodies.mjcf import build_model
 from common.config import ConfigError
 from services.dashboard.service import load_articulated, parse_bodies
 from services.dashboard.state import body_view
-from support import Collector, free_port, wait_for, wait_status
-from test_dashboard import ARTIFACTS, Stream, browser, screenshot  # noqa: F401 - browser is a fixture
+from support import Collector, wait_status
+from test_dashboard import Dash, Stream, browser, new_page, screenshot  # noqa: F401 - browser is a fixture
 
 SO101 = ["shoulder_pan", "shoulder_lift", "elbow_flex", "wrist_flex", "wrist_roll", "gripper"]
 BENT = [0.6, -0.8, 0.9, 0.4, 1.0, 0.5]
 
 
-class ArmDash:
+def arm_dash(spawn, buses):
     """A dashboard told ``--body arm1=so101 --body op3=op3``, and a test bus beside it."""
-
-    def __init__(self, spawn, buses):
-        self.port = free_port()
-        self.url = f"http://127.0.0.1:{self.port}/"
-        self.proc, self.endpoint = spawn.service("dashboard", "--http", f"127.0.0.1:{self.port}",
-                                                 "--body", "arm1=so101", "--body", "op3=op3")
-        self.bus = buses([self.endpoint])
-        wait_status(self.bus, "dashboard", "dashboard")
-
-    def get(self, path):
-        try:
-            with urllib.request.urlopen(self.url + path.lstrip("/"), timeout=5) as resp:
-                return resp.status, json.loads(resp.read())
-        except urllib.error.HTTPError as exc:
-            return exc.code, json.loads(exc.read())
-
-    def post(self, path, body):
-        req = urllib.request.Request(self.url + path.lstrip("/"), data=json.dumps(body).encode(),
-                                     headers={"Content-Type": "application/json"})
-        try:
-            with urllib.request.urlopen(req, timeout=5) as resp:
-                return resp.status, json.loads(resp.read())
-        except urllib.error.HTTPError as exc:
-            return exc.code, json.loads(exc.read())
+    return Dash(spawn, buses, extra=("--body", "arm1=so101", "--body", "op3=op3"))
 
 
 class JointsStream:
@@ -100,7 +73,7 @@ def test_body_options_name_an_arm_or_a_humanoid():
 
 @pytest.mark.slow  # spawns the service
 def test_the_body_is_served_and_touches_reach_the_bus(spawn, buses):
-    dash = ArmDash(spawn, buses)
+    dash = arm_dash(spawn, buses)
     code, body = dash.get("/api/body/arm1")
     so101 = load_body("so101")
     assert code == 200 and body["robot"] == "arm1" and body["name"] == "so101" and body["kind"] == "arm"
@@ -169,16 +142,13 @@ def next_frames(page, n=3):
 
 
 @pytest.mark.slow  # spawns the service and drives a browser
-def test_the_page_draws_the_arm_lights_touched_faces_and_publishes_clicks(spawn, buses, browser, request):
-    dash = ArmDash(spawn, buses)
+def test_the_page_draws_the_arm_lights_touched_faces_and_publishes_clicks(spawn, buses, browser):
+    dash = arm_dash(spawn, buses)
     joints = JointsStream(dash.bus, "arm1", SO101, [0.0] * 6)
     touch_pub, target_pub = dash.bus.publisher("touch", "arm1"), dash.bus.publisher("target", "arm1")
     touches = Collector()
     dash.bus.subscribe("touch", touches, "arm1")
-    page = browser.new_page(viewport={"width": 1280, "height": 900})
-    page.set_default_timeout(10_000)
-    errors = []
-    page.on("pageerror", lambda exc: errors.append(str(exc)))
+    page, errors = new_page(browser)
     try:
         page.goto(dash.url)
         page.wait_for_function("sbd.bodies.arm1 && sbd.bodies.arm1.body && sbd.bodies.arm1.faces.length > 6 "
