@@ -12,8 +12,6 @@ from __future__ import annotations
 
 import math
 import os
-import struct
-import time
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,14 +20,13 @@ from typing import Any, Iterable, Mapping, Sequence
 import msgpack
 import numpy as np
 
+from common import records
 from common.keys import ID_PATTERN
+from common.records import MAX_RECORD, SYNC, fsync_dir, move_to_trash, stamp_name  # noqa: F401 (re-exported)
 
 from .features import KINDS
 
 MAGIC = b"SBDDSET1"              # file signature and format version 1
-SYNC = b"\xa5\x5a"               # start of every record (lets the reader resynchronise after damage)
-_HEAD = struct.Struct("<2sII")   # sync, payload length, crc32(length bytes + payload)
-MAX_RECORD = 1 << 20             # bytes; a longer length field is damage; ours
 VERSION = 1
 SUFFIX = ".sbd"
 PARTIAL = ".sbd.partial"
@@ -98,63 +95,17 @@ class Dataset:
         return float(self.t[-1] - self.t[0]) if len(self) > 1 else 0.0
 
 
-# -- records ----------------------------------------------------------------------------------------------------
+# -- records (the framing is common/records.py) ------------------------------------------------------------
 def encode_record(payload: Mapping[str, Any]) -> bytes:
-    body = msgpack.packb(dict(payload), use_bin_type=True)
-    if len(body) > MAX_RECORD:
-        raise DatasetError(f"record: {len(body)} bytes is over the {MAX_RECORD} byte limit")
-    length = struct.pack("<I", len(body))
-    return SYNC + length + struct.pack("<I", zlib.crc32(body, zlib.crc32(length))) + body
-
-
-def _parse_at(data: bytes, pos: int) -> tuple[dict, int] | None:
-    """The record at ``pos`` and the offset after it, or None when it is damaged."""
-    if pos + _HEAD.size > len(data) or data[pos:pos + 2] != SYNC:
-        return None
-    _, length, crc = _HEAD.unpack_from(data, pos)
-    end = pos + _HEAD.size + length
-    if length > MAX_RECORD or end > len(data):
-        return None
-    body = data[pos + _HEAD.size:end]
-    if zlib.crc32(body, zlib.crc32(data[pos + 2:pos + 6])) != crc:
-        return None
     try:
-        rec = msgpack.unpackb(body, raw=False, strict_map_key=False)
-    except Exception:  # msgpack raises several unrelated types for garbage
-        return None
-    if not isinstance(rec, dict) or not isinstance(rec.get("type"), str):
-        return None
-    return rec, end
+        return records.encode_record(payload)
+    except records.RecordError as exc:
+        raise DatasetError(str(exc)) from None
 
 
 def read_records(data: bytes, report: LoadReport) -> tuple[list[dict], int]:
-    """All intact records of a file's bytes and the offset just after the last intact one. Damaged spans are
-    skipped (resynchronising on the next valid record) and counted in ``report``."""
-    if data[:len(MAGIC)] != MAGIC:
-        report.problems.append("not a dataset file (bad magic)" if len(data) >= len(MAGIC) else
-                               "file shorter than its signature")
-        report.dropped_bytes += len(data)
-        return [], 0
-    pos = len(MAGIC)
-    good_end = pos
-    records = []
-    while pos < len(data):
-        got = _parse_at(data, pos)
-        if got is not None:
-            rec, pos = got
-            records.append(rec)
-            good_end = pos
-            continue
-        nxt = data.find(SYNC, pos + 1)
-        while nxt != -1 and _parse_at(data, nxt) is None:
-            nxt = data.find(SYNC, nxt + 1)
-        stop = len(data) if nxt == -1 else nxt
-        report.dropped_records += 1
-        report.dropped_bytes += stop - pos
-        where = "torn or corrupted tail" if nxt == -1 else "corrupted record"
-        report.problems.append(f"{where}: {stop - pos} bytes at offset {pos} dropped")
-        pos = stop
-    return records, good_end
+    """All intact records of a dataset file's bytes and the offset after the last intact one."""
+    return records.read_records(data, report, MAGIC, "dataset")
 
 
 # -- validation -------------------------------------------------------------------------------------------------
@@ -219,19 +170,6 @@ def state_vector(kind: str, name: str, state: Any, names: Sequence[str] | None) 
 
 
 # -- writing ----------------------------------------------------------------------------------------------------
-def _fsync_dir(path: Path) -> None:
-    try:
-        fd = os.open(path, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
-
-
 class DatasetWriter:
     """Appends one recording to ``<name>.sbd.partial``; ``commit()`` completes it."""
 
@@ -308,7 +246,7 @@ class DatasetWriter:
         self._file.close()
         self.closed = True
         os.replace(self.path, self.final_path)
-        _fsync_dir(self.directory)
+        fsync_dir(self.directory)
         return self.name
 
     def close(self) -> None:
@@ -375,12 +313,6 @@ def _dataset_from_records(name: str, records: list[dict], report: LoadReport) ->
                    follower=np.array(fol, dtype=np.float64).reshape(len(t), fs), actions=actions,
                    leader_names=ln, follower_names=fn, meta=dict(head.get("meta") or {}), complete=complete,
                    report=report)
-
-
-def stamp_name(now: float) -> str:
-    """``YYYYmmdd-HHMMSS-mmm`` (UTC) of a time: dataset and trash folder names."""
-    ms = int(round((now - math.floor(now)) * 1000)) % 1000
-    return time.strftime("%Y%m%d-%H%M%S", time.gmtime(now)) + f"-{ms:03d}"
 
 
 # -- the store --------------------------------------------------------------------------------------------------
@@ -484,7 +416,7 @@ class DatasetStore:
                 f.flush()
                 os.fsync(f.fileno())
             os.replace(path, self.dir / (name + SUFFIX))
-            _fsync_dir(self.dir)
+            fsync_dir(self.dir)
             report.complete = True
             reports.append(report)
         return reports
@@ -505,7 +437,7 @@ class DatasetStore:
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, final)
-        _fsync_dir(self.dir)
+        fsync_dir(self.dir)
 
     def load_weights(self, name: str, n: int, report: LoadReport | None = None) -> np.ndarray | None:
         """The saved weights of ``name`` when they fit ``n`` frames, else None (a problem is reported)."""
@@ -530,18 +462,7 @@ class DatasetStore:
 
     # -- trash ------------------------------------------------------------------------------------------------
     def _move_to_trash(self, paths: Sequence[Path], now: float) -> str:
-        self.trash_dir.mkdir(exist_ok=True)
-        base = stamp_name(now)
-        folder, k = base, 2
-        while (self.trash_dir / folder).exists():
-            folder, k = f"{base}-{k}", k + 1
-        dest = self.trash_dir / folder
-        dest.mkdir()
-        for p in paths:
-            os.replace(p, dest / p.name)
-        _fsync_dir(dest)
-        _fsync_dir(self.dir)
-        return folder
+        return move_to_trash(self.trash_dir, paths, now)
 
     def _files_of(self, name: str) -> list[Path]:
         return [p for p in (self.dir / (name + s) for s in (SUFFIX, PARTIAL, WEIGHTS)) if p.is_file()]
@@ -586,7 +507,7 @@ class DatasetStore:
                     p = src / (name + suffix)
                     if p.is_file():
                         os.replace(p, self.dir / p.name)
-                _fsync_dir(self.dir)
+                fsync_dir(self.dir)
                 return name
         raise DatasetError(f"dataset: {name!r} is not in the trash" + (f" folder {folder!r}" if folder else ""))
 
