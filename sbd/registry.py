@@ -54,6 +54,7 @@ SERVICES: Registry[type | Chosen] = Registry("service", "sbd.services", {
     "device": Chosen("driver", DRIVERS),
     "ui-buttons": "services.ui_buttons.service:UiButtonsService",
     "dashboard": "services.dashboard.service:DashboardService",
+    "motions": "services.motions.service:MotionsService",
 })
 
 
