@@ -27,6 +27,7 @@ import numpy as np
 from common.config import CommonOptions, option
 from common.service import Service
 
+from .library import Library
 from .player import Player, PlayResult, schedule
 from .program import DIRECTIONS, EDITS, ProgramError, apply_edit
 from .store import ProgramStore, Recording
@@ -46,6 +47,8 @@ class MotionsOptions(CommonOptions):
     sim_robot: str | None = option(None, "the simulated twin that plays a version before the robot may", id=True)
     record: str = option("effector", "what record stores", choices=("effector", "joints"))
     speed: float = option(1.0, "default play speed (a play's `speed` replaces it)", gt=0)
+    library_threshold: float | None = option(None, "movement library: squared feature distance under which a "
+                                             "movement updates its match (default: leave-one-out)", gt=0)
 
 
 class MotionsService(Service):
@@ -80,6 +83,10 @@ class MotionsService(Service):
                     self.log.warning("program %s: %s", r.name, "; ".join(r.problems))
             names = self.store.names()
             self.selected = names[-1] if names else None
+            movements, report = self.store.load_library()
+            for problem in report.problems:
+                self.log.warning("library: %s", problem)
+            self.library = Library(movements, self.options.library_threshold)
         self.pub_program = self.publisher("program", o.robot)
         self.pub_targets = {o.robot: self.publisher("target", o.robot)}
         robots = [o.robot]
@@ -96,6 +103,7 @@ class MotionsService(Service):
             "select": self.op_select, "play": self.op_play, "stop": self.op_stop, "delete": self.op_delete,
             "restore": self.op_restore, "trash": lambda r: {"trash": self.store.trash()},
             "export": self.op_export, "import": self.op_import, "record": self.op_record,
+            "library_match": self.op_library_match, "library_add": self.op_library_add,
         }
         for op, handler in ops.items():
             self.bus.queryable(self.bus.keys.srv(self.name, self.id, op), self._locked(handler))
@@ -407,6 +415,26 @@ class MotionsService(Service):
         h = self.store.import_(data, time.time(), request.get("format", "json"), request.get("name"))
         return h.summary()
 
+    def _movement(self, request: dict) -> tuple[str, np.ndarray]:
+        h = self.store.get(self._name(request))
+        if h.program.kind != "effector":
+            raise ProgramError(f"name: the movement library holds effector paths; {h.name} is {h.program.kind}")
+        return h.name, h.program.points
+
+    def op_library_match(self, request: dict) -> dict:
+        name, points = self._movement(request)
+        m = self.library.match(points)
+        return {"match": None if m.index is None else self.library.movements[m.index].name,
+                "distance": m.distance, "threshold": m.threshold, "same": m.same,
+                "movements": len(self.library.movements)}
+
+    def op_library_add(self, request: dict) -> dict:
+        name, points = self._movement(request)
+        action, mv, m = self.library.learn(request.get("as") or name, points)
+        self.store.save_movement(mv)
+        return {"action": action, "movement": mv.name, "count": mv.count, "distance": m.distance,
+                "threshold": m.threshold, "movements": len(self.library.movements)}
+
     # -- status ------------------------------------------------------------------------------------------
     def status(self) -> dict:
         with self._lock:
@@ -414,7 +442,8 @@ class MotionsService(Service):
                     len(self.store.programs), "versions": sum(len(h.versions) for h in self.store.programs.values()),
                     "selected": self.selected, "session": self.session,
                     "recording": self.recording.name if self.recording else None,
-                    "counts": dict(self.counts), "last_play": self.last_play}
+                    "counts": dict(self.counts), "last_play": self.last_play,
+                    "library": len(self.library.movements)}
 
     def teardown(self) -> None:
         with self._lock:

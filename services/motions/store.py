@@ -20,11 +20,14 @@ import numpy as np
 from common import records
 from common.records import fsync_dir, move_to_trash, stamp_name
 
+from .library import Movement
 from .program import Program, ProgramError, check_name, from_csv, parse_program, to_csv
 
 MAGIC = b"SBDMOTN1"      # file signature, format version 1
 SUFFIX = ".motion"
 TRASH = "trash"
+LIBRARY = "library.lib"
+LIB_MAGIC = b"SBDMLIB1"  # the movement library's file, format version 1
 FORMAT = 1
 
 
@@ -277,6 +280,33 @@ class ProgramStore:
                 self.programs[name] = h
                 return h
         raise ProgramError(f"name: {name!r} is not in the trash" + (f" folder {folder!r}" if folder else ""))
+
+    # -- the movement library (library.py): one append-only file, the last record of a name wins --------------
+    def save_movement(self, mv: Movement) -> None:
+        path = self.dir / LIBRARY
+        data = records.encode_record({"type": "movement", "name": mv.name, "points": mv.points.tolist(),
+                                      "count": mv.count})
+        with open(path, "ab") as f:
+            if f.tell() == 0:
+                f.write(LIB_MAGIC)
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+
+    def load_library(self) -> tuple[list[Movement], LoadReport]:
+        path = self.dir / LIBRARY
+        report = LoadReport(name="library")
+        if not path.is_file():
+            return [], report
+        recs, _ = records.read_records(path.read_bytes(), report, LIB_MAGIC, "library")
+        out: dict[str, Movement] = {}
+        for r in recs:
+            try:
+                pts = np.array(r["points"], dtype=np.float64).reshape(-1, 3)
+                out[check_name(r["name"])] = Movement(r["name"], pts, int(r["count"]))
+            except (KeyError, TypeError, ValueError) as exc:
+                report.problems.append(f"movement dropped ({exc})")
+        return list(out.values()), report
 
     # -- exchange ---------------------------------------------------------------------------------------------
     def export(self, name: str, fmt: str = "json") -> str:

@@ -200,3 +200,19 @@ def test_keyframes_play_eased_joint_targets(rig):
     pos = np.array([m["position"] for m in got])
     assert np.allclose(pos[-1], [1.0, -1.0]) and np.all(np.diff(pos[:, 0]) >= -1e-12)
     assert pos[1, 0] < 0.1 * 0.5   # eased out of the first key (linear would be 0.1)
+
+
+def test_library_ops_update_a_repeated_movement_and_add_a_new_one(rig):
+    a = np.linspace(0, 2 * np.pi, 60)
+    t = np.linspace(0, 2, 60).tolist()
+    circle = np.column_stack([np.full(60, 0.3), 0.1 * np.cos(a), 0.3 + 0.1 * np.sin(a)])
+    s = np.linspace(-0.1, 0.1, 60)
+    for name, pts in (("circle", circle), ("circle2", circle + 0.001), ("hline", np.column_stack([s * 0 + 0.3, s, s * 0 + 0.3]))):
+        rig.call("put", {"program": {"name": name, "kind": "effector", "t": t, "points": pts.tolist()}})
+    assert rig.call("library_add", {"name": "circle"})["action"] == "add"
+    assert rig.call("library_add", {"name": "hline"})["action"] == "add"
+    m = rig.call("library_match", {"name": "circle2"})
+    assert m["match"] == "circle" and m["same"]
+    up = rig.call("library_add", {"name": "circle2"})
+    assert up["action"] == "update" and up["movement"] == "circle" and up["count"] == 2
+    assert rig.status()["library"] == 2

@@ -1,0 +1,58 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from services.motions.library import Library, features, resample_path
+from services.motions.store import ProgramStore
+
+
+def circle(n=100, r=0.1, noise=0.0, seed=0):
+    a = np.linspace(0, 2 * np.pi, n)
+    p = np.column_stack([np.full(n, 0.3), r * np.cos(a), 0.3 + r * np.sin(a)])
+    return p + np.random.default_rng(seed).normal(0, noise, p.shape)
+
+
+def line(n=100, vertical=False):
+    s = np.linspace(-0.1, 0.1, n)
+    z = np.zeros(n)
+    return np.column_stack([z + 0.3, z if vertical else s, 0.3 + (s if vertical else z)])
+
+
+def test_features_are_shares_at_a_common_scale():
+    f = features(circle())
+    assert f.sum() == pytest.approx(1.0) and f.shape == (64,)
+    assert ((features(circle(r=0.1)) - features(circle(r=0.3))) ** 2).sum() < 1e-3   # common scale
+    assert not np.allclose(features(line()), features(line(vertical=True)))
+    assert np.allclose(resample_path(line())[[0, -1]], line()[[0, -1]])
+
+
+def test_a_repeated_movement_updates_and_a_new_one_is_added(tmp_path):
+    lib = Library()
+    assert lib.learn("circle", circle())[0] == "add"
+    assert lib.learn("hline", line())[0] == "add"
+    assert lib.learn("vline", line(vertical=True))[0] == "add"
+    action, mv, m = lib.learn("again", circle(noise=0.002, seed=3))
+    assert action == "update" and mv.name == "circle" and mv.count == 2 and m.distance < m.threshold
+    before = resample_path(circle())
+    assert np.max(np.abs(mv.points - before)) < 0.01          # the average of the two
+    s = np.linspace(-0.1, 0.1, 100)
+    diagonal = np.column_stack([np.full(100, 0.3), s, 0.3 + s])
+    assert lib.learn("diagonal", diagonal)[0] == "add"
+    assert len(lib.movements) == 4
+    store = ProgramStore(tmp_path)
+    for mv in lib.movements:
+        store.save_movement(mv)
+    loaded, report = store.load_library()
+    assert [m.name for m in loaded] == [m.name for m in lib.movements] and not report.problems
+    assert loaded[0].count == 2
+
+
+def test_leave_one_out_threshold_and_a_set_one():
+    lib = Library()
+    for name, p in (("c", circle()), ("h", line()), ("v", line(vertical=True))):
+        lib.learn(name, p)
+    loo = lib.chosen_threshold()
+    assert 0 < loo < lib.match(line()).threshold + 1
+    assert lib.match(circle()).distance < loo
+    assert Library(lib.movements, threshold=1e-12).match(circle(noise=0.01)).same is False
