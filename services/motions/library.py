@@ -66,6 +66,7 @@ class Library:
     movements: list[Movement] = field(default_factory=list)
     threshold: float | None = None          # None: from the library's spread
     _features: np.ndarray = field(default_factory=lambda: np.zeros((0, GRID[0] * GRID[1])))
+    _loo: float | None = None               # the leave-one-out threshold, recomputed after a change
 
     def __post_init__(self) -> None:
         self._features = np.array([features(m.points) for m in self.movements]).reshape(
@@ -74,6 +75,11 @@ class Library:
     def chosen_threshold(self) -> float:
         if self.threshold is not None:
             return self.threshold
+        if self._loo is None:
+            self._loo = self._leave_one_out()
+        return self._loo
+
+    def _leave_one_out(self) -> float:
         if len(self.movements) < 3:
             return DEFAULT_THRESHOLD
         f = self._features
@@ -97,8 +103,10 @@ class Library:
             old.points = (old.count * old.points + new) / (old.count + 1)
             old.count += 1
             self._features[m.index] = features(old.points)
+            self._loo = None
             return "update", old, m
         mv = Movement(name, new, 1)
         self.movements.append(mv)
         self._features = np.vstack([self._features, features(new)[None, :]])
+        self._loo = None
         return "add", mv, m

@@ -15,6 +15,7 @@ import numpy as np
 
 from .program import Program, sample
 
+SPIN_S = 0.002      # the player yields in a loop for this last part of each wait (timer wake-ups are late); ours
 KEYFRAME_HZ = 50.0   # keyframes are sampled at this rate between keys (a servo board's update rate); ours
 
 
@@ -89,9 +90,11 @@ class Player:
             prev = 0.0
             for k in range(r.total):
                 due = self.start_at + float(self.times[k])
-                left = due - self.clock()
+                left = due - self.clock() - SPIN_S
                 if left > 0 and self._stop.wait(left):
                     break
+                while self.clock() < due and not self._stop.is_set():
+                    time.sleep(0)   # the last SPIN_S: a timed wait wakes up to a few ms late on a busy machine
                 if self._stop.is_set():
                     break
                 r.late_s.append(self.clock() - due)

@@ -78,6 +78,32 @@ def _finite(name: str, value: Any) -> float:
     return float(value)
 
 
+def _numbers(name: str, raw: Sequence[Any]) -> np.ndarray:
+    """A finite float array; the slow path (per item) only to name the item at fault."""
+    try:
+        a = np.array(raw, dtype=np.float64)
+        if a.ndim == 1 and np.all(np.isfinite(a)) and not any(isinstance(v, (bool, str)) for v in raw[:1]):
+            return a
+    except (TypeError, ValueError):
+        pass
+    return np.array([_finite(f"{name}[{k}]", v) for k, v in enumerate(raw)], dtype=np.float64)
+
+
+def _rows(name: str, raw: Sequence[Any], dim: int) -> np.ndarray:
+    try:
+        a = np.array(raw, dtype=np.float64)
+        if a.shape == (len(raw), dim) and np.all(np.isfinite(a)):
+            return a
+    except (TypeError, ValueError):
+        pass
+    rows = []
+    for k, row in enumerate(raw):
+        if not isinstance(row, (list, tuple)) or len(row) != dim:
+            raise ProgramError(f"{name}[{k}]: expected {dim} numbers")
+        rows.append([_finite(f"{name}[{k}][{j}]", v) for j, v in enumerate(row)])
+    return np.array(rows, dtype=np.float64).reshape(len(raw), dim)
+
+
 def check_name(name: Any, what: str = "name") -> str:
     if not isinstance(name, str) or not ID_PATTERN.fullmatch(name):
         raise ProgramError(f"{what}: {name!r} is not a program name ([a-z0-9][a-z0-9_-]{{0,62}})")
@@ -119,25 +145,21 @@ def parse_program(data: Any, name: str | None = None) -> Program:
         names = tuple(names)
         dim = len(names)
     raw_t = data.get("t")
-    if not isinstance(raw_t, (list, tuple)):
+    if not isinstance(raw_t, (list, tuple, np.ndarray)):
         raise ProgramError(f"t: expected an array of numbers, got {type(raw_t).__name__}")
     if len(raw_t) > MAX_POINTS:
         raise ProgramError(f"t: {len(raw_t)} points is over the {MAX_POINTS} limit")
-    t = np.array([_finite(f"t[{k}]", v) for k, v in enumerate(raw_t)], dtype=np.float64)
+    t = _numbers("t", raw_t)
     check_times(t)
     raw_p = data.get("points")
-    if not isinstance(raw_p, (list, tuple)) or len(raw_p) != len(t):
+    if not isinstance(raw_p, (list, tuple, np.ndarray)) or len(raw_p) != len(t):
         raise ProgramError(f"points: expected {len(t)} rows (one per time)")
-    rows = []
-    for k, row in enumerate(raw_p):
-        if not isinstance(row, (list, tuple)) or len(row) != dim:
-            raise ProgramError(f"points[{k}]: expected {dim} numbers")
-        rows.append([_finite(f"points[{k}][{j}]", v) for j, v in enumerate(row)])
+    pts = _rows("points", raw_p, dim)
     created = _finite("created", data.get("created", 0.0))
     edits = data.get("edits") or []
     if not isinstance(edits, (list, tuple)) or any(not isinstance(e, Mapping) for e in edits):
         raise ProgramError("edits: expected an array of maps")
-    return Program(nm, kind, frame, t, np.array(rows, dtype=np.float64).reshape(len(t), dim), names, created,
+    return Program(nm, kind, frame, t, pts, names, created,
                    tuple(dict(e) for e in edits))
 
 

@@ -160,7 +160,7 @@ class ProgramStore:
         if h is not None and parent is None:
             parent = h.current
         self._append(name, [{"type": "version", "v": v, "parent": parent, "made": float(now),
-                             "program": prog.as_dict()}], now)
+                             "program": to_disk(prog)}], now)
         if h is None:
             h = self.programs[name] = History(name, prog.created)
         h.versions[v], h.parents[v], h.current = prog, parent, v
@@ -181,7 +181,7 @@ class ProgramStore:
                 if h.report.recovered:  # written down, so that later records follow a version, not the samples
                     v = h.current
                     self._append(name, [{"type": "version", "v": v, "parent": h.parents[v], "made": 0.0,
-                                         "program": h.program.as_dict()}], 0.0)
+                                         "program": to_disk(h.program)}], 0.0)
         return reports
 
     # -- operations (each one record, fsynced before it returns) ----------------------------------------------
@@ -336,6 +336,24 @@ class ProgramStore:
         return self._append_version(nm, replace(prog, name=nm, created=prog.created or now), now)
 
 
+def to_disk(p: Program) -> dict:
+    """A version as stored: times and points as little-endian float64 bytes (exact, and read without parsing
+    numbers one by one: 1 000 programs load in well under a second)."""
+    d = p.as_dict()
+    d["t"] = p.t.astype("<f8").tobytes()
+    d["points"] = p.points.astype("<f8").tobytes()
+    d["dim"] = int(p.points.shape[1])
+    return d
+
+
+def from_disk(d: dict) -> dict:
+    if isinstance(d.get("t"), bytes):
+        dim = int(d["dim"])
+        d = {**d, "t": np.frombuffer(d["t"], "<f8").astype(np.float64),
+             "points": np.frombuffer(d["points"], "<f8").astype(np.float64).reshape(-1, dim)}
+    return d
+
+
 def load_file(path: Path, name: str) -> History | LoadReport:
     """One program file: its history, or the report of why nothing could be loaded."""
     report = LoadReport(name=name)
@@ -369,7 +387,7 @@ def load_file(path: Path, name: str) -> History | LoadReport:
         try:
             if typ == "version":
                 close_recording(False)
-                prog = parse_program(r["program"])
+                prog = parse_program(from_disk(r["program"]))
                 v = int(r["v"])
                 h.versions[v], h.parents[v], h.current = replace(prog, name=name), r.get("parent"), v
             elif typ == "cursor":
