@@ -2,7 +2,8 @@
 how the model shapes a matcher target for it (blend ratio, horizon, 80/150 weights).
 
 ``load_profile("create")`` loads the shipped body of that name, a path any other body file. The body's ``kind``
-picks the model through ``MODELS`` (``diff_drive``: `DiffDriveModel`, ``spine``: `SpineModel`); the model's
+picks the model through ``MODELS`` (``diff_drive``: `DiffDriveModel`, ``spine``: `SpineModel`, ``arm``:
+`ArmModel`, ``humanoid``: `HumanoidModel`); the model's
 settings are its profile's fields, whose defaults a body file may override in its ``[kinematics]`` table. Every
 key is checked by ``common.config``: a bad one is a ``ConfigError`` naming the file and key.
 """
@@ -23,6 +24,8 @@ ProfileError = ConfigError  # the name the kinematics' callers catch
 MODELS: Registry[type] = Registry("kinematic model", "sbd.kinematic_models")
 MODELS.add("diff_drive", "services.kinematics.diff_drive:DiffDriveModel")
 MODELS.add("spine", "services.kinematics.spine:SpineModel")
+MODELS.add("arm", "services.kinematics.arm:ArmModel")
+MODELS.add("humanoid", "services.kinematics.arm:HumanoidModel")
 
 #: How a differential drive mixes texture and localisation (diff_drive.py): name -> low-frequency command.
 BLEND: Registry[Any] = Registry("blend", "sbd.blends")
