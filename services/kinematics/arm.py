@@ -350,7 +350,7 @@ class ArmModel(ServoBodyModel):
         self._half = (self._hi - self._lo) / 2.0
         self.distance_m = 0.0
         self.unreachable = False
-        self.counts.update({"unreachable": 0, "solves": 0})
+        self.counts.update({"unreachable_ticks": 0, "solves": 0})
 
     # -- forward kinematics and the Jacobian (MuJoCo's, on our own MjData) -------------------------------------
     def fk(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -458,12 +458,12 @@ class ArmModel(ServoBodyModel):
         # unreachable: not there, and not getting closer (a speed limit or a local minimum would still show
         # progress of millimetres a tick; a joint limit or the arm's reach shows none)
         self.unreachable = self.distance_m > p.tolerance_m and before - self.distance_m < p.stall_m
-        self.counts["unreachable"] += self.unreachable
+        self.counts["unreachable_ticks"] += self.unreachable
         self.counts["solves"] += 1
         return self._command(q, q0, dt)
 
     def status(self) -> dict:
-        return {**self.counts, "unreachable_now": self.unreachable, "distance_m": self.distance_m}
+        return {**self.counts, "unreachable": self.unreachable, "distance_m": self.distance_m}
 
 
 def _solve3(a: np.ndarray, b: np.ndarray) -> np.ndarray:

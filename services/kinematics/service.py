@@ -1,9 +1,13 @@
-"""``sbd run kinematics --robot R --model create|joints [--leader L] [--profile FILE]``.
+"""``sbd run kinematics --robot R --model create|joints|arm|humanoid [--leader L] [--body NAME|FILE]``.
 
 Subscribes ``target/R``, the robot's own state (``pose/R`` or ``joints/R``) and, for planar targets, the
 leader's pose; publishes ``cmd/R`` on every target, computed in the subscriber callback so that a target
 becomes a command without waiting for a tick. Only in ``play``. When an input goes stale (older than
 0.25 s), one ``stop`` is sent, then nothing until the inputs are fresh again.
+
+An arm or a humanoid (``--model arm|humanoid``, docs/ALGORITHMS.md §2.3) takes a target as a goal that holds
+until the next one: every tick (40 Hz) in ``play`` or ``imitate`` one ``joints`` command steps toward it within
+the body's limits, so one ``effector`` target is reached over as many ticks as the joints' speeds need.
 """
 from __future__ import annotations
 
@@ -14,11 +18,15 @@ from dataclasses import dataclass
 from common.bus import Latest
 from common.config import CommonOptions, ConfigError, option
 from common.service import Service
+from services.kinematics.arm import ArmTargetError, ServoBodyModel
 from services.kinematics.diff_drive import DiffDriveModel
 from services.kinematics.profiles import MODELS, load_profile
 
 #: The public ``--model`` names: the body kind each drives and the body it defaults to.
-MODEL_KINDS = {"create": ("diff_drive", "create"), "joints": ("spine", "spine")}
+MODEL_KINDS = {"create": ("diff_drive", "create"), "joints": ("spine", "spine"), "arm": ("arm", "so101"),
+               "humanoid": ("humanoid", "op3")}
+#: Modes in which an arm or humanoid follows its goal (imitate: it mirrors a demonstrator live, docs/WIRE.md §10).
+BODY_MODES = ("play", "imitate")
 
 
 @dataclass
@@ -26,8 +34,10 @@ class KinematicsOptions(CommonOptions):
     robot: str = option("robot1", "robot id: subscribes target/<robot>, publishes cmd/<robot>", id=True)
     model: str = option("create", "body model", choices=tuple(MODEL_KINDS))
     leader: str | None = option(None, "leader entity (default: the target's 'leader' field)", id=True)
-    profile: str | None = option(None, "robot body: a shipped name (create, create2, spine) or a body TOML file "
-                                       "(default: create for --model create, spine for --model joints)")
+    body: str | None = option(None, "robot body: a shipped name (create, create2, spine, so101, op3) or a body "
+                                    "TOML file (default: create, spine, so101, op3 for --model create, joints, "
+                                    "arm, humanoid)")
+    profile: str | None = option(None, "the older name of --body")
     stale: float = option(0.2, "s after which a pose is too old to steer by (under the devices' 0.25 s "
                                "watchdog, docs/WIRE.md §4.2, so the robot has stopped by then)", gt=0)
     target_timeout: float = option(0.1, "s without a target (the matcher stopped) before the robot is stopped",
@@ -44,12 +54,16 @@ class KinematicsService(Service):
     def __init__(self, options: KinematicsOptions) -> None:
         super().__init__(options)
         kind, default_body = MODEL_KINDS[options.model]
+        if options.body and options.profile and options.body != options.profile:
+            raise ConfigError(f"option 'body': --body {options.body} and --profile {options.profile} differ "
+                              f"(--profile is the older name of --body: give one)")
+        flag = "body" if options.body else "profile"
         try:
-            profile = load_profile(options.profile or default_body)
+            profile = load_profile(options.body or options.profile or default_body)
         except ConfigError as exc:
-            raise ConfigError(f"option 'profile': {exc}") from None
+            raise ConfigError(f"option {flag!r}: {exc}") from None
         if profile.kind != kind:
-            raise ConfigError(f"option 'profile': {profile.name!r} is a {profile.kind} body, but --model "
+            raise ConfigError(f"option {flag!r}: {profile.name!r} is a {profile.kind} body, but --model "
                               f"{options.model} drives a {kind}")
         self.model = MODELS.get(kind)(profile)  # the body's kind picks the model
         self._lock = threading.Lock()
@@ -57,6 +71,7 @@ class KinematicsService(Service):
         self._commanding = False   # a motion command went out since the last stop
         self._last_target = -float("inf")
         self._leader_for_ticks: Latest | None = None  # the leader of the last planar target
+        self._goal: tuple[object, dict] | None = None  # an arm's or humanoid's goal: (parsed, the target)
         self.counts = {"targets": 0, "commands": 0, "stops": 0, "gated": 0, "stale": 0, "unusable": 0}
 
     def default_id(self) -> str:
@@ -81,6 +96,9 @@ class KinematicsService(Service):
         holder.update(key, msg)
 
     def _on_target(self, key: str, target: dict) -> None:
+        if isinstance(self.model, ServoBodyModel):
+            self._on_goal(key, target)
+            return
         with self._lock:
             self.counts["targets"] += 1
             if self.mode != "play":
@@ -122,18 +140,60 @@ class KinematicsService(Service):
             self._commanding = True
             self.counts["commands"] += 1
 
+    def _on_goal(self, key: str, target: dict) -> None:
+        """An arm's or humanoid's target: checked now, followed on the ticks."""
+        with self._lock:
+            self.counts["targets"] += 1
+            if self.mode not in BODY_MODES:
+                self.counts["gated"] += 1
+                return
+            try:
+                parsed = self.model.parse(target)
+            except ArmTargetError as exc:  # nothing commanded; the goal before it still holds
+                self.counts["unusable"] += 1
+                self.bus.reject(key, str(exc))
+                return
+            self._goal = (parsed, target)
+
+    def _follow_goal(self) -> None:
+        """One tick's joints command toward the goal (caller holds the lock)."""
+        if self._goal is None or self.mode not in BODY_MODES:
+            return
+        own = self.own.fresh(self.options.stale)
+        if own is None:
+            self.counts["stale"] += 1
+            self._stop_once()
+            return
+        parsed, target = self._goal
+        try:
+            out = self.model.command(parsed, dict(zip(own["name"], own["position"])), 1.0 / self.rate_hz)
+        except ArmTargetError as exc:  # joints/<robot> lacks one of the body's joints
+            self.counts["unusable"] += 1
+            self.bus.reject(self.own.key, f"joints/{self.options.robot}: {exc}")
+            return
+        cmd = {"t": time.time(), "kind": "joints", "name": list(out.name), "position": list(out.position),
+               "velocity": list(out.velocity)}
+        if "cause_t" in target:
+            cmd["cause_t"] = target["cause_t"]
+        self.cmd_pub.put(cmd)
+        self._commanding = True
+        self.counts["commands"] += 1
+
     def _stop_once(self) -> None:
         """One stop after motion, then silence (caller holds the lock)."""
         if self._commanding:
             self.cmd_pub.put({"t": time.time(), "kind": "stop"})
             self.counts["stops"] += 1
             self._commanding = False
-            if isinstance(self.model, DiffDriveModel):
+            if isinstance(self.model, (DiffDriveModel, ServoBodyModel)):
                 self.model.reset()
 
     def tick(self, now: float) -> None:
         """Stop a moving robot as soon as what steers it goes quiet: the targets, its own pose or the leader's."""
         with self._lock:
+            if isinstance(self.model, ServoBodyModel):
+                self._follow_goal()
+                return
             if not self._commanding:
                 return
             o = self.options
@@ -145,10 +205,13 @@ class KinematicsService(Service):
                 self._stop_once()
 
     def on_mode(self, old: str, new: str) -> None:
-        if old == "play":
+        body = isinstance(self.model, ServoBodyModel)
+        if old == "play" or (body and old in BODY_MODES and new not in BODY_MODES):
             with self._lock:
+                self._goal = None  # a new play starts from a new target
                 self._stop_once()
 
     def status(self) -> dict:
         with self._lock:
-            return {"model": self.options.model, "profile": self.model.profile.name, **self.counts}
+            figures = self.model.status() if isinstance(self.model, ServoBodyModel) else {}
+            return {"model": self.options.model, "profile": self.model.profile.name, **self.counts, **figures}

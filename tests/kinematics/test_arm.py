@@ -112,7 +112,7 @@ def test_unreachable_target_is_approached_and_flagged(arm):
     q = run(arm, target, START.copy(), 200)
     assert arm.unreachable
     status = arm.status()
-    assert status["unreachable_now"] and status["distance_m"] == pytest.approx(arm.distance_m)
+    assert status["unreachable"] and status["unreachable_ticks"] > 0 and status["distance_m"] == pytest.approx(arm.distance_m)
     reach = np.linalg.norm(arm.fk(q)[0] - np.array([0.0, 0.0, 2.0]))
     assert reach == pytest.approx(arm.distance_m)
     start_distance = np.linalg.norm(arm.fk(START)[0] - np.array([0.0, 0.0, 2.0]))
