@@ -12,6 +12,7 @@ BENCHES = {
     "latency": "sbd.bench.latency:main",
     "scale": "sbd.bench.scale:main",
     "style": "sbd.bench.style:main",
+    "ik": "sbd.bench.ik:main",
 }
 
 
