@@ -220,6 +220,7 @@ class ServoBodyModel:
                 raise ArmTargetError(f"current: {read.size} positions for {len(self.names)} joints")
         if not np.isfinite(read).all():
             raise ArmTargetError("current: joint positions must be finite")
+        self._read = read
         if self.q is None or np.abs(read - self.q).max() > self.profile.resync:
             if self.q is not None:
                 self.counts["resyncs"] += 1
@@ -246,7 +247,9 @@ class ServoBodyModel:
 
     def _command(self, q: np.ndarray, q0: np.ndarray, dt: float) -> JointsCommand:
         self.q = q
-        speed = np.minimum(np.maximum(np.abs(q - q0) / dt, MIN_VELOCITY), self.max_speed)
+        # the speed to reach the goal in one tick from where the joint is read, not from the last command: a
+        # servo lagging behind its commands must catch up, not crawl at the last step's pace
+        speed = np.minimum(np.maximum(np.abs(q - self._read) / dt, MIN_VELOCITY), self.max_speed)
         return JointsCommand(name=self.names, position=tuple(q.tolist()), velocity=tuple(speed.tolist()))
 
     def parse_joints(self, target: Mapping[str, Any]) -> JointGoal:
@@ -347,7 +350,8 @@ class ArmModel(ServoBodyModel):
         self._jacp = np.zeros((3, body_model.nv))
         self._jacr = np.zeros((3, body_model.nv))
         self._eye = np.eye(len(self._lo))
-        self._half = (self._hi - self._lo) / 2.0
+        half = (self._hi - self._lo) / 2.0
+        self._pull_scale, self._pull_floor = profile.null_gain * half, 0.05 * half
         self.distance_m = 0.0
         self.unreachable = False
         self.counts.update({"unreachable_ticks": 0, "solves": 0})
@@ -376,19 +380,17 @@ class ArmModel(ServoBodyModel):
         """One linearised step of the chain's joints: the position task by damped least squares, then the
         orientation error ``er`` (if any) in its null space at ``orientation_weight``, then ``pull`` in the null
         space of both. ``free``: the joints that may move (the columns of ``jp`` of the others are zero)."""
-        a = jp @ jp.T
-        a_null = a.copy()
-        a.flat[::4] += self._lam2
-        a_null.flat[::4] += NULL_EPS
+        jjt = jp @ jp.T
         if er is None:
-            dq = jp.T @ _solve3(a, e)
-            if pull is not None:  # pull - Jᵀ (J Jᵀ + ε I)⁻¹ J pull: its share in the null space
-                dq += pull - jp.T @ _solve3(a_null, jp @ pull)
-            return dq
+            if pull is None:
+                return jp.T @ _solve3(jjt, e, self._lam2)
+            # plus pull - Jᵀ (J Jᵀ + ε I)⁻¹ J pull: the pull's share in the null space
+            return jp.T @ (_solve3(jjt, e, self._lam2) - _solve3(jjt, jp @ pull, NULL_EPS)) + pull
+        a_null = jjt + NULL_EPS * np.eye(3)
         jr_full = self._jacr[:, self._dchain]
         if free is not None:
             jr_full = jr_full * free
-        dq = jp.T @ _solve3(a, e)
+        dq = jp.T @ _solve3(jjt, e, self._lam2)
         null = self._eye - jp.T @ np.linalg.inv(a_null) @ jp
         jr = jr_full @ null
         inv_r = self._dls(jr)
@@ -424,11 +426,10 @@ class ArmModel(ServoBodyModel):
                     er *= MAX_TURN / turn
             pull = None
             if it == 0 and p.null_gain > 0:  # once a tick; the later solves take back what it costs the task
-                margin = np.minimum(qc - self._lo, self._hi - qc) / self._half
-                toward = self._rest - qc
-                # toward the rest pose, harder near a limit (1 in the middle of a range, up to 20 at its end)
-                room = np.abs(toward)
-                pull = np.minimum(np.maximum(p.null_gain / np.maximum(margin, 0.05) * toward, -room), room)
+                # toward the rest pose, harder near a limit: null_gain / margin, the margin to the nearer end
+                # in half ranges (1 in the middle, floored at 0.05), and never past the rest pose
+                gain = self._pull_scale / np.maximum(np.minimum(qc - self._lo, self._hi - qc), self._pull_floor)
+                pull = (self._rest - qc) * np.minimum(gain, 1.0)
             dq = self._task_step(jp_all, e, er, pull)
             wanted = qc + dq
             clamped = np.minimum(np.maximum(wanted, self._lo), self._hi)
@@ -466,16 +467,19 @@ class ArmModel(ServoBodyModel):
         return {**self.counts, "unreachable": self.unreachable, "distance_m": self.distance_m}
 
 
-def _solve3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``a⁻¹ b`` for a symmetric positive definite 3 × 3 ``a`` (``J Jᵀ + λ² I``), by cofactors: numpy's general
-    solver costs more in call overhead than this whole solve."""
-    (a00, a01, a02), (_, a11, a12), (_, _, a22) = a.tolist()
+def _solve3(jjt: np.ndarray, b: np.ndarray, diag: float) -> np.ndarray:
+    """``(J Jᵀ + diag · I)⁻¹ b`` for the 3 × 3 ``J Jᵀ``, by cofactors: numpy's general solver costs more in call
+    overhead than this whole solve."""
+    (a00, a01, a02), (_, a11, a12), (_, _, a22) = jjt.tolist()
+    a00 += diag
+    a11 += diag
+    a22 += diag
     b0, b1, b2 = b.tolist()
     c00, c01, c02 = a11 * a22 - a12 * a12, a02 * a12 - a01 * a22, a01 * a12 - a02 * a11
     c11, c12, c22 = a00 * a22 - a02 * a02, a01 * a02 - a00 * a12, a00 * a11 - a01 * a01
     det = a00 * c00 + a01 * c01 + a02 * c02
-    return np.array([c00 * b0 + c01 * b1 + c02 * b2, c01 * b0 + c11 * b1 + c12 * b2,
-                     c02 * b0 + c12 * b1 + c22 * b2]) / det
+    return np.array([(c00 * b0 + c01 * b1 + c02 * b2) / det, (c01 * b0 + c11 * b1 + c12 * b2) / det,
+                     (c02 * b0 + c12 * b1 + c22 * b2) / det])
 
 
 def _index(idx: np.ndarray) -> Any:

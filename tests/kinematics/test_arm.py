@@ -239,3 +239,21 @@ def test_an_arm_body_without_a_tcp_is_a_clear_error():
     bare = dataclasses.replace(body, tcp_link="")
     with pytest.raises(ConfigError, match="tcp_link"):
         ArmModel(dataclasses.replace(ArmProfile(), body=bare))
+
+
+def test_with_the_simulated_arm_a_target_is_reached_within_2_mm_in_1_s(arm):
+    from services.devices.sim.mujoco_sim import BodySim
+
+    body = load_body("so101")
+    sim = BodySim(body, touch=False)
+    sim.command(dict(zip(arm.names, START.tolist())))
+    sim.step(2.0)
+    goal = arm.fk(START + np.array([0.5, 0.3, -0.4, 0.3, 0.0, 0.0]))[0]
+    start_distance = np.linalg.norm(np.array(sim.effector()) - goal)
+    arm.reset()
+    for _ in range(40):  # 1 s at 40 Hz, simulated
+        cmd = arm.command(effector(goal), sim.positions(), TICK)
+        sim.command(dict(zip(cmd.name, cmd.position)), dict(zip(cmd.name, cmd.velocity)))
+        sim.step(TICK)
+    assert start_distance > 0.05
+    assert np.linalg.norm(np.array(sim.effector()) - goal) < 0.002
