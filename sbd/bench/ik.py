@@ -147,6 +147,19 @@ def humanoid_realtime_factor(seconds: float) -> float:
     return seconds / wall
 
 
+def numpy_add_us() -> float:
+    """µs of one numpy add of two 5-vectors (best of 5 runs): what this machine charges for the small array
+    operations a solve is made of (about 0.4 µs on an idle desktop core)."""
+    a, b = np.ones(5), np.ones(5)
+    best = float("inf")
+    for _ in range(5):
+        t0 = time.thread_time()
+        for _ in range(2000):
+            a + b
+        best = min(best, (time.thread_time() - t0) / 2000)
+    return best * 1e6
+
+
 def run_bench(laps: float = 1.0, humanoid_s: float = 10.0) -> dict:
     body = load_body("so101")
     profile = ArmProfile(body=body)
@@ -160,7 +173,7 @@ def run_bench(laps: float = 1.0, humanoid_s: float = 10.0) -> dict:
             "reference_rmse_m": {p["name"]: round(p["reference_rmse_m"], 7) for p in paths},
             "solve_ms": {"p50": cpu["p50_ms"], "p99": cpu["p99_ms"]},
             "solve_wall_ms": {"p50": wall["p50_ms"], "p99": wall["p99_ms"]},
-            "load": round(os.getloadavg()[0], 2), "cores": os.cpu_count(),
+            "load": round(os.getloadavg()[0], 2), "cores": os.cpu_count(), "numpy_add_us": round(numpy_add_us(), 3),
             "humanoid_realtime_factor": round(humanoid_realtime_factor(humanoid_s), 2),
             "paths": paths, "rate_hz": RATE_HZ, "speed_m_s": SPEED_M_S, "laps": laps,
             "reference": f"damped least squares iterated to {REFERENCE_TOL_M:g} m per point"}
@@ -185,7 +198,7 @@ def format_report(result: dict) -> str:
              f"  solve (the arm model, per step), CPU time: p50 {r['solve_ms']['p50']:.3f} ms  "
              f"p99 {r['solve_ms']['p99']:.3f} ms; wall: p50 {r['solve_wall_ms']['p50']:.3f} ms  "
              f"p99 {r['solve_wall_ms']['p99']:.3f} ms (load average {r['load']:g} on {r['cores']} cores: the wall "
-             f"time includes waiting for a core)"]
+             f"time includes waiting for a core; a numpy add of two 5-vectors costs {r['numpy_add_us']:.2f} µs here)"]
     for p in r["paths"]:
         axis = " ".join(f"{v * 1e3:.3f}" for v in p["rmse_axis_m"])
         ref_axis = " ".join(f"{v * 1e3:.3f}" for v in p["reference_rmse_axis_m"])
