@@ -116,7 +116,7 @@ def _field(target: Mapping[str, Any], key: str) -> Any:
 
 
 def _finite(key: str, values: Any, n: int | None = None) -> np.ndarray:
-    if isinstance(values, (str, bytes, Mapping)) or not hasattr(values, "__len__"):
+    if type(values) is not list and (isinstance(values, (str, bytes, Mapping)) or not hasattr(values, "__len__")):
         raise ArmTargetError(f"{key}: expected a list of numbers, got {values!r}")
     if n is not None and len(values) != n:
         raise ArmTargetError(f"{key}: expected {n} numbers, got {len(values)}")
@@ -205,11 +205,12 @@ class ServoBodyModel:
         self.max_speed = np.array([j.max_speed for j in joints])
         self.rest = np.array([body.rest[n] for n in self.names])
         self.q: np.ndarray | None = None  # the last command, wire order
+        self._budgets: dict[float, np.ndarray] = {}  # dt → each joint's most motion in dt (and -dt → its negative)
         self.counts = {"speed_limited": 0, "resyncs": 0}
 
     # -- the state the commands integrate on ----------------------------------------------------------------
     def _start(self, current: Mapping[str, float] | Sequence[float]) -> np.ndarray:
-        if isinstance(current, Mapping):
+        if type(current) is dict or isinstance(current, Mapping):
             try:
                 read = np.array([current[n] for n in self.names], dtype=float)
             except KeyError as exc:
@@ -236,12 +237,15 @@ class ServoBodyModel:
         one, so that none of them moves faster than its ``max_speed`` (the step's direction is kept), and each
         other joint's step clipped to its own speed."""
         step = np.minimum(np.maximum(goal, self.lower), self.upper) - q0
-        budget = self.max_speed * dt
+        budget = self._budgets.get(dt)
+        if budget is None:  # one dt in practice (the service's tick): computed once
+            budget = self._budgets[dt] = self.max_speed * dt
+            self._budgets[-dt] = -budget
         over = (np.abs(step[whole]) / budget[whole]).max()
         self.last_limited = limited = bool(over > 1.0)
         if limited:
             step[whole] /= over
-        step = np.minimum(np.maximum(step, -budget), budget)
+        step = np.minimum(np.maximum(step, self._budgets[-dt]), budget)
         self.counts["speed_limited"] += limited
         return q0 + step
 
@@ -383,14 +387,17 @@ class ArmModel(ServoBodyModel):
         jjt = jp @ jp.T
         if er is None:
             if pull is None:
-                return jp.T @ _solve3(jjt, e, self._lam2)
+                return jp.T @ np.array(_solve3(jjt.tolist(), e.tolist(), self._lam2))
             # plus pull - Jᵀ (J Jᵀ + ε I)⁻¹ J pull: the pull's share in the null space
-            return jp.T @ (_solve3(jjt, e, self._lam2) - _solve3(jjt, jp @ pull, NULL_EPS)) + pull
+            m = jjt.tolist()
+            y = _solve3(m, e.tolist(), self._lam2)
+            z = _solve3(m, (jp @ pull).tolist(), NULL_EPS)
+            return jp.T @ np.array([y[0] - z[0], y[1] - z[1], y[2] - z[2]]) + pull
         a_null = jjt + NULL_EPS * np.eye(3)
         jr_full = self._jacr[:, self._dchain]
         if free is not None:
             jr_full = jr_full * free
-        dq = jp.T @ _solve3(jjt, e, self._lam2)
+        dq = jp.T @ np.array(_solve3(jjt.tolist(), e.tolist(), self._lam2))
         null = self._eye - jp.T @ np.linalg.inv(a_null) @ jp
         jr = jr_full @ null
         inv_r = self._dls(jr)
@@ -467,19 +474,19 @@ class ArmModel(ServoBodyModel):
         return {**self.counts, "unreachable": self.unreachable, "distance_m": self.distance_m}
 
 
-def _solve3(jjt: np.ndarray, b: np.ndarray, diag: float) -> np.ndarray:
-    """``(J Jᵀ + diag · I)⁻¹ b`` for the 3 × 3 ``J Jᵀ``, by cofactors: numpy's general solver costs more in call
-    overhead than this whole solve."""
-    (a00, a01, a02), (_, a11, a12), (_, _, a22) = jjt.tolist()
+def _solve3(jjt: list[list[float]], b: list[float], diag: float) -> list[float]:
+    """``(J Jᵀ + diag · I)⁻¹ b`` for the 3 × 3 ``J Jᵀ`` (as lists), by cofactors, in floats: numpy's solver
+    costs more in call overhead than this whole solve."""
+    (a00, a01, a02), (_, a11, a12), (_, _, a22) = jjt
     a00 += diag
     a11 += diag
     a22 += diag
-    b0, b1, b2 = b.tolist()
+    b0, b1, b2 = b
     c00, c01, c02 = a11 * a22 - a12 * a12, a02 * a12 - a01 * a22, a01 * a12 - a02 * a11
     c11, c12, c22 = a00 * a22 - a02 * a02, a01 * a02 - a00 * a12, a00 * a11 - a01 * a01
     det = a00 * c00 + a01 * c01 + a02 * c02
-    return np.array([(c00 * b0 + c01 * b1 + c02 * b2) / det, (c01 * b0 + c11 * b1 + c12 * b2) / det,
-                     (c02 * b0 + c12 * b1 + c22 * b2) / det])
+    return [(c00 * b0 + c01 * b1 + c02 * b2) / det, (c01 * b0 + c11 * b1 + c12 * b2) / det,
+            (c02 * b0 + c12 * b1 + c22 * b2) / det]
 
 
 def _index(idx: np.ndarray) -> Any:
