@@ -64,6 +64,8 @@ class ServoBodyProfile(_Profile):
 
 @dataclass(frozen=True)
 class HumanoidProfile(ServoBodyProfile):
+    """A humanoid (the OP3): its joints, commanded in joint space."""
+
     kind: ClassVar[str] = "humanoid"
     body: HumanoidBody = _OP3
 
@@ -205,6 +207,7 @@ class ServoBodyModel:
         self.max_speed = np.array([j.max_speed for j in joints])
         self.rest = np.array([body.rest[n] for n in self.names])
         self.q: np.ndarray | None = None  # the last command, wire order
+        self.last_limited = False  # the last command was held back by a speed limit
         self._budgets: dict[float, np.ndarray] = {}  # dt → each joint's most motion in dt (and -dt → its negative)
         self.counts = {"speed_limited": 0, "resyncs": 0}
 
