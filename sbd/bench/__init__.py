@@ -13,6 +13,7 @@ BENCHES = {
     "scale": "sbd.bench.scale:main",
     "style": "sbd.bench.style:main",
     "motions": "sbd.bench.motions:main",
+    "ik": "sbd.bench.ik:main",
 }
 
 
