@@ -78,10 +78,18 @@ def matcher(robot: str = ROBOT, leader: str = PERSON, *, teacher: str | None = N
                        alive=("matcher", robot))
 
 
-def kinematics(robot: str = ROBOT, model: str = "create", leader: str = PERSON,
-               name: str = "kinematics") -> ServiceSpec:
-    return ServiceSpec(name, ["run", "kinematics", "--robot", robot, "--model", model, "--leader", leader],
+def kinematics(robot: str = ROBOT, model: str = "create", leader: str = PERSON, name: str = "kinematics",
+               body: str | None = None) -> ServiceSpec:
+    return ServiceSpec(name, ["run", "kinematics", "--robot", robot, "--model", model, "--leader", leader,
+                              *_opt("body", body)],
                        alive=("kinematics", robot))
+
+
+def motions(robot: str, *, sim_robot: str | None = None, data_dir: object | None = None,
+            name: str = "motions") -> ServiceSpec:
+    """The motion programs of ``robot`` (docs/MOTIONS.md), played first on ``sim_robot``."""
+    return ServiceSpec(name, ["run", "motions", "--robot", robot, *_opt("sim-robot", sim_robot),
+                              *_opt("data-dir", data_dir)], alive=("motions", robot))
 
 
 def ui_buttons(box: str = "box", name: str = "ui") -> ServiceSpec:
@@ -101,6 +109,16 @@ def robot_pair(robot: str, person: str, *, data_dir: object, seed: int, suffix: 
             device("sim-create", robot, "--y", "-1.5", name=f"device{suffix}"),
             matcher(robot, person, features="planar", data_dir=data_dir, seed=seed, name=f"matcher{suffix}"),
             kinematics(robot, "create", person, name=f"kinematics{suffix}")]
+
+
+def arm_chain(robot: str, body: str = "so101", *, driver: str = "sim-arm", device_args: tuple[str, ...] = (),
+              suffix: str = "") -> list[ServiceSpec]:
+    """An arm and its kinematics: the device (``driver``: ``sim-arm``, or ``dynamixel`` with ``device_args``
+    naming its port and profile) and ``--model arm --body body``, which turns ``target/<robot>`` effector
+    targets into ``cmd/<robot>`` joints (docs/ALGORITHMS.md §2.3)."""
+    extra = ("--body", body) if driver == "sim-arm" else ()
+    return [device(driver, robot, *extra, *device_args, name=f"arm{suffix}"),
+            kinematics(robot, "arm", body=body, name=f"kinematics{suffix}")]
 
 
 def profile(name: str) -> list[ServiceSpec]:

@@ -35,6 +35,8 @@ NULL_EPS = 1e-10
 #: rad, the most of an orientation error taken on in one tick (our choice: a first-order step much larger moves
 #: the TCP off its position by its second-order terms faster than the position task brings it back)
 MAX_TURN = 0.1
+#: halvings of a step that moved the TCP away from a target it had not reached, the last one to no step (ours)
+MAX_HALVINGS = 6
 
 
 class ArmTargetError(ValueError):
@@ -361,7 +363,7 @@ class ArmModel(ServoBodyModel):
         self._pull_scale, self._pull_floor = profile.null_gain * half, 0.05 * half
         self.distance_m = 0.0
         self.unreachable = False
-        self.counts.update({"unreachable_ticks": 0, "solves": 0})
+        self.counts.update({"unreachable_ticks": 0, "solves": 0, "backtracked": 0})
 
     # -- forward kinematics and the Jacobian (MuJoCo's, on our own MjData) -------------------------------------
     def fk(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -466,6 +468,19 @@ class ArmModel(ServoBodyModel):
         mj.mj_kinematics(self.mj, d)
         e = target.position - d.site_xpos[site]
         self.distance_m = math.sqrt(e @ e)
+        # a step that takes the TCP farther from a target not reached is halved until it does not: near the
+        # stretched arm's singularity (an unreachable target) the linear step overshoots, and without this the
+        # joints chatter between two poses at their speed limit every tick, the flag flickering with them
+        base = np.minimum(np.maximum(q0[chain], self._lo), self._hi)
+        step, halvings = q[chain] - base, 0
+        while self.distance_m > before > p.tolerance_m and halvings < MAX_HALVINGS:
+            halvings += 1
+            q[chain] = base + step / (1 << halvings) if halvings < MAX_HALVINGS else base
+            d.qpos[self.qadr] = q
+            mj.mj_kinematics(self.mj, d)
+            e = target.position - d.site_xpos[site]
+            self.distance_m = math.sqrt(e @ e)
+        self.counts["backtracked"] += halvings > 0
         # unreachable: not there, and not getting closer (a speed limit or a local minimum would still show
         # progress of millimetres a tick; a joint limit or the arm's reach shows none)
         self.unreachable = self.distance_m > p.tolerance_m and before - self.distance_m < p.stall_m
