@@ -241,6 +241,17 @@ def plan_at(t_plan: np.ndarray, points: np.ndarray, t: np.ndarray) -> np.ndarray
     return np.stack([np.interp(t, t_plan, points[:, k]) for k in range(3)], axis=1)
 
 
+def path_distance(points: np.ndarray, samples: np.ndarray) -> np.ndarray:
+    """Each sample's distance to the plan's polyline (its nearest segment): the shape, whatever the timing."""
+    a, b = points[:-1], points[1:]
+    ab = b - a
+    out = []
+    for x in samples:
+        u = np.clip(np.einsum("ij,ij->i", x - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-18), 0, 1)
+        out.append(np.linalg.norm(a + u[:, None] * ab - x, axis=1).min())
+    return np.array(out)
+
+
 def test_a_program_played_on_sim_is_performed_along_its_plan_and_robot_waits_for_sim(arm_graph, tmp_path):
     g = arm_graph
     robot, sim = "arm1", "arm1-sim"
@@ -259,7 +270,7 @@ def test_a_program_played_on_sim_is_performed_along_its_plan_and_robot_waits_for
         return g.bus.call(g.bus.keys.srv("motions", robot, op), request, timeout=10)
 
     # the arm to the program's start first (the test's own target), so the play starts from rest there
-    t_plan, points = circle(TCP([0.0, -0.5, 0.5, 0.5, 0.0, 0.0]), 0.03, 3.0)
+    t_plan, points = circle(TCP([0.0, -0.5, 0.5, 0.5, 0.0, 0.0]), 0.03, 4.0)
     t0 = time.time()
     to_sim.put({"t": t0, "kind": "effector", "position": points[0].tolist()})
     g.wait(lambda: reached(state, points[0], t0, 0.0005), 15, "the TCP at the program's start")
@@ -293,12 +304,14 @@ def test_a_program_played_on_sim_is_performed_along_its_plan_and_robot_waits_for
     lag = float(lags[int(np.argmin(worst))])
     errors = np.linalg.norm(pp - plan_at(t_plan, points, pt - lag), axis=1)
     unshifted = float(np.linalg.norm(pp - plan_at(t_plan, points, pt), axis=1).max())
+    off_path = path_distance(points, pp)
     jitter = g.status("motions", robot)["last_play"]["jitter_ms"]
     print(f"\narm chain, motions: {len(pt)} performed samples over {t_plan[-1]:.1f} s; lag {lag * 1e3:.0f} ms; "
           f"error after the lag max {errors.max() * 1e3:.3f} mm, rms {math.sqrt((errors**2).mean()) * 1e3:.3f} mm "
-          f"(without the lag: max {unshifted * 1e3:.3f} mm); player jitter {jitter}")
+          f"(without the lag: max {unshifted * 1e3:.3f} mm); off the planned path max {off_path.max() * 1e3:.3f} mm; player jitter {jitter}")
     assert errors.max() <= REACH_M, (lag, errors.max())
     assert lag <= 0.15   # a lag of a few ticks, not a different path
+    assert off_path.max() <= REACH_M / 2, off_path.max()  # and on the path's shape, whatever the timing
 
     # played through on sim, this version may play on the robot; an edit makes a version sim has not played
     assert call("play", {"name": "circle", "on": "robot"})["robot"] == robot
