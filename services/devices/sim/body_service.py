@@ -57,7 +57,8 @@ class BodyDevice(DeviceService[None]):
         except (ConfigError, OSError) as exc:
             raise ConfigError(f"option 'body': {exc}") from None
         if not isinstance(body, ArticulatedBody) or body.kind != self.body_kind:
-            raise ConfigError(f"option 'body': {body.name!r} is a {body.kind} body, not a {self.body_kind} one")
+            raise ConfigError(f"option 'body': {body.name!r} is a {body.kind} body; --driver "
+                              f"{self.options.driver} simulates a body of kind {self.body_kind!r}")
         self.sim = BodySim(body, fixed_base=getattr(options, "fixed_base", False))
         self.legged = body.floating  # a trunk that can fall (even while hung): state has its orientation
         self._lock = threading.Lock()  # the simulation is stepped by the loop, commanded from Zenoh's threads
