@@ -125,10 +125,9 @@ def _finite(key: str, values: Any, n: int | None = None) -> np.ndarray:
     for v in values:  # numbers only: numpy would read "1.0" or True as a number
         if type(v) is not float and (isinstance(v, bool) or not isinstance(v, (int, float, np.number))):
             raise ArmTargetError(f"{key}: expected a list of numbers, got {values!r}")
-    out = np.array(values, dtype=float)
-    if not np.isfinite(out).all():
+    if not all(map(math.isfinite, values)):  # a Python loop: cheaper than numpy's on a handful of numbers
         raise ArmTargetError(f"{key}: must be finite, got {values!r}")
-    return out
+    return np.array(values, dtype=float)
 
 
 def _number(key: str, value: Any) -> float:
@@ -206,13 +205,19 @@ class ServoBodyModel:
         self.upper = np.array([j.upper for j in joints])
         self.max_speed = np.array([j.max_speed for j in joints])
         self.rest = np.array([body.rest[n] for n in self.names])
-        self.q: np.ndarray | None = None  # the last command, wire order
+        # the same as lists of floats: a tick's arithmetic is on a handful of numbers, where a Python float
+        # operation costs a tenth of a numpy call on a small array (see _solve)
+        self._lower, self._upper = self.lower.tolist(), self.upper.tolist()
+        self._speeds = self.max_speed.tolist()
+        self._all = list(range(len(self.names)))
+        self.q: tuple[float, ...] | None = None  # the last command, wire order
+        self._read: list[float] = []  # the joints read this tick
         self.last_limited = False  # the last command was held back by a speed limit
-        self._budgets: dict[float, np.ndarray] = {}  # dt → each joint's most motion in dt (and -dt → its negative)
+        self._budgets: dict[float, list[float]] = {}  # dt → each joint's most motion in dt
         self.counts = {"speed_limited": 0, "resyncs": 0}
 
     # -- the state the commands integrate on ----------------------------------------------------------------
-    def _start(self, current: Mapping[str, float] | Sequence[float]) -> np.ndarray:
+    def _start(self, current: Mapping[str, float] | Sequence[float]) -> list[float]:
         if type(current) is dict or isinstance(current, Mapping):
             try:
                 read = np.array([current[n] for n in self.names], dtype=float)
@@ -222,42 +227,67 @@ class ServoBodyModel:
             read = np.array(current, dtype=float)
             if read.shape != (len(self.names),):
                 raise ArmTargetError(f"current: {read.size} positions for {len(self.names)} joints")
-        if not np.isfinite(read).all():
-            raise ArmTargetError("current: joint positions must be finite")
-        self._read = read
-        if self.q is None or np.abs(read - self.q).max() > self.profile.resync:
-            if self.q is not None:
+        self._read = now = read.tolist()
+        last = self.q
+        worst = 0.0  # the farthest a joint read is from its last command
+        for i in self._all:
+            v = now[i]
+            if v - v != 0.0:  # inf or nan (a loop of float operations: cheaper than any call here)
+                raise ArmTargetError("current: joint positions must be finite")
+            if last is not None:
+                gap = v - last[i]
+                if gap > worst or -gap > worst:
+                    worst = gap if gap > 0.0 else -gap
+        if last is None or worst > self.profile.resync:
+            if last is not None:
                 self.counts["resyncs"] += 1
-            return read
-        return self.q.copy()
+            return list(now)
+        return list(last)
 
     def reset(self) -> None:
         """Forget the last command (the next one starts from the joints read)."""
         self.q = None
 
-    def _limit(self, q0: np.ndarray, goal: np.ndarray, dt: float, whole: Any = slice(None)) -> np.ndarray:
-        """``goal`` clamped to the ranges; then the step from ``q0`` of the joints ``whole`` (an index) scaled as
-        one, so that none of them moves faster than its ``max_speed`` (the step's direction is kept), and each
-        other joint's step clipped to its own speed."""
-        step = np.minimum(np.maximum(goal, self.lower), self.upper) - q0
+    def _limit(self, q0: list[float], goal: list[float], dt: float, whole: list[int] | None = None) -> list[float]:
+        """``goal`` clamped to the ranges; then the step from ``q0`` of the joints ``whole`` (indices; None: all)
+        scaled as one, so that none of them moves faster than its ``max_speed`` (the step's direction is kept),
+        and each other joint's step clipped to its own speed."""
+        lower, upper = self._lower, self._upper
+        step = []
+        for i in self._all:  # explicit loops and conditionals: on this many numbers, a call (min, max, numpy)
+            g = goal[i]      # costs more than the arithmetic
+            step.append((lower[i] if g < lower[i] else upper[i] if g > upper[i] else g) - q0[i])
         budget = self._budgets.get(dt)
         if budget is None:  # one dt in practice (the service's tick): computed once
-            budget = self._budgets[dt] = self.max_speed * dt
-            self._budgets[-dt] = -budget
-        over = (np.abs(step[whole]) / budget[whole]).max()
-        self.last_limited = limited = bool(over > 1.0)
+            budget = self._budgets[dt] = [s * dt for s in self._speeds]
+        whole = self._all if whole is None else whole
+        over = 0.0
+        for i in whole:
+            r = (step[i] if step[i] > 0.0 else -step[i]) / budget[i]
+            if r > over:
+                over = r
+        self.last_limited = limited = over > 1.0
         if limited:
-            step[whole] /= over
-        step = np.minimum(np.maximum(step, self._budgets[-dt]), budget)
+            for i in whole:
+                step[i] /= over
         self.counts["speed_limited"] += limited
-        return q0 + step
+        out = []
+        for i in self._all:
+            s, b = step[i], budget[i]
+            out.append(q0[i] + (-b if s < -b else b if s > b else s))
+        return out
 
-    def _command(self, q: np.ndarray, q0: np.ndarray, dt: float) -> JointsCommand:
-        self.q = q
+    def _command(self, q: list[float], dt: float) -> JointsCommand:
+        self.q = position = tuple(q)
         # the speed to reach the goal in one tick from where the joint is read, not from the last command: a
         # servo lagging behind its commands must catch up, not crawl at the last step's pace
-        speed = np.minimum(np.maximum(np.abs(q - self._read) / dt, MIN_VELOCITY), self.max_speed)
-        return JointsCommand(name=self.names, position=tuple(q.tolist()), velocity=tuple(speed.tolist()))
+        read, speeds = self._read, self._speeds
+        speed = []
+        for i in self._all:
+            v = abs(q[i] - read[i]) / dt
+            v = MIN_VELOCITY if v < MIN_VELOCITY else v
+            speed.append(speeds[i] if v > speeds[i] else v)
+        return JointsCommand(name=self.names, position=position, velocity=tuple(speed))
 
     def parse_joints(self, target: Mapping[str, Any]) -> JointGoal:
         names = _field(target, "name")
@@ -275,7 +305,7 @@ class ServoBodyModel:
         """A target's fields, checked: ``ArmTargetError`` for a kind this model does not take or a bad field."""
         if isinstance(target, (EffectorTarget, JointGoal)):
             return target
-        if not isinstance(target, Mapping):
+        if type(target) is not dict and not isinstance(target, Mapping):  # typing's isinstance costs µs
             raise ArmTargetError(f"<target>: expected a map, got {type(target).__name__}")
         kind = target.get("kind")
         if kind not in self.accepts:
@@ -293,12 +323,12 @@ class ServoBodyModel:
         q0 = self._start(current)
         return self._solve(parsed, q0, dt)
 
-    def _solve(self, target: EffectorTarget | JointGoal, q0: np.ndarray, dt: float) -> JointsCommand:
+    def _solve(self, target: EffectorTarget | JointGoal, q0: list[float], dt: float) -> JointsCommand:
         assert isinstance(target, JointGoal)
-        goal = q0.copy()
+        goal = list(q0)
         for name, value in target.goals.items():
             goal[self.index[name]] = value
-        return self._command(self._limit(q0, goal, dt), q0, dt)
+        return self._command(self._limit(q0, goal, dt), dt)
 
     def status(self) -> dict:
         return dict(self.counts)
@@ -359,6 +389,13 @@ class ArmModel(ServoBodyModel):
         self._eye = np.eye(len(self._lo))
         half = (self._hi - self._lo) / 2.0
         self._pull_scale, self._pull_floor = profile.null_gain * half, 0.05 * half
+        # the tick's solve works on floats (see _solve): the chain's indices and settings as lists, and views of
+        # the MjData arrays it reads and writes (MjData's arrays are views of its buffers, fixed at its creation)
+        chain_ix = np.arange(len(self.names))[self.chain].tolist()
+        self._chain_ix, self._dchain_ix = chain_ix, self.dadr[chain_ix].tolist()
+        self._chain_bounds = list(zip(self._lo.tolist(), self._hi.tolist(), self._rest.tolist(),
+                                      self._pull_scale.tolist(), self._pull_floor.tolist()))
+        self._qpos, self._xpos = self.data.qpos, self.data.site_xpos[self.site]
         self.distance_m = 0.0
         self.unreachable = False
         self.counts.update({"unreachable_ticks": 0, "solves": 0})
@@ -382,20 +419,45 @@ class ArmModel(ServoBodyModel):
         """Damped least-squares inverse ``Jᵀ (J Jᵀ + λ² I)⁻¹``."""
         return j.T @ np.linalg.inv(j @ j.T + self._lam2 * np.eye(j.shape[0]))
 
-    def _task_step(self, jp: np.ndarray, e: np.ndarray, er: np.ndarray | None, pull: np.ndarray | None,
-                   free: np.ndarray | None = None) -> np.ndarray:
+    def _task_step(self, jp: list[list[float]], e: list[float], er: np.ndarray | None, pull: list[float] | None,
+                   free: list[bool] | None = None) -> list[float]:
         """One linearised step of the chain's joints: the position task by damped least squares, then the
         orientation error ``er`` (if any) in its null space at ``orientation_weight``, then ``pull`` in the null
-        space of both. ``free``: the joints that may move (the columns of ``jp`` of the others are zero)."""
-        jjt = jp @ jp.T
-        if er is None:
+        space of both. ``jp``: the position Jacobian's rows; ``free``: the joints that may move (the columns of
+        ``jp`` of the others are zero)."""
+        if er is None:  # the position task alone, in floats: one loop over the joints, no call in it
+            j0, j1, j2 = jp
+            n = range(len(j0))
+            a00 = a01 = a02 = a11 = a12 = a22 = p0 = p1 = p2 = 0.0
+            for k in n:  # J Jᵀ (its upper triangle) and J pull
+                a, b, c = j0[k], j1[k], j2[k]
+                a00 += a * a
+                a01 += a * b
+                a02 += a * c
+                a11 += b * b
+                a12 += b * c
+                a22 += c * c
+                if pull is not None:
+                    u = pull[k]
+                    p0 += a * u
+                    p1 += b * u
+                    p2 += c * u
+            jjt = ((a00, a01, a02), (a01, a11, a12), (a02, a12, a22))
+            y0, y1, y2 = _solve3(jjt, e, self._lam2)
             if pull is None:
-                return jp.T @ np.array(_solve3(jjt.tolist(), e.tolist(), self._lam2))
+                return [j0[k] * y0 + j1[k] * y1 + j2[k] * y2 for k in n]
             # plus pull - Jᵀ (J Jᵀ + ε I)⁻¹ J pull: the pull's share in the null space
-            m = jjt.tolist()
-            y = _solve3(m, e.tolist(), self._lam2)
-            z = _solve3(m, (jp @ pull).tolist(), NULL_EPS)
-            return jp.T @ np.array([y[0] - z[0], y[1] - z[1], y[2] - z[2]]) + pull
+            z0, z1, z2 = _solve3(jjt, (p0, p1, p2), NULL_EPS)
+            y0, y1, y2 = y0 - z0, y1 - z1, y2 - z2
+            return [j0[k] * y0 + j1[k] * y1 + j2[k] * y2 + pull[k] for k in n]
+        dq = self._task_step_turn(np.array(jp), np.array(e), er, None if pull is None else np.array(pull),
+                                  None if free is None else np.array(free))
+        return dq.tolist()
+
+    def _task_step_turn(self, jp: np.ndarray, e: np.ndarray, er: np.ndarray, pull: np.ndarray | None,
+                        free: np.ndarray | None) -> np.ndarray:
+        """``_task_step`` with an orientation task (rarer; in numpy)."""
+        jjt = jp @ jp.T
         a_null = jjt + NULL_EPS * np.eye(3)
         jr_full = self._jacr[:, self._dchain]
         if free is not None:
@@ -409,25 +471,31 @@ class ArmModel(ServoBodyModel):
             dq += null @ (self._eye - inv_r @ jr) @ pull
         return dq
 
-    def _solve(self, target: EffectorTarget | JointGoal, q0: np.ndarray, dt: float) -> JointsCommand:
+    def _solve(self, target: EffectorTarget | JointGoal, q0: list[float], dt: float) -> JointsCommand:
         if isinstance(target, JointGoal):
             self.unreachable, self.distance_m = False, 0.0
             return super()._solve(target, q0, dt)
-        p, mj, d, site, chain = self.profile, self._mujoco, self.data, self.site, self.chain
-        q = np.minimum(np.maximum(q0, self.lower), self.upper)
-        qc = q[chain]
+        # in Python floats on lists, not numpy: each numpy call on a 5-vector costs about as much as a dozen
+        # float operations, and a tick is a few hundred of them (sbd bench ik's solve time)
+        p, mj, d, site, chain = self.profile, self._mujoco, self.data, self.site, self._chain_ix
+        px, py, pz = target.position.tolist()
+        q = [min(max(v, lo), hi) for v, lo, hi in zip(q0, self._lower, self._upper)]
+        qc = [q[i] for i in chain]
         want_r = _quat_matrix(target.orientation) \
             if target.orientation is not None and p.orientation_weight > 0 else None
         before = None
         for it in range(p.iterations):
-            d.qpos[self.qadr] = q
+            self._qpos[self.qadr] = q
             mj.mj_kinematics(self.mj, d)
             mj.mj_comPos(self.mj, d)
             mj.mj_jacSite(self.mj, d, self._jacp, self._jacr, site)
-            e = target.position - d.site_xpos[site]
+            x, y, z = self._xpos.tolist()
+            e = [px - x, py - y, pz - z]
             if before is None:
-                before = math.sqrt(e @ e)
-            jp_all = self._jacp[:, self._dchain]
+                before = math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
+            r0, r1, r2 = self._jacp.tolist()
+            dofs = self._dchain_ix
+            jp = [[r0[k] for k in dofs], [r1[k] for k in dofs], [r2[k] for k in dofs]]
             er = None
             if want_r is not None:
                 er = _rotvec(want_r @ d.site_xmat[site].reshape(3, 3).T)
@@ -438,40 +506,50 @@ class ArmModel(ServoBodyModel):
             if it == 0 and p.null_gain > 0:  # once a tick; the later solves take back what it costs the task
                 # toward the rest pose, harder near a limit: null_gain / margin, the margin to the nearer end
                 # in half ranges (1 in the middle, floored at 0.05), and never past the rest pose
-                gain = self._pull_scale / np.maximum(np.minimum(qc - self._lo, self._hi - qc), self._pull_floor)
-                pull = (self._rest - qc) * np.minimum(gain, 1.0)
-            dq = self._task_step(jp_all, e, er, pull)
-            wanted = qc + dq
-            clamped = np.minimum(np.maximum(wanted, self._lo), self._hi)
-            if (clamped != wanted).any():
+                pull = []
+                for v, (lo, hi, rest, scale, floor) in zip(qc, self._chain_bounds):
+                    margin = v - lo if v - lo < hi - v else hi - v
+                    gain = scale / (floor if margin < floor else margin)
+                    pull.append((rest - v) * (1.0 if gain > 1.0 else gain))
+            dq = self._task_step(jp, e, er, pull)
+            wanted, clamped = [], []
+            for v, s, (lo, hi, *_) in zip(qc, dq, self._chain_bounds):
+                w = v + s
+                wanted.append(w)
+                clamped.append(lo if w < lo else hi if w > hi else w)
+            if clamped != wanted:
                 # the joints that hit a limit stop there; the others solve again for what is left of the task
-                hit = clamped != wanted
-                free = ~hit
-                moved = (clamped - qc) * hit
-                e2 = e - jp_all @ moved
+                free = [c == w for c, w in zip(clamped, wanted)]
+                moved = [0.0 if f else c - v for f, c, v in zip(free, clamped, qc)]
+                e2 = [a - sum([j * m for j, m in zip(row, moved)]) for a, row in zip(e, jp)]
                 if er is not None:
-                    er = er - self._jacr[:, self._dchain] @ moved
-                dq = self._task_step(jp_all * free, e2, er, None if pull is None else pull * free, free) + moved
-                wanted = qc + dq
-                clamped = np.minimum(np.maximum(wanted, self._lo), self._hi)
+                    er = er - self._jacr[:, self._dchain] @ np.array(moved)
+                jp_free = [[j if f else 0.0 for j, f in zip(row, free)] for row in jp]
+                pull_free = None if pull is None else [u if f else 0.0 for u, f in zip(pull, free)]
+                dq = self._task_step(jp_free, e2, er, pull_free, free)
+                wanted = [v + (s + m) for v, s, m in zip(qc, dq, moved)]
+                clamped = [min(max(w, lo), hi) for w, (lo, hi, *_) in zip(wanted, self._chain_bounds)]
             qc = clamped
-            q[chain] = qc
+            for i, v in zip(chain, qc):
+                q[i] = v
         if target.dt is not None:  # reach it over the target's dt, not at once
-            q[chain] = q0[chain] + min(1.0, dt / target.dt) * (qc - q0[chain])
+            share = min(1.0, dt / target.dt)
+            for i, v in zip(chain, qc):
+                q[i] = q0[i] + share * (v - q0[i])
         if self.gripper is not None and target.gripper is not None:
             g = self.gripper
-            q[g] = self.lower[g] + target.gripper * (self.upper[g] - self.lower[g])
+            q[g] = self._lower[g] + target.gripper * (self._upper[g] - self._lower[g])
         q = self._limit(q0, q, dt, chain)
-        d.qpos[self.qadr] = q
+        self._qpos[self.qadr] = q
         mj.mj_kinematics(self.mj, d)
-        e = target.position - d.site_xpos[site]
-        self.distance_m = math.sqrt(e @ e)
+        x, y, z = self._xpos.tolist()
+        self.distance_m = math.sqrt((px - x) ** 2 + (py - y) ** 2 + (pz - z) ** 2)
         # unreachable: not there, and not getting closer (a speed limit or a local minimum would still show
         # progress of millimetres a tick; a joint limit or the arm's reach shows none)
         self.unreachable = self.distance_m > p.tolerance_m and before - self.distance_m < p.stall_m
         self.counts["unreachable_ticks"] += self.unreachable
         self.counts["solves"] += 1
-        return self._command(q, q0, dt)
+        return self._command(q, dt)
 
     def status(self) -> dict:
         return {**self.counts, "unreachable": self.unreachable, "distance_m": self.distance_m}
