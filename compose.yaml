@@ -59,5 +59,20 @@ services:
     profiles: [sim, hardware]
     command: sbd run ui-buttons --device box --mode client --connect tcp/router:7447
 
+  # -- arm: a simulated SO-101 arm (MuJoCo), its resolved-motion-rate kinematics and its motion programs ------
+  arm:
+    <<: *sbd
+    profiles: [arm]
+    command: sbd run device --driver sim-arm --robot arm1 --body so101 --mode client --connect tcp/router:7447
+  arm-kinematics:
+    <<: *sbd
+    profiles: [arm]
+    command: sbd run kinematics --robot arm1 --model arm --body so101 --mode client --connect tcp/router:7447
+  motions:
+    <<: *sbd
+    profiles: [arm]
+    volumes: ["sbd-data:/app/data"]
+    command: sbd run motions --robot arm1 --data-dir data/motions --mode client --connect tcp/router:7447
+
 volumes:
   sbd-data: {}

@@ -78,9 +78,9 @@ def matcher(robot: str = ROBOT, leader: str = PERSON, *, teacher: str | None = N
                        alive=("matcher", robot))
 
 
-def kinematics(robot: str = ROBOT, model: str = "create", leader: str = PERSON, name: str = "kinematics",
+def kinematics(robot: str = ROBOT, model: str = "create", leader: str | None = PERSON, name: str = "kinematics",
                body: str | None = None) -> ServiceSpec:
-    return ServiceSpec(name, ["run", "kinematics", "--robot", robot, "--model", model, "--leader", leader,
+    return ServiceSpec(name, ["run", "kinematics", "--robot", robot, "--model", model, *_opt("leader", leader),
                               *_opt("body", body)],
                        alive=("kinematics", robot))
 
@@ -118,11 +118,21 @@ def arm_chain(robot: str, body: str = "so101", *, driver: str = "sim-arm", devic
     targets into ``cmd/<robot>`` joints (docs/ALGORITHMS.md §2.3)."""
     extra = ("--body", body) if driver == "sim-arm" else ()
     return [device(driver, robot, *extra, *device_args, name=f"arm{suffix}"),
-            kinematics(robot, "arm", body=body, name=f"kinematics{suffix}")]
+            kinematics(robot, "arm", leader=None, body=body, name=f"kinematics{suffix}")]
+
+
+ARM = "arm1"  # the robot id of the arm profile
+
+
+def arm_profile() -> list[ServiceSpec]:
+    """Profile ``arm``: a simulated SO-101 with its kinematics and motion programs (docs/MOTIONS.md)."""
+    arm, kinematics_ = arm_chain(ARM)
+    kinematics_.name = "arm-kinematics"  # compose's names are one namespace: "kinematics" drives the Create
+    return [arm, kinematics_, motions(ARM, data_dir="data/motions")]
 
 
 def profile(name: str) -> list[ServiceSpec]:
-    """The services ``compose.yaml`` runs in profile ``name`` (``sim`` or ``hardware``), router first; every
+    """The services ``compose.yaml`` runs in profile ``name`` (``sim``, ``hardware`` or ``arm``), router first; every
     one restarts on failure, as a lab runs them."""
     sim = [walker(PERSON, seed=1),
            demonstrator("polite", seed=2),
@@ -132,10 +142,10 @@ def profile(name: str) -> list[ServiceSpec]:
     shared = [matcher(ROBOT, PERSON, teacher=TEACHER, features="planar", data_dir="data/robot1"),
               kinematics(ROBOT, "create", PERSON),
               ui_buttons("box")]
-    own = {"sim": sim, "hardware": hardware}
+    own = {"sim": [*sim, *shared], "hardware": [*hardware, *shared], "arm": arm_profile()}
     if name not in own:
         raise ValueError(f"profile: unknown profile {name!r}; known: {', '.join(own)}")
-    specs = [router(), *own[name], *shared]
+    specs = [router(), *own[name]]
     for spec in specs:
         spec.restart = "on-failure"
     return specs

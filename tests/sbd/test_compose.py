@@ -63,7 +63,7 @@ def test_bad_compose_files_are_named(tmp_path):
         compose.load(f)
 
 
-@pytest.mark.parametrize("profile", ["sim", "hardware"])
+@pytest.mark.parametrize("profile", ["sim", "hardware", "arm"])
 def test_compose_is_the_graph_of_sbd_graph(profile):
     """compose.yaml is written by hand for people and docker compose; sbd/graph.py is what the code starts.
     Each profile's services, commands (less the container's endpoints) and restart policies must agree."""
