@@ -9,14 +9,23 @@ close to, not equal to, the demo's; ``sbd demo --compare`` stays the reference.
 
 Baseline: the pursuit reference (follow at 1 m), scored on the same unseen walks.
 
-Run: ``sbd bench style [--style all] [--seeds 1,2,3] [--record-s 60] [--play-s 60] [--profile create|FILE]
-[--blend average|correction] [--wheel-error 0.05]``.
+Goals (``goals``; printed as ``goal: ... ok|FAIL`` lines, exit 1 when one is not met): ``dancer`` beats both
+references on at least 95% of the single walks (76 of 80 for seeds 11-30), and, with every style, all four
+generations are closest to their own demonstration on at least 90% of the seeds (18 of 20). Seeds 1-10 are the
+tuning seeds; 11 and above are held out (docs/ALGORITHMS.md §4.3).
+
+Run: ``sbd bench style [--style all] [--seeds 1-10] [--record-s 60] [--play-s 60] [--walker default|unseen]
+[--profile create|FILE] [--blend average|correction] [--wheel-error 0.05] [--jobs 2] [--json]``; ``--json`` prints
+the figures as one JSON object, the last line of the output.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import math
+import sys
 import time
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from typing import Any, Mapping
 
@@ -30,13 +39,15 @@ from services.kinematics.profiles import BLENDS, DiffDriveProfile, ProfileError,
 from services.kinematics.pursuit import Pursuit
 from services.matcher.engine import MatcherConfig, MatcherEngine
 from services.tracker.sim_demonstrator import Demonstrator
-from services.tracker.sim_walker import make_walker
+from services.tracker.sim_walker import WALKERS, WalkerConfig, make_walker, walker_config
 
 STYLES = ("polite", "stalker", "happy", "burglar")
 ALGORITHMS = ("dancer", "master", "random-patches", "pursuit")
 RATE = 40.0
 ROBOT_START = (0.0, -1.5, 0.0)  # where the demo's simulated Create starts (sbd demo: --y -1.5)
 PLAY_SEED_OFFSET = 1000         # the demo's unseen walk: seed + 1000
+GOAL_WALKS = 0.95               # share of single walks dancer must win (76 of 80); ours
+GOAL_SEEDS = 0.90               # share of seeds with all four styles closest to their own demonstration (18 of 20)
 
 
 @dataclass
@@ -45,9 +56,10 @@ class Walk:
     follower: np.ndarray  # (N, 3) poses
 
 
-def record(style: str, seed: int, seconds: float) -> Walk:
-    """The scripted teacher acting out ``style`` beside the walker of ``seed``."""
-    walker = make_walker(None, seed=seed)
+def record(style: str, seed: int, seconds: float, walker_cfg: WalkerConfig | None = None) -> Walk:
+    """The scripted teacher acting out ``style`` beside the walker of ``seed`` (``walker_cfg``: its parameter
+    set, default ``WALKERS["default"]``)."""
+    walker = make_walker(None, walker_cfg, seed=seed)
     teacher = Demonstrator(style, seed=seed)
     dt = 1.0 / RATE
     lead, fol = [], []
@@ -70,10 +82,10 @@ def train(walk: Walk, options: Mapping[str, Any] | None = None) -> MatcherEngine
 
 def play(engine: MatcherEngine | None, seed: int, seconds: float, algorithm: str = "dancer",
          algorithm_options: Mapping[str, Any] | None = None, profile: DiffDriveProfile | None = None,
-         wheel_error: float = 0.0) -> Walk:
+         wheel_error: float = 0.0, walker_cfg: WalkerConfig | None = None) -> Walk:
     """The robot reacting to the walker of ``seed`` (``engine`` None: the pursuit reference). ``wheel_error``:
     relative std of each wheel's fixed speed error and of its per-step noise (0: exact, like the demo's body)."""
-    walker = make_walker(None, seed=seed)
+    walker = make_walker(None, walker_cfg, seed=seed)
     profile = profile or load_diff_drive_profile("create")
     body = DiffDriveBody(DiffDriveBodyConfig(initial_pose=ROBOT_START, wheel_scale_std=wheel_error,
                                              wheel_noise=wheel_error, seed=seed))
@@ -110,28 +122,131 @@ def score(demo: Walk, gen: Walk) -> float:
 
 def run_style(style: str, seed: int, record_s: float, play_s: float, options: Mapping[str, Any] | None = None,
               algorithms: tuple[str, ...] = ALGORITHMS, profile: DiffDriveProfile | None = None,
-              wheel_error: float = 0.0) -> tuple[dict[str, float], Walk, Walk]:
+              wheel_error: float = 0.0, walker_cfg: WalkerConfig | None = None) \
+        -> tuple[dict[str, float], Walk, Walk]:
     """Fidelity per algorithm for one style and seed; also the demonstration and dancer's generation."""
-    demo = record(style, seed, record_s)
+    demo = record(style, seed, record_s, walker_cfg)
     demo_sig = signature(demo)
     engine = train(demo, options)
     scores, dancer = {}, None
     for name in algorithms:
         own = (options or {}).get("algorithm_options") if name == "dancer" else None
         gen = play(None if name == "pursuit" else engine, seed + PLAY_SEED_OFFSET, play_s, name, own, profile,
-                   wheel_error)
+                   wheel_error, walker_cfg)
         scores[name] = fidelity.fidelity(demo_sig, signature(gen), mirror=True)
         if name == "dancer":
             dancer = gen
     return scores, demo, dancer
 
 
+def parse_seeds(text: str) -> list[int]:
+    """Seeds from ``"1,2,5"``, ``"11-30"`` or a mix (``"1-3,7"``), in the order given; a seed given twice, an
+    empty list or a reversed range is an error naming the part at fault."""
+    seeds: list[int] = []
+    for part in (p.strip() for p in text.split(",")):
+        if not part:
+            continue
+        lo, sep, hi = part.partition("-")
+        try:
+            a = int(lo)
+            b = int(hi) if sep else a
+        except ValueError:
+            raise ValueError(f"seeds: {part!r} is not a seed or a range a-b") from None
+        if a < 0 or b < a:
+            raise ValueError(f"seeds: {part!r}: expected 0 <= first <= last")
+        for seed in range(a, b + 1):
+            if seed in seeds:
+                raise ValueError(f"seeds: {seed} given twice")
+            seeds.append(seed)
+    if not seeds:
+        raise ValueError(f"seeds: no seed in {text!r}")
+    return seeds
+
+
+@dataclass
+class Settings:
+    """What one bench run holds fixed over its seeds."""
+
+    styles: tuple[str, ...] = STYLES
+    record_s: float = 60.0
+    play_s: float = 60.0
+    options: Mapping[str, Any] | None = None
+    profile: DiffDriveProfile | None = None
+    wheel_error: float = 0.0
+    walker: str = "default"
+
+
+def run_seed(settings: Settings, seed: int) -> dict[str, Any]:
+    """Every style of one seed: fidelity per algorithm, and (with several styles) how many generations are
+    closest to their own demonstration."""
+    cfg = walker_config(settings.walker)
+    scores, demos, gens = {}, {}, {}
+    for style in settings.styles:
+        scores[style], demo, gen = run_style(style, seed, settings.record_s, settings.play_s, settings.options,
+                                             profile=settings.profile, wheel_error=settings.wheel_error,
+                                             walker_cfg=cfg)
+        demos[style], gens[style] = signature(demo), signature(gen)
+    own = None
+    if len(settings.styles) > 1:
+        conf = fidelity.confusion(gens, demos)
+        own = sum(min(conf[g], key=conf[g].get) == g for g in settings.styles)
+    return {"seed": seed, "scores": scores, "own": own}
+
+
+def _won(scores: Mapping[str, float]) -> bool:
+    return scores["dancer"] < min(scores["random-patches"], scores["pursuit"])
+
+
+def run_bench(settings: Settings, seeds: list[int], jobs: int = 1, progress: Any = None) -> dict[str, Any]:
+    """The figures of ``seeds`` (in that order; ``jobs`` processes; ``progress(row)`` after each seed)."""
+    rows = []
+    if jobs > 1 and len(seeds) > 1:
+        with ProcessPoolExecutor(max_workers=jobs) as pool:
+            for row in pool.map(run_seed, [settings] * len(seeds), seeds):
+                rows.append(row)
+                if progress:
+                    progress(row)
+    else:
+        for seed in seeds:
+            rows.append(run_seed(settings, seed))
+            if progress:
+                progress(rows[-1])
+    fid = {s: {a: [r["scores"][s][a] for r in rows] for a in ALGORITHMS} for s in settings.styles}
+    all_styles = len(settings.styles) == len(STYLES)
+    own = [r["own"] for r in rows]
+    return {"record_s": settings.record_s, "play_s": settings.play_s, "walker": settings.walker, "seeds": seeds,
+            "walks_won": sum(_won(r["scores"][s]) for r in rows for s in settings.styles),
+            "walks": len(rows) * len(settings.styles),
+            "seeds_4of4": sum(o == len(STYLES) for o in own) if all_styles else None,
+            "mean": {s: {a: round(float(np.mean(v)), 4) for a, v in fid[s].items()} for s in settings.styles},
+            "fidelity": {s: {a: [round(x, 4) for x in v] for a, v in fid[s].items()} for s in settings.styles},
+            "confusion_own": own if len(settings.styles) > 1 else None}
+
+
+def goals(result: Mapping[str, Any]) -> list[tuple[str, bool]]:
+    """``(what, met)`` for each goal of a ``run_bench`` result (the module docstring)."""
+    walks, won = result["walks"], result["walks_won"]
+    need = math.ceil(GOAL_WALKS * walks)
+    out = [(f"dancer beats random-patches and pursuit on {won} of {walks} single walks (>= {need})", won >= need)]
+    if result["seeds_4of4"] is not None:
+        n, hit = len(result["seeds"]), result["seeds_4of4"]
+        need = math.ceil(GOAL_SEEDS * n)
+        out.append((f"all four styles closest to their own demonstration on {hit} of {n} seeds (>= {need})",
+                    hit >= need))
+    return out
+
+
 def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="sbd bench style", description=__doc__.split("\n\n")[0])
     parser.add_argument("--style", default="all", choices=[*STYLES, "all"])
-    parser.add_argument("--seeds", default="1,2,3", help="comma-separated demo seeds (default 1,2,3; the demo: 1)")
-    parser.add_argument("--record-s", type=float, default=60.0)
-    parser.add_argument("--play-s", type=float, default=60.0)
+    parser.add_argument("--seeds", default="1,2,3", help="demo seeds: a list, ranges or both (e.g. 1-10, 11-30, "
+                                                        "1,4-6; default 1,2,3; the demo: 1); 1-10 tune, 11+ are "
+                                                        "held out")
+    parser.add_argument("--record-s", type=float, default=60.0, help="seconds demonstrated (default 60)")
+    parser.add_argument("--play-s", type=float, default=60.0, help="seconds played (default 60)")
+    parser.add_argument("--walker", default="default", choices=list(WALKERS),
+                        help="the simulated person's parameter set, demonstration and play (default: the one "
+                             "tuned on; unseen: another person no tuning looks at)")
     parser.add_argument("--options", default="{}", help="JSON overrides of the matcher config (e.g. "
                                                         "'{\"group_weights\": {\"follower_motion\": 2}}')")
     parser.add_argument("--profile", default="create", help="kinematics profile, a shipped name or a TOML file "
@@ -141,54 +256,57 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--wheel-error", type=float, default=0.0,
                         help="relative wheel speed error of the simulated body, fixed and per step (default 0: "
                              "exact, as in sbd demo; 0.05: a worn robot on a rough floor)")
-    parser.add_argument("--json", help="also write the figures to this file")
+    parser.add_argument("--jobs", type=int, default=1, help="seeds run in parallel processes (default 1; the "
+                                                            "figures do not depend on it)")
+    parser.add_argument("--json", action="store_true", help="print the figures as JSON (the last line)")
     args = parser.parse_args(argv)
-    seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
-    styles = list(STYLES) if args.style == "all" else [args.style]
-    options = json.loads(args.options)
+    try:
+        seeds = parse_seeds(args.seeds)
+    except ValueError as exc:
+        parser.error(str(exc))
+    if args.jobs < 1:
+        parser.error("--jobs: expected at least 1")
+    styles = STYLES if args.style == "all" else (args.style,)
+    try:
+        options = json.loads(args.options)
+    except json.JSONDecodeError as exc:
+        parser.error(f"--options: not JSON: {exc}")
     try:
         profile = bench_profile(BenchConfig(profile=args.profile, blend=args.blend))
     except ProfileError as exc:
         parser.error(str(exc))
+    settings = Settings(styles, args.record_s, args.play_s, options, profile, args.wheel_error, args.walker)
     started = time.monotonic()
-    table: dict[str, dict[str, list[float]]] = {}
-    confusion_hits = []
-    print(f"sbd bench style: record {args.record_s:.0f} s, play {args.play_s:.0f} s on the unseen walk "
-          f"(seed + {PLAY_SEED_OFFSET}), seeds {seeds}; fidelity, lower is better; baseline: pursuit")
+    print(f"sbd bench style: record {args.record_s:g} s, play {args.play_s:g} s on the unseen walk "
+          f"(seed + {PLAY_SEED_OFFSET}), walker {args.walker}, seeds {args.seeds}; fidelity, lower is better; "
+          f"baseline: pursuit")
     print(f"  profile {profile.name}: blend {profile.blend!r}, ratio {profile.blend_high}, horizon {profile.horizon_s} s, "
           f"deadband {profile.deadband_m} m; wheel error {args.wheel_error}")
-    pairs = won = 0
-    for seed in seeds:
-        demos, gens = {}, {}
-        for style in styles:
-            scores, demo, gen = run_style(style, seed, args.record_s, args.play_s, options, profile=profile,
-                                          wheel_error=args.wheel_error)
-            pairs += 1
-            won += scores["dancer"] < min(scores["random-patches"], scores["pursuit"])
-            for name, v in scores.items():
-                table.setdefault(style, {}).setdefault(name, []).append(v)
-            demos[style], gens[style] = signature(demo), signature(gen)
-            print(f"  seed {seed:>3} {style:<8} " + "  ".join(f"{k} {v:.3f}" for k, v in scores.items()),
-                  flush=True)
-        if len(styles) > 1:
-            conf = fidelity.confusion(gens, demos)
-            own = sum(min(conf[g], key=conf[g].get) == g for g in styles)
-            confusion_hits.append(own)
-            print(f"  seed {seed:>3} confusion: {own} of {len(styles)} closest to their own demonstration")
+
+    def progress(row: dict[str, Any]) -> None:
+        for style, scores in row["scores"].items():
+            print(f"  seed {row['seed']:>3} {style:<8} " + "  ".join(f"{k} {v:.3f}" for k, v in scores.items())
+                  + ("" if _won(scores) else "  (dancer loses)"), flush=True)
+        if row["own"] is not None:
+            print(f"  seed {row['seed']:>3} confusion: {row['own']} of {len(styles)} closest to their own "
+                  f"demonstration", flush=True)
+
+    result = run_bench(settings, seeds, args.jobs, progress)
     print(f"  {'mean':<13}" + "".join(f"{a:>16}" for a in ALGORITHMS))
-    wins = 0
     for style in styles:
-        row = {a: float(np.mean(v)) for a, v in table[style].items()}
-        beat = row["dancer"] < min(row["random-patches"], row["pursuit"])
-        wins += beat
-        print(f"  {style:<13}" + "".join(f"{row[a]:>16.3f}" for a in ALGORITHMS) + ("  dancer best" if beat else ""))
-    print(f"  dancer beats random-patches and pursuit on {wins} of {len(styles)} styles (means over seeds), "
-          f"on {won} of {pairs} single walks")
-    if confusion_hits:
-        print(f"  confusion: {confusion_hits} of {len(styles)} per seed")
-    print(f"sbd bench style: done in {time.monotonic() - started:.1f} s")
+        row = result["mean"][style]
+        print(f"  {style:<13}" + "".join(f"{row[a]:>16.3f}" for a in ALGORITHMS) + ("  dancer best" if _won(row) else ""))
+    if result["confusion_own"] is not None:
+        print(f"  confusion: {result['confusion_own']} of {len(styles)} per seed")
+    checked = goals(result)
+    for what, met in checked:
+        print(f"  goal: {what}: {'ok' if met else 'FAIL'}")
+    failed = [what for what, met in checked if not met]
+    print(f"sbd bench style: {'FAIL' if failed else 'done'} in {time.monotonic() - started:.1f} s", flush=True)
     if args.json:
-        with open(args.json, "w") as f:
-            json.dump({"seeds": seeds, "blend": profile.blend, "fidelity": table, "confusion_own": confusion_hits,
-                       "single_walks": {"dancer_best": won, "of": pairs}}, f, indent=2)
-    return 0
+        print(json.dumps({**result, "blend": profile.blend, "goals_failed": failed}))
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(sys.argv[1:]))

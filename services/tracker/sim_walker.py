@@ -134,6 +134,24 @@ class WalkerConfig:
                 raise WalkerConfigError(f"start: {self.start!r} is outside the arena")
 
 
+# Named parameter sets of ``SimWalker`` (``sbd bench style --walker``). ``default`` is the person every figure of
+# docs/ALGORITHMS.md §4 was tuned on; ``unseen`` is another person whom no tuning looks at: they walk faster and
+# more evenly, turn slower, pause less often but longer, and take longer legs. Our choices.
+WALKERS: dict[str, WalkerConfig] = {
+    "default": WalkerConfig(),
+    "unseen": WalkerConfig(min_speed=0.5, max_speed=1.4, min_pause=1.5, max_pause=5.0, pause_probability=0.35,
+                           max_turn_rate=1.5, min_leg=1.8),
+}
+
+
+def walker_config(name: str) -> WalkerConfig:
+    """The parameter set ``name`` of ``WALKERS``."""
+    try:
+        return WALKERS[name]
+    except KeyError:
+        raise WalkerConfigError(f"walker: unknown {name!r}; expected one of {', '.join(WALKERS)}") from None
+
+
 class Walker(Protocol):
     """What a tracker's simulated source needs from a walker."""
 

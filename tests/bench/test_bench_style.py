@@ -6,27 +6,58 @@ import math
 
 import pytest
 
-from sbd.bench.style import main, play, record, run_style, score
-
-pytestmark = pytest.mark.slow  # runs a bench
+from sbd.bench.style import goals, main, parse_seeds, play, record, run_style, score
 
 
-def test_the_bench_prints_its_table_and_writes_reproducible_figures(tmp_path, capsys):
-    out = tmp_path / "style.json"
-    argv = ["--style", "happy", "--seeds", "1", "--record-s", "20", "--play-s", "20", "--json", str(out)]
+
+def last_json(capsys) -> dict:
+    """The JSON object a bench prints as its last line."""
+    return json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+
+
+@pytest.mark.slow  # runs a bench
+def test_the_bench_prints_its_table_goals_and_reproducible_figures(capsys):
+    argv = ["--style", "happy", "--seeds", "1", "--record-s", "20", "--play-s", "20", "--json"]
     assert main(argv) == 0
     text = capsys.readouterr().out
     assert "baseline: pursuit" in text and "blend 'correction'" in text and "happy" in text
-    first = json.loads(out.read_text())
-    fid = first["fidelity"]["happy"]
-    assert set(fid) == {"dancer", "master", "random-patches", "pursuit"}
-    assert all(len(v) == 1 and math.isfinite(v[0]) and v[0] > 0 for v in fid.values())
+    assert "  goal: dancer beats random-patches and pursuit on 1 of 1 single walks (>= 1): ok" in text
+    first = json.loads(text.strip().splitlines()[-1])
+    assert {"record_s", "seeds", "walks_won", "walks", "seeds_4of4", "mean"} <= set(first)
+    assert first["record_s"] == 20 and first["seeds"] == [1] and first["walks"] == 1 and first["walks_won"] == 1
+    assert first["seeds_4of4"] is None  # one style: no confusion table
+    mean = first["mean"]["happy"]
+    assert set(mean) == {"dancer", "master", "random-patches", "pursuit"}
+    assert all(math.isfinite(v) and v > 0 for v in mean.values())
     # happy circles and wiggles: the matcher's generation is far closer to it than following at 1 m
-    assert fid["dancer"][0] < fid["pursuit"][0] and fid["dancer"][0] < fid["random-patches"][0]
+    assert mean["dancer"] < mean["pursuit"] and mean["dancer"] < mean["random-patches"]
     assert main(argv) == 0  # same seeds, same figures: nothing depends on wall time
-    assert json.loads(out.read_text()) == first
+    assert last_json(capsys) == first
 
 
+def test_seed_ranges_and_lists_parse_and_bad_ones_are_named():
+    assert parse_seeds("11-30") == list(range(11, 31))
+    assert parse_seeds("1, 2,5-7") == [1, 2, 5, 6, 7]
+    assert parse_seeds("4") == [4]
+    for bad, says in (("3-1", "'3-1'"), ("1,x", "'x'"), ("1-3,2", "2 given twice"), ("", "no seed"),
+                      ("-2", "'-2'")):
+        with pytest.raises(ValueError, match=says):
+            parse_seeds(bad)
+
+
+@pytest.mark.slow  # runs a bench
+def test_goals_count_walks_and_seeds_and_a_miss_fails_the_bench(capsys):
+    met = {"walks": 80, "walks_won": 76, "seeds": list(range(11, 31)), "seeds_4of4": 18}
+    assert [ok for _, ok in goals(met)] == [True, True]
+    assert [ok for _, ok in goals({**met, "walks_won": 75, "seeds_4of4": 17})] == [False, False]
+    assert len(goals({**met, "seeds_4of4": None})) == 1  # one style: only the walks count
+    # a 2 s demonstration of polite against a 2 s walk: too little to win; the bench says FAIL and exits 1
+    rc = main(["--style", "polite", "--seeds", "2", "--record-s", "2", "--play-s", "2", "--json"])
+    out = last_json(capsys)
+    assert rc == 1 and out["walks_won"] == 0 and len(out["goals_failed"]) == 1
+
+
+@pytest.mark.slow  # runs a bench
 def test_a_generation_is_closer_to_its_own_style_than_to_another():
     scores, happy_demo, happy_gen = run_style("happy", 2, 30, 30, algorithms=("dancer",))
     stalker_demo = record("stalker", 2, 30)
@@ -34,6 +65,7 @@ def test_a_generation_is_closer_to_its_own_style_than_to_another():
     assert score(happy_demo, happy_gen) < score(stalker_demo, happy_gen)
 
 
+@pytest.mark.slow  # runs a bench
 def test_the_seed_blend_and_an_inexact_body_run_too():
     from sbd.bench.blend import BenchConfig, bench_profile
 
@@ -45,6 +77,7 @@ def test_the_seed_blend_and_an_inexact_body_run_too():
     assert not (walk.follower == exact.follower).all()  # the wheel error changed the path
 
 
+@pytest.mark.slow  # runs a bench
 def test_a_profile_file_is_used_and_a_bad_one_is_named(tmp_path, capsys):
     import pytest
 
@@ -52,13 +85,11 @@ def test_a_profile_file_is_used_and_a_bad_one_is_named(tmp_path, capsys):
 
     own = tmp_path / "no_look.toml"
     own.write_text(body_path("create").read_text() + "\n[kinematics]\nlook_gain = 0.0\n")
-    out = tmp_path / "f.json"
-    args = ["--style", "polite", "--seeds", "3", "--record-s", "15", "--play-s", "15", "--json", str(out)]
-    assert main([*args, "--profile", str(own)]) == 0
-    without_look = json.loads(out.read_text())["fidelity"]["polite"]["dancer"]
-    assert main(args) == 0
-    assert json.loads(out.read_text())["fidelity"]["polite"]["dancer"] != without_look
-    capsys.readouterr()
+    args = ["--style", "polite", "--seeds", "3", "--record-s", "15", "--play-s", "15", "--json"]
+    main([*args, "--profile", str(own)])
+    without_look = last_json(capsys)["mean"]["polite"]["dancer"]
+    main(args)
+    assert last_json(capsys)["mean"]["polite"]["dancer"] != without_look
     bad = tmp_path / "bad.toml"
     bad.write_text(body_path("create").read_text() + "\n[kinematics]\nlook_gain = -1\n")
     with pytest.raises(SystemExit) as exc:

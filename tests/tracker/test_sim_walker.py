@@ -10,7 +10,7 @@ import pytest
 
 from common.geometry import wrap_angle
 from services.tracker.sim_walker import (Arena, PathError, ScriptedPath, ScriptedWalker, SimWalker, WalkerConfig,
-                                         WalkerConfigError, load_path, make_walker, parse_path)
+                                         WALKERS, WalkerConfigError, load_path, make_walker, parse_path, walker_config)
 
 RATE = 40.0
 DT = 1.0 / RATE
@@ -198,3 +198,27 @@ def test_missing_file(tmp_path) -> None:
     with pytest.raises(PathError, match="cannot read"):
         load_path(tmp_path / "none.csv")
     assert issubclass(PathError, ValueError)
+
+
+def test_the_unseen_walker_is_another_person_and_a_bad_name_is_named() -> None:
+    assert walker_config("default") == WalkerConfig()
+    unseen = walker_config("unseen")
+    assert set(WALKERS) >= {"default", "unseen"}
+
+    def figures(config: WalkerConfig) -> tuple[float, float, float, int]:
+        speeds, turns, pauses = [], [], []
+        for seed in range(5):
+            poses, phases, _ = _run(seed, 120.0, config)
+            step = np.hypot(*np.diff(poses[:, :2], axis=0).T) * RATE
+            speeds.append(step[step > 1e-6].mean())
+            turns.append((np.abs(wrap_angle(np.diff(poses[:, 2]))) * RATE).max())
+            still = np.diff(np.r_[0, [p == "pause" for p in phases], 0].astype(int))
+            pauses += list((np.flatnonzero(still == -1) - np.flatnonzero(still == 1)) / RATE)
+        return float(np.mean(speeds)), float(np.max(turns)), float(np.mean(pauses)), len(pauses)
+
+    (v0, w0, p0, n0), (v1, w1, p1, n1) = figures(WalkerConfig()), figures(unseen)
+    assert v1 > v0 + 0.1                                  # faster
+    assert w1 <= unseen.max_turn_rate + 1e-6 < w0 - 0.5   # turns slower
+    assert p1 > p0 + 1.0 and n1 < 0.7 * n0                # pauses fewer and longer
+    with pytest.raises(WalkerConfigError, match="walker: unknown 'brisk'; expected one of default, unseen"):
+        walker_config("brisk")
