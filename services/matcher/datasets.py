@@ -98,6 +98,22 @@ class Dataset:
         return float(self.t[-1] - self.t[0]) if len(self) > 1 else 0.0
 
 
+MIRROR_SUFFIX = "~mirrored"  # name of a recording's mirror image in the search (never stored); ours
+
+
+def mirrored(ds: Dataset) -> Dataset:
+    """The left-right mirror image of a planar recording: every pose ``(x, y, theta)`` becomes ``(x, -y, -theta)``,
+    so each one's position and heading relative to the other change side and turns change direction. Named
+    ``ds.name + MIRROR_SUFFIX``; actions and weights are the original's (copies)."""
+    if ds.kind != "planar":
+        raise DatasetError(f"dataset {ds.name}: only planar recordings can be mirrored, not {ds.kind!r}")
+    flip = np.array([1.0, -1.0, -1.0])
+    return Dataset(name=ds.name + MIRROR_SUFFIX, kind=ds.kind, rate=ds.rate, created=ds.created, t=ds.t.copy(),
+                   leader=ds.leader * flip, follower=ds.follower * flip,
+                   actions={k: list(v) for k, v in ds.actions.items()}, meta=dict(ds.meta),
+                   weights=None if ds.weights is None else ds.weights.copy())
+
+
 # -- records ----------------------------------------------------------------------------------------------------
 def encode_record(payload: Mapping[str, Any]) -> bytes:
     body = msgpack.packb(dict(payload), use_bin_type=True)

@@ -27,8 +27,8 @@ import numpy as np
 from common.geometry import wrap_angle
 
 from . import algorithms
-from .datasets import Dataset, DatasetError, DatasetStore, DatasetWriter, LoadReport, StoreConfig, \
-    export_dataset, parse_export, stamp_name, state_vector
+from .datasets import MIRROR_SUFFIX, Dataset, DatasetError, DatasetStore, DatasetWriter, LoadReport, StoreConfig, \
+    export_dataset, mirrored, parse_export, stamp_name, state_vector
 from .features import FeatureConfig, FeatureExtractor, Normaliser, batch_features, feature_names
 from .search import DataIndex, SearchConfig, WindowedSearch
 from .selection import Reinforcement, ReinforcementConfig
@@ -53,6 +53,7 @@ class MatcherConfig:
     algorithm_options: dict[str, Any] = field(default_factory=dict)  # overrides of the algorithm's config
     seed: int | None = 0             # seed of algorithm randomness (random-patches); ours
     leader: str = "leader"           # the leader entity named in planar targets (the service's --leader)
+    mirror: bool = True              # planar: also match every recording's left-right mirror image (docs/ALGORITHMS.md §4.3); ours
     gap_reset_s: float = 1.0         # a play tick this long after the previous one restarts the live window; ours
     action_refractory_s: float = 1.0  # an action frame is not emitted again within this, s; ours ("once per pass")
     reinforcement: ReinforcementConfig = field(default_factory=ReinforcementConfig)  # seed 001 constants
@@ -162,10 +163,16 @@ class MatcherEngine:
             self._features[ds.name] = got
         return got
 
+    def _searched(self) -> list[Dataset]:
+        """The recordings the search covers: the datasets, then (``mirror``, planar) their mirror images."""
+        if not (self.config.mirror and self.config.features == "planar"):
+            return list(self._datasets)
+        return self._datasets + [mirrored(d) for d in self._datasets]
+
     def _build(self) -> None:
         """(Re)build everything that depends on the datasets or the normalisation."""
         cfg = self.config
-        dss = self._datasets
+        dss = self._searched()
         self._features = {k: v for k, v in self._features.items() if any(d.name == k for d in dss)}
         if dss and cfg.features == "joints":
             self.leader_names, self.follower_names = dss[0].leader_names, dss[0].follower_names
@@ -383,6 +390,8 @@ class MatcherEngine:
             dt = 1.0 / self.config.rate
         f0, f1 = self._follower[i], self._follower[i + 1]
         name = self.index.names[k]
+        mirror = name.endswith(MIRROR_SUFFIX)
+        name = name[:-len(MIRROR_SUFFIX)] if mirror else name
         if self.config.features == "planar":
             lead = self._leader[i]
             c, s = math.cos(lead[2]), math.sin(lead[2])
@@ -404,6 +413,8 @@ class MatcherEngine:
             target = {"t": now, "kind": "joints", "name": list(self.follower_names or ()),
                       "position": [float(v) for v in values[:J]], "delta": [float(v) for v in values[J:]],
                       "dt": dt, "dataset": name, "frame": local}
+        if mirror:  # the frame of ``dataset`` seen in a mirror (docs/WIRE.md §4.1)
+            target["mirrored"] = True
         if math.isfinite(cost):  # absent: no match cost (random-patches, a live window still too short)
             target["cost"] = cost
         self._last_target = target
@@ -412,6 +423,8 @@ class MatcherEngine:
     # -- feedback ---------------------------------------------------------------------------------------------
     def _save_weights(self, names: Sequence[str]) -> None:
         for name in names:
+            if name.endswith(MIRROR_SUFFIX):
+                continue  # a mirror image is not stored: its weights last until the data changes
             w = self.reinforcement.weights_of(name)
             for ds in self._datasets:
                 if ds.name == name:
@@ -515,7 +528,7 @@ class MatcherEngine:
         return {
             "features": self.config.features, "algorithm": self.config.algorithm,
             "algorithms": algorithms.names(),
-            "datasets": len(self._datasets), "frames": self.index.n,
+            "datasets": len(self._datasets), "frames": sum(len(d) for d in self._datasets),
             "seconds": round(sum(d.seconds for d in self._datasets), 3),
             "recording": rec, "playing": self.playing, "play_ticks": self.play_ticks,
             "live_frames": self.search.n_live, "window": self.W, "match": match,

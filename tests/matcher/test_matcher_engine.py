@@ -131,7 +131,7 @@ def test_store_backed_engine_reloads_weights_and_swaps_keep_them(tmp_path):
     for alg in ("master", "random-patches", "dancer"):
         engine.swap(alg)
         assert engine.status()["algorithm"] == alg and engine.status()["frames"] == 600
-        np.testing.assert_array_equal(engine.reinforcement.weights, w)
+        np.testing.assert_array_equal(engine.reinforcement.weights_of(name), w)
         tg = engine.play_tick(NOW + 100 + 100 * DT, tuple(lead[300]), tuple(fol[300]))
         assert tg is not None
     engine.undo(NOW + 105)
@@ -255,3 +255,36 @@ def test_a_target_without_a_match_cost_leaves_cost_out():
     assert all(tg["cost"] >= 0.0 for tg in targets if tg is not None and "cost" in tg)
     for tg in without:
         messages.decode("target", messages.encode("target", tg))
+
+
+def test_a_mirrored_walk_is_matched_on_the_mirror_image_of_the_recording():
+    flip = np.array([1.0, -1.0, -1.0])
+    plain, mirror = MatcherEngine(MatcherConfig(mirror=False)), MatcherEngine(MatcherConfig())
+    for engine in (plain, mirror):
+        name, t, lead, fol = _record_planar(engine)
+        engine.start_play(NOW + 100)
+    # the same walk seen in a mirror: the follower keeps behind-right instead of behind-left
+    got = {e: _play(e, lead * flip, fol * flip, range(400, 700), NOW + 100)[0] for e in (plain, mirror)}
+    tg = got[mirror][-1]
+    messages.validate("target", dict(tg))
+    assert tg["dataset"] == name and tg["mirrored"] is True and tg["frame"] == 699
+    assert tg["cost"] == pytest.approx(0.0, abs=1e-9)
+    assert tg["rel"][:2] == pytest.approx([-0.8, -0.5], abs=1e-9)  # the style, mirrored: behind-right
+    assert "mirrored" not in got[plain][-1] and got[plain][-1]["cost"] > 1.0  # without the image: no good match
+    assert mirror.status()["datasets"] == 1 and mirror.status()["frames"] == 1200 and mirror.index.n == 2400
+    assert [d["name"] for d in mirror.datasets_info()] == [name]  # the image is searched, never listed or stored
+    # an unmirrored walk still finds the recording itself
+    tg = _play(mirror, lead, fol, range(400, 700), NOW + 200)[0][-1]
+    assert "mirrored" not in tg and tg["frame"] == 699 and tg["rel"][:2] == pytest.approx([-0.8, 0.5], abs=1e-9)
+
+
+def test_approving_a_mirrored_frame_keeps_its_weight_in_memory_and_stores_nothing(tmp_path):
+    flip = np.array([1.0, -1.0, -1.0])
+    engine = MatcherEngine(MatcherConfig(mirror=True), DatasetStore(tmp_path))
+    name, t, lead, fol = _record_planar(engine)
+    engine.start_play(NOW + 100)
+    targets, _ = _play(engine, lead * flip, fol * flip, range(400, 700), NOW + 100)
+    assert targets[-1]["mirrored"] is True
+    assert engine.approve(NOW + 100 + 299 * DT) == [name + "~mirrored"]
+    assert np.all(engine.datasets[0].weights is None or engine.datasets[0].weights == 1.0)  # the recording's own
+    assert engine.reinforcement.weights.max() == pytest.approx(1.3)                         # the image's, in memory
