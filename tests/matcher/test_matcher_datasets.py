@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from matcher_synth import FOLLOWER_JOINTS, LEADER_JOINTS, joints_demo, joints_state, planar_demo
-from services.matcher.datasets import (MAGIC, DatasetError, DatasetStore, encode_record, export_dataset,
-                                       parse_export)
+from services.matcher.datasets import (MAGIC, MIRROR_SUFFIX, Dataset, DatasetError, DatasetStore, encode_record,
+                                       export_dataset, mirrored, parse_export)
 
 NOW = 1_700_000_000.0
 
@@ -202,3 +202,21 @@ def test_export_dataset_is_plain_msgpack():
                  {1: ["sad"]})
     out = export_dataset(ds)
     assert parse_export(msgpack.unpackb(msgpack.packb(out), raw=False)).actions == {1: ["sad"]}
+
+
+def test_the_mirror_image_of_a_planar_recording_and_none_of_joints():
+    poses = np.array([[1.0, 2.0, 0.5], [1.5, 2.5, -3.0]])
+    ds = Dataset(name="d", kind="planar", rate=40.0, created=1.0, t=np.array([0.0, 0.025]), leader=poses,
+                 follower=poses + 1.0, actions={1: ["wave"]}, weights=np.array([1.0, 1.3]))
+    im = mirrored(ds)
+    assert im.name == "d" + MIRROR_SUFFIX and im.kind == "planar" and im.actions == {1: ["wave"]}
+    np.testing.assert_array_equal(im.leader, [[1.0, -2.0, -0.5], [1.5, -2.5, 3.0]])
+    np.testing.assert_array_equal(im.follower[:, 1:], -(poses[:, 1:] + 1.0))
+    np.testing.assert_array_equal(im.weights, ds.weights)
+    im.weights[0] = 5.0
+    im.actions[1].append("x")
+    assert ds.weights[0] == 1.0 and ds.actions == {1: ["wave"]}  # copies: the recording is untouched
+    joints = Dataset(name="j", kind="joints", rate=40.0, created=1.0, t=np.zeros(1), leader=np.zeros((1, 2)),
+                     follower=np.zeros((1, 2)))
+    with pytest.raises(DatasetError, match="dataset j: only planar"):
+        mirrored(joints)
