@@ -51,8 +51,9 @@ def test_goals_count_walks_and_seeds_and_a_miss_fails_the_bench(capsys):
     assert [ok for _, ok in goals(met)] == [True, True]
     assert [ok for _, ok in goals({**met, "walks_won": 75, "seeds_4of4": 17})] == [False, False]
     assert len(goals({**met, "seeds_4of4": None})) == 1  # one style: only the walks count
-    # a 2 s demonstration of polite against a 2 s walk: too little to win; the bench says FAIL and exits 1
-    rc = main(["--style", "polite", "--seeds", "2", "--record-s", "2", "--play-s", "2", "--json"])
+    # 2 s of polite (following at about 1.2 m) against pursuit (following at 1 m) on a 2 s walk: too little to
+    # win; the bench says FAIL and exits 1
+    rc = main(["--style", "polite", "--seeds", "1", "--record-s", "2", "--play-s", "2", "--json"])
     out = last_json(capsys)
     assert rc == 1 and out["walks_won"] == 0 and len(out["goals_failed"]) == 1
 
