@@ -195,6 +195,7 @@ class MatcherEngine:
         self._action_frames = np.array(frames, dtype=np.int64)
         self._action_lists = lists
         self._last_emit: dict[int, float] = {}
+        self._recorded = sum(len(d) for d in self._datasets)  # frames past this are mirror images, same order
         if hasattr(self, "_raw_live") and self._raw_live and len(self._raw_live[0]) == X.shape[1]:
             live = self.normaliser.apply(np.array(self._raw_live))
         else:
@@ -372,6 +373,7 @@ class MatcherEngine:
         b = int(np.searchsorted(self._action_frames, i + 1, side="right"))
         for k in range(a, b):
             j = int(self._action_frames[k])
+            j = j - self._recorded if j >= self._recorded else j  # a frame and its image: one action
             last = self._last_emit.get(j)
             if last is not None and now - last < self.config.action_refractory_s:
                 continue

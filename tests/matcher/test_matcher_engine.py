@@ -288,3 +288,17 @@ def test_approving_a_mirrored_frame_keeps_its_weight_in_memory_and_stores_nothin
     assert engine.approve(NOW + 100 + 299 * DT) == [name + "~mirrored"]
     assert np.all(engine.datasets[0].weights is None or engine.datasets[0].weights == 1.0)  # the recording's own
     assert engine.reinforcement.weights.max() == pytest.approx(1.3)                         # the image's, in memory
+
+
+def test_an_action_and_its_mirror_image_are_one_action():
+    engine = MatcherEngine(MatcherConfig())
+    _, t, lead, fol = _record_planar(engine, actions={450: ["wave"]})
+    engine.start_play(NOW + 100)
+    _, acts = _play(engine, lead, fol, range(400, 470), NOW + 100)
+    assert [a for _, a in acts] == ["wave"]
+    image = 1200 + 449  # the image of frame 449; playing it passes the image of the action frame
+    now = NOW + 100 + 70 * DT
+    engine._emit_actions(now, None, image)  # the same moment seen in the mirror, within the refractory second
+    assert engine.pop_actions() == []
+    engine._emit_actions(now + 1.5, None, image)  # a later pass: again
+    assert engine.pop_actions() == ["wave"]
