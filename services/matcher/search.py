@@ -258,13 +258,15 @@ class _Blocks:
         self.lastp = np.zeros(ext, dtype=bool)
         self.lastp[index.last_frames] = True
         self.block_starts = np.arange(nb, dtype=np.int64) * B
+        # the full-window sums with the masks of best() folded in: +inf where a full window crosses a dataset
+        # start (or lies past the last frame), and also at each dataset's last frame
+        self.xxw_valid = np.where(self.posp < W - 1, np.inf, self.xxw[:ext])
+        self.xxw_last = np.where(self.lastp, np.inf, self.xxw_valid)
         self.offsets = np.arange(B + W, dtype=np.int64)
         self._a = np.empty((f, nb))
         self._b = np.empty((f, nb))
         self._scale: np.ndarray | None = None
         self._scale_minmax = (np.ones(nb), 1.0)
-        # blocks per product so that OpenBLAS stays on the calling thread (see _BLAS_SINGLE_THREAD_MNK)
-        self.per_product = max(1, _BLAS_SINGLE_THREAD_MNK // (W * (B + W - 1) * max(1, f)))
 
     def terms(self, q: np.ndarray) -> np.ndarray:
         """``h_k(q)``: the least squared distance from ``q`` to the boxes of blocks ``k - span .. k``."""
@@ -292,29 +294,26 @@ class _Blocks:
             self._scale, self._scale_minmax = scale, got
         return got
 
-    def evaluate(self, ks: np.ndarray, Q: np.ndarray, qq: float) -> np.ndarray:
+    def evaluate(self, ks: np.ndarray, Q: np.ndarray, qq: float, masked: bool | None = None) -> np.ndarray:
         """Exact ``D`` of the ``B`` frames of each block in ``ks`` for the live window ``Q`` (L×F, oldest
-        first): ``sum_l ||x||^2 + sum_l ||q_l||^2 - 2 sum_l x·q_l`` with the cross term from one product,
-        summed along its diagonals. Windows reaching before a dataset's start are not masked here."""
+        first): ``sum_l ||x||^2 + sum_l ||q_l||^2 - 2 sum_l x·q_l`` with the cross term from one batched
+        product (one small product per block, each on the calling thread: see _BLAS_SINGLE_THREAD_MNK), summed
+        along its diagonals. ``masked`` (a full window only, else ignored): ``+inf`` where the window reaches
+        before a dataset's start, and with True at each dataset's last frame too; None: nothing masked."""
         B, W, L = self.B, self.W, Q.shape[0]
         R = B + L - 1
-        out = np.empty((ks.shape[0], B))
-        for a in range(0, ks.shape[0], self.per_product):
-            kk = ks[a:a + self.per_product]
-            nc = kk.shape[0]
-            rows = (kk * B + (W - L))[:, None] + self.offsets[:R]
-            seg = self.Xp[rows].reshape(nc * R, self.F)
-            P = Q @ seg.T                      # (L, nc·R): P[l, c·R + m + l] = q_l · x(frame m of block c, lag l)
-            cross = np.ndarray((L, nc, B), np.float64, P, 0, (P.strides[0] + 8, R * 8, 8)).sum(axis=0)
-            if L == W:
-                xw = self.xxw[kk[:, None] * B + self.offsets[:B]]
-            else:
-                xr = self.xxp[rows]
-                xw = np.ndarray((L, nc, B), np.float64, xr, 0, (8, R * 8, 8)).sum(axis=0)
-            o = out[a:a + nc]
-            np.multiply(cross, -2.0, out=o)
-            o += xw
-            o += qq
+        nc = ks.shape[0]
+        rows = (ks * B + (W - L))[:, None] + self.offsets[:R]
+        P = np.matmul(Q, self.Xp[rows].transpose(0, 2, 1))   # (nc, L, R): P[c, l, m + l] = q_l · x(m, lag l)
+        out = np.ndarray((nc, L, B), np.float64, P, 0, (L * R * 8, (R + 1) * 8, 8)).sum(axis=1)
+        out *= -2.0
+        if L == W:
+            xxw = self.xxw if masked is None else self.xxw_last if masked else self.xxw_valid
+            out += xxw[rows[:, :B]]
+        else:
+            xr = self.xxp[rows]
+            out += np.ndarray((L, nc, B), np.float64, xr, 0, (8, R * 8, 8)).sum(axis=0)
+        out += qq
         return out
 
 
@@ -383,16 +382,17 @@ class PrunedCosts(Costs):
         def evaluate(ks: np.ndarray) -> None:
             nonlocal found_v, found_i
             self.evaluated += ks.shape[0]
-            D = bl.evaluate(ks, Q, qq)
+            D = bl.evaluate(ks, Q, qq, masked=skip_last)  # a full window: dataset starts, last frames masked
             idx = ks[:, None] * B + frame_offsets
-            bad = bl.posp[idx] < L - 1
-            if skip_last:
-                bad |= bl.lastp[idx]
+            if L < bl.W:
+                bad = bl.posp[idx] < L - 1
+                if skip_last:
+                    bad |= bl.lastp[idx]
+                D[bad] = np.inf
             if los.shape[0] > 1:
-                bad |= his[np.searchsorted(los, idx, side="right") - 1] > idx
+                D[his[np.searchsorted(los, idx, side="right") - 1] > idx] = np.inf
             if scale is not None:
                 D *= np.take(scale, idx, mode="clip")
-            D[bad] = np.inf
             v = float(D.min())
             if not math.isfinite(v):
                 return

@@ -250,3 +250,36 @@ def test_auto_method_by_size_and_stale_costs():
     search.step(np.ones(2), 0.025)
     with pytest.raises(SearchError, match="stale"):
         costs.best()
+
+
+@settings(max_examples=30, deadline=None)
+@given(lengths=st.lists(st.integers(0, 60), min_size=1, max_size=4), W=st.integers(1, 10),
+       B=st.integers(1, 16), L=st.integers(1, 10), seed=st.integers(0, 10_000))
+def test_block_evaluation_equals_naive(lengths, W, B, L, seed):
+    """One batched product for any set of blocks, in any order, gives the naive costs of their frames; with a
+    full window the masks folded into the window sums (dataset starts, and last frames) match the naive ones."""
+    from services.matcher.search import _Blocks
+    L = min(L, W)
+    rng = np.random.default_rng(seed)
+    index = DataIndex([f"d{k}" for k in range(len(lengths))], lengths)
+    if index.n == 0:
+        return
+    X = rng.standard_normal((index.n, 3))
+    Q = rng.standard_normal((L, 3))
+    blocks = _Blocks(X, index, W, B)
+    ks = rng.permutation(blocks.nb)[:int(rng.integers(1, blocks.nb + 1))]
+    frames = ks[:, None] * B + np.arange(B)
+    real = frames < index.n
+    ref = naive_costs(X, index, Q)
+    qq = float(np.einsum("ij,ij->", Q, Q))
+    got = blocks.evaluate(ks, Q, qq)
+    fin = real & np.isfinite(ref[np.minimum(frames, index.n - 1)])
+    np.testing.assert_allclose(got[fin], ref[frames[fin]], rtol=1e-9, atol=1e-9)
+    if L == W:
+        for skip_last in (False, True):
+            want = ref.copy()
+            if skip_last:
+                want[index.last_frames] = np.inf
+            masked = blocks.evaluate(ks, Q, qq, masked=skip_last)
+            assert np.array_equal(np.isinf(masked[real]), np.isinf(want[frames[real]]))
+            assert np.isinf(masked[~real]).all()  # the padding of the last block is never a window
