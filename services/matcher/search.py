@@ -38,10 +38,11 @@ values, which at hours of training is longer than a tick. The frames are cut int
 frames with their bounding box per feature. A window ending in block ``k`` only touches frames of blocks
 ``k - s .. k`` (``s = ceil((W-1)/B)``), so ``||q - x||^2 >= h_k(q) = min over those boxes of dist(q, box)^2`` for
 every term, and ``LB_k = sum of h_k over the live window`` bounds every cost in the block from below (a sliding
-sum: one ``O(N/B·F)`` pass per tick for the newest live frame). Selection asks ``Costs.best`` for its one
-answer; blocks are evaluated exactly (a product per block) in the order of their bound until the bound of the
-next exceeds the best found, so a tick touches a few blocks instead of all frames; nothing drifts (every value
-is computed afresh), and a block is only skipped when its bound exceeds the best by more than rounding could.
+sum: one ``O(N/B·F)`` pass per tick for the newest live frame, in float32 with every rounding taken
+towards a smaller bound). Selection asks ``Costs.best`` for its one answer; blocks are evaluated exactly in
+rounds (one batched product per round, float64) in the order of their bound until the bound of the next
+exceeds the best found, so a tick touches a few blocks instead of all frames; nothing drifts (every value is
+computed afresh), and a block is only skipped when its bound exceeds the best by more than rounding could.
 """
 from __future__ import annotations
 
@@ -140,6 +141,22 @@ def _check_frames(X: np.ndarray, index: DataIndex) -> np.ndarray:
 
 _REL_SLACK = 1e-9  # a block is skipped only when its bound exceeds the best by more than this, relative; ours
 _ABS_SLACK = 1e-12  # and by more than this × L·(max ||x||^2 + max ||q||^2): the rounding of a product; ours
+
+
+_F32_INF = np.float32(np.inf)
+_F32_SAFE = 1e15  # features below this in magnitude keep the float32 bounds' squared sums far inside its range
+
+
+def _f32_down(x: np.ndarray) -> np.ndarray:
+    """``x`` in float32, each value rounded down (at most ``x``)."""
+    y = x.astype(np.float32)
+    return np.where(y > x, np.nextafter(y, -_F32_INF), y)
+
+
+def _f32_up(x: np.ndarray) -> np.ndarray:
+    """``x`` in float32, each value rounded up (at least ``x``)."""
+    y = x.astype(np.float32)
+    return np.where(y < x, np.nextafter(y, _F32_INF), y)
 
 
 def _ranges(exclude: Sequence[tuple[int, int]]) -> tuple[np.ndarray, np.ndarray]:
@@ -263,22 +280,42 @@ class _Blocks:
         self.xxw_valid = np.where(self.posp < W - 1, np.inf, self.xxw[:ext])
         self.xxw_last = np.where(self.lastp, np.inf, self.xxw_valid)
         self.offsets = np.arange(B + W, dtype=np.int64)
+        # the bounds in float32 (half the memory traffic of the per-tick pass): boxes rounded outwards, the live
+        # frame rounded to both sides, so every float32 difference is at most the exact one; the rounding of
+        # the differences, squares and their sum (relative, at most (1 + 2^-24)^(F+2)) is taken off by shrink32.
+        # Values past float32's range (not normalised data) keep float64.
+        self.f32 = bool(np.abs(Xe).max(initial=0.0) < _F32_SAFE)
+        self.lo32 = _f32_down(self.lo)
+        self.hi32 = _f32_up(self.hi)
+        self.shrink32 = 1.0 - 2.0 * (f + 2) * 2.0 ** -24
+        self._a32 = np.empty((f, nb), dtype=np.float32)
+        self._b32 = np.empty((f, nb), dtype=np.float32)
         self._a = np.empty((f, nb))
         self._b = np.empty((f, nb))
         self._scale: np.ndarray | None = None
         self._scale_minmax = (np.ones(nb), 1.0)
 
     def terms(self, q: np.ndarray) -> np.ndarray:
-        """``h_k(q)``: the least squared distance from ``q`` to the boxes of blocks ``k - span .. k``."""
-        a, b = self._a, self._b
-        np.subtract(self.lo, q[:, None], out=a)
-        np.subtract(q[:, None], self.hi, out=b)
+        """``h_k(q)``: at most the least squared distance from ``q`` to the boxes of blocks ``k - span .. k``
+        (computed in float32, rounded down: see ``lo32``)."""
+        f32 = self.f32 and float(np.abs(q).max(initial=0.0)) < _F32_SAFE
+        if f32:
+            a, b = self._a32, self._b32
+            q32 = q.astype(np.float32)  # one step to each side: at least and at most q
+            np.subtract(self.lo32, np.nextafter(q32, _F32_INF)[:, None], out=a)
+            np.subtract(np.nextafter(q32, -_F32_INF)[:, None], self.hi32, out=b)
+        else:
+            a, b = self._a, self._b
+            np.subtract(self.lo, q[:, None], out=a)
+            np.subtract(q[:, None], self.hi, out=b)
         np.maximum(a, b, out=a)
         np.maximum(a, 0.0, out=a)
         g = np.einsum("ij,ij->j", a, a)
-        h = g.copy()
+        h = g.astype(np.float64)
         for j in range(1, min(self.span, self.nb - 1) + 1):
             np.minimum(h[j:], g[:-j], out=h[j:])
+        if f32:
+            h *= self.shrink32
         return h
 
     def scale_minmax(self, scale: np.ndarray) -> tuple[np.ndarray, float]:

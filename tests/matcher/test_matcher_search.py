@@ -283,3 +283,24 @@ def test_block_evaluation_equals_naive(lengths, W, B, L, seed):
             masked = blocks.evaluate(ks, Q, qq, masked=skip_last)
             assert np.array_equal(np.isinf(masked[real]), np.isinf(want[frames[real]]))
             assert np.isinf(masked[~real]).all()  # the padding of the last block is never a window
+
+
+@settings(max_examples=40, deadline=None)
+@given(n=st.integers(1, 300), W=st.integers(1, 12), B=st.integers(1, 40), F=st.integers(1, 5),
+       magnitude=st.sampled_from([1e-30, 1.0, 1e6, 1e20]), seed=st.integers(0, 10_000))
+def test_block_bounds_never_exceed_a_cost_term(n, W, B, F, magnitude, seed):
+    """The per-tick bound ``h_k(q)`` (float32 where the values allow, float64 past that) is at most
+    ``||q - x||^2`` for every frame a window ending in block ``k`` touches, also for a live frame on a box's
+    edge or copied from a frame (where rounding up would show), and at magnitudes float32 cannot hold."""
+    from services.matcher.search import _Blocks
+    rng = np.random.default_rng(seed)
+    X = (1.0 + np.cumsum(rng.standard_normal((n, F)) * 1e-3, axis=0)) * magnitude  # tight boxes: rounding shows
+    blocks = _Blocks(X, DataIndex(["a"], [n]), W, B)
+    assert blocks.f32 == (magnitude < 1e15)
+    for q in (X[int(rng.integers(n))], blocks.lo[:, int(rng.integers(blocks.nb))],
+              X[int(rng.integers(n))] * (1 + 1e-7), rng.standard_normal(F) * magnitude):
+        h = blocks.terms(q)
+        d = np.einsum("ij,ij->i", X - q, X - q)
+        for k in range(blocks.nb):  # frames k·B - (W-1) .. k·B + B - 1
+            touched = d[max(0, k * B - (W - 1)):min(n, (k + 1) * B)]
+            assert h[k] <= touched.min() * (1 + 1e-12), (k, h[k], touched.min())  # float64 rounding only
