@@ -38,10 +38,11 @@ values, which at hours of training is longer than a tick. The frames are cut int
 frames with their bounding box per feature. A window ending in block ``k`` only touches frames of blocks
 ``k - s .. k`` (``s = ceil((W-1)/B)``), so ``||q - x||^2 >= h_k(q) = min over those boxes of dist(q, box)^2`` for
 every term, and ``LB_k = sum of h_k over the live window`` bounds every cost in the block from below (a sliding
-sum: one ``O(N/B·F)`` pass per tick for the newest live frame). Selection asks ``Costs.best`` for its one
-answer; blocks are evaluated exactly (a product per block) in the order of their bound until the bound of the
-next exceeds the best found, so a tick touches a few blocks instead of all frames; nothing drifts (every value
-is computed afresh), and a block is only skipped when its bound exceeds the best by more than rounding could.
+sum: one ``O(N/B·F)`` pass per tick for the newest live frame, in float32 with every rounding taken
+towards a smaller bound). Selection asks ``Costs.best`` for its one answer; blocks are evaluated exactly in
+rounds (one batched product per round, float64) in the order of their bound until the bound of the next
+exceeds the best found, so a tick touches a few blocks instead of all frames; nothing drifts (every value is
+computed afresh), and a block is only skipped when its bound exceeds the best by more than rounding could.
 """
 from __future__ import annotations
 
@@ -140,6 +141,22 @@ def _check_frames(X: np.ndarray, index: DataIndex) -> np.ndarray:
 
 _REL_SLACK = 1e-9  # a block is skipped only when its bound exceeds the best by more than this, relative; ours
 _ABS_SLACK = 1e-12  # and by more than this × L·(max ||x||^2 + max ||q||^2): the rounding of a product; ours
+
+
+_F32_INF = np.float32(np.inf)
+_F32_SAFE = 1e15  # features below this in magnitude keep the float32 bounds' squared sums far inside its range
+
+
+def _f32_down(x: np.ndarray) -> np.ndarray:
+    """``x`` in float32, each value rounded down (at most ``x``)."""
+    y = x.astype(np.float32)
+    return np.where(y > x, np.nextafter(y, -_F32_INF), y)
+
+
+def _f32_up(x: np.ndarray) -> np.ndarray:
+    """``x`` in float32, each value rounded up (at least ``x``)."""
+    y = x.astype(np.float32)
+    return np.where(y < x, np.nextafter(y, _F32_INF), y)
 
 
 def _ranges(exclude: Sequence[tuple[int, int]]) -> tuple[np.ndarray, np.ndarray]:
@@ -258,25 +275,47 @@ class _Blocks:
         self.lastp = np.zeros(ext, dtype=bool)
         self.lastp[index.last_frames] = True
         self.block_starts = np.arange(nb, dtype=np.int64) * B
+        # the full-window sums with the masks of best() folded in: +inf where a full window crosses a dataset
+        # start (or lies past the last frame), and also at each dataset's last frame
+        self.xxw_valid = np.where(self.posp < W - 1, np.inf, self.xxw[:ext])
+        self.xxw_last = np.where(self.lastp, np.inf, self.xxw_valid)
         self.offsets = np.arange(B + W, dtype=np.int64)
+        # the bounds in float32 (half the memory traffic of the per-tick pass): boxes rounded outwards, the live
+        # frame rounded to both sides, so every float32 difference is at most the exact one; the rounding of
+        # the differences, squares and their sum (relative, at most (1 + 2^-24)^(F+2)) is taken off by shrink32.
+        # Values past float32's range (not normalised data) keep float64.
+        self.f32 = bool(np.abs(Xe).max(initial=0.0) < _F32_SAFE)
+        self.lo32 = _f32_down(self.lo)
+        self.hi32 = _f32_up(self.hi)
+        self.shrink32 = 1.0 - 2.0 * (f + 2) * 2.0 ** -24
+        self._a32 = np.empty((f, nb), dtype=np.float32)
+        self._b32 = np.empty((f, nb), dtype=np.float32)
         self._a = np.empty((f, nb))
         self._b = np.empty((f, nb))
         self._scale: np.ndarray | None = None
         self._scale_minmax = (np.ones(nb), 1.0)
-        # blocks per product so that OpenBLAS stays on the calling thread (see _BLAS_SINGLE_THREAD_MNK)
-        self.per_product = max(1, _BLAS_SINGLE_THREAD_MNK // (W * (B + W - 1) * max(1, f)))
 
     def terms(self, q: np.ndarray) -> np.ndarray:
-        """``h_k(q)``: the least squared distance from ``q`` to the boxes of blocks ``k - span .. k``."""
-        a, b = self._a, self._b
-        np.subtract(self.lo, q[:, None], out=a)
-        np.subtract(q[:, None], self.hi, out=b)
+        """``h_k(q)``: at most the least squared distance from ``q`` to the boxes of blocks ``k - span .. k``
+        (computed in float32, rounded down: see ``lo32``)."""
+        f32 = self.f32 and float(np.abs(q).max(initial=0.0)) < _F32_SAFE
+        if f32:
+            a, b = self._a32, self._b32
+            q32 = q.astype(np.float32)  # one step to each side: at least and at most q
+            np.subtract(self.lo32, np.nextafter(q32, _F32_INF)[:, None], out=a)
+            np.subtract(np.nextafter(q32, -_F32_INF)[:, None], self.hi32, out=b)
+        else:
+            a, b = self._a, self._b
+            np.subtract(self.lo, q[:, None], out=a)
+            np.subtract(q[:, None], self.hi, out=b)
         np.maximum(a, b, out=a)
         np.maximum(a, 0.0, out=a)
         g = np.einsum("ij,ij->j", a, a)
-        h = g.copy()
+        h = g.astype(np.float64)
         for j in range(1, min(self.span, self.nb - 1) + 1):
             np.minimum(h[j:], g[:-j], out=h[j:])
+        if f32:
+            h *= self.shrink32
         return h
 
     def scale_minmax(self, scale: np.ndarray) -> tuple[np.ndarray, float]:
@@ -292,29 +331,26 @@ class _Blocks:
             self._scale, self._scale_minmax = scale, got
         return got
 
-    def evaluate(self, ks: np.ndarray, Q: np.ndarray, qq: float) -> np.ndarray:
+    def evaluate(self, ks: np.ndarray, Q: np.ndarray, qq: float, masked: bool | None = None) -> np.ndarray:
         """Exact ``D`` of the ``B`` frames of each block in ``ks`` for the live window ``Q`` (L×F, oldest
-        first): ``sum_l ||x||^2 + sum_l ||q_l||^2 - 2 sum_l x·q_l`` with the cross term from one product,
-        summed along its diagonals. Windows reaching before a dataset's start are not masked here."""
+        first): ``sum_l ||x||^2 + sum_l ||q_l||^2 - 2 sum_l x·q_l`` with the cross term from one batched
+        product (one small product per block, each on the calling thread: see _BLAS_SINGLE_THREAD_MNK), summed
+        along its diagonals. ``masked`` (a full window only, else ignored): ``+inf`` where the window reaches
+        before a dataset's start, and with True at each dataset's last frame too; None: nothing masked."""
         B, W, L = self.B, self.W, Q.shape[0]
         R = B + L - 1
-        out = np.empty((ks.shape[0], B))
-        for a in range(0, ks.shape[0], self.per_product):
-            kk = ks[a:a + self.per_product]
-            nc = kk.shape[0]
-            rows = (kk * B + (W - L))[:, None] + self.offsets[:R]
-            seg = self.Xp[rows].reshape(nc * R, self.F)
-            P = Q @ seg.T                      # (L, nc·R): P[l, c·R + m + l] = q_l · x(frame m of block c, lag l)
-            cross = np.ndarray((L, nc, B), np.float64, P, 0, (P.strides[0] + 8, R * 8, 8)).sum(axis=0)
-            if L == W:
-                xw = self.xxw[kk[:, None] * B + self.offsets[:B]]
-            else:
-                xr = self.xxp[rows]
-                xw = np.ndarray((L, nc, B), np.float64, xr, 0, (8, R * 8, 8)).sum(axis=0)
-            o = out[a:a + nc]
-            np.multiply(cross, -2.0, out=o)
-            o += xw
-            o += qq
+        nc = ks.shape[0]
+        rows = (ks * B + (W - L))[:, None] + self.offsets[:R]
+        P = np.matmul(Q, self.Xp[rows].transpose(0, 2, 1))   # (nc, L, R): P[c, l, m + l] = q_l · x(m, lag l)
+        out = np.ndarray((nc, L, B), np.float64, P, 0, (L * R * 8, (R + 1) * 8, 8)).sum(axis=1)
+        out *= -2.0
+        if L == W:
+            xxw = self.xxw if masked is None else self.xxw_last if masked else self.xxw_valid
+            out += xxw[rows[:, :B]]
+        else:
+            xr = self.xxp[rows]
+            out += np.ndarray((L, nc, B), np.float64, xr, 0, (8, R * 8, 8)).sum(axis=0)
+        out += qq
         return out
 
 
@@ -383,16 +419,17 @@ class PrunedCosts(Costs):
         def evaluate(ks: np.ndarray) -> None:
             nonlocal found_v, found_i
             self.evaluated += ks.shape[0]
-            D = bl.evaluate(ks, Q, qq)
+            D = bl.evaluate(ks, Q, qq, masked=skip_last)  # a full window: dataset starts, last frames masked
             idx = ks[:, None] * B + frame_offsets
-            bad = bl.posp[idx] < L - 1
-            if skip_last:
-                bad |= bl.lastp[idx]
+            if L < bl.W:
+                bad = bl.posp[idx] < L - 1
+                if skip_last:
+                    bad |= bl.lastp[idx]
+                D[bad] = np.inf
             if los.shape[0] > 1:
-                bad |= his[np.searchsorted(los, idx, side="right") - 1] > idx
+                D[his[np.searchsorted(los, idx, side="right") - 1] > idx] = np.inf
             if scale is not None:
                 D *= np.take(scale, idx, mode="clip")
-            D[bad] = np.inf
             v = float(D.min())
             if not math.isfinite(v):
                 return

@@ -250,3 +250,57 @@ def test_auto_method_by_size_and_stale_costs():
     search.step(np.ones(2), 0.025)
     with pytest.raises(SearchError, match="stale"):
         costs.best()
+
+
+@settings(max_examples=30, deadline=None)
+@given(lengths=st.lists(st.integers(0, 60), min_size=1, max_size=4), W=st.integers(1, 10),
+       B=st.integers(1, 16), L=st.integers(1, 10), seed=st.integers(0, 10_000))
+def test_block_evaluation_equals_naive(lengths, W, B, L, seed):
+    """One batched product for any set of blocks, in any order, gives the naive costs of their frames; with a
+    full window the masks folded into the window sums (dataset starts, and last frames) match the naive ones."""
+    from services.matcher.search import _Blocks
+    L = min(L, W)
+    rng = np.random.default_rng(seed)
+    index = DataIndex([f"d{k}" for k in range(len(lengths))], lengths)
+    if index.n == 0:
+        return
+    X = rng.standard_normal((index.n, 3))
+    Q = rng.standard_normal((L, 3))
+    blocks = _Blocks(X, index, W, B)
+    ks = rng.permutation(blocks.nb)[:int(rng.integers(1, blocks.nb + 1))]
+    frames = ks[:, None] * B + np.arange(B)
+    real = frames < index.n
+    ref = naive_costs(X, index, Q)
+    qq = float(np.einsum("ij,ij->", Q, Q))
+    got = blocks.evaluate(ks, Q, qq)
+    fin = real & np.isfinite(ref[np.minimum(frames, index.n - 1)])
+    np.testing.assert_allclose(got[fin], ref[frames[fin]], rtol=1e-9, atol=1e-9)
+    if L == W:
+        for skip_last in (False, True):
+            want = ref.copy()
+            if skip_last:
+                want[index.last_frames] = np.inf
+            masked = blocks.evaluate(ks, Q, qq, masked=skip_last)
+            assert np.array_equal(np.isinf(masked[real]), np.isinf(want[frames[real]]))
+            assert np.isinf(masked[~real]).all()  # the padding of the last block is never a window
+
+
+@settings(max_examples=40, deadline=None)
+@given(n=st.integers(1, 300), W=st.integers(1, 12), B=st.integers(1, 40), F=st.integers(1, 5),
+       magnitude=st.sampled_from([1e-30, 1.0, 1e6, 1e20]), seed=st.integers(0, 10_000))
+def test_block_bounds_never_exceed_a_cost_term(n, W, B, F, magnitude, seed):
+    """The per-tick bound ``h_k(q)`` (float32 where the values allow, float64 past that) is at most
+    ``||q - x||^2`` for every frame a window ending in block ``k`` touches, also for a live frame on a box's
+    edge or copied from a frame (where rounding up would show), and at magnitudes float32 cannot hold."""
+    from services.matcher.search import _Blocks
+    rng = np.random.default_rng(seed)
+    X = (1.0 + np.cumsum(rng.standard_normal((n, F)) * 1e-3, axis=0)) * magnitude  # tight boxes: rounding shows
+    blocks = _Blocks(X, DataIndex(["a"], [n]), W, B)
+    assert blocks.f32 == (magnitude < 1e15)
+    for q in (X[int(rng.integers(n))], blocks.lo[:, int(rng.integers(blocks.nb))],
+              X[int(rng.integers(n))] * (1 + 1e-7), rng.standard_normal(F) * magnitude):
+        h = blocks.terms(q)
+        d = np.einsum("ij,ij->i", X - q, X - q)
+        for k in range(blocks.nb):  # frames k·B - (W-1) .. k·B + B - 1
+            touched = d[max(0, k * B - (W - 1)):min(n, (k + 1) * B)]
+            assert h[k] <= touched.min() * (1 + 1e-12), (k, h[k], touched.min())  # float64 rounding only
