@@ -93,10 +93,12 @@ class Publisher:
         self.key = key
         self.rate = RateMeter()
         self._pub = session.declare_publisher(key, encoding=ENCODING, **QOS.get(channel, {}))
+        # bound once: put runs per message, often on a Zenoh thread where every lookup counts
+        self._put, self._encode, self._mark = self._pub.put, messages.encoder(channel), self.rate.mark
 
     def put(self, msg: dict) -> None:
-        self._pub.put(messages.encode(self.channel, msg))
-        self.rate.mark()
+        self._put(self._encode(msg))
+        self._mark()
 
     @property
     def matched(self) -> bool:
@@ -156,21 +158,23 @@ class Bus:
         Invalid ones are counted in ``rejected[key]`` and logged at most once a second per key."""
         key = self.keys.channel_key(channel, *ids, wildcards=True)
         exact = "*" not in key  # then every sample's key is this one: no conversion per message
+        # everything the per-message path uses is a local of the closure (it runs cold, on Zenoh's threads)
+        decode, message_error, reject, error = messages.decoder(channel), messages.MessageError, self.reject, self.error
 
         def on_sample(sample: zenoh.Sample) -> None:
-            sample_key = key if exact else str(sample.key_expr)
             try:
-                msg = messages.decode(channel, sample.payload.to_bytes())
-            except messages.MessageError as exc:
-                self.reject(sample_key, str(exc))
+                msg = decode(sample.payload.to_bytes())
+            except message_error as exc:
+                reject(key if exact else str(sample.key_expr), str(exc))
                 return
             except Exception as exc:  # never raise into Zenoh's thread
-                self.reject(sample_key, f"undecodable: {exc!r}")
+                reject(key if exact else str(sample.key_expr), f"undecodable: {exc!r}")
                 return
+            sample_key = key if exact else str(sample.key_expr)
             try:
                 callback(sample_key, msg)
             except Exception as exc:
-                self.error(f"handler for {sample_key}", exc)
+                error(f"handler for {sample_key}", exc)
 
         sub = self.session.declare_subscriber(key, on_sample)
         self._entities.append(sub)

@@ -7,7 +7,6 @@ wrong type, non-finite number, mismatched array lengths, unknown enum value, ove
 from __future__ import annotations
 
 import math
-from math import isfinite
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
@@ -68,6 +67,7 @@ def enum(*allowed: str) -> Check:
         if type(value) is str and value in allowed:
             return value
         raise MessageError(name, f"unknown value {value!r}; expected one of {', '.join(allowed)}")
+    check.allowed = frozenset(allowed)  # type: ignore[attr-defined]  # for the compiled validators
     return check
 
 
@@ -136,6 +136,37 @@ def point_map(name: str, value: Any) -> dict[str, list[float]]:
     return out
 
 
+# Every message crosses a validator twice (encode, decode), on Zenoh's threads where Python runs cold: each
+# schema compiles (below) into straight-line code that accepts a valid, already-normal message with one
+# test per field, and hands anything else to the generic code, which normalises it or names what is wrong.
+# ``{v}`` is the value; the expression is true only when the check would return the value unchanged.
+_INLINE: dict[Check, str] = {
+    number: "(type({v}) is float and -INF < {v} < INF)",   # also false for NaN
+    positive: "(type({v}) is float and 0.0 < {v} < INF)",
+    unit: "(type({v}) is float and 0.0 <= {v} <= 1.0)",
+    string: "type({v}) is str",
+    boolean: "type({v}) is bool",
+}
+
+
+def _inline(check: Check, v: str, env: dict) -> str | None:
+    """The expression for ``check`` of value ``v``, or None when the check has none (arrays, maps)."""
+    if check in _INLINE:
+        return _INLINE[check].format(v=v)
+    allowed = getattr(check, "allowed", None)
+    if allowed is not None:
+        name = f"A{len(env)}"
+        env[name] = allowed
+        return f"(type({v}) is str and {v} in {name})"
+    return None
+
+
+def _compile(name: str, source: str, env: dict) -> Callable:
+    env.update(INF=math.inf, MessageError=MessageError)
+    exec(compile(source, f"<validator {name}>", "exec"), env)
+    return env[name]
+
+
 @dataclass(frozen=True)
 class Schema:
     """Required and optional fields, arrays that must have one length, and extra whole-message rules."""
@@ -146,24 +177,69 @@ class Schema:
     rules: tuple[Callable[[dict], None], ...] = ()
 
     def __post_init__(self) -> None:
-        # every message of the bus passes here twice (encode, decode): iterate tuples, not dict views
-        object.__setattr__(self, "_required", tuple(self.required.items()))
-        object.__setattr__(self, "_optional", tuple(self.optional.items()))
+        object.__setattr__(self, "_check", self._compile_check())
+        object.__setattr__(self, "_normal", self._compile_normal())
 
     def validate(self, msg: Any) -> dict:
+        """``msg`` with its numbers normalised (in place), or ``MessageError`` naming the first bad field."""
+        return self._check(msg)  # type: ignore[attr-defined]
+
+    def normal(self, msg: Any) -> bool:
+        """Whether ``msg`` is valid and ``validate`` would leave it unchanged (so encode need not copy it)."""
+        return self._normal(msg)  # type: ignore[attr-defined]
+
+    def _compile_check(self) -> Callable[[Any], dict]:
+        env: dict = {"slow": self._validate, "tail": self._tail}
+        fields = list(self.required)
+        lines = ["def check(msg):", "    if type(msg) is not dict:", "        return slow(msg)", "    try:"]
+        lines += [f"        v{i} = msg[{f!r}]" for i, f in enumerate(fields)] or ["        pass"]
+        lines += ["    except KeyError:", "        return slow(msg)"]  # slow names the first missing field
+        for i, (f, c) in enumerate(self.required.items()):
+            env[f"c{i}"] = c
+            test = _inline(c, f"v{i}", env)
+            fix = f"msg[{f!r}] = c{i}({f!r}, v{i})"
+            lines.append(f"    if not {test}: {fix}" if test else f"    {fix}")
+        for j, (f, c) in enumerate(self.optional.items()):
+            env[f"o{j}"] = c
+            test = _inline(c, "v", env)
+            lines += [f"    if {f!r} in msg:", f"        v = msg[{f!r}]"]
+            lines.append(f"        if not {test}: msg[{f!r}] = o{j}({f!r}, v)" if test
+                         else f"        msg[{f!r}] = o{j}({f!r}, v)")
+        if self.same_length or self.rules:
+            lines.append("    tail(msg)")
+        lines.append("    return msg")
+        return _compile("check", "\n".join(lines), env)
+
+    def _compile_normal(self) -> Callable[[Any], bool]:
+        env: dict = {}
+        tests = [_inline(c, f"v{i}", env) for i, c in enumerate(self.required.values())]
+        optional = [(f, _inline(c, f"msg[{f!r}]", env)) for f, c in self.optional.items()]
+        if None in tests or any(t is None for _, t in optional) or self.same_length or self.rules:
+            return lambda msg: False  # arrays, maps and rules: the encoder validates a copy
+        tests += [f"({f!r} not in msg or {t})" for f, t in optional]
+        lines = ["def normal(msg):", "    if type(msg) is not dict:", "        return False", "    try:"]
+        lines += [f"        v{i} = msg[{f!r}]" for i, f in enumerate(self.required)] or ["        pass"]
+        lines += ["    except KeyError:", "        return False", f"    return {' and '.join(tests) or 'True'}"]
+        return _compile("normal", "\n".join(lines), env)
+
+    def _validate(self, msg: Any) -> dict:
+        """The generic path: normalises what the compiled check would not accept as it is, or names the
+        first bad field."""
         if type(msg) is not dict:
             raise MessageError("<payload>", f"expected a map, got {type(msg).__name__}")
-        for name, check in self._required:
+        for name, check in self.required.items():
             try:
                 value = msg[name]
             except KeyError:
                 raise MessageError(name, "missing") from None
-            if check is number and type(value) is float and isfinite(value):
-                continue  # the common case, already normalised
             msg[name] = check(name, value)
-        for name, check in self._optional:
+        for name, check in self.optional.items():
             if name in msg:
                 msg[name] = check(name, msg[name])
+        self._tail(msg)
+        return msg
+
+    def _tail(self, msg: dict) -> None:
         if self.same_length:
             lengths = {name: len(msg[name]) for name in self.same_length if name in msg}
             first = self.same_length[0]
@@ -172,7 +248,6 @@ class Schema:
                     raise MessageError(name, f"length {n} does not match {first!r} ({lengths[first]})")
         for rule in self.rules:
             rule(msg)
-        return msg
 
 
 @dataclass(frozen=True)
@@ -181,7 +256,34 @@ class Variant:
 
     kinds: dict[str, Schema]
 
+    def __post_init__(self) -> None:
+        checks = {k: s._check for k, s in self.kinds.items()}  # type: ignore[attr-defined]
+        normals = {k: s._normal for k, s in self.kinds.items()}  # type: ignore[attr-defined]
+
+        def check(msg: Any) -> dict:
+            if type(msg) is dict:
+                kind = msg.get("kind")
+                if type(kind) is str and kind in checks:
+                    return checks[kind](msg)
+            return self._validate(msg)
+
+        def normal(msg: Any) -> bool:
+            if type(msg) is dict:
+                kind = msg.get("kind")
+                if type(kind) is str and kind in normals:
+                    return normals[kind](msg)
+            return False
+
+        object.__setattr__(self, "_check", check)
+        object.__setattr__(self, "_normal", normal)
+
     def validate(self, msg: Any) -> dict:
+        return self._check(msg)  # type: ignore[attr-defined]
+
+    def normal(self, msg: Any) -> bool:
+        return self._normal(msg)  # type: ignore[attr-defined]
+
+    def _validate(self, msg: Any) -> dict:
         if type(msg) is not dict:
             raise MessageError("<payload>", f"expected a map, got {type(msg).__name__}")
         if "kind" not in msg:
@@ -284,7 +386,31 @@ def decode(channel: str, data: bytes) -> dict:
 
 def encode(channel: str, msg: dict) -> bytes:
     """A map of ``channel`` → MessagePack bytes; validates first so that we never send what we would drop."""
-    data = pack(validate(channel, dict(msg)))
-    if len(data) > MAX_PAYLOAD:
-        raise MessageError("<payload>", f"{len(data)} bytes is over the 64 KiB limit")
-    return data
+    return encoder(channel)(msg)
+
+
+def decoder(channel: str) -> Callable[[bytes], dict]:
+    """``decode`` bound to ``channel``, with its lookups done once (a subscriber's per-message path)."""
+    schema = SCHEMAS.get(channel)
+    if schema is None:
+        return lambda data: decode(channel, data)  # ValueError per message, as decode raises it
+    check = schema._check  # type: ignore[union-attr]
+    return lambda data: check(unpack(data))
+
+
+def encoder(channel: str) -> Callable[[dict], bytes]:
+    """``encode`` bound to ``channel`` (a publisher's per-message path). A valid, already-normal map is packed
+    as it is; any other is validated as a copy, so that the caller's map is never changed."""
+    schema = SCHEMAS.get(channel)
+    if schema is None:
+        def no_schema(msg: dict) -> bytes:
+            raise ValueError(f"no schema for channel {channel!r}")
+        return no_schema
+    normal, check, pack_ = schema._normal, schema._check, _packer.pack  # type: ignore[union-attr]
+
+    def encode_one(msg: dict) -> bytes:
+        data = pack_(msg) if normal(msg) else pack_(check(dict(msg)))
+        if len(data) > MAX_PAYLOAD:
+            raise MessageError("<payload>", f"{len(data)} bytes is over the 64 KiB limit")
+        return data
+    return encode_one

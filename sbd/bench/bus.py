@@ -2,7 +2,8 @@
 (encode + validate + decode on both sides), beside raw zenoh-python measured in the same run.
 
 The echo runs in a child process; the two paths are measured in interleaved blocks so that machine noise
-hits both alike.
+hits both alike. Goal (``goals``; the bench prints FAIL and exits 1 when it is not met): the common layer's
+p50 at most ``GOAL_RATIO`` times raw zenoh's.
 """
 from __future__ import annotations
 
@@ -21,6 +22,7 @@ from sbd.procs import free_port
 
 RAW_PING, RAW_PONG = "bench/raw/ping", "bench/raw/pong"
 SESSION = "bench"
+GOAL_RATIO = 1.1  # the common layer's p50 over raw zenoh-python's
 
 
 def payload() -> dict:
@@ -99,6 +101,12 @@ def measure(n: int, block: int = 200) -> dict:
     return result
 
 
+def goals(result: dict) -> list[tuple[str, bool]]:
+    """``(what, met)`` for each goal of a ``measure`` result."""
+    ratio = result["ratio_p50"]
+    return [(f"ratio p50 {ratio:.2f} ≤ {GOAL_RATIO:g}", ratio <= GOAL_RATIO)]
+
+
 def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="sbd bench bus", description=__doc__)
     parser.add_argument("--round-trips", type=int, default=4000, help="per path (default 4000)")
@@ -108,17 +116,20 @@ def main(argv: list[str]) -> int:
     if args.echo:
         return echo(args.echo)
     result = measure(args.round_trips)
+    failed = [what for what, met in goals(result) if not met]
     if args.json:
-        print(json.dumps(result))
+        print(json.dumps({**result, "goals_failed": failed}))
     else:
         c, r = result["common"], result["raw"]
         print(f"bus round trip, 64-byte message, two processes, peer to peer, {c['n']} round trips each")
         print(f"  {'path':<14}{'p50 µs':>10}{'p99 µs':>10}")
         print(f"  {'raw zenoh':<14}{r['p50_us']:>10.1f}{r['p99_us']:>10.1f}   (baseline)")
         print(f"  {'common layer':<14}{c['p50_us']:>10.1f}{c['p99_us']:>10.1f}")
-        print(f"  ratio p50 {result['ratio_p50']:.2f} (goal ≤ 1.3)")
-    return 0
-
+        for what, met in goals(result):
+            print(f"  goal: {what}: {'ok' if met else 'FAIL'}")
+        if failed:
+            print("sbd bench bus: FAIL")
+    return 1 if failed else 0
 
 if __name__ == "__main__":
     sys.exit(main(sys.argv[1:]))
