@@ -136,6 +136,25 @@ def point_map(name: str, value: Any) -> dict[str, list[float]]:
     return out
 
 
+_packer = msgpack.Packer(use_bin_type=True)
+
+
+def pack(msg: dict) -> bytes:
+    """MessagePack bytes of a map, without validation (for srv replies and trusted data)."""
+    return _packer.pack(msg)
+
+
+def unpack(data: bytes, max_size: int = MAX_PAYLOAD) -> Any:
+    """Decode MessagePack bytes; ``MessageError`` for anything that is not one whole MessagePack value or is
+    larger than ``max_size``."""
+    if len(data) > max_size:
+        raise MessageError("<payload>", f"{len(data)} bytes is over the {size_text(max_size)} limit")
+    try:
+        return msgpack.unpackb(data, raw=False, strict_map_key=False)
+    except Exception as exc:  # msgpack raises several unrelated types for garbage
+        raise MessageError("<payload>", f"not MessagePack ({type(exc).__name__})") from None
+
+
 # Every message crosses a validator twice (encode, decode), on Zenoh's threads where Python runs cold: each
 # schema compiles (below) into straight-line code that accepts a valid, already-normal message with one
 # test per field, and hands anything else to the generic code, which normalises it or names what is wrong.
@@ -189,9 +208,10 @@ class Schema:
         return self._normal(msg)  # type: ignore[attr-defined]
 
     def _compile_check(self) -> Callable[[Any], dict]:
-        env: dict = {"slow": self._validate, "tail": self._tail}
+        env: dict = {"slow": self._validate, "tail": self._tail, "unpack": unpack, "unpackb": msgpack.unpackb,
+                     "MAX": MAX_PAYLOAD}
         fields = list(self.required)
-        lines = ["def check(msg):", "    if type(msg) is not dict:", "        return slow(msg)", "    try:"]
+        lines = ["    if type(msg) is not dict:", "        return slow(msg)", "    try:"]
         lines += [f"        v{i} = msg[{f!r}]" for i, f in enumerate(fields)] or ["        pass"]
         lines += ["    except KeyError:", "        return slow(msg)"]  # slow names the first missing field
         for i, (f, c) in enumerate(self.required.items()):
@@ -208,7 +228,12 @@ class Schema:
         if self.same_length or self.rules:
             lines.append("    tail(msg)")
         lines.append("    return msg")
-        return _compile("check", "\n".join(lines), env)
+        # decode: the same check after unpacking, in one frame; unpack itself raises (and words) the errors
+        unpacking = ["def decode(data):", "    if len(data) > MAX:", "        return unpack(data)", "    try:",
+                     "        msg = unpackb(data, raw=False, strict_map_key=False)", "    except Exception:",
+                     "        return unpack(data)"]
+        object.__setattr__(self, "_decode", _compile("decode", "\n".join(unpacking + lines), env))
+        return _compile("check", "\n".join(["def check(msg):"] + lines), env)
 
     def _compile_normal(self) -> Callable[[Any], bool]:
         env: dict = {}
@@ -340,25 +365,6 @@ SCHEMAS: dict[str, Schema | Variant] = {
     "device/led": Schema({**T, "led": string, "state": enum(*LED_STATES)}, {"period": positive}),
 }
 
-_packer = msgpack.Packer(use_bin_type=True)
-
-
-def pack(msg: dict) -> bytes:
-    """MessagePack bytes of a map, without validation (for srv replies and trusted data)."""
-    return _packer.pack(msg)
-
-
-def unpack(data: bytes, max_size: int = MAX_PAYLOAD) -> Any:
-    """Decode MessagePack bytes; ``MessageError`` for anything that is not one whole MessagePack value or is
-    larger than ``max_size``."""
-    if len(data) > max_size:
-        raise MessageError("<payload>", f"{len(data)} bytes is over the {size_text(max_size)} limit")
-    try:
-        return msgpack.unpackb(data, raw=False, strict_map_key=False)
-    except Exception as exc:  # msgpack raises several unrelated types for garbage
-        raise MessageError("<payload>", f"not MessagePack ({type(exc).__name__})") from None
-
-
 def query_limit(key: str) -> int:
     """The largest request or reply, in bytes, of the queryable ``key`` (``sbd/<s>/srv/<service>/<id>/<op>``,
     wildcards allowed): ``MAX_PAYLOAD``, or ``MAX_DATASET_PAYLOAD`` for the ops that carry a dataset."""
@@ -394,7 +400,9 @@ def decoder(channel: str) -> Callable[[bytes], dict]:
     schema = SCHEMAS.get(channel)
     if schema is None:
         return lambda data: decode(channel, data)  # ValueError per message, as decode raises it
-    check = schema._check  # type: ignore[union-attr]
+    if isinstance(schema, Schema):
+        return schema._decode  # type: ignore[attr-defined]
+    check = schema._check  # type: ignore[attr-defined]
     return lambda data: check(unpack(data))
 
 

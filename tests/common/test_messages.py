@@ -163,3 +163,50 @@ def test_version_1_1_invalid_messages_name_the_field(channel, changes, field):
     with pytest.raises(messages.MessageError) as exc:
         messages.validate(channel, {**V11_VALID[channel], **changes})
     assert exc.value.field == field
+
+
+# -- the compiled validators (a fast path for valid, already-normal maps) give what the generic path gives -------
+
+def test_encode_never_changes_the_callers_map_and_normalises_its_copy():
+    msg = {"t": 1, "x": 2, "y": 0.5, "theta": 0.0}
+    data = encode("pose", msg)
+    assert msg == {"t": 1, "x": 2, "y": 0.5, "theta": 0.0} and type(msg["t"]) is int
+    assert data == messages.pack({"t": 1.0, "x": 2.0, "y": 0.5, "theta": 0.0})  # floats on the wire
+
+
+def test_encode_of_a_normal_map_packs_it_as_it_is():
+    msg = {"t": 1.0, "x": 2.0, "y": 0.5, "theta": 0.0, "extra": [1]}
+    assert encode("pose", msg) == messages.pack(msg)
+    assert messages.SCHEMAS["pose"].normal(msg)
+    assert not messages.SCHEMAS["pose"].normal({**msg, "x": 2})  # an int is valid but not normal
+
+
+def test_numpy_floats_and_mappings_are_normalised_as_before():
+    import numpy as np
+    from collections import OrderedDict
+    msg = decode("pose", encode("pose", OrderedDict(t=np.float64(1.0), x=1.0, y=2.0, theta=3.0)))
+    assert type(msg["t"]) is float and msg["t"] == 1.0
+
+
+@pytest.mark.parametrize("channel,changes,field", [
+    ("pose", {"x": 1.0, "y": math.inf}, "y"), ("pose", {"x": "a", "y": KeyError}, "x"),
+    ("pose", {"t": KeyError, "x": KeyError}, "t"), ("device/led", {"period": 0.0}, "period"),
+    ("target", {"kind": ["planar"]}, "kind"), ("target", {"cost": math.nan}, "cost"),
+    ("state", {"ok": 1.0}, "ok"), ("mode", {"mode": ["play"]}, "mode"),
+])
+def test_the_compiled_check_names_the_field_the_generic_path_names(channel, changes, field):
+    schema = messages.SCHEMAS[channel]
+    for check in (schema.validate, schema._validate):  # compiled, generic
+        with pytest.raises(MessageError) as info:
+            check(msgpack.unpackb(broken(channel, **changes)))
+        assert info.value.field == field
+    with pytest.raises(MessageError) as info:
+        encode(channel, msgpack.unpackb(broken(channel, **changes)))
+    assert info.value.field == field
+
+
+def test_a_channel_without_a_schema_is_refused_per_message():
+    with pytest.raises(ValueError, match="no schema"):
+        messages.decoder("srv")(msgpack.packb({"t": 1.0}))
+    with pytest.raises(ValueError, match="no schema"):
+        messages.encoder("srv")({"t": 1.0})
