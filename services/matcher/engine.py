@@ -34,6 +34,8 @@ from .search import DataIndex, SearchConfig, WindowedSearch
 from .selection import Reinforcement, ReinforcementConfig
 
 Target = dict[str, Any]
+_PLANAR_ANGLES = np.array([False, False, True, False, False, True])  # rel and delta: which wrap
+_PLANAR_ANGLES.flags.writeable = False
 
 
 class EngineError(ValueError):
@@ -390,25 +392,24 @@ class MatcherEngine:
         dt = float(self._t[i + 1] - self._t[i])
         if not dt > 0:
             dt = 1.0 / self.config.rate
-        f0, f1 = self._follower[i], self._follower[i + 1]
         name = self.index.names[k]
         mirror = name.endswith(MIRROR_SUFFIX)
         name = name[:-len(MIRROR_SUFFIX)] if mirror else name
         if self.config.features == "planar":
-            lead = self._leader[i]
+            # plain floats: arithmetic on NumPy scalars costs more than the numbers it computes
+            f0, f1 = self._follower[i].tolist(), self._follower[i + 1].tolist()
+            lead = self._leader[i].tolist()
             c, s = math.cos(lead[2]), math.sin(lead[2])
             dx, dy = f0[0] - lead[0], f0[1] - lead[1]
             rel = [c * dx + s * dy, -s * dx + c * dy, float(wrap_angle(f0[2] - lead[2]))]
             c, s = math.cos(f0[2]), math.sin(f0[2])
             dx, dy = f1[0] - f0[0], f1[1] - f0[1]
             delta = [c * dx + s * dy, -s * dx + c * dy, float(wrap_angle(f1[2] - f0[2]))]
-            values = np.array(rel + delta)
-            angles = np.array([False, False, True, False, False, True])
-            values = self.algorithm.output(now, values, angles, jumped)
+            values = np.asarray(self.algorithm.output(now, np.array(rel + delta), _PLANAR_ANGLES, jumped)).tolist()
             target = {"t": now, "kind": "planar", "leader": self.config.leader,
-                      "rel": [float(v) for v in values[:3]], "delta": [float(v) for v in values[3:]], "dt": dt,
-                      "dataset": name, "frame": local}
+                      "rel": values[:3], "delta": values[3:], "dt": dt, "dataset": name, "frame": local}
         else:
+            f0, f1 = self._follower[i], self._follower[i + 1]
             J = f0.shape[0]
             values = np.concatenate([f0, f1 - f0])
             values = self.algorithm.output(now, values, np.zeros(2 * J, dtype=bool), jumped)

@@ -231,8 +231,8 @@ class FeatureExtractor:
         self.reset()
 
     def reset(self) -> None:
-        self._prev: tuple[float, np.ndarray, np.ndarray] | None = None
-        self._vel = np.zeros(4)
+        self._prev: tuple[float, tuple[float, float, float], tuple[float, float, float]] | None = None
+        self._vel = [0.0, 0.0, 0.0, 0.0]
 
     @property
     def names(self) -> list[str]:
@@ -245,9 +245,11 @@ class FeatureExtractor:
             fn, fp = joints_state("follower", follower_state, self.follower_joints)
             self.leader_joints, self.follower_joints = ln, fn
             return np.concatenate([lp, fp])
-        lead = np.array(planar_state("leader", leader_state))
-        fol = np.array(planar_state("follower", follower_state))
-        raw = np.zeros(4)
+        # plain floats, one pose at a time: NumPy calls on 3-element arrays cost more than the arithmetic; the
+        # operations are those of ``planar_features`` in the same order, so the numbers are the same
+        lead = planar_state("leader", leader_state)
+        fol = planar_state("follower", follower_state)
+        raw = [0.0, 0.0, 0.0, 0.0]
         if self._prev is not None:
             t0, l0, f0 = self._prev
             dt = now - t0
@@ -259,8 +261,25 @@ class FeatureExtractor:
                 raw[2 * k + 1] = wrap_angle(p1[2] - p0[2]) / dt
         self._prev = (now, lead, fol)
         a = self.config.velocity_alpha
-        self._vel += a * (raw - self._vel)
-        return np.concatenate([self._vel, planar_static(lead, fol)])
+        self._vel = [v + a * (r - v) for v, r in zip(self._vel, raw)]
+        lx, ly = _in_frame_one(fol, lead)
+        fx, fy = _in_frame_one(lead, fol)
+        return np.array(self._vel + [lx, ly, fx, fy, *_look_one(lx, ly), *_look_one(fx, fy)])
+
+
+def _in_frame_one(origin: tuple[float, float, float], other: tuple[float, float, float]) -> tuple[float, float]:
+    """``_in_frame`` of one pair of poses, in floats."""
+    dx, dy = other[0] - origin[0], other[1] - origin[1]
+    c, s = math.cos(origin[2]), math.sin(origin[2])
+    return c * dx + s * dy, -s * dx + c * dy
+
+
+def _look_one(x: float, y: float) -> tuple[float, float]:
+    """``_look`` of one point; NumPy's hypot (``math.hypot`` rounds differently in the last bit)."""
+    r = float(np.hypot(x, y))
+    if r < _CLOSE:
+        return 0.0, 1.0
+    return y / r, x / r
 
 
 def batch_features(kind: str, t: np.ndarray, leader: np.ndarray, follower: np.ndarray,
