@@ -70,7 +70,10 @@ class SearchConfig:
     recompute_s: float = option(5.0, gt=0)  # exact refresh against float drift, s (docs/ALGORITHMS.md §1.3; ours)
     amortised_refresh: bool = True  # refresh by a fresh accumulator over W ticks instead of blocking; our choice
     method: str = option("auto", choices=("auto", "incremental", "pruned"))  # auto: by the number of frames
-    pruned_from: int = option(20000, ge=0)  # auto: the pruned search from this many frames (bench matcher); ours
+    # auto: the pruned search from this many frames; ours. A live walker against a real demonstration prunes
+    # far worse than the bench's data: at 48 000 frames a play tick took 1.25 ms incremental, 3.5 ms pruned;
+    # at 288 000 both about 9 ms (docs/ALGORITHMS.md §1.3)
+    pruned_from: int = option(100_000, ge=0)
     block: int = option(128, ge=1)  # B, frames per block of the pruned search (bench matcher); ours
 
     def check(self) -> None:
