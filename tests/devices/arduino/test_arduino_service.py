@@ -258,7 +258,8 @@ def test_a_box_that_stops_answering_is_detected_and_reopened(box):
     back = b.wait_state(b.index(lost), ok=True)  # reopening the port resets the board (DTR): it boots
     assert back["reconnects"] == 1
     wait_for(lambda: b.emu.led("approve") == Led("approve", "on"), 3, "approve re-applied")
-    assert b.status()["pings"] >= 1
+    # the keep-alive goes on after the reopen (the one PING before the hang may have been the unanswered one)
+    wait_for(lambda: b.status()["pings"] >= 1, 3, "a keep-alive PING answered after the reopen")
 
 
 def test_the_box_id_is_robot_and_device_is_its_old_name():
