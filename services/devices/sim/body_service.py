@@ -25,7 +25,7 @@ from common.config import ConfigError, option
 from services.devices.base import DeviceOptions, DeviceService
 from services.devices.sim.mujoco_sim import BodySim, UnknownJoints
 
-STATE_EVERY = 5       # ticks between state/<robot> messages: 10 Hz at 50 Hz
+STATE_PERIOD_S = 0.1  # s between state/<robot> messages (by the clock: commands wake the loop between ticks too)
 RTF_WINDOW_S = 2.0    # wall s over which realtime_factor is measured
 MAX_LAG_S = 0.25      # wall s of simulation a late tick catches up at most (a stalled process does not then run
                       # flat out to make up for it: the simulation falls behind instead, realtime_factor says so)
@@ -68,6 +68,7 @@ class BodyDevice(DeviceService[None]):
         self.limps = 0
         self.pokes = 0
         self._last_mono: float | None = None
+        self._next_state = -float("inf")
         self._samples: deque[tuple[float, float]] = deque()  # (mono, sim time) for realtime_factor
         self._pressed: dict[str, bool] = {s: False for s in self.sim.sensors}
 
@@ -145,7 +146,11 @@ class BodyDevice(DeviceService[None]):
             joints = {"name": list(self.sim.names), "position": self.sim.positions().tolist(),
                       "velocity": self.sim.velocities().tolist()}
             edges = self._edges()
-            state = self._state() if self.loop.ticks % STATE_EVERY == 0 else None
+            state = None
+            if mono >= self._next_state:
+                state = self._state()
+                late = mono - self._next_state >= STATE_PERIOD_S  # the first, or a loop that fell behind
+                self._next_state = mono + STATE_PERIOD_S if late else self._next_state + STATE_PERIOD_S
         self.joints_pub.put({"t": now, **joints})
         for sensor, pressed in edges:
             self.touch_pub.put({"t": now, "sensor": sensor, "pressed": pressed})

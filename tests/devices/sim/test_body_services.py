@@ -80,8 +80,11 @@ def test_arm_publishes_joints_at_over_40_hz_and_state_with_its_effector(arm):
 
 
 def test_arm_obeys_a_joints_command_clamped_to_its_range(arm):
+    first = time.time()
     last = arm.command({"shoulder_pan": 0.3, "shoulder_lift": 5.0}, seconds=1.5)
     arm.after(last + 0.1)
+    # state at 10 Hz by the clock, however often the commands wake the loop between its ticks
+    assert len([m for m in arm.state.messages if first <= m["t"] <= last]) <= 10 * (last - first) + 2
     assert arm.position("shoulder_pan") == pytest.approx(0.3, abs=0.02)
     assert arm.position("shoulder_lift") == pytest.approx(1.74533, abs=0.02)   # its upper limit, not 5
     status = arm.status()
