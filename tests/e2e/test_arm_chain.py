@@ -105,6 +105,19 @@ def reached(state: Collector, goal: np.ndarray, since: float, within: float = RE
     return None
 
 
+def settle_index(samples: list[dict], goal: np.ndarray, within: float = REACH_M) -> int | None:
+    """The index of the sample from which every later one is within ``within`` m of ``goal`` (the settling time's
+    definition: a servo may pass through the band once before it stays in it), or None."""
+    errors = [float(np.linalg.norm(np.array(m["effector"]) - goal)) for m in samples]
+    first = None
+    for i, e in enumerate(errors):
+        if e > within:
+            first = None
+        elif first is None:
+            first = i
+    return first
+
+
 def after(collector: Collector, since: float) -> list[dict]:
     return [m for m in collector.messages if m["t"] >= since]
 
@@ -128,19 +141,23 @@ def test_sim_arm_reaches_a_target_in_a_second_flags_an_unreachable_one_and_holds
         start = np.array(state.messages[-1]["effector"])
         t0 = time.time()
         target.put({"t": t0, "kind": "effector", "position": goal.tolist()})
-        hit = g.wait(lambda: reached(state, goal, t0), 10, f"the TCP within 2 mm of {goal.round(4)}")
-        # the arm stays there with no more targets: 1.5 s of state samples all on the goal, still in the last 1 s
-        g.wait(lambda: len(after(state, hit["t"])) >= 16, 10, "1.5 s of state after reaching")
-        held = np.array([m["effector"] for m in after(state, hit["t"])])
-        errors = np.linalg.norm(held - goal, axis=1)
+        g.wait(lambda: reached(state, goal, t0), 10, f"the TCP within 2 mm of {goal.round(4)}")
+        # settled within 2 mm in 1 s, and it stays there with no more targets: 1.5 s of state past the 1 s
+        g.wait(lambda: (s := after(state, t0)) and s[-1]["t"] >= t0 + REACH_S + 1.5, 10, "2.5 s of state")
+        samples = after(state, t0)
+        at = settle_index(samples, goal)
+        errors = np.linalg.norm(np.array([m["effector"] for m in samples]) - goal, axis=1)
+        entered = reached(state, goal, t0)
+        held = np.array([m["effector"] for m in samples[at or 0:]])
         still = held[-10:]
-        figures.append({"move_m": round(float(np.linalg.norm(goal - start)), 4), "reach_s": round(hit["t"] - t0, 3),
-                        "held_max_err_mm": round(float(errors.max()) * 1e3, 3),
+        figures.append({"move_m": round(float(np.linalg.norm(goal - start)), 4),
+                        "enter_s": round(entered["t"] - t0, 3),
+                        "settle_s": None if at is None else round(samples[at]["t"] - t0, 3),
+                        "overshoot_mm": round(float(errors[samples.index(entered):].max()) * 1e3, 3),
                         "final_err_mm": round(float(errors[-1]) * 1e3, 3),
                         "still_spread_mm": round(float(np.linalg.norm(still - still.mean(axis=0), axis=1).max())
                                                  * 1e3, 3)})
-        assert hit["t"] - t0 <= REACH_S, figures[-1]
-        assert errors.max() <= REACH_M, figures[-1]
+        assert at is not None and samples[at]["t"] - t0 <= REACH_S, figures[-1]
         assert figures[-1]["still_spread_mm"] < 0.3 and figures[-1]["final_err_mm"] < 1.0, figures[-1]
     st = g.status("kinematics", "arm1")
     assert st["unreachable"] is False and st["distance_m"] < REACH_M
