@@ -765,9 +765,16 @@ def naive_costs(X: np.ndarray, index: DataIndex, live: np.ndarray, window: int |
     n = index.n
     if L == 0:
         return np.full(n, np.inf)
-    acc = np.zeros(n)
-    for w in range(min(L, n)):  # term w of every window: live frame t-w against training frame i-w
-        diff = X[:n - w] - live[L - 1 - w]
-        acc[w:] += np.einsum("ij,ij->i", diff, diff)
+    acc = np.full(n, np.inf)
+    if L > n:
+        return acc
+    # every window at once: frame i's window is X[i-L+1 .. i] against the live window, in row chunks that keep
+    # the (rows × F × L) differences to a few MB
+    windows = np.lib.stride_tricks.sliding_window_view(X, L, axis=0)  # (n-L+1, F, L), no copy
+    q = live.T
+    rows = max(1, 4_000_000 // max(1, L * X.shape[1]))
+    for lo in range(0, windows.shape[0], rows):
+        diff = windows[lo:lo + rows] - q
+        acc[L - 1 + lo:L - 1 + lo + diff.shape[0]] = np.einsum("ijk,ijk->i", diff, diff)
     acc[index.pos < L - 1] = np.inf
     return acc

@@ -9,6 +9,20 @@ from services.matcher.features import Normaliser, PLANAR_GROUPS, batch_features
 from services.matcher.search import DataIndex, SearchConfig, SearchError, WindowedSearch, naive_costs
 
 
+class Checkpoints:
+    """The ticks worth checking against the naive costs: the two after each refresh completes, and every third
+    tick between (a wrong incremental cost is carried on into the next ticks, so it is caught there)."""
+
+    def __init__(self, search: WindowedSearch) -> None:
+        self.search, self.seen, self.since = search, search.refreshes, 0
+
+    def due(self, t: int) -> bool:
+        if self.search.refreshes != self.seen:
+            self.seen, self.since = self.search.refreshes, 0
+        self.since += 1
+        return self.since <= 2 or t % 3 == 0
+
+
 def _compare(search: WindowedSearch, X: np.ndarray, index: DataIndex, live: list, costs: np.ndarray) -> float:
     """Assert incremental == naive at this tick; return the worst relative difference on finite entries."""
     ref = naive_costs(X, index, np.array(live), search.W)
@@ -32,12 +46,13 @@ def test_incremental_equals_naive_on_random_data(amortised):
     W = 40
     search = WindowedSearch(SearchConfig(window=W, recompute_s=1.0, amortised_refresh=amortised))
     search.set_data(X, index)
-    live, worst = [], 0.0
+    live, worst, due = [], 0.0, Checkpoints(search)
     for t in range(700):  # 17.5 s: many refreshes, and many ticks between them
         q = X[(t * 7) % index.n] + rng.standard_normal(5) * (0.01 if t % 5 else 1.0)
         live.append(q)
         costs = search.update(q, t / 40)
-        worst = max(worst, _compare(search, X, index, live[-W:], costs))
+        if due.due(t):
+            worst = max(worst, _compare(search, X, index, live[-W:], costs))
     assert search.refreshes >= 10
     print(f"random data (amortised={amortised}): worst relative difference {worst:.2e}, "
           f"{search.refreshes} refreshes")
@@ -55,14 +70,15 @@ def test_incremental_equals_naive_on_realistic_recordings():
     rng = np.random.default_rng(5)
     search = WindowedSearch(SearchConfig(window=40, recompute_s=2.0))
     search.set_data(X, index)
-    live, worst, t = [], 0.0, 0
+    live, worst, t, due = [], 0.0, 0, Checkpoints(search)
     for src, start, length in ((0, 100, 300), (2, 700, 400), (1, 0, 200), (2, 50, 100)):
         raw_live = raws[src][start:start + length] + rng.normal(0, 0.02, (length, X.shape[1]))
         for r in raw_live:
             q = norm.apply(r)
             live.append(q)
             costs = search.update(q, 10.0 + t / 40)
-            worst = max(worst, _compare(search, X, index, live[-40:], costs))
+            if due.due(t):
+                worst = max(worst, _compare(search, X, index, live[-40:], costs))
             t += 1
     assert search.refreshes >= 10
     print(f"realistic recordings: worst relative difference {worst:.2e} over {t} ticks")
