@@ -36,6 +36,47 @@ QOS: dict[str, dict[str, Any]] = {
 ENCODING = zenoh.Encoding(messages.ENCODING)
 
 
+# Why secure mode is client only (docs/SECURITY.md §2): a peer connects to other peers directly, around the
+# router, so nothing would check what it sends.
+PEER_REFUSED = ("secure mode (--tls) runs services in client mode only: peers connect to each other directly "
+                "and would bypass the router's access control; use --mode client --connect tls/ROUTER:PORT")
+
+
+@dataclass
+class TlsConfig:
+    """Mutual TLS with certificates of one private CA (``sbd security init``, docs/SECURITY.md §1)."""
+
+    ca: str                 # the CA certificate (PEM) every peer's certificate must chain to
+    cert: str               # this session's certificate (PEM): its common name is its identity in the ACL
+    key: str                # its private key (PKCS#8 PEM)
+    verify_name: bool = True  # check the router's certificate names the host connected to (our choice: on)
+
+
+@dataclass
+class UserPassword:
+    """Zenoh's ``usrpwd`` authentication (weaker than certificates: combine with TLS; docs/SECURITY.md §4)."""
+
+    user: str
+    password: str
+    dictionary: str | None = None  # a router: the file of ``user:password`` lines it accepts
+
+
+@dataclass
+class _ProcessSecurity:
+    tls: TlsConfig | None = None
+    usrpwd: UserPassword | None = None
+
+
+# what every BusConfig of this process gets unless told otherwise (`sbd run --tls`, set by `use_security`)
+_process = _ProcessSecurity()
+
+
+def use_security(tls: TlsConfig | None = None, usrpwd: UserPassword | None = None) -> None:
+    """Make ``tls`` and ``usrpwd`` the default of every ``BusConfig`` made afterwards in this process (the
+    ``sbd`` command calls it once, before the service builds its bus)."""
+    _process.tls, _process.usrpwd = tls, usrpwd
+
+
 @dataclass
 class BusConfig:
     """How to join the Zenoh network."""
@@ -46,6 +87,9 @@ class BusConfig:
     listen: list[str] = field(default_factory=list)
     multicast_scouting: bool = False   # off by default: multicast leaks between unrelated runs (docs/ZENOH.md §1)
     gossip: bool = True                # peers find each other through the first peer they reach (docs/ZENOH.md §1)
+    tls: TlsConfig | None = field(default_factory=lambda: _process.tls)   # secure mode: mTLS, client only
+    usrpwd: UserPassword | None = field(default_factory=lambda: _process.usrpwd)
+    acl: dict | None = None            # a router's ``access_control`` table (sbd security acl)
 
 
 def zenoh_config(cfg: BusConfig) -> zenoh.Config:
@@ -59,14 +103,51 @@ def zenoh_config(cfg: BusConfig) -> zenoh.Config:
     # a state stream (DROP) waits up to 10 ms for room in a full queue before it drops (Zenoh's default is
     # 1 ms, which loses poses whenever a loaded 2-core machine is slow to drain the queue for a moment)
     conf.insert_json5("transport/link/tx/queue/congestion_control/drop/wait_before_drop", "10000")
-    if cfg.connect:
-        conf.insert_json5("connect/endpoints", json.dumps(cfg.connect))
-    if cfg.listen:
-        conf.insert_json5("listen/endpoints", json.dumps(cfg.listen))
+    connect, listen = cfg.connect, cfg.listen
+    if cfg.tls is not None:
+        if cfg.mode == "peer":
+            raise ValueError(PEER_REFUSED)
+        connect, listen = tls_endpoints(connect, "connect"), tls_endpoints(listen, "listen")
+        conf.insert_json5("transport/link/protocols", json.dumps(["tls"]))
+        conf.insert_json5("transport/link/tls", json.dumps(_tls_table(cfg.tls, cfg.mode)))
+    if cfg.usrpwd is not None:
+        table = {"user": cfg.usrpwd.user, "password": cfg.usrpwd.password}
+        if cfg.usrpwd.dictionary:
+            table["dictionary_file"] = cfg.usrpwd.dictionary
+        conf.insert_json5("transport/auth/usrpwd", json.dumps(table))
+    if cfg.acl is not None:
+        if cfg.mode != "router":
+            raise ValueError("acl: access control is enforced by the router (mode router)")
+        conf.insert_json5("access_control", json.dumps(cfg.acl))
+    if connect:
+        conf.insert_json5("connect/endpoints", json.dumps(connect))
+    if listen:
+        conf.insert_json5("listen/endpoints", json.dumps(listen))
     elif cfg.mode == "peer":
         # A peer needs an endpoint of its own so that gossip can introduce it to the others.
         conf.insert_json5("listen/endpoints", json.dumps(["tcp/127.0.0.1:0"]))
     return conf
+
+
+def tls_endpoints(endpoints: list[str], what: str) -> list[str]:
+    """``tcp/H:P`` becomes ``tls/H:P`` (secure mode speaks TLS only); any other protocol is an error."""
+    out = []
+    for ep in endpoints:
+        proto, sep, rest = ep.partition("/")
+        if not sep or proto not in ("tcp", "tls"):
+            raise ValueError(f"{what} endpoint {ep!r}: secure mode takes tls/HOST:PORT (or tcp/, made tls/)")
+        out.append(f"tls/{rest}")
+    return out
+
+
+def _tls_table(tls: TlsConfig, mode: str) -> dict:
+    """``transport/link/tls``: mutual TLS, the name check on, the same certificate both ways (a router
+    listens with it and may connect to another router)."""
+    table = {"root_ca_certificate": tls.ca, "enable_mtls": True, "verify_name_on_connect": tls.verify_name,
+             "connect_certificate": tls.cert, "connect_private_key": tls.key}
+    if mode != "client":
+        table.update(listen_certificate=tls.cert, listen_private_key=tls.key)
+    return table
 
 
 def open_session(cfg: BusConfig, wait_s: float = 30.0) -> zenoh.Session:

@@ -12,7 +12,8 @@ USAGE = """sbd <command> [options]
 
 commands:
   run <service> [options]   run one service (sbd run <service> --help)
-  router --listen EP        a Zenoh router for a lab network
+  router --listen EP        a Zenoh router for a lab network (--tls DIR --acl FILE: secure)
+  security init|acl|users   certificates, the router's access control, passwords (docs/SECURITY.md)
   status                    live services and their status
   up                        run the graph of compose.yaml as local processes
   demo                      the whole graph in simulation: teach a style, play it, report
@@ -35,14 +36,21 @@ def cmd_run(argv: list[str]) -> int:
         print(f"usage: sbd run {service} --{entry.option} NAME [options]\n"
               f"{entry.option}s: {', '.join(entry.registry.names())}")
         return 0
-    cls, options = registry.options_for(service, rest)
-    return cls(options).run()
+    from common.bus import use_security
+    from sbd import security
+
+    cls, options, sec = security.options_for(service, rest)
+    instance = cls(options)
+    if sec.enabled:  # every bus of this process: its identity's certificate, client mode (docs/SECURITY.md §2)
+        use_security(*security.credentials(sec, security.identity(instance.name, instance.id)))
+    return instance.run()
 
 
 # command -> "module:function" taking argv and returning the exit code; imported only when used
 COMMANDS = {
     "router": "sbd.router:main",
     "status": "sbd.status:main",
+    "security": "sbd.security:main",
     "up": "sbd.up:main",
     "bench": "sbd.bench:main",
     "demo": "sbd.demo:main",
