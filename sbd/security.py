@@ -237,6 +237,7 @@ def grants(service: str, instance: str, argv: Sequence[str] = ()) -> Grants:
     robot = _flag(argv, "--robot") or instance
     if service == "tracker":
         g.puts += ["pose/*", "joints/*", "points/*", "pixels/*", "hand/*"]
+        g.subs += ["pose/*", "joints/*"]  # a scripted teacher follows its leader; a walker avoids an entity
     elif service == "device":
         g.puts += [f"state/{instance}", f"pose/{instance}", f"joints/{instance}", f"touch/{instance}",
                    f"device/{instance}/button"]
