@@ -1,0 +1,87 @@
+"""User/password authentication on the router, and the security options of ``sbd run`` (flags and the
+``[security]`` table of a TOML config)."""
+from __future__ import annotations
+
+import json
+import stat
+
+import pytest
+
+from common.bus import Bus, BusConfig, UserPassword
+from common.config import ConfigError
+from sbd import router, security
+from support import Collector, free_port, wait_for
+from test_tls_acl import opens, refused
+
+
+def test_a_wrong_password_is_refused_and_rules_go_by_user_name(tmp_path):
+    names = ["kinematics-robot1", "tracker-person", "device-robot1"]
+    users = tmp_path / "users.txt"
+    passwords = security.write_users(users, names)
+    assert stat.S_IMODE(users.stat().st_mode) == 0o600
+    acl = tmp_path / "acl.json"
+    acl.write_text(json.dumps(security.acl([("kinematics", "robot1", []), ("tracker", "person", []),
+                                            ("device", "robot1", [])], by="user")))
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    hub = Bus(router.config([endpoint], [], users=str(users), acl=str(acl)))
+    client = lambda name, password: BusConfig(mode="client", connect=[endpoint],  # noqa: E731
+                                              usrpwd=UserPassword(name, password))
+    buses: list[Bus] = []
+    try:
+        assert refused(client("kinematics-robot1", "not-" + passwords["kinematics-robot1"])), "a wrong password"
+        assert refused(BusConfig(mode="client", connect=[endpoint])), "no password"
+        assert opens(client("kinematics-robot1", passwords["kinematics-robot1"])), "the right one"
+        buses = [Bus(client(n, passwords[n])) for n in names]
+        kinematics, tracker, device = buses
+        got = Collector()
+        device.subscribe("cmd", got, "robot1")
+        pub = kinematics.publisher("cmd", "robot1")
+        wait_for(lambda: pub.matched, 5.0, "the device's subscription")
+        tracker.session.put(tracker.keys.cmd("robot1"), pub._encode({"t": 1.0, "kind": "stop"}))
+        pub.put({"t": 2.0, "kind": "stop"})
+        got.wait(1, where=lambda m: m["t"] == 2.0)
+        assert [m["t"] for m in got.messages] == [2.0], "the tracker's user may not put cmd"
+    finally:
+        for bus in buses:
+            bus.close()
+        hub.close()
+
+
+def test_acl_needs_an_identity_source(tmp_path):
+    with pytest.raises(security.SecurityError, match="--acl needs --tls or --users"):
+        router.config(["tcp/127.0.0.1:7447"], [], acl=str(tmp_path / "acl.json"))
+
+
+def test_secure_mode_is_client_mode_and_peer_is_refused(tmp_path):
+    argv = ["--robot", "robot1", "--tls", str(tmp_path), "--connect", "tcp/127.0.0.1:7447"]
+    _, options, sec = security.options_for("kinematics", argv)
+    assert options.mode == "client" and sec.tls == str(tmp_path) and sec.verify_name
+    with pytest.raises(ConfigError, match="client mode only.*bypass the router's access control"):
+        security.options_for("kinematics", [*argv, "--mode", "peer"])
+    _, plain, sec = security.options_for("kinematics", ["--robot", "robot1"])
+    assert plain.mode == "peer" and not sec.enabled  # no security flag: nothing changes
+
+
+def test_the_security_table_of_a_config_file(tmp_path):
+    conf = tmp_path / "kin.toml"
+    conf.write_text('robot = "robot2"\nmode = "client"\n[security]\ntls = "certs"\nverify-name = false\n')
+    _, options, sec = security.options_for("kinematics", ["--config", str(conf)])
+    assert (options.robot, sec.tls, sec.verify_name) == ("robot2", "certs", False)
+    _, _, sec = security.options_for("kinematics", ["--config", str(conf), "--tls", "other"])
+    assert sec.tls == "other", "a flag overrides the file"
+    conf.write_text('robot = "robot2"\n[security]\ntls = "certs"\nmode = "peer"\n')
+    with pytest.raises(ConfigError, match="'security.mode'.*kin.toml"):
+        security.options_for("kinematics", ["--config", str(conf)])
+    conf.write_text('robot = "robot2"\nmode = "peer"\n[security]\ntls = "certs"\n')
+    with pytest.raises(ConfigError, match="client mode only"):
+        security.options_for("kinematics", ["--config", str(conf)])
+
+
+def test_credentials_name_the_identity_and_the_missing_file(tmp_path):
+    security.init(tmp_path, identities=["kinematics-robot1"])
+    (tmp_path / "pw").write_text("s3cret\n")
+    sec = security.SecurityOptions(tls=str(tmp_path), password_file=str(tmp_path / "pw"))
+    tls, usrpwd = security.credentials(sec, "kinematics-robot1")
+    assert tls.cert.endswith("kinematics-robot1.crt") and usrpwd == UserPassword("kinematics-robot1", "s3cret")
+    with pytest.raises(security.SecurityError, match="no matcher-robot1.crt.*--identity matcher-robot1"):
+        security.credentials(sec, "matcher-robot1")
