@@ -13,17 +13,27 @@
     POST /api/touch     {robot, sensor, pressed, client?}: a face of the drawn robot pressed or let go
     POST /api/release   {client}: the page is going away; release what it holds
 
+Access (docs/SECURITY.md §5): on a loopback address and without a token, anyone on this machine may use the
+page. Any other bind needs a token (given, or generated and logged once with the URL that carries it): every
+request and event stream must show it as ``Authorization: Bearer T``, the cookie the page gets, or ``?token=T``
+(which sets that cookie); otherwise 401. With ``tls`` (a certificate and its key) it serves HTTPS.
+
 A handler's ``ValueError`` is a 400 reply ``{error}`` naming the field; anything else a 500. A page that
 vanishes (closed tab, network gone) only ends its own stream: its client is dropped and ``client_gone`` runs.
 A slow page loses old events (each client keeps the newest ``QUEUE_LEN``) and never slows the others.
 """
 from __future__ import annotations
 
+import hmac
+import ipaddress
 import itertools
 import json
 import logging
+import secrets
 import socket
+import ssl
 import threading
+import urllib.parse
 from collections import deque
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
@@ -39,6 +49,17 @@ QUEUE_LEN = 64             # events a client may lag behind before the oldest ar
 PING_S = 1.0               # a quiet stream gets a comment this often, so a dead page is noticed (our choice)
 WRITE_TIMEOUT_S = 5.0      # a page that takes no data for this long is dropped (our choice)
 RETRY_MS = 1000            # SSE ``retry:``: how soon the browser reconnects after a lost stream (our choice)
+COOKIE = "sbd_token"       # the cookie that carries the token for the page's own requests and event stream
+
+
+def is_loopback(host: str) -> bool:
+    """Whether ``host`` (an address or ``localhost``) is reachable from this machine only."""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
 
 
 class Handlers(Protocol):
@@ -112,10 +133,20 @@ class _HTTP6Server(_HTTPServer):
 class DashboardServer:
     """The HTTP server and its SSE clients; ``start`` serves on a daemon thread, ``close`` ends everything."""
 
-    def __init__(self, host: str, port: int, handlers: Handlers, static_dir: Path = STATIC) -> None:
+    def __init__(self, host: str, port: int, handlers: Handlers, static_dir: Path = STATIC,
+                 token: str | None = None, tls: tuple[str, str] | None = None) -> None:
         cls = _HTTP6Server if ":" in host else _HTTPServer
         self._httpd = cls((host, port), _Handler)  # OSError if the address is taken
         self._httpd.dashboard = self
+        self.tls = tls is not None
+        if tls is not None:
+            context = ssl.SSLContext(ssl.PROTOCOL_TLS_SERVER)
+            context.load_cert_chain(*tls)
+            # the handshake runs on the request's thread: a slow client never holds up accept()
+            self._httpd.socket = context.wrap_socket(self._httpd.socket, server_side=True,
+                                                     do_handshake_on_connect=False)
+        generated = token is None and not is_loopback(host)
+        self.token = secrets.token_urlsafe(24) if generated else token  # None: no check (loopback only)
         self.handlers = handlers
         self.static_dir = static_dir
         self.host = host
@@ -128,10 +159,32 @@ class DashboardServer:
         self._ids = itertools.count(1)
         self._thread: threading.Thread | None = None
 
+        if generated:
+            log.warning("the dashboard listens on %s: open it with its token, %s", host, self.login_url)
+
     @property
     def url(self) -> str:
         host = f"[{self.host}]" if ":" in self.host else self.host
-        return f"http://{host}:{self.port}/"
+        return f"{'https' if self.tls else 'http'}://{host}:{self.port}/"
+
+    @property
+    def login_url(self) -> str:
+        """The page's address with the token (what a browser opens first; it keeps the token as a cookie)."""
+        return self.url + (f"?token={urllib.parse.quote(self.token)}" if self.token else "")
+
+    def authorised(self, authorization: str | None, cookie: str | None, query: str) -> bool:
+        """Whether a request shows the token (always, when there is none)."""
+        if self.token is None:
+            return True
+        shown = []
+        if authorization and authorization.startswith("Bearer "):
+            shown.append(authorization[len("Bearer "):].strip())
+        for part in (cookie or "").split(";"):
+            name, _, value = part.strip().partition("=")
+            if name == COOKIE:
+                shown.append(value)
+        shown += urllib.parse.parse_qs(query).get("token", [])
+        return any(hmac.compare_digest(s.encode(), self.token.encode()) for s in shown)
 
     def start(self) -> None:
         self._thread = threading.Thread(target=self._httpd.serve_forever, kwargs={"poll_interval": 0.2},
@@ -189,8 +242,27 @@ class _Handler(BaseHTTPRequestHandler):
     def log_message(self, format: str, *args) -> None:
         log.debug("%s " + format, self.address_string(), *args)
 
+    def _allowed(self) -> bool:
+        """Check the token (docs/SECURITY.md §5); a refused request gets 401 and nothing else."""
+        query = self.path.split("?", 1)[1] if "?" in self.path else ""
+        dash = self.server.dashboard
+        if dash.authorised(self.headers.get("Authorization"), self.headers.get("Cookie"), query):
+            return True
+        self.close_connection = True
+        self._json(401, {"error": "this dashboard needs its token (Authorization: Bearer T, or ?token=T)"})
+        return False
+
+    def _token_cookie(self) -> None:
+        """A page opened with ``?token=`` keeps it as a cookie for its own requests and event stream."""
+        dash = self.server.dashboard
+        if dash.token is not None and "token=" in self.path:
+            secure = "; Secure" if dash.tls else ""
+            self.send_header("Set-Cookie", f"{COOKIE}={dash.token}; Path=/; HttpOnly; SameSite=Strict{secure}")
+
     # -- GET -----------------------------------------------------------------------------------------------
     def do_GET(self) -> None:
+        if not self._allowed():
+            return
         path = self.path.split("?", 1)[0]
         if path in ("/", "/index.html"):
             self._file("index.html")
@@ -223,6 +295,7 @@ class _Handler(BaseHTTPRequestHandler):
         self.send_header("Content-Type", CONTENT_TYPES[target.suffix])
         self.send_header("Content-Length", str(len(body)))
         self.send_header("Cache-Control", "no-cache")  # a restarted dashboard may serve a newer page
+        self._token_cookie()
         self.end_headers()
         self.wfile.write(body)
 
@@ -252,6 +325,8 @@ class _Handler(BaseHTTPRequestHandler):
 
     # -- POST ----------------------------------------------------------------------------------------------
     def do_POST(self) -> None:
+        if not self._allowed():
+            return
         path = self.path.split("?", 1)[0]
         routes = {"/api/press": self._press, "/api/pose": self._pose, "/api/touch": self._touch,
                   "/api/release": self._release}

@@ -54,6 +54,8 @@ def parse_http(value: str) -> tuple[str, int]:
 class DashboardOptions(CommonOptions):
     http: str = option("127.0.0.1:8080", "HOST:PORT to serve the page on (port 0: any free port)",
                        metavar="HOST:PORT")
+    token: str | None = option(None, "token every request must show (default: none on loopback, else one "
+                               "generated and logged once; docs/SECURITY.md §5)")
     arena: float = option(6.0, "side of the square arena centred on the origin, m", gt=0)
     device: str = option("box", "the button box the on-screen buttons press (device/<device>/button)", id=True)
     puppets: list[str] = option(["person", "robot1"],
@@ -138,7 +140,9 @@ class DashboardService(Service):
         self.bus.watch_alive(self._on_alive)
         host, port = parse_http(self.options.http)
         try:
-            self.server = DashboardServer(host, port, self)
+            tls = self.bus.config.tls  # --tls: HTTPS with the dashboard's certificate (docs/SECURITY.md §5)
+            self.server = DashboardServer(host, port, self, token=self.options.token,
+                                          tls=(tls.cert, tls.key) if tls else None)
         except OSError as exc:
             raise ConfigError(f"option 'http': cannot serve on {self.options.http}: {exc.strerror or exc}") from None
         self.server.start()
