@@ -348,12 +348,17 @@ def rules_for(name: str, g: Grants) -> list[dict]:
 def acl(services: Iterable[tuple[str, str, Sequence[str]]] | None = None, by: str = "cert") -> dict:
     """The router's ``access_control`` for ``services`` (``(service, id, argv)``; default the graph's):
     default deny, one subject per identity (by certificate common name, or by usrpwd user name)."""
+    services = graph_services() if services is None else services
+    return acl_of({identity(s, i): grants(s, i, argv) for s, i, argv in services}, by)
+
+
+def acl_of(rights: dict[str, Grants], by: str = "cert") -> dict:
+    """``access_control`` giving each identity (name → ``Grants``) its rights and nothing else."""
     if by not in ("cert", "user"):
         raise SecurityError(f"acl: by must be cert or user, got {by!r}")
     rules, subjects, policies = list(EVERYONE), [], []
-    for service, instance, argv in (graph_services() if services is None else services):
-        name = identity(service, instance)
-        own = rules_for(name, grants(service, instance, argv))
+    for name, g in rights.items():
+        own = rules_for(name, g)
         rules += own
         subjects.append({"id": name, ("cert_common_names" if by == "cert" else "usernames"): [name]})
         policies.append({"id": name, "rules": [r["id"] for r in [*EVERYONE, *own]], "subjects": [name]})

@@ -4,6 +4,10 @@
 The echo runs in a child process; the two paths are measured in interleaved blocks so that machine noise
 hits both alike. Goal (``goals``; the bench prints FAIL and exits 1 when it is not met): the common layer's
 p50 at most ``GOAL_RATIO`` times raw zenoh's.
+
+``--tls``: the same common-layer round trip through a router, over mutual TLS with the router's access control
+(docs/SECURITY.md), beside plain TCP through a plain router, both measured in the same run (the routers in this
+process, the echo's two client sessions in the child). Goal: TLS p50 at most ``TLS_GOAL_RATIO`` times plain's.
 """
 from __future__ import annotations
 
@@ -23,6 +27,8 @@ from sbd.procs import free_port
 RAW_PING, RAW_PONG = "bench/raw/ping", "bench/raw/pong"
 SESSION = "bench"
 GOAL_RATIO = 1.1  # the common layer's p50 over raw zenoh-python's
+TLS_GOAL_RATIO = 1.2  # mutual TLS + access control's p50 over plain TCP's, both through a router (our goal)
+PING, PONG = "bench-ping", "bench-pong"  # the two identities of --tls (certificate common names)
 
 
 def payload() -> dict:
@@ -46,6 +52,92 @@ def echo(endpoint: str) -> int:
     finally:
         bus.close()
     return 0
+
+
+def echo_secure(plain: str, secure: str, certs: str) -> int:
+    """The child of ``--tls``: echoes common-layer pings on a plain client session and on a TLS one."""
+    from sbd import security
+
+    buses = [Bus(BusConfig(session=SESSION, mode="client", connect=[plain])),
+             Bus(BusConfig(session=SESSION, mode="client", connect=[secure], tls=security.tls_for(certs, PONG)))]
+    try:
+        for bus in buses:
+            pong = bus.publisher("pose", PONG)
+            bus.subscribe("pose", lambda key, msg, pong=pong: pong.put(msg), PING)
+        print("ready", flush=True)
+        sys.stdin.read()
+    finally:
+        for bus in buses:
+            bus.close()
+    return 0
+
+
+def _stats(samples: list[float]) -> dict:
+    us = np.asarray(samples) * 1e6
+    return {"p50_us": round(float(np.percentile(us, 50)), 1), "p99_us": round(float(np.percentile(us, 99)), 1),
+            "n": len(samples)}
+
+
+def measure_tls(n: int, block: int = 200) -> dict:
+    """Round trips through a plain router and through a TLS router with access control, interleaved."""
+    import tempfile
+
+    from sbd import router, security
+
+    with tempfile.TemporaryDirectory(prefix="sbd-bench-tls-") as tmp:
+        security.init(tmp, identities=[PING, PONG])
+        rights = {PING: security.Grants(puts=[f"pose/{PING}"], subs=[f"pose/{PONG}"]),
+                  PONG: security.Grants(puts=[f"pose/{PONG}"], subs=[f"pose/{PING}"])}
+        acl_file = f"{tmp}/acl.json"
+        with open(acl_file, "w") as fh:
+            json.dump(security.acl_of(rights), fh)
+        plain, secure = f"tcp/127.0.0.1:{free_port()}", f"tls/127.0.0.1:{free_port()}"
+        routers = [Bus(router.config([plain], [])), Bus(router.config([secure], [], tmp, acl_file))]
+        buses = [Bus(BusConfig(session=SESSION, mode="client", connect=[plain])),
+                 Bus(BusConfig(session=SESSION, mode="client", connect=[secure], tls=security.tls_for(tmp, PING)))]
+        child = subprocess.Popen([sys.executable, "-m", "sbd.bench.bus", "--echo-tls", plain, secure, tmp],
+                                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        try:
+            if child.stdout.readline().strip() != "ready":
+                raise RuntimeError("the echo process did not start")
+            got = threading.Event()
+            pubs = []
+            for bus in buses:
+                pubs.append(bus.publisher("pose", PING))
+                bus.subscribe("pose", lambda key, msg: got.set(), PONG)
+            msg = payload()
+
+            def once(pub) -> float:
+                got.clear()
+                start = time.perf_counter()
+                pub.put(msg)
+                if not got.wait(2.0):
+                    raise RuntimeError("no reply within 2 s")
+                return time.perf_counter() - start
+
+            deadline = time.monotonic() + 10
+            while not all(p.matched for p in pubs) and time.monotonic() < deadline:
+                time.sleep(0.01)
+            for _ in range(200):  # warm up both paths
+                for pub in pubs:
+                    once(pub)
+            samples: list[list[float]] = [[], []]
+            while len(samples[0]) < n:
+                for got_samples, pub in zip(samples, pubs):
+                    got_samples += [once(pub) for _ in range(block)]
+        finally:
+            child.stdin.close()
+            child.wait(10)
+            for bus in [*buses, *routers]:
+                bus.close()
+    result = {"plain": _stats(samples[0]), "tls": _stats(samples[1])}
+    result["ratio_p50"] = round(result["tls"]["p50_us"] / result["plain"]["p50_us"], 3)
+    return result
+
+
+def tls_goals(result: dict) -> list[tuple[str, bool]]:
+    ratio = result["ratio_p50"]
+    return [(f"tls/plain p50 {ratio:.2f} ≤ {TLS_GOAL_RATIO:g}", ratio <= TLS_GOAL_RATIO)]
 
 
 def measure(n: int, block: int = 200) -> dict:
@@ -91,12 +183,7 @@ def measure(n: int, block: int = 200) -> dict:
         child.wait(10)
         bus.close()
 
-    def stats(samples: list[float]) -> dict:
-        us = np.asarray(samples) * 1e6
-        return {"p50_us": round(float(np.percentile(us, 50)), 1), "p99_us": round(float(np.percentile(us, 99)), 1),
-                "n": len(samples)}
-
-    result = {"common": stats(common), "raw": stats(raw)}
+    result = {"common": _stats(common), "raw": _stats(raw)}
     result["ratio_p50"] = round(result["common"]["p50_us"] / result["raw"]["p50_us"], 3)
     return result
 
@@ -111,10 +198,17 @@ def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="sbd bench bus", description=__doc__)
     parser.add_argument("--round-trips", type=int, default=4000, help="per path (default 4000)")
     parser.add_argument("--json", action="store_true")
+    parser.add_argument("--tls", action="store_true", help="mutual TLS + access control beside plain TCP, "
+                        "both through a router")
     parser.add_argument("--echo", help=argparse.SUPPRESS)
+    parser.add_argument("--echo-tls", nargs=3, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.echo:
         return echo(args.echo)
+    if args.echo_tls:
+        return echo_secure(*args.echo_tls)
+    if args.tls:
+        return report_tls(measure_tls(args.round_trips), args.json)
     result = measure(args.round_trips)
     failed = [what for what, met in goals(result) if not met]
     if args.json:
@@ -130,6 +224,23 @@ def main(argv: list[str]) -> int:
         if failed:
             print("sbd bench bus: FAIL")
     return 1 if failed else 0
+
+def report_tls(result: dict, as_json: bool) -> int:
+    failed = [what for what, met in tls_goals(result) if not met]
+    if as_json:
+        print(json.dumps({**result, "goals_failed": failed}))
+    else:
+        p, t = result["plain"], result["tls"]
+        print(f"bus round trip through a router, 64-byte message, two processes, {p['n']} round trips each")
+        print(f"  {'path':<28}{'p50 µs':>10}{'p99 µs':>10}")
+        print(f"  {'plain tcp':<28}{p['p50_us']:>10.1f}{p['p99_us']:>10.1f}   (baseline)")
+        print(f"  {'mutual TLS + access control':<28}{t['p50_us']:>10.1f}{t['p99_us']:>10.1f}")
+        for what, met in tls_goals(result):
+            print(f"  goal: {what}: {'ok' if met else 'FAIL'}")
+        if failed:
+            print("sbd bench bus --tls: FAIL")
+    return 1 if failed else 0
+
 
 if __name__ == "__main__":
     sys.exit(main(sys.argv[1:]))
