@@ -10,6 +10,17 @@ x-sbd: &sbd
   environment:
     PYTHONUNBUFFERED: "1"
 
+# the secure profile's services: TLS clients of secure-router, with the certificates `certs` made (docs/SECURITY.md)
+x-secure: &secure
+  image: sbd:latest
+  build: .
+  restart: on-failure
+  profiles: [secure]
+  depends_on: [secure-router]
+  volumes: ["sbd-certs:/certs:ro"]
+  environment:
+    PYTHONUNBUFFERED: "1"
+
 services:
   router:
     image: sbd:latest
@@ -74,5 +85,44 @@ services:
     volumes: ["sbd-data:/app/data"]
     command: sbd run motions --robot arm1 --data-dir data/motions --mode client --connect tcp/router:7447
 
+  # -- secure: the simulated graph over mutual TLS, the router enforcing the graph's access control ---------
+  # `docker compose --profile secure up`; locally the same is `sbd security init --dir DIR && sbd up --tls DIR`
+  certs:
+    image: sbd:latest
+    build: .
+    profiles: [secure]
+    volumes: ["sbd-certs:/certs"]
+    command: sbd security init --dir /certs --hosts secure-router
+  secure-router:
+    image: sbd:latest
+    build: .
+    restart: on-failure
+    profiles: [secure]
+    depends_on:
+      certs: {condition: service_completed_successfully}
+    volumes: ["sbd-certs:/certs:ro"]
+    command: sbd router --listen tls/0.0.0.0:7448 --tls /certs --acl /certs/acl.json
+    ports: ["7448:7448"]
+  secure-walker:
+    <<: *secure
+    command: sbd run tracker --source sim-walker --entity person --seed 1 --tls /certs --connect tls/secure-router:7448
+  secure-teacher:
+    <<: *secure
+    command: sbd run tracker --source sim-demonstrator --style polite --entity broom --leader person --seed 2 --tls /certs --connect tls/secure-router:7448
+  secure-robot:
+    <<: *secure
+    command: sbd run device --driver sim-create --robot robot1 --tls /certs --connect tls/secure-router:7448
+  secure-matcher:
+    <<: *secure
+    volumes: ["sbd-certs:/certs:ro", "sbd-data:/app/data"]
+    command: sbd run matcher --robot robot1 --leader person --teacher broom --features planar --data-dir data/robot1 --tls /certs --connect tls/secure-router:7448
+  secure-kinematics:
+    <<: *secure
+    command: sbd run kinematics --robot robot1 --model create --leader person --tls /certs --connect tls/secure-router:7448
+  secure-ui:
+    <<: *secure
+    command: sbd run ui-buttons --device box --tls /certs --connect tls/secure-router:7448
+
 volumes:
   sbd-data: {}
+  sbd-certs: {}

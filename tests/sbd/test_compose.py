@@ -32,14 +32,39 @@ def test_profiles_and_router():
 
 @pytest.mark.parametrize("name", sorted(compose.load(COMPOSE)))
 def test_every_command_parses_as_its_service(name):
+    from sbd import security
+
     spec = compose.load(COMPOSE)[name]
     if spec.is_router:
         assert spec.argv[:2] == ["router", "--listen"]
         return
+    if spec.argv[0] == "security":  # the secure profile's certificates
+        assert spec.argv[:2] == ["security", "init"] and spec.profiles == ["secure"]
+        return
     assert spec.argv[0] == "run"
     service, rest = spec.argv[1], spec.argv[2:]
+    if "secure" in spec.profiles:
+        _, options, sec = security.options_for(service, rest)
+        assert options.mode == "client" and options.connect == ["tls/secure-router:7448"] and sec.tls == "/certs"
+        return
     _, options = registry.options_for(service, rest)
     assert options.mode == "client" and options.connect == ["tcp/router:7447"]
+
+
+def test_the_secure_profile_is_the_sim_graph_over_tls():
+    """docs/SECURITY.md §2: certificates, a TLS router enforcing the graph's access control, and every service
+    of the sim profile with its certificate against it."""
+    from sbd import graph
+
+    secure = {s.name: s for s in compose.load(COMPOSE).values() if s.profiles == ["secure"]}
+    assert secure["secure-router"].argv == ["router", "--listen", "tls/0.0.0.0:7448", "--tls", "/certs",
+                                            "--acl", "/certs/acl.json"]
+    assert secure["certs"].argv[:4] == ["security", "init", "--dir", "/certs"]
+    sim = [s for s in graph.profile("sim") if not s.is_router]
+    assert sorted(secure) == sorted(["certs", "secure-router", *(f"secure-{s.name}" for s in sim)])
+    for spec in sim:
+        assert secure[f"secure-{spec.name}"].argv == [*spec.argv, "--tls", "/certs", "--connect",
+                                                      "tls/secure-router:7448"], spec.name
 
 
 def test_localise_rewrites_endpoints_and_session():
