@@ -208,37 +208,33 @@ def main(argv: list[str]) -> int:
     if args.echo_tls:
         return echo_secure(*args.echo_tls)
     if args.tls:
-        return report_tls(measure_tls(args.round_trips), args.json)
+        result = measure_tls(args.round_trips)
+        return report(result, tls_goals(result), args.json, "sbd bench bus --tls",
+                      f"bus round trip through a router, 64-byte message, two processes, {result['plain']['n']} "
+                      "round trips each", [("plain tcp", "plain"), ("mutual TLS + access control", "tls")])
     result = measure(args.round_trips)
-    failed = [what for what, met in goals(result) if not met]
-    if args.json:
-        print(json.dumps({**result, "goals_failed": failed}))
-    else:
-        c, r = result["common"], result["raw"]
-        print(f"bus round trip, 64-byte message, two processes, peer to peer, {c['n']} round trips each")
-        print(f"  {'path':<14}{'p50 µs':>10}{'p99 µs':>10}")
-        print(f"  {'raw zenoh':<14}{r['p50_us']:>10.1f}{r['p99_us']:>10.1f}   (baseline)")
-        print(f"  {'common layer':<14}{c['p50_us']:>10.1f}{c['p99_us']:>10.1f}")
-        for what, met in goals(result):
-            print(f"  goal: {what}: {'ok' if met else 'FAIL'}")
-        if failed:
-            print("sbd bench bus: FAIL")
-    return 1 if failed else 0
+    return report(result, goals(result), args.json, "sbd bench bus",
+                  f"bus round trip, 64-byte message, two processes, peer to peer, {result['common']['n']} round "
+                  "trips each", [("raw zenoh", "raw"), ("common layer", "common")])
 
-def report_tls(result: dict, as_json: bool) -> int:
-    failed = [what for what, met in tls_goals(result) if not met]
+
+def report(result: dict, met: list[tuple[str, bool]], as_json: bool, name: str, title: str,
+           rows: list[tuple[str, str]]) -> int:
+    """Print ``result`` (JSON, or a table whose first row is the baseline) and its goals; 1 if one failed."""
+    failed = [what for what, ok in met if not ok]
     if as_json:
         print(json.dumps({**result, "goals_failed": failed}))
-    else:
-        p, t = result["plain"], result["tls"]
-        print(f"bus round trip through a router, 64-byte message, two processes, {p['n']} round trips each")
-        print(f"  {'path':<28}{'p50 µs':>10}{'p99 µs':>10}")
-        print(f"  {'plain tcp':<28}{p['p50_us']:>10.1f}{p['p99_us']:>10.1f}   (baseline)")
-        print(f"  {'mutual TLS + access control':<28}{t['p50_us']:>10.1f}{t['p99_us']:>10.1f}")
-        for what, met in tls_goals(result):
-            print(f"  goal: {what}: {'ok' if met else 'FAIL'}")
-        if failed:
-            print("sbd bench bus --tls: FAIL")
+        return 1 if failed else 0
+    width = max(len(label) for label, _ in rows) + 2
+    print(title)
+    print(f"  {'path':<{width}}{'p50 µs':>10}{'p99 µs':>10}")
+    for i, (label, key) in enumerate(rows):
+        row = result[key]
+        print(f"  {label:<{width}}{row['p50_us']:>10.1f}{row['p99_us']:>10.1f}" + ("   (baseline)" if i == 0 else ""))
+    for what, ok in met:
+        print(f"  goal: {what}: {'ok' if ok else 'FAIL'}")
+    if failed:
+        print(f"{name}: FAIL")
     return 1 if failed else 0
 
 
