@@ -32,6 +32,8 @@ CHANNEL_IDS: dict[str, int] = {
     "srv": 3,
     "alive": 2,
 }
+# channels that also take one optional robot id: the key scoped to one robot (version 1.1, docs/WIRE.md §10.1)
+SCOPED = frozenset({"mode", "ui/event"})
 
 
 class InvalidIdError(ValueError):
@@ -81,11 +83,13 @@ class Keys:
     def points(self, entity: str) -> str:
         return self._k("points", check_id(entity, "entity"))
 
-    def mode(self) -> str:
-        return self._k("mode")
+    def mode(self, robot: str | None = None) -> str:
+        """The session-wide ``mode`` key, or with ``robot`` the key scoped to that robot (docs/WIRE.md §10.1)."""
+        return self._k("mode") if robot is None else self._k("mode", check_id(robot, "robot"))
 
-    def ui_event(self) -> str:
-        return self._k("ui", "event")
+    def ui_event(self, robot: str | None = None) -> str:
+        """The session-wide ``ui/event`` key, or with ``robot`` the key scoped to that robot."""
+        return self._k("ui", "event") if robot is None else self._k("ui", "event", check_id(robot, "robot"))
 
     def target(self, robot: str) -> str:
         return self._k("target", check_id(robot, "robot"))
@@ -116,8 +120,8 @@ class Keys:
         may be ``*`` (a key expression matching any id there)."""
         if channel not in CHANNEL_IDS:
             raise InvalidKeyError(f"unknown channel {channel!r}; known: {', '.join(CHANNEL_IDS)}")
-        if len(ids) != CHANNEL_IDS[channel]:
-            raise InvalidKeyError(f"channel {channel!r} takes {CHANNEL_IDS[channel]} id(s), got {len(ids)}")
+        if len(ids) not in _id_counts(channel):
+            raise InvalidKeyError(f"channel {channel!r} takes {_counts_text(channel)} id(s), got {len(ids)}")
         for value in ids:
             if not (wildcards and value == "*"):
                 check_id(value, "id")
@@ -142,17 +146,26 @@ def parse_key(key: str) -> ParsedKey:
         check_id(session, "session")
     except InvalidIdError as exc:
         raise InvalidKeyError(str(exc)) from None
-    if rest[0] == "ui" and rest[1:] in (["event"], ["command"]):
-        return ParsedKey(session, f"ui/{rest[1]}", ())
-    if rest[0] == "device" and len(rest) == 3 and rest[2] in ("button", "led"):
+    if rest[0] == "ui" and len(rest) >= 2 and rest[1] in ("event", "command"):
+        channel, ids = f"ui/{rest[1]}", tuple(rest[2:])
+    elif rest[0] == "device" and len(rest) == 3 and rest[2] in ("button", "led"):
         channel, ids = f"device/{rest[2]}", (rest[1],)
     elif rest[0] in CHANNEL_IDS and "/" not in rest[0]:
         channel, ids = rest[0], tuple(rest[1:])
     else:
         raise InvalidKeyError(f"unknown channel in {key!r}")
-    if len(ids) != CHANNEL_IDS[channel]:
-        raise InvalidKeyError(f"channel {channel!r} takes {CHANNEL_IDS[channel]} id(s) in {key!r}")
+    if len(ids) not in _id_counts(channel):
+        raise InvalidKeyError(f"channel {channel!r} takes {_counts_text(channel)} id(s) in {key!r}")
     for value in ids:
         if ID_PATTERN.fullmatch(value) is None:
             raise InvalidKeyError(f"invalid id {value!r} in {key!r}")
     return ParsedKey(session, channel, ids)
+
+
+def _id_counts(channel: str) -> tuple[int, ...]:
+    n = CHANNEL_IDS[channel]
+    return (n, n + 1) if channel in SCOPED else (n,)
+
+
+def _counts_text(channel: str) -> str:
+    return " or ".join(str(n) for n in _id_counts(channel))

@@ -4,6 +4,9 @@ cleanly on SIGINT/SIGTERM (sessions closed in ``finally``: a session left open c
 
 A service subclasses ``Service``, sets ``name`` and ``Options``, and fills in ``setup`` / ``tick`` /
 ``on_mode`` / ``status`` / ``teardown``; everything it needs from Zenoh goes through ``self.bus``.
+A service that serves one robot (its options have ``robot``, or it sets ``self.robot``) follows both the
+session-wide ``mode`` and ``mode/<robot>`` (docs/WIRE.md §10.1), and ``follow_events`` gives it both
+``ui/event`` and ``ui/event/<robot>``.
 ``run()`` is the process (logging, signals, its own bus); ``serve(bus, stop)`` is the same life cycle on a bus
 the caller opened, for running a service inside another program or a test.
 """
@@ -13,7 +16,7 @@ import os
 import signal
 import threading
 import time
-from typing import Any, ClassVar
+from typing import Any, Callable, ClassVar
 
 from common.bus import Bus, BusConfig, Publisher
 from common.config import CommonOptions
@@ -42,6 +45,33 @@ def bus_config(options: CommonOptions) -> BusConfig:
                      listen=list(options.listen))
 
 
+class ModeKeys:
+    """Which mode a robot's service is in when it hears both the session-wide ``mode`` and ``mode/<robot>``
+    (docs/WIRE.md §10.1): the newest *change* wins. Each key is latched state its owner republishes every
+    second, so a republish of a key's value is no news; a message is news when its key's value changed (or
+    it is the first heard on it). The first message on the session-wide key after the scoped one has been
+    heard is not news either: a service that joins while both are latched takes the more specific one.
+    Pure (no Zenoh); ``heard`` may be called from several Zenoh threads."""
+
+    def __init__(self, session_key: str, scoped_key: str | None = None) -> None:
+        self.session_key, self.scoped_key = session_key, scoped_key
+        self._last: dict[str, str] = {}
+        self._lock = threading.Lock()
+
+    @property
+    def keys(self) -> list[str]:
+        return [self.session_key] + ([self.scoped_key] if self.scoped_key is not None else [])
+
+    def heard(self, key: str, mode: str) -> bool:
+        """Record ``mode`` heard on ``key``; True when it is news the service must follow."""
+        with self._lock:
+            last = self._last.get(key)
+            self._last[key] = mode
+            if last == mode:
+                return False
+            return not (last is None and key == self.session_key and self.scoped_key in self._last)
+
+
 class Service:
     """Base of every service process."""
 
@@ -54,6 +84,8 @@ class Service:
         self.id = options.id or self.default_id()
         self.log = get_logger(f"sbd.{self.name}.{self.id}")
         self.mode = "idle"  # every service starts in idle (docs/WIRE.md §7)
+        # the robot this service serves: it also follows mode/<robot> and ui/event/<robot> (docs/WIRE.md §10.1)
+        self.robot: str | None = getattr(options, "robot", None)
         self.bus: Bus | None = None
         self.loop = RateLoop(self.rate_hz)
         self.started = time.monotonic()
@@ -86,6 +118,14 @@ class Service:
         assert self.bus is not None
         return self.bus.publisher(channel, *ids)
 
+    def follow_events(self, callback: Callable[[str, dict], None]) -> None:
+        """``callback(key, msg)`` for every ``ui/event`` addressed to this service: the session-wide key and,
+        for a service with a robot, ``ui/event/<robot>`` (docs/WIRE.md §10.1)."""
+        assert self.bus is not None
+        self.bus.subscribe("ui/event", callback)
+        if self.robot is not None:
+            self.bus.subscribe("ui/event", callback, self.robot)
+
     def status_reply(self) -> dict:
         assert self.bus is not None
         counters = self.bus.counters()
@@ -102,7 +142,9 @@ class Service:
         self.wake.set()
 
     def _on_mode_message(self, key: str, msg: dict) -> None:
-        if msg["mode"] != self.mode:  # the owner republishes every second: only a change is news
+        # the owners republish every second: only a change is news (ModeKeys)
+        # (news equal to the current mode still replaces a pending change it came after)
+        if self.mode_keys.heard(key, msg["mode"]):
             self._pending_mode = msg["mode"]
             self.wake.set()
 
@@ -129,7 +171,10 @@ class Service:
         self.bus = bus
         declared = len(bus._entities)
         try:
+            self.mode_keys = ModeKeys(bus.keys.mode(), bus.keys.mode(self.robot) if self.robot else None)
             bus.subscribe("mode", self._on_mode_message)
+            if self.robot is not None:
+                bus.subscribe("mode", self._on_mode_message, self.robot)
             self.setup()
             bus.queryable(bus.keys.srv(self.name, self.id, "status"), lambda req: self.status_reply())
             bus.alive_token(self.name, self.id)

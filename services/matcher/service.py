@@ -109,7 +109,7 @@ class MatcherService(Service):
         self.bus.subscribe(channel, self._on_leader, o.leader)
         self.teacher_state = self.bus.latest(channel, self.teacher) if self.teacher != o.robot else None
         self.own_state = self.bus.latest(channel, o.robot)
-        self.bus.subscribe("ui/event", self._on_event)
+        self.follow_events(self._on_event)  # ui/event and ui/event/<robot> (docs/WIRE.md §10.1)
         with self._lock:
             reports = self.engine.load_from_store(time.time())
         for r in reports:
@@ -146,6 +146,7 @@ class MatcherService(Service):
     def _on_event(self, key: str, msg: dict) -> None:
         with self._lock:
             self._events.append(msg)
+        self.wake.set()  # applied at once: an approve acts on the frames used during the last second
 
     # -- the loop ----------------------------------------------------------------------------------------
     def on_mode(self, old: str, new: str) -> None:

@@ -1,8 +1,10 @@
-"""``sbd run ui-buttons [--device DEV] [--keyboard]``: the teaching interaction on the bus.
+"""``sbd run ui-buttons [--device DEV] [--robot R] [--keyboard]``: the teaching interaction on the bus.
 
 Button presses (``device/DEV/button`` from the Arduino box or the dashboard, or keys with ``--keyboard``) go
 through the pure ``TeachingMachine``; its effects become ``mode`` (owned here and republished every second),
-``ui/event`` and ``device/DEV/led`` messages. A ``mode`` published by someone else is followed.
+``ui/event`` and ``device/DEV/led`` messages. A ``mode`` published by someone else is followed. With
+``--robot R`` the box teaches that robot only: it publishes ``mode/R`` and ``ui/event/R`` and follows both
+``mode/R`` and the session-wide ``mode`` (docs/WIRE.md §10.1).
 """
 from __future__ import annotations
 
@@ -23,6 +25,8 @@ from services.ui_buttons.machine import Event, MachineConfig, SetLed, SetMode, T
 class UiButtonsOptions(CommonOptions):
     device: str = option("box", "the button box whose device/<device>/button this follows and whose LEDs it drives",
                          id=True)
+    robot: str | None = option(None, "the robot this box teaches alone: publishes mode/<robot> and "
+                               "ui/event/<robot> (default: every robot of the session)", id=True)
     keyboard: bool = option(False, "also take the buttons from this terminal's keys (t, a, d, u, h, s, r r, q)")
     rate: float = option(40.0, "Hz of the machine's timers (holds, chords, blinking)", gt=0)
 
@@ -51,8 +55,9 @@ class UiButtonsService(Service):
 
     def setup(self) -> None:
         dev = self.options.device
-        self.mode_pub = self.publisher("mode")
-        self.event_pub = self.publisher("ui/event")
+        scope = (self.robot,) if self.robot is not None else ()
+        self.mode_pub = self.publisher("mode", *scope)
+        self.event_pub = self.publisher("ui/event", *scope)
         self.led_pub = self.publisher("device/led", dev)
         self.bus.subscribe("device/button", self._on_button, dev)
         if self.options.keyboard:
@@ -72,8 +77,9 @@ class UiButtonsService(Service):
 
     def _running_mode(self) -> str | None:
         """The mode the other services of the session are in (the most common one), if any is not idle."""
-        modes = [reply.get("mode") for key, reply in self.bus.query(self.bus.keys.channel_key("srv", "*", "*", "status", wildcards=True),
-                                                                    timeout=0.5) if key]
+        # with --robot, only that robot's services (their ids are the robot's)
+        selector = self.bus.keys.channel_key("srv", "*", self.robot or "*", "status", wildcards=True)
+        modes = [reply.get("mode") for key, reply in self.bus.query(selector, timeout=0.5) if key]
         modes = [m for m in modes if m in ("record", "play")]
         return max(set(modes), key=modes.count) if modes else None
 
@@ -88,6 +94,11 @@ class UiButtonsService(Service):
     def _on_mode_message(self, key: str, msg: dict) -> None:
         # Followed here, under the lock, not deferred to the loop as other services do: a mode deferred there
         # could be applied after a press that came later and undo it.
+        # a key this box does not own (the session-wide one, for a box of one robot) counts only when its
+        # value changes: its owner's republishes must not undo this box's presses (ModeKeys)
+        news = self.mode_keys.heard(key, msg["mode"])
+        if key != self.bus.keys.mode(self.robot) and not news:
+            return
         with self._lock:
             if msg["t"] in self._said or msg["t"] <= self._last_change_t or msg["mode"] == self.machine.mode:
                 # our own echo, or older than the last change. Only a change counts: a mode another client
@@ -150,4 +161,4 @@ class UiButtonsService(Service):
 
     def status(self) -> dict:
         with self._lock:
-            return {"device": self.options.device, "held": sorted(self.machine.held), **self.counts}
+            return {"device": self.options.device, "robot": self.robot, "held": sorted(self.machine.held), **self.counts}

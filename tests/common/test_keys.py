@@ -55,6 +55,8 @@ def test_wildcards_only_when_asked():
     ("sbd/s/pose/person", "pose", ("person",)),
     ("sbd/s/mode", "mode", ()),
     ("sbd/s/ui/event", "ui/event", ()),
+    ("sbd/s/mode/robot2", "mode", ("robot2",)),
+    ("sbd/s/ui/event/robot2", "ui/event", ("robot2",)),
     ("sbd/s/device/box/button", "device/button", ("box",)),
     ("sbd/s/srv/matcher/r1/swap", "srv", ("matcher", "r1", "swap")),
     ("sbd/s/alive/kinematics/r1", "alive", ("kinematics", "r1")),
@@ -66,7 +68,8 @@ def test_parse_round_trip(key, channel, ids):
 
 
 @pytest.mark.parametrize("bad", ["sbd", "x/s/pose/a", "sbd/s/pose", "sbd/s/pose/A", "sbd/s/nope/a",
-                                 "sbd/S/pose/a", "sbd/s/device/box/other", "sbd/s/mode/extra"])
+                                 "sbd/S/pose/a", "sbd/s/device/box/other", "sbd/s/mode/r1/extra",
+                                 "sbd/s/ui/event/R1", "sbd/s/ui/event/r1/x", "sbd/s/pose/a/b"])
 def test_parse_rejects(bad):
     with pytest.raises(InvalidKeyError):
         parse_key(bad)
@@ -77,3 +80,19 @@ def test_version_1_1_keys_parse():
     for channel, ids in (("hand", ("hand",)), ("touch", ("op3",)), ("ui/command", ()), ("program", ("arm1",))):
         key = keys.channel_key(channel, *ids)
         assert parse_key(key) == ParsedKey("lab", channel, ids)
+
+
+def test_mode_and_events_scoped_to_one_robot():
+    # docs/WIRE.md §10.1: mode/<robot> and ui/event/<robot>; without a robot, the session-wide keys
+    k = Keys("lab")
+    assert (k.mode(), k.mode("robot1")) == ("sbd/lab/mode", "sbd/lab/mode/robot1")
+    assert (k.ui_event(), k.ui_event("robot1")) == ("sbd/lab/ui/event", "sbd/lab/ui/event/robot1")
+    assert k.channel_key("mode", "robot1") == k.mode("robot1")
+    assert k.channel_key("ui/event", "robot1") == k.ui_event("robot1")
+    assert k.channel_key("mode", "*", wildcards=True) == "sbd/lab/mode/*"
+    with pytest.raises(InvalidIdError, match="robot"):
+        k.mode("Robot1")
+    with pytest.raises(InvalidKeyError, match="0 or 1 id"):
+        k.channel_key("ui/event", "a", "b")
+    with pytest.raises(InvalidKeyError, match="takes 1 id"):
+        k.channel_key("pose", "a", "b")  # only mode and ui/event grow an optional id
