@@ -45,16 +45,21 @@ def bus_config(options: CommonOptions) -> BusConfig:
                      listen=list(options.listen))
 
 
+JOIN_S = 1.0  # s: a joining service has heard every latched mode key within one republish period (docs/WIRE.md §7)
+
+
 class ModeKeys:
     """Which mode a robot's service is in when it hears both the session-wide ``mode`` and ``mode/<robot>``
     (docs/WIRE.md §10.1): the newest *change* wins. Each key is latched state its owner republishes every
-    second, so a republish of a key's value is no news; a message is news when its key's value changed (or
-    it is the first heard on it). The first message on the session-wide key after the scoped one has been
-    heard is not news either: a service that joins while both are latched takes the more specific one.
-    Pure (no Zenoh); ``heard`` may be called from several Zenoh threads."""
+    second, so a republish of a key's value is no news; a message is news when its key's value changed, or it
+    is the first heard on that key. While the service joins (its first ``join_s``) the first session-wide
+    message heard after a scoped one is not news: when both keys are latched, the more specific one is taken.
+    Pure (time is passed in); ``heard`` may be called from several Zenoh threads."""
 
-    def __init__(self, session_key: str, scoped_key: str | None = None) -> None:
+    def __init__(self, session_key: str, scoped_key: str | None = None, started: float = 0.0,
+                 join_s: float = JOIN_S) -> None:
         self.session_key, self.scoped_key = session_key, scoped_key
+        self.joined = started + join_s
         self._last: dict[str, str] = {}
         self._lock = threading.Lock()
 
@@ -62,14 +67,15 @@ class ModeKeys:
     def keys(self) -> list[str]:
         return [self.session_key] + ([self.scoped_key] if self.scoped_key is not None else [])
 
-    def heard(self, key: str, mode: str) -> bool:
-        """Record ``mode`` heard on ``key``; True when it is news the service must follow."""
+    def heard(self, key: str, mode: str, now: float) -> bool:
+        """Record ``mode`` heard on ``key`` at ``now`` (monotonic s); True when it is news to follow."""
         with self._lock:
             last = self._last.get(key)
             self._last[key] = mode
             if last == mode:
                 return False
-            return not (last is None and key == self.session_key and self.scoped_key in self._last)
+            joining = now < self.joined and key == self.session_key and self.scoped_key in self._last
+            return not (last is None and joining)
 
 
 class Service:
@@ -144,7 +150,7 @@ class Service:
     def _on_mode_message(self, key: str, msg: dict) -> None:
         # the owners republish every second: only a change is news (ModeKeys)
         # (news equal to the current mode still replaces a pending change it came after)
-        if self.mode_keys.heard(key, msg["mode"]):
+        if self.mode_keys.heard(key, msg["mode"], time.monotonic()):
             self._pending_mode = msg["mode"]
             self.wake.set()
 
@@ -171,7 +177,8 @@ class Service:
         self.bus = bus
         declared = len(bus._entities)
         try:
-            self.mode_keys = ModeKeys(bus.keys.mode(), bus.keys.mode(self.robot) if self.robot else None)
+            self.mode_keys = ModeKeys(bus.keys.mode(), bus.keys.mode(self.robot) if self.robot else None,
+                                      time.monotonic())
             bus.subscribe("mode", self._on_mode_message)
             if self.robot is not None:
                 bus.subscribe("mode", self._on_mode_message, self.robot)

@@ -96,7 +96,7 @@ class UiButtonsService(Service):
         # could be applied after a press that came later and undo it.
         # a key this box does not own (the session-wide one, for a box of one robot) counts only when its
         # value changes: its owner's republishes must not undo this box's presses (ModeKeys)
-        news = self.mode_keys.heard(key, msg["mode"])
+        news = self.mode_keys.heard(key, msg["mode"], time.monotonic())
         if key != self.bus.keys.mode(self.robot) and not news:
             return
         with self._lock:

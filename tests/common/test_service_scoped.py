@@ -14,24 +14,29 @@ SESSION, SCOPED = "sbd/default/mode", "sbd/default/mode/robot1"
 
 
 def test_the_newest_change_of_either_key_wins_and_republishes_are_no_news():
-    keys = ModeKeys(SESSION, SCOPED)
-    assert keys.heard(SESSION, "idle")           # first heard: followed
-    assert keys.heard(SCOPED, "record")          # the robot's own box: record
-    assert not keys.heard(SESSION, "idle")       # the session-wide box republishing idle: no news
-    assert not keys.heard(SCOPED, "record")
-    assert keys.heard(SESSION, "play")           # the session-wide box changed: it is the newest
-    assert not keys.heard(SCOPED, "record")      # the robot's box republishing what it said before
-    assert keys.heard(SCOPED, "idle")
-    assert keys.heard(SESSION, "idle")           # a change back to a value the robot is in is still news
+    keys = ModeKeys(SESSION, SCOPED, started=0.0)
+    heard = lambda key, mode: keys.heard(key, mode, now=5.0)  # noqa: E731 (long joined)
+    assert heard(SESSION, "idle")                # first heard: followed
+    assert heard(SCOPED, "record")               # the robot's own box: record
+    assert not heard(SESSION, "idle")            # the session-wide box republishing idle: no news
+    assert not heard(SCOPED, "record")
+    assert heard(SESSION, "play")                # the session-wide box changed: it is the newest
+    assert not heard(SCOPED, "record")           # the robot's box republishing what it said before
+    assert heard(SCOPED, "idle")
+    assert heard(SESSION, "idle")                # a change back to a value the robot is in is still news
 
 
 def test_joining_while_both_keys_are_latched_takes_the_robot_s_own():
-    keys = ModeKeys(SESSION, SCOPED)
-    assert keys.heard(SCOPED, "record")
-    assert not keys.heard(SESSION, "idle")       # its first message is older news than the scoped one
-    assert keys.heard(SESSION, "play")           # but a change of it is not
+    keys = ModeKeys(SESSION, SCOPED, started=10.0, join_s=1.0)
+    assert keys.heard(SCOPED, "record", 10.2)
+    assert not keys.heard(SESSION, "idle", 10.5)  # heard while joining: older news than the scoped one
+    assert keys.heard(SESSION, "play", 10.7)      # but a change of it is news
+    late = ModeKeys(SESSION, SCOPED, started=10.0, join_s=1.0)
+    assert late.heard(SCOPED, "record", 10.2)
+    assert late.heard(SESSION, "idle", 12.0)      # a one-shot session-wide mode, once joined, is news
     unscoped = ModeKeys(SESSION)
-    assert unscoped.keys == [SESSION] and unscoped.heard(SESSION, "idle") and not unscoped.heard(SESSION, "idle")
+    assert unscoped.keys == [SESSION] and unscoped.heard(SESSION, "idle", 0.0)
+    assert not unscoped.heard(SESSION, "idle", 0.5)
 
 
 @dataclass
@@ -91,6 +96,7 @@ def test_each_robot_follows_its_own_key_and_the_session_wide_one(serve, buses):
     events = {p: bus.publisher("ui/event", *scope) for p, scope in (("all", ()), ("r1", ("robot1",)))}
     wait_for(lambda: all(pub.matched for pub in events.values()), 5, "the probes subscribed to ui/event")
     events["r1"].put({"t": time.time(), "event": "approve"})
+    r1.events.wait(where=lambda m: m["event"] == "approve")  # two keys, two subscriptions: no order between them
     events["all"].put({"t": time.time(), "event": "reset"})
     for probe in (r1, r2, none):
         probe.events.wait(where=lambda m: m["event"] == "reset")
