@@ -9,6 +9,12 @@ against a person the matcher has never seen, and report how well the style came 
 3. report: ``report.json`` (fidelity per algorithm, latency, ticks) and ``report.png`` in ``--out``; with
    ``--style all`` one folder per style plus the confusion table.
 
+``--robots N`` teaches N robots side by side in one session, each its own style (``--styles``, default polite
+and happy) with its own teacher and teaching box: each box's ui-buttons runs ``--robot R`` and so speaks on
+``mode/R`` and ``ui/event/R`` only (docs/WIRE.md §10.1). They record at the same time, play at the same time
+(and play the pursuit reference), and ``report.json`` is ``{"robots": {R: <the one-robot report>}}`` with each
+generation scored against every robot's demonstration (``confusion``), plus a folder per robot.
+
 Fidelity is ``common.fidelity``: the 1-D Wasserstein distance between the demonstration's and the
 generation's style signature, per feature, over the demonstration's spread (lower is better).
 """
@@ -53,11 +59,17 @@ class World:
         make = graph.walker if self.channel == "pose" else graph.puppet
         return make(self.leader, seed, name="leader")
 
-    def teacher_spec(self, style: str, seed: int) -> ServiceSpec:
-        return graph.demonstrator(style, seed, self.teacher, self.leader, features=self.features)
+    def teacher_spec(self, pair: "Pair", seed: int) -> ServiceSpec:
+        return graph.demonstrator(pair.style, seed, pair.teacher, self.leader, features=self.features,
+                                  name=f"teacher{pair.suffix}")
 
-    def robot_spec(self) -> ServiceSpec:
-        return graph.device(self.device[0], ROBOT, *self.device[1:])
+    def device_args(self, pair: "Pair") -> tuple[str, ...]:
+        """The device's --driver and options; a planar robot of several starts at its own place."""
+        return (*self.device, *(("--y", str(pair.y)) if pair.y is not None else ()))
+
+    def robot_spec(self, pair: "Pair") -> ServiceSpec:
+        args = self.device_args(pair)
+        return graph.device(args[0], pair.robot, *args[1:], name=f"robot{pair.suffix}")
 
     def state(self, msg: dict) -> tuple:
         return (msg["x"], msg["y"], msg["theta"]) if self.channel == "pose" else tuple(msg["position"])
@@ -68,10 +80,35 @@ class World:
         return fidelity.joints_signature(leader, follower, RATE, JOINTS)
 
 
-PLANAR = World("pose", "person", "broom", "planar", "create",
-               ("sim-create", "--y", "-1.5"))
+PLANAR = World("pose", "person", "broom", "planar", "create", ("sim-create",))
 DANCE = World("joints", "cat", "dog", "joints", "joints",
               ("sim-servos", "--joints", ",".join(JOINTS)))
+
+
+@dataclass(frozen=True)
+class Pair:
+    """One robot, the teacher who shows it its style and its teaching box. The one-robot demo has one pair on the
+    session-wide keys (robot1, the broom, box); ``--robots N`` has N, each box teaching its robot alone."""
+
+    robot: str
+    teacher: str
+    box: str
+    style: str
+    suffix: str = ""          # after its processes' names ("": robot, matcher, teacher, ...)
+    scoped: bool = False      # its ui-buttons runs --robot: mode/<robot>, ui/event/<robot> (docs/WIRE.md §10.1)
+    y: float | None = None    # where a planar robot starts (sim-create --y)
+
+
+PLACES = (-1.5, 1.5, 0.0, -2.5, 2.5)  # y of the 1st, 2nd, ... planar robot: apart, within the 6 m arena
+
+
+def pairs_for(styles: list[str], world: World) -> list[Pair]:
+    """The pairs of a demo: one on the session-wide keys for one style, else one robot per style."""
+    planar = world is PLANAR
+    if len(styles) == 1:
+        return [Pair(ROBOT, world.teacher, "box", styles[0], y=-1.5 if planar else None)]
+    return [Pair(f"robot{k}", f"{world.teacher}{k}", f"box{k}", style, str(k), True,
+                 PLACES[(k - 1) % len(PLACES)] if planar else None) for k, style in enumerate(styles, 1)]
 
 
 def port_or_free(port: int) -> int:
@@ -127,8 +164,12 @@ class Progress:
 
 
 class Demo:
-    def __init__(self, args: argparse.Namespace, out: Path, style: str, world: World) -> None:
+    """One demo run: start the graph, record, play, report. ``pairs``: the robots taught (default: one)."""
+
+    def __init__(self, args: argparse.Namespace, out: Path, style: str, world: World,
+                 pairs: list[Pair] | None = None) -> None:
         self.args, self.out, self.style, self.world = args, out, style, world
+        self.pairs = pairs or pairs_for([style], world)
         self.graph = Harness(args.session, logs=out / "logs", out=None)
         self.bus: Bus | None = None
 
@@ -136,80 +177,106 @@ class Demo:
     def connect(self) -> None:
         self.bus = Bus(BusConfig(session=self.args.session, mode="client", connect=[self.graph.router]))
         w = self.world
-        self.latest = {e: self.bus.latest(w.channel, e) for e in (w.leader, w.teacher, ROBOT)}
-        self.mode_pub = self.bus.publisher("mode")
-        self.mode = self.bus.latest("mode")
-        self.button_pub = self.bus.publisher("device/button", "box")
-        self.cmd_pub = self.bus.publisher("cmd", ROBOT)
-        self._latencies: list[float] | None = None
-        self._last_cause = None
-        self.bus.subscribe("cmd", self._on_cmd, ROBOT)
+        entities = dict.fromkeys((w.leader, *(p.teacher for p in self.pairs), *(p.robot for p in self.pairs)))
+        self.latest = {e: self.bus.latest(w.channel, e) for e in entities}
+        self.mode_pub = self.bus.publisher("mode")  # the session-wide key: every robot (set_mode)
+        # what each box's ui-buttons says: the session's mode, or its robot's (docs/WIRE.md §10.1)
+        self.modes = {p.robot: self.bus.latest("mode", *((p.robot,) if p.scoped else ())) for p in self.pairs}
+        self.buttons = {p.robot: self.bus.publisher("device/button", p.box) for p in self.pairs}
+        self.cmd_pubs = {p.robot: self.bus.publisher("cmd", p.robot) for p in self.pairs}
+        self._latencies: dict[str, list[float]] | None = None
+        self._last_cause: dict[str, float] = {}
+        for p in self.pairs:
+            self.bus.subscribe("cmd", lambda key, msg, robot=p.robot: self._on_cmd(robot, msg), p.robot)
+        first = self.pairs[0].robot
+        self.mode, self.button_pub, self.cmd_pub = self.modes[first], self.buttons[first], self.cmd_pubs[first]
 
-    def _on_cmd(self, key: str, msg: dict) -> None:
+    def _on_cmd(self, robot: str, msg: dict) -> None:
         # the latency of a pose is that of the first command it caused (a later tick may answer it again)
-        if self._latencies is not None and "cause_t" in msg and msg["cause_t"] != self._last_cause:
-            self._last_cause = msg["cause_t"]
-            self._latencies.append(time.time() - msg["cause_t"])
+        latencies = self._latencies
+        if latencies is not None and "cause_t" in msg and msg["cause_t"] != self._last_cause.get(robot):
+            self._last_cause[robot] = msg["cause_t"]
+            latencies[robot].append(time.time() - msg["cause_t"])
 
-    def matcher(self, op: str = "status", request: dict | None = None) -> dict:
-        return self.bus.call(self.bus.keys.srv("matcher", ROBOT, op), request, timeout=5.0)
+    def matcher(self, op: str = "status", request: dict | None = None, robot: str | None = None) -> dict:
+        robot = robot or self.pairs[0].robot
+        return self.bus.call(self.bus.keys.srv("matcher", robot, op), request, timeout=5.0)
 
     def wait_mode(self, mode: str) -> None:
-        self.graph.wait_for(lambda: self.matcher()["mode"] == mode, 10, f"the matcher to enter {mode}")
+        for p in self.pairs:
+            who = f"the matcher of {p.robot}" if len(self.pairs) > 1 else "the matcher"
+            self.graph.wait_for(lambda: self.matcher(robot=p.robot)["mode"] == mode, 10, f"{who} to enter {mode}")
 
     def press(self, button: str, expect: str) -> None:
-        """A tap on the teaching box, as the person teaching would do it, confirmed one step at a time (the box
-        heard, ui-buttons changed the mode to ``expect``, the matcher followed): a press that was lost says
-        where it was lost instead of failing later as a matcher that never played."""
-        ui = self.bus.keys.srv("ui-buttons", "box", "status")
-        self.graph.wait_for(lambda: self.button_pub.matched, 10, "ui-buttons to subscribe to the box's buttons")
-        heard = self.bus.call(ui, timeout=5.0)["buttons"]
+        """A tap on each teaching box at once, as the people teaching would do it, confirmed one step at a time
+        (the box heard, ui-buttons changed the mode to ``expect``, the matcher followed): a press that was lost
+        says where it was lost instead of failing later as a matcher that never played."""
+        several = len(self.pairs) > 1
+        uis = {p.robot: self.bus.keys.srv("ui-buttons", p.box, "status") for p in self.pairs}
+        for p in self.pairs:
+            self.graph.wait_for(lambda: self.buttons[p.robot].matched, 10,
+                                f"ui-buttons to subscribe to {p.box}'s buttons" if several
+                                else "ui-buttons to subscribe to the box's buttons")
+        heard = {r: self.bus.call(ui, timeout=5.0)["buttons"] for r, ui in uis.items()}
         t0 = time.time()
-        for pressed in (True, False):
-            self.button_pub.put({"t": t0, "button": button, "pressed": pressed})
-        self.graph.wait_for(lambda: self.bus.call(ui, timeout=5.0)["buttons"] >= heard + 2, 5,
-                            f"ui-buttons to hear the {button} press (down and up)")
-        self.graph.wait_for(lambda: (m := self.mode.msg) is not None and m["t"] >= t0 and m["mode"] == expect, 5,
-                            f"ui-buttons to publish mode {expect} after the {button} press")
+        for p in self.pairs:
+            for pressed in (True, False):
+                self.buttons[p.robot].put({"t": t0, "button": button, "pressed": pressed})
+        for p in self.pairs:
+            ui, of = uis[p.robot], f" of {p.box}" if several else ""
+            self.graph.wait_for(lambda: self.bus.call(ui, timeout=5.0)["buttons"] >= heard[p.robot] + 2, 5,
+                                f"ui-buttons{of} to hear the {button} press (down and up)")
+            latest = self.modes[p.robot]
+            self.graph.wait_for(lambda: (m := latest.msg) is not None and m["t"] >= t0 and m["mode"] == expect, 5,
+                                f"ui-buttons{of} to publish mode {expect} after the {button} press")
         self.wait_mode(expect)
 
     def set_mode(self, mode: str) -> None:
         self.mode_pub.put({"t": time.time(), "mode": mode})
         self.wait_mode(mode)
 
-    def sample(self, label: str, seconds: float, follower: str, pursuit=None) -> Run:
-        """Sample the leader and ``follower`` poses at 40 Hz for ``seconds`` (once both are live)."""
-        run = Run()
-        self._latencies = run.latencies
+    def sample(self, label: str, seconds: float, followers: dict[str, str], pursuit=None) -> dict[str, Run]:
+        """Sample the leader and each follower (``{robot: entity}``) at 40 Hz for ``seconds`` (once all are
+        live): one Run per robot. With ``pursuit`` the demo drives each robot itself."""
+        runs = {robot: Run() for robot in followers}
+        self._latencies = {robot: run.latencies for robot, run in runs.items()}
         loop = RateLoop(RATE)
         progress = Progress(label, seconds)
-        start_status = self.matcher()
+        start_status = {robot: self.matcher(robot=robot) for robot in followers}
         started = None
         while True:
             now = loop.wait()
-            lead, fol = self.latest[self.world.leader].fresh(0.25), self.latest[follower].fresh(0.25)
-            if lead is None or fol is None:
+            lead = self.latest[self.world.leader].fresh(0.25)
+            fols = {robot: self.latest[entity].fresh(0.25) for robot, entity in followers.items()}
+            if lead is None or any(f is None for f in fols.values()):
                 if started is None:
                     self.graph.check()
                     continue
             else:
                 if started is None:
                     started = time.monotonic()
-                run.leader.append(self.world.state(lead))
-                run.follower.append(self.world.state(fol))
-                if pursuit is not None:
-                    v, omega = pursuit.command(run.follower[-1], run.leader[-1], 1 / RATE)
-                    self.cmd_pub.put({"t": now, "kind": "drive", "v": v, "omega": omega, "cause_t": lead["t"]})
+                for robot, run in runs.items():
+                    run.leader.append(self.world.state(lead))
+                    run.follower.append(self.world.state(fols[robot]))
+                    if pursuit is not None:
+                        v, omega = pursuit.command(run.follower[-1], run.leader[-1], 1 / RATE)
+                        self.cmd_pubs[robot].put({"t": now, "kind": "drive", "v": v, "omega": omega,
+                                                  "cause_t": lead["t"]})
             elapsed = time.monotonic() - started if started else 0.0
             progress.show(elapsed)
             if started is not None and elapsed >= seconds:
                 break
         progress.end()
         self._latencies = None
-        end_status = self.matcher()
-        run.ticks = end_status["counts"]["ticks"] - start_status["counts"]["ticks"]
-        run.missed = end_status["loop"]["missed"] - start_status["loop"]["missed"]
-        return run
+        for robot, run in runs.items():
+            end_status = self.matcher(robot=robot)
+            run.ticks = end_status["counts"]["ticks"] - start_status[robot]["counts"]["ticks"]
+            run.missed = end_status["loop"]["missed"] - start_status[robot]["loop"]["missed"]
+        return runs
+
+    def _label(self, what: str) -> str:
+        styles = "+".join(p.style for p in self.pairs)
+        return f"{styles}: {what}"
 
     # -- the phases ----------------------------------------------------------------------------------------
     def start_graph(self) -> None:
@@ -218,9 +285,13 @@ class Demo:
         if data.exists():
             shutil.rmtree(data)  # the demo's own recordings of its previous run
         w = self.world
-        specs = [graph.router(), w.robot_spec(),
-                 graph.matcher(ROBOT, w.leader, teacher=w.teacher, features=w.features, data_dir=data, seed=a.seed),
-                 graph.kinematics(ROBOT, w.model, w.leader), graph.ui_buttons("box")]
+        several = len(self.pairs) > 1
+        specs = [graph.router()]
+        for p in self.pairs:
+            specs += graph.taught_robot(p.robot, p.teacher, p.box, leader=w.leader, features=w.features,
+                                        model=w.model, device_args=w.device_args(p),
+                                        data_dir=data / p.robot if several else data, seed=a.seed,
+                                        scoped=p.scoped, suffix=p.suffix)
         g.start_all(specs)
         if not a.headless:
             http = f"127.0.0.1:{port_or_free(a.http_port)}"
@@ -229,18 +300,18 @@ class Demo:
         self.connect()
         g.wait_alive(self.bus, specs)
 
-    def record(self) -> Run:
+    def record(self) -> dict[str, Run]:
         a, g = self.args, self.graph
         w = self.world
-        specs = [w.leader_spec(a.seed), w.teacher_spec(self.style, a.seed)]
+        specs = [w.leader_spec(a.seed), *(w.teacher_spec(p, a.seed + k) for k, p in enumerate(self.pairs))]
         g.start_all(specs)
         g.wait_alive(self.bus, specs)
         self.press("training", "record")
-        run = self.sample(f"{self.style}: record", a.record_s, w.teacher)
-        g.stop("leader", "teacher")
-        return run
+        runs = self.sample(self._label("record"), a.record_s, {p.robot: p.teacher for p in self.pairs})
+        g.stop("leader", *(f"teacher{p.suffix}" for p in self.pairs))
+        return runs
 
-    def play(self, algorithm: str, first: bool) -> Run:
+    def play(self, algorithm: str, first: bool) -> dict[str, Run]:
         """Play the unseen path with ``algorithm`` (or the pursuit reference) from the same start."""
         a, g = self.args, self.graph
         if first:
@@ -248,37 +319,49 @@ class Demo:
         else:
             self.set_mode("idle")
         w = self.world
-        g.stop("robot", "leader")
+        g.stop(*(f"robot{p.suffix}" for p in self.pairs), "leader")
         pursuit = None
         if algorithm == "pursuit":
             from services.kinematics.profiles import load_diff_drive_profile
             from services.kinematics.pursuit import Pursuit
             pursuit = Pursuit(load_diff_drive_profile("create"))
         else:
-            self.matcher("swap", {"algorithm": algorithm})
-        specs = [w.robot_spec(), w.leader_spec(a.seed + 1000)]
+            for p in self.pairs:
+                self.matcher("swap", {"algorithm": algorithm}, robot=p.robot)
+        specs = [*(w.robot_spec(p) for p in self.pairs), w.leader_spec(a.seed + 1000)]
         g.start_all(specs)
         g.wait_alive(self.bus, specs)
         if not first and pursuit is None:
             self.set_mode("play")
-        return self.sample(f"{self.style}: play {algorithm}", a.play_s, ROBOT, pursuit)
+        return self.sample(self._label(f"play {algorithm}"), a.play_s, {p.robot: p.robot for p in self.pairs},
+                           pursuit)
+
+    def algorithms(self) -> list[str]:
+        """What is played: the dancer; with --compare the other algorithms and pursuit; several robots always
+        play pursuit too (each must beat it)."""
+        planar = self.world is PLANAR
+        if self.args.compare:
+            return [*ALGORITHMS, "pursuit"] if planar else list(ALGORITHMS)
+        return ["dancer", "pursuit"] if len(self.pairs) > 1 and planar else ["dancer"]
 
     def run(self) -> dict:
+        """The report: the one-robot report, or with several pairs ``{"robots": {robot: report}}``."""
         try:
             self.start_graph()
-            demo = self.record()
-            plays = {}
-            algorithms = ["dancer"]
-            if self.args.compare:
-                algorithms = [*ALGORITHMS, "pursuit"] if self.world is PLANAR else list(ALGORITHMS)
-            for k, algorithm in enumerate(algorithms):
-                plays[algorithm] = self.play(algorithm, first=(k == 0))
-            datasets = self.matcher("datasets")["datasets"]
+            demos = self.record()
+            plays: dict[str, dict[str, Run]] = {p.robot: {} for p in self.pairs}
+            for k, algorithm in enumerate(self.algorithms()):
+                for robot, run in self.play(algorithm, first=(k == 0)).items():
+                    plays[robot][algorithm] = run
+            datasets = {p.robot: self.matcher("datasets", robot=p.robot)["datasets"] for p in self.pairs}
         finally:
             if self.bus is not None:
                 self.bus.close()
             self.graph.close()
-        return report(self.style, self.args, self.world, demo, plays, datasets, self.out)
+        if len(self.pairs) == 1:
+            robot = self.pairs[0].robot
+            return report(self.style, self.args, self.world, demos[robot], plays[robot], datasets[robot], self.out)
+        return team_report(self.pairs, self.args, self.world, demos, plays, datasets, self.out)
 
 
 def report(style: str, args: argparse.Namespace, world: World, demo: Run, plays: dict[str, Run], datasets: list,
@@ -309,6 +392,42 @@ def report(style: str, args: argparse.Namespace, world: World, demo: Run, plays:
                         **{f"{k}_follower": v.arrays()[1] for k, v in plays.items()})
     result["_signatures"] = {"demo": demo_sig, "dancer": sigs.get("dancer")}
     return result
+
+
+def team_report(pairs: list[Pair], args: argparse.Namespace, world: World, demos: dict[str, Run],
+                plays: dict[str, dict[str, Run]], datasets: dict[str, list], out: Path) -> dict:
+    """Several robots taught side by side: each robot's one-robot report (in ``out/<robot>/`` with its plot),
+    its ``confusion`` row — its generation scored against every robot's demonstration — and whether it is
+    closest to its own and beats the pursuit reference; ``out/report.json`` is ``{"robots": {robot: ...}}``."""
+    results = {p.robot: report(p.style, args, world, demos[p.robot], plays[p.robot], datasets[p.robot],
+                               out / p.robot) for p in pairs}
+    table = fidelity.confusion({r: res["_signatures"]["dancer"] for r, res in results.items()},
+                               {r: res["_signatures"]["demo"] for r, res in results.items()},
+                               mirror=world is PLANAR)
+    robots = {}
+    for p in pairs:
+        r = {k: v for k, v in results[p.robot].items() if k != "_signatures"}
+        row, fid = table[p.robot], r["fidelity"]
+        r.update({"robot": p.robot, "confusion": {k: round(v, 4) for k, v in row.items()},
+                  "closest_to_own": min(row, key=row.get) == p.robot,
+                  "beats_pursuit": fid.get("pursuit") is not None and fid["dancer"] < fid["pursuit"]})
+        (out / p.robot / "report.json").write_text(json.dumps(r, indent=2, default=float))
+        robots[p.robot] = r
+    result = {"robots": robots}
+    (out / "report.json").write_text(json.dumps(result, indent=2, default=float))
+    return result
+
+
+def team_summary(result: dict) -> str:
+    robots = result["robots"]
+    lines = []
+    for robot, r in robots.items():
+        lines.append(f"{robot}: " + summary(r))
+    lines.append(confusion_table({robot: r["confusion"] for robot, r in robots.items()}))
+    lines.append("  beats pursuit: " + ", ".join(
+        f"{robot} {'yes' if r['beats_pursuit'] else 'NO'} ({r['fidelity']['dancer']:.3f} vs "
+        f"{r['fidelity']['pursuit']:.3f})" for robot, r in robots.items()))
+    return "\n".join(lines)
 
 
 def world_summary(world: World, sig: dict) -> dict:
@@ -425,6 +544,9 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--compare", action="store_true", help="also play master, random-patches and pursuit")
     parser.add_argument("--headless", action="store_true", help="no dashboard")
     parser.add_argument("--http-port", type=int, default=8080, help="dashboard port (0: a free one)")
+    parser.add_argument("--robots", type=int, default=1,
+                        help="teach this many robots side by side, each its own style (planar only; default 1)")
+    parser.add_argument("--styles", help="with --robots N: the N styles, comma-separated (default polite,happy,...)")
     parser.add_argument("--session", default="demo")
     parser.add_argument("--out", default="out/demo")
     args = parser.parse_args(argv)
@@ -439,6 +561,8 @@ def main(argv: list[str]) -> int:
         print("sbd demo: --record-s and --play-s must be over 2 s", file=sys.stderr)
         return 2
     out = Path(args.out)
+    if args.robots != 1 or args.styles:
+        return main_team(args, out)
     styles = list(known) if args.style == "all" else [args.style]
     results = {}
     started = time.monotonic()
@@ -461,5 +585,38 @@ def main(argv: list[str]) -> int:
                                                                 indent=2, default=float))
         (out / "confusion.json").write_text(json.dumps(table, indent=2))
         print(confusion_table(table))
+    print(f"sbd demo: done in {time.monotonic() - started:.0f} s; reports in {out}/")
+    return 0
+
+
+def main_team(args: argparse.Namespace, out: Path) -> int:
+    """``sbd demo --robots N [--styles A,B,...]``: N robots taught side by side in one session."""
+    def refuse(why: str) -> int:
+        print(f"sbd demo: {why}", file=sys.stderr)
+        return 2
+
+    if args.dance:
+        return refuse("--robots: several robots are taught planar styles only (not with --dance)")
+    if args.style == "all":
+        return refuse("--robots: name the robots' styles with --styles, not --style all")
+    if args.robots < 2:
+        return refuse(f"--robots must be 2 or more with --styles, got {args.robots}")
+    default = ["polite", "happy", *(s for s in STYLES if s not in ("polite", "happy"))]
+    styles = args.styles.split(",") if args.styles else [default[k % len(default)] for k in range(args.robots)]
+    unknown = [s for s in styles if s not in STYLES]
+    if unknown:
+        return refuse(f"--styles: unknown style {unknown[0]!r}; known: {', '.join(STYLES)}")
+    if len(styles) != args.robots:
+        return refuse(f"--styles names {len(styles)} styles for --robots {args.robots}")
+    pairs = pairs_for(styles, PLANAR)
+    started = time.monotonic()
+    print(f"sbd demo: {', '.join(f'{p.robot} {p.style}' for p in pairs)} side by side (logs in {out / 'logs'})",
+          flush=True)
+    try:
+        result = Demo(args, out, "+".join(styles), PLANAR, pairs).run()
+    except GraphError as exc:
+        print(f"sbd demo: {exc}", file=sys.stderr)
+        return 1
+    print(team_summary(result), flush=True)
     print(f"sbd demo: done in {time.monotonic() - started:.0f} s; reports in {out}/")
     return 0

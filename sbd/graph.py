@@ -92,9 +92,10 @@ def motions(robot: str, *, sim_robot: str | None = None, data_dir: object | None
                               *_opt("data-dir", data_dir)], alive=("motions", robot))
 
 
-def ui_buttons(box: str = "box", name: str = "ui") -> ServiceSpec:
-    """The teaching interaction (modes, events, LEDs) of the button box ``box``."""
-    return ServiceSpec(name, ["run", "ui-buttons", "--device", box], alive=("ui-buttons", box))
+def ui_buttons(box: str = "box", name: str = "ui", robot: str | None = None) -> ServiceSpec:
+    """The teaching interaction (modes, events, LEDs) of the button box ``box``; with ``robot`` the box teaches
+    that robot alone (``mode/<robot>``, ``ui/event/<robot>``: docs/WIRE.md §10.1)."""
+    return ServiceSpec(name, ["run", "ui-buttons", "--device", box, *_opt("robot", robot)], alive=("ui-buttons", box))
 
 
 def dashboard(http: str, name: str = "dashboard") -> ServiceSpec:
@@ -109,6 +110,20 @@ def robot_pair(robot: str, person: str, *, data_dir: object, seed: int, suffix: 
             device("sim-create", robot, "--y", "-1.5", name=f"device{suffix}"),
             matcher(robot, person, features="planar", data_dir=data_dir, seed=seed, name=f"matcher{suffix}"),
             kinematics(robot, "create", person, name=f"kinematics{suffix}")]
+
+
+def taught_robot(robot: str, teacher: str, box: str, *, leader: str = PERSON, features: str = "planar",
+                 model: str = "create", device_args: tuple[str, ...] = ("sim-create",), data_dir: object | None = None,
+                 seed: int | None = None, scoped: bool = False, suffix: str = "") -> list[ServiceSpec]:
+    """A robot taught by demonstration: its device (``device_args``: the driver and its options), the matcher
+    recording ``teacher`` as the robot, the kinematics, and ui-buttons on its teaching box. ``scoped``: the box
+    teaches this robot alone, so that several robots of one session learn side by side (docs/WIRE.md §10.1).
+    Processes are named robot, matcher, kinematics, ui (+ ``suffix``)."""
+    return [device(device_args[0], robot, *device_args[1:], name=f"robot{suffix}"),
+            matcher(robot, leader, teacher=teacher, features=features, data_dir=data_dir, seed=seed,
+                    name=f"matcher{suffix}"),
+            kinematics(robot, model, leader, name=f"kinematics{suffix}"),
+            ui_buttons(box, name=f"ui{suffix}", robot=robot if scoped else None)]
 
 
 def arm_chain(robot: str, body: str = "so101", *, driver: str = "sim-arm", device_args: tuple[str, ...] = (),

@@ -8,7 +8,7 @@
                         events as the service broadcasts them, and a ``: ping`` comment after a quiet second
     GET  /api/state     the snapshot as JSON (no client id)
     GET  /api/body/R    the body of robot R for the 3-D view (404 when it has none)
-    POST /api/press     {button, pressed?, client?}: a press of the virtual button box
+    POST /api/press     {button, pressed?, device?, client?}: a press of the virtual button box (device: which box)
     POST /api/pose      {entity, x, y, theta?, end?, client?}: a dragged marker
     POST /api/touch     {robot, sensor, pressed, client?}: a face of the drawn robot pressed or let go
     POST /api/release   {client}: the page is going away; release what it holds
@@ -46,7 +46,7 @@ class Handlers(Protocol):
 
     def snapshot(self) -> dict: ...
 
-    def press(self, client: str | None, button: str, pressed: bool | None) -> dict: ...
+    def press(self, client: str | None, button: str, pressed: bool | None, device: str | None = None) -> dict: ...
 
     def pose(self, client: str | None, entity: str, x: float, y: float, theta: float | None,
              end: bool) -> dict: ...
@@ -288,7 +288,8 @@ class _Handler(BaseHTTPRequestHandler):
         pressed = body.get("pressed")
         if pressed is not None and not isinstance(pressed, bool):
             raise ValueError("field 'pressed': expected true or false")
-        return self.server.dashboard.handlers.press(_client(body), _text(body, "button"), pressed)
+        device = _text(body, "device") if body.get("device") is not None else None  # a robot's own box
+        return self.server.dashboard.handlers.press(_client(body), _text(body, "button"), pressed, device)
 
     def _pose(self, body: dict) -> dict:
         theta = _number(body, "theta") if body.get("theta") is not None else None

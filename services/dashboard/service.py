@@ -28,6 +28,7 @@ from common.buttons import BUTTONS, UNDO_CHORD
 from common.config import CommonOptions, ConfigError, option
 from common.keys import check_id
 from common.service import Service
+from services.dashboard.robots import Box, RobotModes, boxes_from_status
 from services.dashboard.server import DashboardServer
 from services.dashboard.state import DashboardConfig, DashboardState, body_view
 
@@ -110,7 +111,10 @@ class DashboardService(Service):
         self._pose_pubs: dict[str, Publisher] = {}
         self._drags: dict[str, tuple[dict, float]] = {}  # entity -> (pose to publish, monotonic time of its update)
         self._next_frame = 0.0
-        self._held: dict[str, set[str]] = {}  # page (client id, "" for none) -> buttons it holds down
+        self._held: dict[str, set[tuple[str, str]]] = {}  # page (client id, "" for none) -> (box, button) held
+        self.robot_modes = RobotModes()  # each robot's mode (docs/WIRE.md §10.1)
+        self.boxes: list[Box] = []       # the teaching boxes ui-buttons serves, polled
+        self._box_pubs: dict[str, Publisher] = {}
         self._lock = threading.RLock()  # held buttons, drags and publishers: HTTP threads and the loop
         self._quit = threading.Event()
         self._poll_now = threading.Event()  # a liveliness change: poll and send the status at once
@@ -125,7 +129,7 @@ class DashboardService(Service):
 
     def setup(self) -> None:
         assert self.bus is not None
-        self.button_pub = self.publisher("device/button", self.options.device)
+        self.button_pub = self._box_pub(self.options.device)
         self.bus.subscribe("pose", lambda key, msg: self.state.on_pose(key.rsplit("/", 1)[1], msg, time.time()),
                            "*")
         self.bus.subscribe("joints",
@@ -135,6 +139,10 @@ class DashboardService(Service):
         self.bus.subscribe("touch",
                            lambda key, msg: self.state.on_touch(key.rsplit("/", 1)[1], msg, time.time()), "*")
         self.mode_heard = self.bus.latest("mode")
+        # every robot's mode: the session-wide key and each robot's own (docs/WIRE.md §10.1)
+        self.bus.subscribe("mode", lambda key, msg: self.robot_modes.on_session(msg["mode"], time.monotonic()))
+        self.bus.subscribe("mode", lambda key, msg: self.robot_modes.on_robot(key.rsplit("/", 1)[1], msg["mode"],
+                                                                               time.monotonic()), "*")
         self.bus.watch_alive(self._on_alive)
         host, port = parse_http(self.options.http)
         try:
@@ -200,6 +208,7 @@ class DashboardService(Service):
             try:
                 changed = self._poll_matchers(timeout=min(period * 0.8, 1.0))
                 self._poll_devices(timeout=min(period * 0.8, 1.0))
+                self._poll_boxes(timeout=min(period * 0.8, 1.0))
                 if changed or started >= datasets_due:
                     self._poll_datasets(timeout=min(period * 0.8, 1.0))
                     datasets_due = started + DATASETS_EVERY_S
@@ -241,6 +250,18 @@ class DashboardService(Service):
                 if robot:
                     self.state.on_device_body(robot, body)
 
+    def _poll_boxes(self, timeout: float) -> None:
+        """The teaching boxes and the robot each teaches alone (ui-buttons ``--robot``), for the robot selector."""
+        self.boxes = boxes_from_status(self.bus.query(f"{self.bus.keys.prefix}/srv/ui-buttons/*/status",
+                                                      timeout=timeout))
+
+    def robots_view(self) -> dict:
+        """The selector's data: each robot's mode, and the boxes (device, robot or None for every robot)."""
+        boxes = list(self.boxes)
+        named = [*self.state.robots(), *(b.robot for b in boxes if b.robot)]
+        return {"robot_modes": self.robot_modes.modes(named),
+                "boxes": [{"device": b.device, "robot": b.robot} for b in boxes]}
+
     def bodies(self) -> dict[str, str]:
         """Robot → body name: what its device says, else ``--body``."""
         return {**self._option_bodies, **self.state.device_bodies()}
@@ -262,7 +283,8 @@ class DashboardService(Service):
         status = self.state.status(time.time())
         age = self._mode_age()
         status.update({"mode": self.mode, "mode_age": age, "mode_owned": age is not None and age <= MODE_SILENT_S,
-                       "clients": self.server.client_count() if self.server else 0, "bodies": self.bodies()})
+                       "clients": self.server.client_count() if self.server else 0, "bodies": self.bodies(),
+                       **self.robots_view()})
         return status
 
     # -- the page's side (Handlers of the server; called on HTTP threads) ----------------------------------
@@ -326,11 +348,23 @@ class DashboardService(Service):
             pub.put({"t": time.time(), "sensor": sensor, "pressed": pressed})
             self.counts["touches"] += 1
 
-    def press(self, client: str | None, button: str, pressed: bool | None) -> dict:
+    def _box_pub(self, device: str) -> Publisher:
+        with self._lock:
+            pub = self._box_pubs.get(device)
+            if pub is None:
+                pub = self._box_pubs[device] = self.publisher("device/button", device)
+            return pub
+
+    def press(self, client: str | None, button: str, pressed: bool | None, device: str | None = None) -> dict:
         """A press of the virtual box: ``pressed`` True/False mirrors the page's button going down/up, None is
-        a tap (down then up); ``undo`` is the approve+disapprove chord (a tap)."""
+        a tap (down then up); ``undo`` is the approve+disapprove chord (a tap). ``device``: the box pressed
+        (default ``--device``): one of the boxes ui-buttons serves, e.g. the box that teaches one robot alone."""
         if self._quit.is_set():
             raise ValueError("the dashboard is stopping")
+        device = device or self.options.device
+        if device != self.options.device and device not in {b.device for b in self.boxes}:
+            raise ValueError(f"field 'device': no ui-buttons serves the box {device!r}; boxes: "
+                             f"{', '.join(sorted({self.options.device, *(b.device for b in self.boxes)}))}")
         if button == "undo":
             if pressed is False:
                 return {"ok": True, "published": []}
@@ -343,9 +377,10 @@ class DashboardService(Service):
         owner = client or ""
         with self._lock:
             held = self._held.setdefault(owner, set())
+            pub = self._box_pub(device)
             for name, down in changes:
-                (held.add if down else held.discard)(name)
-                self.button_pub.put({"t": time.time(), "button": name, "pressed": down})
+                (held.add if down else held.discard)((device, name))
+                pub.put({"t": time.time(), "button": name, "pressed": down})
                 self.counts["presses"] += 1
             if not held:
                 self._held.pop(owner, None)
@@ -354,10 +389,11 @@ class DashboardService(Service):
     def release(self, client: str) -> dict:
         """Let go of every button the page ``client`` holds (it went away)."""
         with self._lock:
-            held = sorted(self._held.pop(client, set()))
-            for name in held:
-                self.button_pub.put({"t": time.time(), "button": name, "pressed": False})
+            held_on = sorted(self._held.pop(client, set()))
+            for device, name in held_on:
+                self._box_pub(device).put({"t": time.time(), "button": name, "pressed": False})
                 self.counts["released"] += 1
+            held = [name if device == self.options.device else f"{device}:{name}" for device, name in held_on]
             touching = sorted(self._touching.pop(client, set()))
             for robot, sensor in touching:
                 self._put_touch(robot, sensor, False)

@@ -285,6 +285,7 @@ arena.addEventListener("pointercancel", endDrag);
 // own connection and its own server thread).
 let queue = Promise.resolve();
 function post(path, body) {
+  if (path === "/api/press" && sbd.device) body = { ...body, device: sbd.device };  // robots.js: a robot's box
   const send = async () => {
     try {
       const res = await fetch(path, { method: "POST", headers: { "Content-Type": "application/json" },
