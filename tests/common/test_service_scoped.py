@@ -2,7 +2,6 @@
 services served in this process on real Zenoh peers, each following the session-wide key and its own."""
 from __future__ import annotations
 
-import threading
 import time
 from dataclasses import dataclass
 
@@ -55,7 +54,6 @@ class RobotProbe(Service):
         super().__init__(parse(RobotOptions, ["--robot", robot] if robot else ["--id", "none"]))
         self.modes: list[str] = []
         self.events = Collector()
-        self.changed = threading.Event()
 
     def default_id(self) -> str:
         return self.options.robot
@@ -103,3 +101,25 @@ def test_each_robot_follows_its_own_key_and_the_session_wide_one(serve, buses):
     assert [m["event"] for m in r1.events.messages] == ["approve", "reset"]
     assert [m["event"] for m in r2.events.messages] == ["reset"]  # robot1's approve never reached robot2
     assert [m["event"] for m in none.events.messages] == ["reset"]
+
+
+def test_a_robot_s_kinematics_device_and_motions_follow_its_key(serve, buses, tmp_path):
+    from services.devices.sim.service import SimCreateOptions, SimCreateService
+    from services.kinematics.service import KinematicsOptions, KinematicsService
+    from services.motions.service import MotionsOptions, MotionsService
+
+    services = [KinematicsService(parse(KinematicsOptions, ["--robot", "robot2", "--model", "create"])),
+                SimCreateService(parse(SimCreateOptions, ["--robot", "robot2"])),
+                MotionsService(parse(MotionsOptions, ["--robot", "robot2", "--data-dir", str(tmp_path)]))]
+    served = [serve(s) for s in services]
+    bus = buses([s.endpoint for s in served])
+    names = [(s.name, s.id) for s in services]
+    for name, instance in names:
+        wait_status(bus, name, instance)
+    other, own = bus.publisher("mode", "robot1"), bus.publisher("mode", "robot2")
+    wait_for(lambda: own.matched, 5, "subscribed to mode/robot2")
+    assert not other.matched  # none of robot2's services listens to robot1's key
+    other.put({"t": time.time(), "mode": "record"})
+    own.put({"t": time.time(), "mode": "play"})
+    wait_for(lambda: all(wait_status(bus, n, i)["mode"] == "play" for n, i in names), 5, "robot2's services in play")
+    assert all(s.robot == "robot2" for s in services) and all(s.mode == "play" for s in services)

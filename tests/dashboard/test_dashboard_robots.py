@@ -4,11 +4,6 @@ real Zenoh peers: the page's presses reach the box it chose, and its status show
 selector itself in Chromium."""
 from __future__ import annotations
 
-import json
-import time
-import urllib.error
-import urllib.request
-
 import pytest
 
 from common.config import parse
@@ -16,7 +11,7 @@ from services.dashboard.robots import Box, RobotModes, boxes_from_status
 from services.dashboard.service import DashboardOptions, DashboardService
 from services.ui_buttons.service import UiButtonsOptions, UiButtonsService
 from support import Collector, wait_for, wait_status
-from test_dashboard import browser, new_page, screenshot  # noqa: F401 (browser: the page test's fixture)
+from test_dashboard import Dash, browser, new_page, screenshot  # noqa: F401 (browser: the page test's fixture)
 
 
 def test_each_robot_s_mode_follows_the_newest_change_of_its_keys():
@@ -40,14 +35,15 @@ def test_boxes_come_from_ui_buttons_status_replies():
     assert boxes_from_status(replies) == [Box("box", None), Box("box1", "robot1")]
 
 
+class Page(Dash):
+    """The HTTP helpers of the page test's ``Dash``, for a dashboard served in this process."""
+
+    def __init__(self, url: str) -> None:
+        self.url = url
+
+
 def post(url: str, body: dict) -> tuple[int, dict]:
-    req = urllib.request.Request(url + "api/press", data=json.dumps(body).encode(),
-                                 headers={"Content-Type": "application/json"})
-    try:
-        with urllib.request.urlopen(req, timeout=5) as resp:
-            return resp.status, json.loads(resp.read())
-    except urllib.error.HTTPError as exc:
-        return exc.code, json.loads(exc.read())
+    return Page(url).post("api/press", body)
 
 
 @pytest.fixture
