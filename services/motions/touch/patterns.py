@@ -13,7 +13,7 @@ import fnmatch
 import math
 from dataclasses import dataclass, field
 
-CLOSE_AFTER_S = 0.5   # a pattern closes this long after its last release (the default; configurable)
+CLOSE_AFTER_S = 0.5   # a pattern closes this long after its last release (ours; configurable)
 MAX_PRESS_S = 10.0    # a press held longer is a contact, not a touch (ours)
 
 
