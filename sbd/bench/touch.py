@@ -1,0 +1,367 @@
+"""``sbd bench touch [--json] [--quick]``: touch programming against slider programming, with simulated users
+(docs/TOUCH.md §7).
+
+Simulated users of the three kinds seed 002 observed develop a JUMP and a WALK keyframe motion on the simulated
+OP3 (MuJoCo, the trunk on a stand as the seed's rubber band) toward a hidden target motion:
+
+- ``fixed``: one sensor per joint and direction (the joint's link, front = +, back = −), the context plays no part;
+- ``elastic``: the user pushes a link and imagines elastic joints: what a push means depends on the posture
+  (pushing the shin of the leg that stands squats the leg, of the leg that swings bends the knee; the forearm
+  of a bent arm bends the elbow, of a straight one swings the arm);
+- ``primitive``: one touch names a limb's motion primitive (the sole: fold or extend the leg; the forearm:
+  swing the arm; the upper arm: raise it; the head: nod or turn).
+
+Each pass the motion is played in the simulator and its actual evolution recorded; for each keyframe the user
+picks the limb furthest from the target and gives the gesture that explains most of its error (pressed for a
+time proportional to the change meant, with a little noise), or, when no gesture of theirs fits, sets the worst
+joint with a slider. The interpreter's answer is kept when it is close to what was meant; otherwise the user
+teaches the meaning (the limb moved by hand: one interaction, a new example). The slider user sets joints one
+at a time with the same perception noise. Every touch, teaching and slider set is one interaction.
+
+Figures: interactions to bring every keyframe within 0.05 rad of the target (touch, per user kind, against the
+slider user); seed 002's Table 1 on the examples taught (train JUMP / WALK / COMBINED, test on each; mean
+Euclidean error of ridge regression and of the interpreter); the same with the literal β; the query time with
+10 000 examples. Goals: the interpreter beats ridge regression on every unseen-dataset row for every user kind;
+touch needs at most half the slider interactions (over all user kinds); query p99 ≤ 1 ms.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from bodies import load_body
+from services.devices.sim.mujoco_sim import BodySim
+from services.motions.player import schedule
+from services.motions.program import parse_program
+from services.motions.touch.context import Evolution
+from services.motions.touch.interpreter import Context, Example, Interpreter, Ridge, mean_error
+
+TOL = 0.05            # rad: every joint of every keyframe within this of the target (the goal)
+RATE = 1.0            # rad per second of press: how the users turn an intended change into a press time (ours)
+PERCEIVE = 0.10       # relative error of a user's judgement of a change (slider and touch alike; ours)
+PRESS_NOISE = 0.05    # relative error of a press time (ours)
+ACCEPT = 0.35         # a reading within this fraction of what was meant is kept (ours)
+FIT = 0.6             # a gesture is used when it explains this cosine of the limb's error (ours)
+MAX_PASSES = 40
+GOALS = {"ratio": 0.5, "query_p99_ms": 1.0}
+KINDS = ("fixed", "elastic", "primitive")
+MOTIONS = ("jump", "walk")
+
+SIDE_JOINTS = ("hip_yaw", "hip_roll", "hip_pitch", "knee", "ank_pitch", "ank_roll", "sho_pitch", "sho_roll", "el")
+LIMBS = {"head": ("head_pan", "head_tilt"),
+         "l_arm": ("l_sho_pitch", "l_sho_roll", "l_el"), "r_arm": ("r_sho_pitch", "r_sho_roll", "r_el"),
+         "l_leg": ("l_hip_yaw", "l_hip_roll", "l_hip_pitch", "l_knee", "l_ank_pitch", "l_ank_roll"),
+         "r_leg": ("r_hip_yaw", "r_hip_roll", "r_hip_pitch", "r_knee", "r_ank_pitch", "r_ank_roll")}
+
+
+# -- the hidden targets ----------------------------------------------------------------------------------------
+def _posture(names: tuple[str, ...], left: dict[str, float], right: dict[str, float] | None = None,
+             head: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
+    """A posture from the left side's joints (``hip_pitch``…) and the right's in the left's sense (mirrored: every
+    right joint of the OP3 turns the other way for a symmetric posture), default symmetric."""
+    right = left if right is None else right
+    p = dict.fromkeys(names, 0.0)
+    for j, v in left.items():
+        p[f"l_{j}"] = v
+    for j, v in right.items():
+        p[f"r_{j}"] = -v
+    p["head_pan"], p["head_tilt"] = head
+    return np.array([p[n] for n in names])
+
+
+def _fold(a: float) -> dict[str, float]:
+    """A leg folded with the foot kept flat (hip −a, knee 2a, ankle a)."""
+    return {"hip_pitch": -a, "knee": 2 * a, "ank_pitch": a}
+
+
+def targets(names: tuple[str, ...], rng: np.random.Generator) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """JUMP and WALK: keyframe times and postures, with a little hidden detail on the joints that move."""
+    arm = lambda p, r, e: {"sho_pitch": p, "sho_roll": r, "el": e}   # noqa: E731
+    jump = [(0.0, _posture(names, arm(0, 0.4, 0))),
+            (0.6, _posture(names, {**_fold(0.7), **arm(0.8, 0.4, 0.3)}, head=(0, 0.2))),
+            (1.0, _posture(names, {**_fold(0.1), **arm(-1.8, 0.2, 0)}, head=(0, -0.2))),
+            (1.3, _posture(names, {**_fold(0.35), **arm(-1.2, 0.3, 0.2)})),
+            (1.8, _posture(names, {**_fold(0.6), **arm(-0.6, 0.4, 0.5)}, head=(0, 0.3))),
+            (2.4, _posture(names, arm(0, 0.4, 0)))]
+    swing_l = _posture(names, {**_fold(0.4), "hip_roll": 0.1, **arm(0.4, 0.3, 0.2)},
+                       {"hip_pitch": 0.15, "ank_pitch": -0.15, "ank_roll": -0.1, **arm(-0.4, 0.3, 0.2)},
+                       head=(0.1, 0))
+    swing_r = _posture(names, {"hip_pitch": 0.15, "ank_pitch": -0.15, "ank_roll": -0.1, **arm(-0.4, 0.3, 0.2)},
+                       {**_fold(0.4), "hip_roll": 0.1, **arm(0.4, 0.3, 0.2)}, head=(-0.1, 0))
+    walk = [(0.0, _posture(names, arm(0, 0.3, 0.2))), (0.5, swing_l),
+            (1.0, _posture(names, {**_fold(0.1), **arm(0, 0.3, 0.2)})), (1.5, swing_r),
+            (2.0, _posture(names, arm(0, 0.3, 0.2)))]
+    out = {}
+    for name, keys in (("jump", jump), ("walk", walk)):
+        t = np.array([k for k, _ in keys])
+        p = np.array([q for _, q in keys])
+        p = p + np.where(p != 0, rng.normal(0, 0.04, p.shape), 0.0)
+        out[name] = (t, p)
+    return out
+
+
+# -- the users ---------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Gesture:
+    sensor: str
+    direction: np.ndarray   # unit vector over all joints: what one second of press (× RATE) means
+    limb: str
+
+
+def _unit(names: tuple[str, ...], parts: dict[str, float]) -> np.ndarray:
+    v = np.array([parts.get(n, 0.0) for n in names])
+    return v / np.linalg.norm(v)
+
+
+class User:
+    """A simulated user of one kind: gestures (sensor → meaning), possibly depending on the posture."""
+
+    def __init__(self, kind: str, names: tuple[str, ...]) -> None:
+        self.kind, self.names = kind, names
+        self.index = {n: k for k, n in enumerate(names)}
+
+    def gestures(self, posture: np.ndarray) -> list[Gesture]:
+        n, q = self.names, self.index
+        out: list[Gesture] = []
+        limb_of = {j: limb for limb, js in LIMBS.items() for j in js}
+        if self.kind == "fixed":
+            for j in n:
+                for face, sign in (("front", 1.0), ("back", -1.0)):
+                    out.append(Gesture(f"{j}/{face}", _unit(n, {j: sign}), limb_of[j]))
+            return out
+        for s in "lr":
+            m = 1.0 if s == "l" else -1.0   # the right side turns the other way (mirrored axes)
+            leg, arm = f"{s}_leg", f"{s}_arm"
+            fold = {f"{s}_hip_pitch": -m, f"{s}_knee": 2 * m, f"{s}_ank_pitch": m}
+            if self.kind == "elastic":
+                other = "r" if s == "l" else "l"
+                swinging = m * posture[q[f"{s}_knee"]] > -1.0 * posture[q[f"{other}_knee"]] * m + 0.2
+                shin = {f"{s}_knee": m} if swinging else fold           # a free shin bends the knee only
+                thigh = {f"{s}_hip_pitch": -m} if swinging else {f"{s}_hip_pitch": -m, f"{s}_ank_pitch": -m}
+                side = {f"{s}_hip_roll": 1.0} if swinging else {f"{s}_hip_roll": 1.0, f"{s}_ank_roll": -1.0}
+                bent = abs(posture[q[f"{s}_el"]]) > 0.3
+                forearm = {f"{s}_el": m} if bent else {f"{s}_sho_pitch": m}
+                table = [(f"{s}_knee", shin, leg), (f"{s}_hip_pitch", thigh, leg), (f"{s}_hip_roll", side, leg),
+                         (f"{s}_el", forearm, arm), (f"{s}_sho_roll", {f"{s}_sho_roll": 1.0}, arm)]
+            else:   # primitive: one touch names the limb's motion
+                table = [(f"{s}_ank_roll", fold, leg),
+                         (f"{s}_hip_pitch", {f"{s}_hip_pitch": -m, f"{s}_ank_pitch": -m}, leg),
+                         (f"{s}_hip_roll", {f"{s}_hip_roll": 1.0, f"{s}_ank_roll": -1.0}, leg),
+                         (f"{s}_el", {f"{s}_sho_pitch": m, f"{s}_el": 0.5 * m}, arm),
+                         (f"{s}_sho_roll", {f"{s}_sho_roll": 1.0, f"{s}_el": 0.3}, arm)]
+            for link, parts, limb in table:
+                u = _unit(n, parts)
+                out += [Gesture(f"{link}/back", u, limb), Gesture(f"{link}/front", -u, limb)]
+        for face, parts in (("back", {"head_tilt": 1.0}), ("left", {"head_pan": 1.0})):
+            u = _unit(n, parts)
+            out += [Gesture(f"head_tilt/{face}", u, "head"),
+                    Gesture(f"head_tilt/{'front' if face == 'back' else 'right'}", -u, "head")]
+        return out
+
+    def choose(self, error: np.ndarray, posture: np.ndarray) -> tuple[Gesture, float] | None:
+        """The gesture that explains most of the error of its limb, and the change it means (rad along it)."""
+        best = None
+        for g in self.gestures(posture):
+            c = float(error @ g.direction)
+            limb = np.linalg.norm(error[[self.index[j] for j in LIMBS[g.limb]]])
+            fits = c > TOL if self.kind == "fixed" else (c > TOL and c >= FIT * limb)
+            if fits and (best is None or c > best[1]):
+                best = (g, c)
+        return best
+
+
+# -- a development session -----------------------------------------------------------------------------------
+@dataclass
+class Session:
+    interactions: int = 0
+    touches: int = 0
+    kept: int = 0
+    teachings: int = 0
+    sliders: int = 0
+    passes: int = 0
+    reached: bool = False
+    examples: list[Example] = field(default_factory=list)
+
+
+def play(sim_factory: Callable[[], BodySim], names: tuple[str, ...], t: np.ndarray, keys: np.ndarray,
+         name: str) -> Evolution:
+    """The program played on a fresh simulated robot as the motions service plays it (50 Hz, eased), recorded."""
+    sim = sim_factory()
+    prog = parse_program({"name": name, "kind": "keyframes", "t": t.tolist(), "names": list(names),
+                          "points": keys.tolist()})
+    times, points = schedule(prog)
+    rows, states, last = [], [], 0.0
+    for tk, p in zip(times, points):
+        sim.step(tk - last)
+        last = tk
+        sim.command(dict(zip(names, p.tolist())))
+        rows.append(sim.positions().copy())
+        states.append((sim.orientation(), sim.cog_velocity()))
+    o = np.array([s[0] for s in states])
+    v = np.array([s[1] for s in states])
+    return Evolution(name, 0, names, np.asarray(times), np.array(rows), np.asarray(times), o, v)
+
+
+def develop(kind: str | None, motion: tuple[np.ndarray, np.ndarray], names: tuple[str, ...], sim_factory,
+            rng: np.random.Generator, beta: str = "normalised", examples: list[Example] | None = None) -> Session:
+    """One user (``kind``; None: the slider user) developing one motion from the neutral posture."""
+    t, target = motion
+    keys = np.zeros_like(target)
+    s = Session()
+    user = User(kind, names) if kind else None
+    it = Interpreter(names, beta=beta)
+    it.extend(examples or [])
+    while s.passes < MAX_PASSES:
+        if np.all(np.abs(keys - target) <= TOL):
+            s.reached = True
+            break
+        s.passes += 1
+        evo = play(sim_factory, names, t, keys, "m") if user else None
+        for k in range(len(t)):
+            for _ in range(3 * len(names)):
+                err = target[k] - keys[k]
+                if np.all(np.abs(err) <= TOL):
+                    break
+                ctx = evo.at(float(t[k])) if evo else None
+                choice = user.choose(err, ctx.joints) if user else None
+                if choice is None:   # a slider: the worst joint, set as the user judges it
+                    j = int(np.argmax(np.abs(err)))
+                    keys[k, j] += err[j] * (1 + rng.normal(0, PERCEIVE))
+                    s.sliders += 1
+                    s.interactions += 1
+                    continue
+                g, c = choice
+                meant = c * (1 + rng.normal(0, PERCEIVE)) * g.direction
+                press = {g.sensor: max(0.02, np.linalg.norm(meant) / RATE * (1 + rng.normal(0, PRESS_NOISE)))}
+                got = it.query(press, ctx).modification
+                s.touches += 1
+                s.interactions += 1
+                if got.any() and np.linalg.norm(got - meant) <= ACCEPT * np.linalg.norm(meant):
+                    keys[k] += got
+                    s.kept += 1
+                    continue
+                shown = meant + rng.normal(0, PERCEIVE * TOL, len(names)) * (np.abs(g.direction) > 0)
+                ex = Example(press, ctx, shown)
+                it.add(ex)
+                s.examples.append(ex)
+                keys[k] += shown
+                s.teachings += 1
+                s.interactions += 1
+        keys = np.clip(keys, -2.5, 2.5)
+    return s
+
+
+# -- figures -----------------------------------------------------------------------------------------------
+def table1(jump: list[Example], walk: list[Example], names: tuple[str, ...], beta: str = "normalised") -> list[dict]:
+    sets = {"JUMP": jump, "WALK": walk, "COMBINED": jump + walk}
+    rows = []
+    for train in sets:
+        ridge = Ridge(sets[train])
+        it = Interpreter(names, beta=beta)
+        it.extend(sets[train])
+        for test in sets:
+            rows.append({"train": train, "test": test, "unseen": {train, test} == {"JUMP", "WALK"},
+                         "ridge": mean_error(ridge.predict, sets[test]),
+                         "knn": mean_error(lambda tp, c: it.query(tp, c).modification, sets[test])})
+    return rows
+
+
+def query_time(names: tuple[str, ...], sensors: list[str], rng: np.random.Generator, n: int = 10_000,
+               queries: int = 2000) -> dict:
+    it = Interpreter(names)
+    j = len(names)
+    for _ in range(n):
+        pressed = rng.choice(sensors, size=int(rng.integers(1, 3)), replace=False)
+        it.add(Example({s: float(rng.uniform(0.1, 2)) for s in pressed},
+                       Context(rng.normal(0, 0.5, j), rng.normal(0, 0.1, 3), rng.normal(0, 0.1, 3)),
+                       rng.normal(0, 0.2, j)))
+    probes = []
+    for _ in range(queries):
+        pressed = rng.choice(sensors, size=int(rng.integers(1, 4)), replace=False)
+        probes.append(({s: float(rng.uniform(0.1, 2)) for s in pressed},
+                       Context(rng.normal(0, 0.5, j), rng.normal(0, 0.1, 3), rng.normal(0, 0.1, 3))))
+    wall, cpu = [], []
+    for touch, ctx in probes:
+        t0, c0 = time.perf_counter(), time.thread_time()
+        it.query(touch, ctx)
+        cpu.append(time.thread_time() - c0)
+        wall.append(time.perf_counter() - t0)
+    # the goal is checked on the thread's CPU time: on a shared machine the wall time's tail is other processes
+    w, c = np.array(wall) * 1000.0, np.array(cpu) * 1000.0
+    return {"p50": float(np.percentile(c, 50)), "p99": float(np.percentile(c, 99)),
+            "wall_p50": float(np.percentile(w, 50)), "wall_p99": float(np.percentile(w, 99)), "examples": n}
+
+
+def run(quick: bool = False, seed: int = 2) -> dict:
+    body = load_body("op3")
+    names = tuple(body.names)
+    rng = np.random.default_rng(seed)
+    motions = targets(names, rng)
+    factory = lambda: BodySim(body, fixed_base=True, touch=False)   # noqa: E731
+    slider = {m: develop(None, motions[m], names, factory, rng) for m in MOTIONS}
+    out: dict = {"table1": [], "interactions": {}, "by_user": {}, "literal": {}}
+    total_touch = 0
+    for kind in KINDS:
+        sessions = {m: develop(kind, motions[m], names, factory, rng) for m in MOTIONS}
+        total_touch += sum(x.interactions for x in sessions.values())
+        out["by_user"][kind] = {m: {k: getattr(x, k) for k in ("interactions", "touches", "kept", "teachings",
+                                                               "sliders", "passes", "reached")}
+                                for m, x in sessions.items()}
+        for row in table1(sessions["jump"].examples, sessions["walk"].examples, names):
+            out["table1"].append({"user": kind, **row})
+        if not quick:
+            lit = {m: develop(kind, motions[m], names, factory, rng, beta="literal") for m in MOTIONS}
+            out["literal"][kind] = {
+                "interactions": sum(x.interactions for x in lit.values()),
+                "unseen_knn": [r["knn"] for r in table1(sessions["jump"].examples, sessions["walk"].examples,
+                                                         names, beta="literal") if r["unseen"]]}
+    out["interactions"] = {"touch": total_touch / len(KINDS),
+                           "slider": sum(x.interactions for x in slider.values()),
+                           "slider_reached": all(x.reached for x in slider.values())}
+    out["_slider"] = slider
+    out["query_ms"] = query_time(names, body.touch_faces(), rng, queries=500 if quick else 2000)
+    return out
+
+
+def main(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(prog="sbd bench touch", description=__doc__)
+    parser.add_argument("--json", action="store_true", help="print the figures as one JSON line last")
+    parser.add_argument("--quick", action="store_true", help="leave out the literal-β runs (a test's budget)")
+    args = parser.parse_args(argv)
+    out = run(quick=args.quick)
+    failed = False
+    print(f"{'user':10} {'train':9} {'test':9} {'ridge':>9} {'knn':>9}")
+    for r in out["table1"]:
+        ok = r["knn"] < r["ridge"] or not r["unseen"]
+        failed |= not ok
+        print(f"{r['user']:10} {r['train']:9} {r['test']:9} {r['ridge']:9.4f} {r['knn']:9.4f}"
+              f"{('  unseen ' + ('ok' if ok else 'FAIL')) if r['unseen'] else ''}")
+    for kind, m in out["by_user"].items():
+        print(f"{kind:10} " + "  ".join(
+            f"{name}: {x['interactions']} ({x['touches']} touches, {x['kept']} kept, {x['teachings']} taught, "
+            f"{x['sliders']} sliders{'' if x['reached'] else ', NOT REACHED'})" for name, x in m.items()))
+        failed |= not all(x["reached"] for x in m.values())
+        if kind in out["literal"]:
+            lit = out["literal"][kind]
+            print(f"{'':10} literal β: {lit['interactions']} interactions, unseen knn "
+                  + ", ".join(f"{e:.4f}" for e in lit["unseen_knn"]))
+    i = out["interactions"]
+    ok = i["touch"] <= GOALS["ratio"] * i["slider"] and i["slider_reached"]
+    failed |= not ok
+    print(f"slider     " + "  ".join(f"{m}: {x.interactions}" for m, x in out.pop("_slider").items()))
+    print(f"interactions (within {TOL} rad at every keyframe): touch {i['touch']:.1f} (mean of the user kinds), "
+          f"slider {i['slider']}  goal touch ≤ half  {'ok' if ok else 'FAIL'}")
+    q = out["query_ms"]
+    ok = q["p99"] <= GOALS["query_p99_ms"]
+    failed |= not ok
+    print(f"query, {q['examples']} examples: CPU p50 {q['p50']:.3f} ms, p99 {q['p99']:.3f} ms (wall p50 "
+          f"{q['wall_p50']:.3f}, p99 {q['wall_p99']:.3f})  goal ≤ 1 ms  "
+          f"{'ok' if ok else 'FAIL'}")
+    if args.json:
+        print(json.dumps(out))
+    return 1 if failed else 0
