@@ -57,6 +57,7 @@ SERVICES: Registry[type | Chosen] = Registry("service", "sbd.services", {
     "ui-buttons": "services.ui_buttons.service:UiButtonsService",
     "dashboard": "services.dashboard.service:DashboardService",
     "motions": "services.motions.service:MotionsService",
+    "touch": "services.motions.touch.service:TouchService",
 })
 
 
