@@ -12,6 +12,7 @@ import pytest
 from common.config import parse
 from services.motions.service import MotionsOptions, MotionsService
 from services.motions.touch.examples import ExampleStore
+from services.motions.touch.interpreter import Context, Example
 from services.motions.touch.service import TouchOptions, TouchService
 from support import Collector, wait_for, wait_status
 
@@ -167,7 +168,6 @@ def test_a_misread_is_undone_and_taught_by_moving_the_limp_robot(cycle, tmp_path
 
 
 def test_touches_without_a_pick_and_other_users_examples_change_nothing(serve, buses, tmp_path):
-    ExampleStore(tmp_path / "touch", "bob", NAMES)   # bob's store exists apart from ann's
     c = Cycle(serve, buses, tmp_path, user="ann")
     try:
         s = c.touched("j1/back", 0.2, 1)
@@ -178,5 +178,13 @@ def test_touches_without_a_pick_and_other_users_examples_change_nothing(serve, b
                                               "names": NAMES, "points": [[0.0, 0.0, 0.0], [0.2, 0.5, 0.0]]}})
         with pytest.raises(RuntimeError, match="play crouch first"):   # no context without a play
             c.call("touch", "pick", {"t": 0.0, "name": "crouch"})
+        c.play()
+        # bob taught j1/back; ann did not: her touch means nothing yet
+        bob = ExampleStore(tmp_path / "touch", "bob", NAMES)
+        bob.append(Example({"j1/back": 0.3}, Context.of([0.0, 0.0, 0.0]), np.array([0.0, 0.3, 0.0])), 0.0)
+        c.call("touch", "pick", {"t": 0.4})
+        s = c.touched("j1/back", 0.3, 2)
+        assert s["last"]["known"] is False and s["examples"] == 0
+        assert c.call("motions", "get")["current"] == 1
     finally:
         c.device.close()

@@ -40,6 +40,7 @@ REPLY_S = 5.0        # s a queryable waits for the loop to do its request
 POSE_TOL = 0.05      # rad: the robot has reached the posture it was sent to (before it goes limp); ours
 POSE_S = 3.0         # s the robot gets to reach it at most; ours
 MOTIONS_S = 3.0      # s a call to the motions service may take
+SHOWN_TOL = 0.01     # rad: the robot shows the posture it was sent; ours
 PLAYING_S = 0.25     # s after the last target during which the motion still counts as playing; ours
 
 
@@ -105,6 +106,8 @@ class TouchService(Service):
         self.limp: list[str] = []
         self.posing: tuple[np.ndarray, float] | None = None   # (body posture, deadline) before going limp
         self.watcher: MoveWatcher | None = None
+        self.showing: tuple[list[str], list[float], float] | None = None   # (joints, positions, deadline)
+        self._next_show = 0.0
         self.last: dict | None = None
         self.counts = {"patterns": 0, "interpreted": 0, "unknown": 0, "applied": 0, "unpicked": 0,
                        "while_playing": 0, "teachings": 0, "sliders": 0, "picks": 0}
@@ -178,19 +181,21 @@ class TouchService(Service):
             self.builder.edge(edge["sensor"], edge["pressed"], edge["t"])   # repeats counted by the builder
         pattern = self.builder.poll(now)
         if pattern is not None:
-            try:
-                self._on_pattern(pattern)
-            except (TouchError, ProgramError, RuntimeError) as exc:
-                self.last = {"touch": pattern.durations, "error": str(exc)}
-                self.log.warning("touch %s: %s", pattern.durations, exc)
+            self._on_pattern(pattern)
         self._teach_by_hand(now)
+        self._keep_showing(now)
 
     def _on_pattern(self, p: TouchPattern) -> None:
-        self.counts["patterns"] += 1
-        with self._lock:   # program/<robot> may be a second late: a target just sent also says it plays
-            playing = bool(self.program_msg and self.program_msg.get("playing")) or \
-                time.time() - self.last_target < PLAYING_S
-        if playing:   # a foot stepping, a hand brushing the robot while it plays: not a touch on an instant
+        try:
+            self._handle(p)
+        except (TouchError, ProgramError, RuntimeError) as exc:   # the motions service refused or is gone
+            self.last = {"touch": p.durations, "error": str(exc)}
+            self.log.warning("touch %s: %s", p.durations, exc)
+        finally:   # counted once handled: whoever waits on the count reads what it did
+            self.counts["patterns"] += 1
+
+    def _handle(self, p: TouchPattern) -> None:
+        if self._playing():   # a foot stepping, a hand brushing the robot while it plays: not a touch on an instant
             self.counts["while_playing"] += 1
             return
         pick = self.pick
@@ -206,17 +211,24 @@ class TouchService(Service):
         got = it.query(p.durations, pick.context)
         self.counts["interpreted"] += 1
         mod = self._to_program(got.modification, pick.names)
-        self.last = {"touch": p.durations, "known": got.known, "examples": int(got.used.size),
-                     "modification": dict(zip(pick.names, mod.tolist())), "t": pick.t, "program": pick.program}
+        last = {"touch": p.durations, "known": got.known, "examples": int(got.used.size),
+                "modification": dict(zip(pick.names, mod.tolist())), "t": pick.t, "program": pick.program}
+        self.applied = None
         if not got.known:   # no example applies: nothing changes (the w = 0 rule)
             self.counts["unknown"] += 1
-            self.applied = None
-            return
-        before = pick.posture
-        version = self._set_keyframe(pick, before + mod)
-        self.applied = {"version": version, "before": before}
-        self.counts["applied"] += 1
-        self.last["version"] = version
+        else:
+            before = pick.posture
+            last["version"] = self._set_keyframe(pick, before + mod)
+            self.applied = {"version": last["version"], "before": before}
+            self.counts["applied"] += 1
+        self.last = last   # whole, once it is done: status is read from other threads
+
+    def _playing(self) -> bool:
+        """Targets are coming, or program/<robot> said it plays after the last one (it is republished once a
+        second, so a message older than the last target may be from before the play ended)."""
+        with self._lock:
+            msg, last = self.program_msg, self.last_target
+        return time.time() - last < PLAYING_S or bool(msg and msg["playing"] and msg["t"] > last)
 
     def _teach_by_hand(self, now: float) -> None:
         if self.posing is not None:
@@ -225,7 +237,7 @@ class TouchService(Service):
                 joints = self.joints
             reached = joints is not None and np.max(np.abs(joints[1] - posture)) <= POSE_TOL
             if reached or now >= deadline:
-                self.posing = None
+                self.posing = self.showing = None   # a joints command would engage the joints again
                 self.cmd.put({"t": time.time(), "kind": "limp", "name": list(self.limp)})
                 self.watcher = MoveWatcher(joints[1] if joints is not None else posture, self.options.move_tol,
                                            self.options.still_tol, self.options.settle)
@@ -404,13 +416,28 @@ class TouchService(Service):
         return pick.version
 
     def _show(self, pick: Pick, force: bool = False) -> None:
-        """Pose the robot at the picked instant (limp joints stay limp while teaching by hand)."""
+        """Pose the robot at the picked instant (limp joints stay limp while teaching by hand): the command is
+        repeated every tick until the robot is there (a device's watchdog holds a robot whose commands stop)."""
         if not (self.options.show or force):
             return
         names = [n for n in pick.names if not (self.teaching and n in self.limp and self.watcher is not None)]
         if names:
-            self.cmd.put({"t": time.time(), "kind": "joints", "name": names,
-                          "position": [float(pick.posture[pick.names.index(n)]) for n in names]})
+            self.showing = (names, [float(pick.posture[pick.names.index(n)]) for n in names],
+                            time.time() + POSE_S)
+
+    def _keep_showing(self, now: float) -> None:
+        if self.showing is None:
+            return
+        names, pos, deadline = self.showing
+        with self._lock:
+            joints, body = self.joints, self.names
+        if now >= deadline or self._playing() or (joints is not None and max(
+                abs(joints[1][body.index(n)] - v) for n, v in zip(names, pos)) <= SHOWN_TOL):
+            self.showing = None
+            return
+        if now >= self._next_show:   # once a period: touch edges wake the loop more often
+            self.cmd.put({"t": now, "kind": "joints", "name": names, "position": pos})
+            self._next_show = now + 1.0 / self.rate_hz
 
     def _motions(self, op: str, request: dict) -> dict:
         return self.bus.call(self.bus.keys.srv("motions", self.options.motions or self.options.robot, op),
