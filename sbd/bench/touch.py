@@ -48,6 +48,8 @@ PRESS_NOISE = 0.05    # relative error of a press time (ours)
 ACCEPT = 0.35         # a reading within this fraction of what was meant is kept (ours)
 FIT = 0.6             # a gesture is used when it explains this cosine of the limb's error (ours)
 MAX_PASSES = 40
+TEACHINGS = ("limb", "direction")   # what a teaching shows: the whole limb posed by hand, or only the gesture's
+                                    # direction (the first model of this bench); docs/TOUCH.md §7
 GOALS = {"ratio": 0.5, "query_p99_ms": 1.0}
 KINDS = ("fixed", "elastic", "primitive")
 MOTIONS = ("jump", "walk")
@@ -208,7 +210,8 @@ def play(sim_factory: Callable[[], BodySim], names: tuple[str, ...], t: np.ndarr
 
 
 def develop(kind: str | None, motion: tuple[np.ndarray, np.ndarray], names: tuple[str, ...], sim_factory,
-            rng: np.random.Generator, beta: str = "normalised", examples: list[Example] | None = None) -> Session:
+            rng: np.random.Generator, beta: str = "normalised", examples: list[Example] | None = None,
+            teach: str = "limb") -> Session:
     """One user (``kind``; None: the slider user) developing one motion from the neutral posture."""
     t, target = motion
     keys = np.zeros_like(target)
@@ -245,7 +248,12 @@ def develop(kind: str | None, motion: tuple[np.ndarray, np.ndarray], names: tupl
                     keys[k] += got
                     s.kept += 1
                     continue
-                shown = meant + rng.normal(0, PERCEIVE * TOL, len(names)) * (np.abs(g.direction) > 0)
+                # the limp limb moved by hand goes where the user wants it: every joint of the limb at once, as
+                # judged (one interaction; seed 002's teaching poses the limb, it does not show one direction)
+                limb = np.zeros(len(names), bool)
+                limb[[user.index[j] for j in LIMBS[g.limb]]] = True
+                shown = np.where(limb, err * (1 + rng.normal(0, PERCEIVE, len(names))), 0.0) if teach == "limb" \
+                    else meant + rng.normal(0, PERCEIVE * TOL, len(names)) * (np.abs(g.direction) > 0)
                 ex = Example(press, ctx, shown)
                 it.add(ex)
                 s.examples.append(ex)
@@ -297,17 +305,17 @@ def query_time(names: tuple[str, ...], sensors: list[str], rng: np.random.Genera
             "wall_p50": float(np.percentile(w, 50)), "wall_p99": float(np.percentile(w, 99)), "examples": n}
 
 
-def run(quick: bool = False, seed: int = 2) -> dict:
+def run(quick: bool = False, seed: int = 2, teach: str = "limb") -> dict:
     body = load_body("op3")
     names = tuple(body.names)
     rng = np.random.default_rng(seed)
     motions = targets(names, rng)
     factory = lambda: BodySim(body, fixed_base=True, touch=False)   # noqa: E731
     slider = {m: develop(None, motions[m], names, factory, rng) for m in MOTIONS}
-    out: dict = {"table1": [], "interactions": {}, "by_user": {}, "literal": {}}
+    out: dict = {"table1": [], "interactions": {}, "by_user": {}, "literal": {}, "teach": teach}
     total_touch = 0
     for kind in KINDS:
-        sessions = {m: develop(kind, motions[m], names, factory, rng) for m in MOTIONS}
+        sessions = {m: develop(kind, motions[m], names, factory, rng, teach=teach) for m in MOTIONS}
         total_touch += sum(x.interactions for x in sessions.values())
         out["by_user"][kind] = {m: {k: getattr(x, k) for k in ("interactions", "touches", "kept", "teachings",
                                                                "sliders", "passes", "reached")}
@@ -315,7 +323,7 @@ def run(quick: bool = False, seed: int = 2) -> dict:
         for row in table1(sessions["jump"].examples, sessions["walk"].examples, names):
             out["table1"].append({"user": kind, **row})
         if not quick:
-            lit = {m: develop(kind, motions[m], names, factory, rng, beta="literal") for m in MOTIONS}
+            lit = {m: develop(kind, motions[m], names, factory, rng, beta="literal", teach=teach) for m in MOTIONS}
             out["literal"][kind] = {
                 "interactions": sum(x.interactions for x in lit.values()),
                 "unseen_knn": [r["knn"] for r in table1(sessions["jump"].examples, sessions["walk"].examples,
@@ -332,8 +340,11 @@ def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="sbd bench touch", description=__doc__)
     parser.add_argument("--json", action="store_true", help="print the figures as one JSON line last")
     parser.add_argument("--quick", action="store_true", help="leave out the literal-β runs (a test's budget)")
+    parser.add_argument("--teach", choices=TEACHINGS, default="limb",
+                        help="what a teaching shows: the whole limb posed by hand (default), or only the gesture's "
+                             "direction")
     args = parser.parse_args(argv)
-    out = run(quick=args.quick)
+    out = run(quick=args.quick, teach=args.teach)
     failed = False
     print(f"{'user':10} {'train':9} {'test':9} {'ridge':>9} {'knn':>9}")
     for r in out["table1"]:

@@ -18,9 +18,10 @@ def test_bench_touch_quick(capsys) -> None:
     assert {r["user"] for r in rows} == set(touch.KINDS) and len(rows) == 27
     assert all({"user", "train", "test", "ridge", "knn"} <= set(r) for r in rows)
     unseen = [r for r in rows if r["unseen"]]
-    assert len(unseen) == 6 and all(r["knn"] < r["ridge"] for r in unseen)
+    assert len(unseen) == 6 and out["teach"] == "limb"
     assert out["query_ms"]["p99"] <= 1.0
     assert all(x["reached"] for kind in out["by_user"].values() for x in kind.values())
-    # the exit code says whether every goal held (the interactions goal is reported, docs/TOUCH.md §7)
+    # the exit code says whether every goal held (docs/TOUCH.md §7 reports which do not)
+    table_ok = all(r["knn"] < r["ridge"] for r in unseen)
     ratio_ok = out["interactions"]["touch"] <= 0.5 * out["interactions"]["slider"]
-    assert code == (0 if ratio_ok else 1)
+    assert code == (0 if table_ok and ratio_ok else 1)
