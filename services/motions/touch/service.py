@@ -106,7 +106,8 @@ class TouchService(Service):
         self.limp: list[str] = []
         self.posing: tuple[np.ndarray, float] | None = None   # (body posture, deadline) before going limp
         self.watcher: MoveWatcher | None = None
-        self.showing: tuple[list[str], list[float], float] | None = None   # (joints, positions, deadline)
+        self.showing: tuple[list[str], list[float], float, bool] | None = None   # (joints, positions, deadline,
+                                                                                  # sent once)
         self._next_show = 0.0
         self.last: dict | None = None
         self.counts = {"patterns": 0, "interpreted": 0, "unknown": 0, "applied": 0, "unpicked": 0,
@@ -423,21 +424,23 @@ class TouchService(Service):
         names = [n for n in pick.names if not (self.teaching and n in self.limp and self.watcher is not None)]
         if names:
             self.showing = (names, [float(pick.posture[pick.names.index(n)]) for n in names],
-                            time.time() + POSE_S)
+                            time.time() + POSE_S, False)
 
     def _keep_showing(self, now: float) -> None:
         if self.showing is None:
             return
-        names, pos, deadline = self.showing
+        names, pos, deadline, sent = self.showing
         with self._lock:
             joints, body = self.joints, self.names
-        if now >= deadline or self._playing() or (joints is not None and max(
+        # sent once at least: a limp joint already where it should be is engaged only by a command naming it
+        if now >= deadline or self._playing() or (sent and joints is not None and max(
                 abs(joints[1][body.index(n)] - v) for n, v in zip(names, pos)) <= SHOWN_TOL):
             self.showing = None
             return
         if now >= self._next_show:   # once a period: touch edges wake the loop more often
             self.cmd.put({"t": now, "kind": "joints", "name": names, "position": pos})
             self._next_show = now + 1.0 / self.rate_hz
+            self.showing = (names, pos, deadline, True)
 
     def _motions(self, op: str, request: dict) -> dict:
         return self.bus.call(self.bus.keys.srv("motions", self.options.motions or self.options.robot, op),
