@@ -56,6 +56,7 @@ SERVICES: Registry[type | Chosen] = Registry("service", "sbd.services", {
     "device": Chosen("driver", DRIVERS),
     "ui-buttons": "services.ui_buttons.service:UiButtonsService",
     "dashboard": "services.dashboard.service:DashboardService",
+    "foxglove": "services.dashboard.foxglove_service:FoxgloveBridge",
     "motions": "services.motions.service:MotionsService",
 })
 

@@ -1,114 +1,62 @@
-"""Session recordings: every message of a session in an MCAP file, and how a replay schedules them again.
+"""Session recordings: reading the MCAP files of ``sbd record``, and how a replay schedules their messages again.
 
-File layout (written by ``sbd record``, read by ``sbd run tracker --source replay``):
+``sbd record`` writes (docs/FOXGLOVE.md §2; the writer is ``sbd/record.py``'s, the channels
+``services/dashboard/foxglove``'s), ``sbd run tracker --source replay`` reads:
 
-- one MCAP channel per key (topic = the full key, ``sbd/<session>/pose/person``), message encoding ``msgpack``,
-  no schema (schema id 0); the payload bytes exactly as they were received;
-- ``log_time``: when the recorder received the message (ns since the epoch); ``publish_time``: the message's own
-  ``t`` when it has a numeric one, else the receive time; ``sequence``: a per-key counter from 0;
-- one metadata record ``sbd`` = ``{session, recorder, version, started}``;
-- zstd-compressed chunks, closed every ``flush_interval`` seconds (and when they reach ``chunk_size``) and flushed
-  to the disk with fsync, so a crash loses at most the last interval; such a file has no summary or footer, and
-  ``read_session`` reads it anyway, up to its last whole chunk.
+- **version 2** (metadata ``sbd.version`` "2"): one JSON channel per key, topic = the full key
+  (``sbd/<session>/pose/person``), schema ``sbd.<channel>`` (JSON Schema), each message the payload as
+  validated; payloads that broke their schema on the ``/sbd/invalid`` channel as ``{key, reason, payload}``
+  (the bytes in base64); Foxglove's own channels beside them (``/pose/...``, ``/tf``, ``/arena``: topics not
+  under ``sbd/``, not read back here);
+- **version 1** (before Foxglove): one channel per key, message encoding ``msgpack``, no schema, the payload
+  bytes as received; ``publish_time`` the message's ``t``.
+
+Both: ``log_time`` is when the recorder received the message (ns since the epoch); one metadata record ``sbd`` =
+``{session, recorder, version, started}``; compressed chunks flushed to the disk every ``--flush-interval``, so a
+file cut short by a crash has no summary or footer and ``read_session`` reads it anyway, up to its last whole
+chunk. Every message comes back as MessagePack bytes (version 2's JSON re-packed), as a receiver would get it.
 
 No Zenoh here (docs/CONVENTIONS.md).
 """
 from __future__ import annotations
 
+import base64
+import binascii
+import json
 import math
-import os
-import time
-from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, BinaryIO, Iterator
+from typing import Any, Iterator
 
 import msgpack
-from mcap.records import Channel, Message, Metadata
+from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
-from mcap.writer import CompressionType, Writer
 
-MESSAGE_ENCODING = "msgpack"
 METADATA_NAME = "sbd"
-VERSION = "1"
+MSGPACK = "msgpack"              # version 1's message encoding
+JSON = "json"                    # version 2's
+INVALID_SCHEMA = "sbd.invalid"   # version 2: the payloads that broke their schema
+KEY_PREFIX = "sbd/"              # a session's own channels (their topic is the key)
 
 
 class SessionFileError(ValueError):
     """A file that is not a session recording; the message names it."""
 
 
-def message_time(data: bytes) -> float | None:
-    """The ``t`` of a MessagePack map, if it has a finite numeric one."""
-    try:
-        msg = msgpack.unpackb(data, raw=False, strict_map_key=False)
-    except Exception:
-        return None
+def message_time(msg: Any) -> float | None:
+    """The ``t`` of a decoded message, if it has a finite numeric one."""
     t = msg.get("t") if isinstance(msg, dict) else None
     if isinstance(t, (int, float)) and not isinstance(t, bool) and math.isfinite(t):
         return float(t)
     return None
 
 
-class SessionWriter:
-    """Appends received messages to an MCAP file; ``flush()`` makes everything so far safe on disk."""
-
-    def __init__(self, path: str | Path, session: str, chunk_size: int = 256 * 1024,
-                 metadata: dict[str, str] | None = None) -> None:
-        self.path = Path(path)
-        self._fh: BinaryIO = open(self.path, "wb")
-        self._writer = Writer(self._fh, chunk_size=chunk_size, compression=CompressionType.ZSTD)
-        self._writer.start(profile="", library="sbd record")
-        self._writer.add_metadata(METADATA_NAME, {"session": session, "recorder": "sbd record", "version": VERSION,
-                                                  "started": f"{time.time():.6f}", **(metadata or {})})
-        self._channels: dict[str, int] = {}
-        self.counts: Counter[str] = Counter()
-        self.total = 0     # messages written
-        self.flushed = 0   # messages safe on the disk
-        self.closed = False
-
-    def write(self, key: str, data: bytes, received: float) -> None:
-        """One message: ``key``, its payload bytes, its receive time (``time.time()`` seconds)."""
-        channel = self._channels.get(key)
-        if channel is None:
-            channel = self._writer.register_channel(key, MESSAGE_ENCODING, 0)
-            self._channels[key] = channel
-        log_ns = int(received * 1e9)
-        t = message_time(data)
-        self._writer.add_message(channel, log_time=log_ns, data=data,
-                                 publish_time=int(t * 1e9) if t is not None and t > 0 else log_ns,
-                                 sequence=self.counts[key])
-        self.counts[key] += 1
-        self.total += 1
-
-    def flush(self) -> None:
-        """Close the chunk in progress and push it to the disk (fsync); nothing to do when nothing is new."""
-        if self.flushed == self.total:
-            return
-        self._writer.flush()
-        self._fh.flush()
-        os.fsync(self._fh.fileno())
-        self.flushed = self.total
-
-    def close(self) -> None:
-        """Write the summary and footer (a complete, indexed MCAP file)."""
-        if self.closed:
-            return
-        self.closed = True
-        try:
-            self._writer.finish()
-            self._fh.flush()
-            os.fsync(self._fh.fileno())
-            self.flushed = self.total
-        finally:
-            self._fh.close()
-
-
 @dataclass(frozen=True)
 class Recorded:
     key: str
-    data: bytes
+    data: bytes       # the payload, MessagePack
     received: float   # receive time, s (log_time)
-    published: float  # the message's t (publish_time), s
+    published: float  # the message's t, s (the receive time for a message without one)
 
 
 def read_metadata(path: str | Path) -> dict[str, str]:
@@ -122,17 +70,39 @@ def read_metadata(path: str | Path) -> dict[str, str]:
 
 
 def read_session(path: str | Path) -> Iterator[Recorded]:
-    """Every message in file order (the order they were received); a file cut short by a crash is read up to its
-    last whole chunk."""
-    channels: dict[int, str] = {}
+    """Every message of the session in file order (the order they were received), from a file of either
+    version; a file cut short by a crash is read up to its last whole chunk."""
+    schemas: dict[int, str] = {}
+    channels: dict[int, tuple[str, str]] = {}  # id -> (topic, how to read it: MSGPACK, JSON or INVALID_SCHEMA)
     for record in _records(path):
-        if isinstance(record, Channel):
-            channels[record.id] = record.topic
+        if isinstance(record, Schema):
+            schemas[record.id] = record.name
+        elif isinstance(record, Channel):
+            if record.message_encoding == MSGPACK:
+                channels[record.id] = (record.topic, MSGPACK)
+            elif record.message_encoding == JSON and schemas.get(record.schema_id) == INVALID_SCHEMA:
+                channels[record.id] = (record.topic, INVALID_SCHEMA)
+            elif record.message_encoding == JSON and record.topic.startswith(KEY_PREFIX):
+                channels[record.id] = (record.topic, JSON)
         elif isinstance(record, Message):
-            key = channels.get(record.channel_id)
-            if key is None:
+            found = channels.get(record.channel_id)
+            if found is None:
                 continue
-            yield Recorded(key, bytes(record.data), record.log_time / 1e9, record.publish_time / 1e9)
+            key, how = found
+            received = record.log_time / 1e9
+            if how == MSGPACK:
+                yield Recorded(key, bytes(record.data), received, record.publish_time / 1e9)
+                continue
+            try:
+                msg = json.loads(record.data)
+                if how == INVALID_SCHEMA:
+                    key, data = msg["key"], base64.b64decode(msg["payload"], validate=True)
+                    yield Recorded(key, data, received, received)
+                    continue
+            except (ValueError, KeyError, TypeError, binascii.Error):
+                continue  # not what the writer writes: nothing to replay
+            t = message_time(msg)
+            yield Recorded(key, msgpack.packb(msg, use_bin_type=True), received, received if t is None else t)
 
 
 def _records(path: str | Path) -> Iterator[Any]:

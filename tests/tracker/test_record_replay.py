@@ -1,10 +1,12 @@
-"""`sbd record` → MCAP → `sbd run tracker --source replay`: the file layout, crash safety, the replay clock, and the
-round trip over Zenoh reproducing every message (same keys, same payloads except t, same order, same timing)."""
+"""`sbd record` → MCAP → `sbd run tracker --source replay`: the file layout, crash safety, the replay clock, the
+files of before Foxglove (version 1, msgpack) read and replayed as the new ones, and the round trip over Zenoh
+reproducing every message (same keys, same payloads except t, same order, same timing)."""
 import math
 import re
 import shutil
 import signal
 import time
+from pathlib import Path
 
 import msgpack
 import pytest
@@ -14,10 +16,12 @@ from common import messages
 from common.bus import ENCODING, QOS, Bus, BusConfig
 from common.config import ConfigError, parse
 from common.keys import parse_key
+from sbd.record import SessionWriter
 from services.tracker.replay import ReplayOptions, ReplayTracker
-from services.tracker.session_file import (ReplayClock, SessionFileError, SessionWriter, read_metadata,
-                                           read_session)
-from support import free_port, wait_for, wait_status
+from services.tracker.session_file import ReplayClock, SessionFileError, read_metadata, read_session
+from support import Collector, free_port, peer_bus, wait_for, wait_status
+
+V1 = Path(__file__).parent / "data" / "v1.mcap"  # written by the msgpack recorder of before Foxglove (version 1)
 
 TRACKER_CHANNELS = ("pose", "joints", "points")
 BAD = b"\xc1"  # not MessagePack: recorded as received, never replayed
@@ -42,18 +46,19 @@ def test_writer_and_reader_round_trip(tmp_path):
     assert [r.received for r in got] == pytest.approx([200.0 + k for k in range(len(sent))])
     assert [r.published for r in got][:4] == pytest.approx([100.0, 100.5, 101.0, 102.0])
     assert got[-1].published == pytest.approx(got[-1].received)  # no t: the receive time
-    assert read_metadata(path)["session"] == "lab1"
+    assert read_metadata(path)["session"] == "lab1" and read_metadata(path)["version"] == "2"
     assert dict(w.counts) == {"sbd/lab1/pose/person": 4, "sbd/lab1/mode": 1}
-    # the standard reader reads it too (summary, one channel per key, msgpack, no schema)
+    # the standard reader reads it too: one JSON-schema'd channel per key, the invalid one apart, Foxglove's beside
     from mcap.reader import make_reader
 
     with open(path, "rb") as fh:
-        reader = make_reader(fh)
-        summary = reader.get_summary()
-        channels = {c.topic: c for c in summary.channels.values()}
-        assert set(channels) == {"sbd/lab1/pose/person", "sbd/lab1/mode"}
-        assert all(c.message_encoding == "msgpack" and c.schema_id == 0 for c in channels.values())
-        assert summary.statistics.message_count == len(sent)
+        summary = make_reader(fh).get_summary()
+    channels = {c.topic: (c.message_encoding, summary.schemas[c.schema_id].name) for c in summary.channels.values()}
+    assert channels["sbd/lab1/pose/person"] == ("json", "sbd.pose") and channels["sbd/lab1/mode"] == ("json", "sbd.mode")
+    assert channels["/sbd/invalid"] == ("json", "sbd.invalid")
+    assert channels["/pose/person"] == ("protobuf", "foxglove.PoseInFrame")
+    by_topic = {c.topic: summary.statistics.channel_message_counts[i] for i, c in summary.channels.items()}
+    assert by_topic["sbd/lab1/pose/person"] == 3 and by_topic["/sbd/invalid"] == 1 and by_topic["/pose/person"] == 3
 
 
 def test_a_crashed_recording_reads_up_to_its_last_flush(tmp_path):
@@ -103,6 +108,54 @@ def test_replay_entity_and_entities_choose_the_ids(tmp_path):
     assert "pixels" in parse(ReplayOptions, ["--file", str(path)]).channels  # a trackers' channel by default
     with pytest.raises(ConfigError, match="option .entity.: invalid id"):
         parse(ReplayOptions, base + ["--entity", "Bad!"])
+
+
+def v1_as_v2(path):
+    """The version 1 file's messages written again by today's recorder (same keys, bytes, receive times)."""
+    w = SessionWriter(path, "lab1")
+    for rec in read_session(V1):
+        w.write(rec.key, rec.data, rec.received)
+    w.close()
+    return path
+
+
+def test_version_1_and_version_2_files_read_back_alike(tmp_path):
+    """A file of the msgpack recorder (before Foxglove) and the same session written today give the replay the
+    same messages: keys, receive times, payloads (the invalid one byte for byte)."""
+    old = list(read_session(V1))
+    new = list(read_session(v1_as_v2(tmp_path / "v2.mcap")))
+    assert read_metadata(V1)["session"] == "lab1" and "version" in read_metadata(V1)
+    assert len(old) == 77 and sum(r.data == BAD for r in old) == 1
+    assert [(r.key, r.received) for r in new] == [(r.key, r.received) for r in old]
+    assert [r.data if r.data == BAD else msgpack.unpackb(r.data) for r in new] == \
+        [r.data if r.data == BAD else msgpack.unpackb(r.data) for r in old]
+    assert [r.published for r in new] == pytest.approx([r.published for r in old])
+
+
+@pytest.mark.parametrize("version", [1, 2])
+def test_replay_of_either_version_over_zenoh(version, serve, tmp_path):
+    """``--source replay`` on a version 1 file and on the same session in version 2: every tracker message sent,
+    the invalid one skipped, in order, with its payload."""
+    path = V1 if version == 1 else v1_as_v2(tmp_path / "v2.mcap")
+    served = serve(ReplayTracker(parse(ReplayOptions, ["--file", str(path), "--wait", "10", "--speed", "4",
+                                                       "--keep-time"])))
+    bus = peer_bus([served.endpoint])
+    try:
+        got = Collector()
+        bus.subscribe("pose", got, "*")
+        bus.subscribe("joints", got, "*")
+        expected = [(r.key.replace("lab1", "default"), msgpack.unpackb(r.data)) for r in read_session(V1)
+                    if r.key.split("/")[2] in TRACKER_CHANNELS and r.data != BAD]
+        status = wait_for(lambda: (s := wait_status(bus, "tracker", "replay")) and s["done"] and s, 15, "the replay")
+        assert status["sent"] == len(expected) == 74 and status["skipped"] == 1
+        got.wait(int(0.9 * len(expected)), 5)  # DROP streams: Zenoh may thin a few under load
+        received = [(key, msg) for _, key, msg in got.items]
+        assert all(item in expected for item in received)
+        per_key = by_key(received)
+        for key, msgs in by_key(expected).items():  # each key's messages in their recorded order
+            assert per_key.get(key, []) == [m for m in msgs if (key, m) in received]
+    finally:
+        bus.close()
 
 
 def test_replay_clock():
