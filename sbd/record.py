@@ -47,7 +47,8 @@ class SessionWriter:
         self._fh: BinaryIO = open(self.path, "wb")  # ours, not the SDK's: flush() fsyncs it
         context = foxglove.Context()  # this file's channels only: not the global context, not another writer's
         self._writer = foxglove.open_mcap(self._fh, context=context, writer_options=MCAPWriteOptions(
-            compression=MCAPCompression.Zstd, chunk_size=chunk_size, profile=""))
+            compression=MCAPCompression.Zstd, chunk_size=chunk_size, profile="",
+            compression_threads=0))  # chunks of 256 KiB: a thread per core buys nothing on a 2-core machine
         self._writer.write_metadata(METADATA_NAME, {"session": session, "recorder": "sbd record", "version": VERSION,
                                                     "started": f"{time.time():.6f}", **(metadata or {})})
         self.log = SessionLog(context, DashboardConfig(arena_m=arena_m))

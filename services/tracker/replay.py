@@ -1,7 +1,8 @@
 """``sbd run tracker --source replay --file FILE [--speed X] [--entity E] [--entities a,b]
 [--channels pose,joints,points,pixels] [--keep-time] [--loop] [--wait S] [--exit-at-end]``.
 
-Republishes a recording of ``sbd record`` in real time (or ``--speed`` times faster), so that a real session can
+Republishes a recording of ``sbd record`` (either layout, ``session_file``: the JSON channels of today's files or
+the msgpack ones of before Foxglove) in real time (or ``--speed`` times faster), so that a real session can
 be re-run against a new matcher. By default only the trackers' channels (``pose``, ``joints``, ``points``,
 ``pixels``);
 ``--channels`` chooses others (any channel but ``srv`` and ``alive``), ``--entity`` / ``--entities`` keep only
