@@ -83,31 +83,77 @@ def _object(schema: messages.Schema) -> dict:
     return out
 
 
+SCALARS = ("boolean", "string", "number", "integer")
+
+
+def foxglove_view(fragment: dict) -> dict | None:
+    """``fragment`` as Foxglove's JSON Schema reader takes it, or None when it cannot: that reader gives a
+    topic's fields their types from ``properties`` alone, and refuses the whole topic for a field whose ``type``
+    is not one word of SCALARS, ``object`` (with ``properties``) or ``array`` (of those) — no ``anyOf``, no
+    ``null``, no arrays of arrays. What it cannot read is left to the exact schema beside it (``json_schema``)."""
+    kind = fragment.get("type")
+    if kind in SCALARS:
+        return fragment
+    if kind == "object":
+        props = {k: v for k, v in ((k, foxglove_view(f)) for k, f in fragment.get("properties", {}).items()) if v}
+        return {**fragment, "properties": props}
+    if kind == "array":
+        items = foxglove_view(fragment.get("items", {}))
+        return {**fragment, "items": items} if items and items["type"] != "array" else None
+    return None
+
+
+def _bare(view: dict) -> dict:
+    """A view's type alone (its items' too): what Foxglove reads of it."""
+    out = {"type": view["type"]}
+    if "items" in view:
+        out["items"] = _bare(view["items"])
+    if "properties" in view:
+        out["properties"] = {k: _bare(v) for k, v in view["properties"].items()}
+    return out
+
+
+def _common(views: list[dict | None]) -> dict | None:
+    """One view of a field that several kinds have: theirs if they agree, else the type they share (looser
+    than each: the exact kinds still apply), else None."""
+    if None in views:
+        return None
+    if all(v == views[0] for v in views):
+        return views[0]
+    bare = [_bare(v) for v in views]  # type: ignore[arg-type]  # no None left
+    return bare[0] if all(b == bare[0] for b in bare) else None
+
+
 def schema_name(channel: str) -> str:
     return SCHEMA_PREFIX + channel.replace("/", ".")
 
 
 def json_schema(channel: str) -> dict:
-    """The JSON Schema of ``channel``'s payload (docs/WIRE.md §2), named ``schema_name(channel)``. A payload
-    whose ``kind`` selects its fields (targets, commands) is one of its kinds (``oneOf``); ``properties`` then
-    lists every kind's fields, those that differ between kinds as ``anyOf``, for Foxglove's field lists."""
+    """The JSON Schema of ``channel``'s payload (docs/WIRE.md §2), named ``schema_name(channel)``, in two layers:
+    ``properties`` lists the fields as Foxglove reads them (``foxglove_view``; a field it cannot read is left
+    out, and still shown in its messages), and ``allOf`` (``oneOf`` the kinds, for a payload whose ``kind``
+    selects its fields: targets, commands) holds the exact fields, which validators apply and Foxglove ignores."""
     schema = messages.SCHEMAS[channel]
-    if isinstance(schema, messages.Schema):
-        out = _object(schema)
-    else:
-        kinds = []
-        props: dict[str, list[dict]] = {}
-        for kind, sub in schema.kinds.items():
-            obj = _object(sub)
+    kinds = {"": schema} if isinstance(schema, messages.Schema) else schema.kinds
+    exact = []
+    views: dict[str, list[dict | None]] = {}
+    for kind, sub in kinds.items():
+        obj = _object(sub)
+        if kind:
             obj["properties"]["kind"] = {"const": kind}
-            kinds.append(obj)
-            for name, frag in obj["properties"].items():
-                if name != "kind" and frag not in props.setdefault(name, []):
-                    props[name].append(frag)
-        merged = {name: frags[0] if len(frags) == 1 else {"anyOf": frags} for name, frags in props.items()}
-        out = {"type": "object", "properties": {"kind": {"type": "string", "enum": list(schema.kinds)}, **merged},
-               "required": ["t", "kind"], "oneOf": kinds}
-    return {"title": schema_name(channel), **out}
+        exact.append(obj)
+        for name, fragment in obj["properties"].items():
+            views.setdefault(name, []).append(foxglove_view(fragment))
+    props = {name: view for name, found in views.items() if (view := _common(found))}
+    out: dict[str, Any] = {"title": schema_name(channel), "type": "object", "properties": props}
+    if isinstance(schema, messages.Schema):
+        out.update(required=exact[0]["required"], allOf=exact)
+        if "description" in exact[0]:
+            out["description"] = exact[0]["description"]
+    else:
+        props["kind"] = {"type": "string", "enum": list(kinds)}
+        out.update(required=["t", "kind"], oneOf=exact)
+    return out
 
 
 INVALID_JSON_SCHEMA = {

@@ -55,12 +55,43 @@ def key_of(channel, session="lab1"):
 
 
 # -- the JSON schemas ---------------------------------------------------------------------------------------------
+def foxglove_fields(schema, path=""):
+    """The fields Foxglove's JSON Schema reader (its mcap-support ``parseJsonSchema``) gives a topic, by the same
+    rules: an object needs ``"type": "object"`` and ``properties``; each field a ``type`` among boolean, string
+    (``contentEncoding`` only base64), number, integer, object, array of those but arrays; ``oneOf`` only of
+    number constants. Anything else makes the reader refuse the topic: ``AssertionError`` here, naming the field."""
+    assert schema.get("type") == "object", f"{path or 'root'}: type {schema.get('type')!r}"
+    fields = []
+    for name, field in schema["properties"].items():
+        where = f"{path}{name}"
+        if "oneOf" in field:
+            assert all(isinstance(a.get("const"), (int, float)) for a in field["oneOf"]), f"{where}: oneOf"
+            fields.append(where)
+            continue
+        kind = field.get("type")
+        if kind == "string":
+            assert field.get("contentEncoding") in (None, "base64"), where
+        elif kind == "object":
+            fields += foxglove_fields(field, where + ".")
+        elif kind == "array":
+            item = field["items"].get("type")
+            assert item in ("boolean", "string", "number", "integer", "object"), f"{where}: items {item!r}"
+            if item == "object":
+                fields += foxglove_fields(field["items"], where + "[].")
+        else:
+            assert kind in ("boolean", "number", "integer"), f"{where}: type {kind!r}"
+        fields.append(where)
+    return fields
+
+
 def test_every_channel_has_a_json_schema_that_agrees_with_its_validator():
     assert set(SAMPLES) == set(messages.SCHEMAS), "a channel of common/messages.py without a sample here"
     for channel, sample in SAMPLES.items():
         schema = fx.json_schema(channel)
         jsonschema.Draft202012Validator.check_schema(schema)
         assert schema["title"] == fx.schema_name(channel)
+        shown = foxglove_fields(schema)  # Foxglove reads it (a refused schema hides the whole topic)
+        assert "t" in shown and len(shown) >= len(sample) - 2, (channel, shown)
         check = jsonschema.Draft202012Validator(schema)
         assert check.is_valid(messages.validate(channel, dict(sample))), channel
         for field in (messages.SCHEMAS[channel].kinds[sample["kind"]] if "kind" in sample
@@ -74,6 +105,18 @@ def test_every_channel_has_a_json_schema_that_agrees_with_its_validator():
     mode = jsonschema.Draft202012Validator(fx.json_schema("mode"))
     assert not mode.is_valid({**SAMPLES["mode"], "mode": "dance"})
     assert fx.json_schema("mode")["properties"]["mode"]["enum"] == list(messages.MODES)
+    assert set(foxglove_fields(fx.json_schema("pose"))) == {"t", "x", "y", "theta"}
+    assert "points" in foxglove_fields(fx.json_schema("points"))  # a map of named points: an object to Foxglove
+    assert foxglove_fields(fx.INVALID_JSON_SCHEMA) == ["key", "reason", "payload"]
+    program = jsonschema.Draft202012Validator(fx.json_schema("program"))  # nullable: exact in allOf only
+    assert program.is_valid(SAMPLES["program"]) and program.is_valid({**SAMPLES["program"], "program": "wave"})
+    assert not program.is_valid({**SAMPLES["program"], "program": 3})
+    hand = jsonschema.Draft202012Validator(fx.json_schema("hand"))  # landmarks: arrays of arrays, exact in allOf
+    assert hand.is_valid({**SAMPLES["hand"], "landmarks": [[0.0, 0.0, 0.0]]})
+    assert not hand.is_valid({**SAMPLES["hand"], "landmarks": [[0.0, 0.0]]})
+    target = jsonschema.Draft202012Validator(fx.json_schema("target"))
+    assert not target.is_valid({**T, "kind": "effector", "position": [0.0, 0.0]})  # an effector's is 3 numbers
+    assert target.is_valid({**T, "kind": "effector", "position": [0.0, 0.0, 0.1]})
     cmd = jsonschema.Draft202012Validator(fx.json_schema("cmd"))
     assert not cmd.is_valid({**T, "kind": "drive", "v": 0.2})  # a kind's own required fields
     assert cmd.is_valid({**T, "kind": "stop"})
