@@ -22,7 +22,7 @@ class Handlers:
     def snapshot(self) -> dict:
         return {"mode": "idle"}
 
-    def press(self, client, button, pressed) -> dict:
+    def press(self, client, button, pressed, device=None) -> dict:
         self.presses.append(button)
         return {"ok": True}
 

@@ -21,7 +21,7 @@ from services.tracker.replay import ReplayOptions, ReplayTracker
 from services.tracker.session_file import ReplayClock, SessionFileError, read_metadata, read_session
 from support import Collector, free_port, peer_bus, wait_for, wait_status
 
-V1 = Path(__file__).parent / "data" / "v1.mcap"  # written by the msgpack recorder of before Foxglove (version 1)
+V1 = Path(__file__).parent / "fixtures" / "v1.mcap"  # written by the msgpack recorder of before Foxglove (version 1)
 
 TRACKER_CHANNELS = ("pose", "joints", "points")
 BAD = b"\xc1"  # not MessagePack: recorded as received, never replayed
