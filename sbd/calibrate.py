@@ -1,4 +1,4 @@
-"""``sbd calibrate <what>``: camera (floor homography / intrinsics), color (HSV ranges), dynamixel (joint ranges)."""
+"""``sbd calibrate <what>``: camera (floor homography / intrinsics), color (HSV ranges), hand (the workspace mapping's hand box), dynamixel (joint ranges)."""
 from __future__ import annotations
 
 import sys
@@ -6,6 +6,7 @@ import sys
 CALIBRATIONS = {
     "camera": "services.tracker.calibrate:camera_main",
     "color": "services.tracker.calibrate:color_main",
+    "hand": "services.tracker.hand:calibrate_main",
     "dynamixel": "services.devices.dynamixel.calibrate:main",
 }
 

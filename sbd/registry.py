@@ -38,6 +38,7 @@ SOURCES: Registry[type] = Registry("--source", "sbd.sources", {
     "replay": "services.tracker.replay:ReplayTracker",
     "aruco": "services.tracker.aruco:ArucoTracker",
     "color": "services.tracker.color:ColorTracker",
+    "hand": "services.tracker.hand:HandTracker",
 })
 DRIVERS: Registry[type] = Registry("--driver", "sbd.drivers", {
     "sim-create": "services.devices.sim.service:SimCreateService",

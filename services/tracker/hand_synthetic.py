@@ -1,0 +1,134 @@
+"""Synthetic hands with known ground truth (docs/HANDS.md §6): a coloured glove drawn into frames through a pinhole
+camera (for the ``marker`` backend's tests and benches), and the 21 MediaPipe hand landmarks of a hand pose (for
+the ``mediapipe`` backend's conversions and the sign recogniser). Nothing here is downloaded or learnt.
+
+The glove: the palm a disc of ``palm`` m diameter, five fingers (each narrower than half the palm, so the
+detector's palm core leaves them out) when open, none when closed; optionally a patch of a second colour on
+each fingertip (hidden in a fist).
+
+Landmarks follow MediaPipe's numbering: 0 wrist; thumb 1-4; index 5-8; middle 9-12; ring 13-16; pinky 17-20
+(knuckle, two joints, tip). Positions in the camera frame (docs/WIRE.md §10: x right, y up, z toward the
+camera), metres.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Iterable, Sequence
+
+import cv2
+import numpy as np
+
+from services.tracker.hand_detect import Pinhole
+from services.tracker.synthetic import draw_disc, floor_image, write_video
+
+GLOVE_BGR = (60, 200, 60)      # green: hue ~60 (OpenCV units)
+PATCH_BGR = (200, 60, 200)     # magenta: hue ~150
+GLOVE_HSV = "45-75/120-255/80-255"
+PATCH_HSV = "140-160/100-255/80-255"
+FINGER_ANGLES = (-80.0, -39.0, -13.0, 13.0, 39.0)  # degrees from straight up: thumb, index, middle, ring, pinky
+_SHIFT = 4
+
+
+def _poly(frame: np.ndarray, points: np.ndarray, bgr: tuple[int, int, int]) -> None:
+    pts = np.round(points * (1 << _SHIFT)).astype(np.int32).reshape(-1, 1, 2)
+    cv2.fillPoly(frame, [pts], bgr, cv2.LINE_AA, _SHIFT)
+
+
+def draw_hand(frame: np.ndarray, camera: Pinhole, position: Sequence[float], closed: bool, palm: float = 0.08,
+              glove: tuple[int, int, int] = GLOVE_BGR, patch: tuple[int, int, int] | None = None) -> float:
+    """Draw the glove with its palm centred on the camera-frame ``position`` (m); returns the palm's diameter
+    in pixels."""
+    u, v = camera.project(position)
+    depth = -position[2]
+    r = camera.fx * palm / 2 / depth
+    draw_disc(frame, (u, v), r, glove)
+    if not closed:
+        width, length = 0.36 * r, 1.25 * r
+        for k, angle in enumerate(FINGER_ANGLES):
+            a = math.radians(angle)
+            d = np.array([math.sin(a), -math.cos(a)])      # along the finger (image y is down)
+            n = np.array([-d[1], d[0]]) * width / 2
+            base = np.array([u, v]) + d * 0.7 * r
+            tip = base + d * (length * (0.8 if k == 0 else 1.0))
+            _poly(frame, np.array([base - n, base + n, tip + n, tip - n]), glove)
+            if patch is not None:
+                draw_disc(frame, tuple(tip - d * width * 0.6), width * 0.55, patch)
+    return 2 * r
+
+
+def hand_path(t: float, centre: Sequence[float] = (0.0, 0.0, -0.6), radius: float = 0.12,
+              depth_swing: float = 0.0, period: float = 4.0) -> list[float]:
+    """A camera-frame position (m) on a circle in front of the camera at time ``t`` (s), its depth swinging by
+    ``depth_swing`` m."""
+    a = 2 * math.pi * t / period
+    return [centre[0] + radius * math.cos(a), centre[1] + radius * math.sin(a),
+            centre[2] + depth_swing * math.sin(a / 2)]
+
+
+def render_hand_video(path: str | Path, camera: Pinhole, positions: Sequence[Sequence[float]],
+                      closed: Sequence[bool], fps: float = 30.0, patch: bool = False, seed: int = 0,
+                      size: tuple[int, int] = (640, 480)) -> int:
+    """An MJPG video of the glove at ``positions`` (open or ``closed`` per frame); returns the frames written."""
+    background = floor_image(size, seed)
+
+    def frames() -> Iterable[np.ndarray]:
+        for p, c in zip(positions, closed):
+            frame = background.copy()
+            draw_hand(frame, camera, p, c, patch=PATCH_BGR if patch else None)
+            yield frame
+
+    return write_video(path, frames(), fps)
+
+
+# -- landmarks ---------------------------------------------------------------------------------------------
+# an open right hand, palm toward the camera, fingers up: (x, y) in palm lengths (wrist to middle knuckle),
+# our approximation of a real hand's proportions
+_KNUCKLES = {1: (0.35, 0.25), 5: (0.30, 1.0), 9: (0.0, 1.0), 13: (-0.27, 0.95), 17: (-0.50, 0.85)}
+_SEGMENTS = {1: (0.45, 0.35, 0.3), 5: (0.45, 0.27, 0.22), 9: (0.5, 0.3, 0.24), 13: (0.45, 0.28, 0.22),
+             17: (0.35, 0.22, 0.2)}
+_DIRECTIONS = {1: -50.0, 5: -8.0, 9: 0.0, 13: 8.0, 17: 18.0}  # degrees from up, toward the thumb negative
+
+
+def hand_landmarks(position: Sequence[float] = (0.0, 0.0, -0.6), curl: Sequence[float] | float = 0.0,
+                   palm: float = 0.09, roll: float = 0.0, side: str = "right") -> np.ndarray:
+    """21 landmarks (camera frame, m) of a hand whose wrist-to-middle-knuckle length is ``palm`` m, its palm
+    centre (the mean of landmarks 0, 5, 9, 13, 17) at ``position``, turned by ``roll`` rad in the image plane,
+    each finger (thumb, index, middle, ring, pinky) curled by ``curl`` (0 straight, 1 a fist: the tip folded back
+    toward the palm)."""
+    curls = [float(curl)] * 5 if np.isscalar(curl) else [float(c) for c in curl]
+    if len(curls) != 5:
+        raise ValueError(f"curl: expected one number or five, got {len(curls)}")
+    pts = np.zeros((21, 3))
+    for f, base in enumerate((1, 5, 9, 13, 17)):
+        kx, ky = _KNUCKLES[base]
+        pts[base] = (kx, ky, 0.0)
+        heading = math.radians(_DIRECTIONS[base])
+        p = np.array([kx, ky, 0.0])
+        bend = curls[f] * (math.radians(100) if f == 0 else math.radians(115))  # per joint, our choice
+        for j, length in enumerate(_SEGMENTS[base]):
+            pitch = bend * (j + 1) / 1.0 if f else bend * (j + 1) / 2
+            # a finger bends toward the camera (+z) and back down the palm as it curls
+            up = math.cos(min(pitch, math.pi))
+            out = math.sin(min(pitch, math.pi))
+            p = p + length * np.array([math.sin(heading) * up, math.cos(heading) * up, out])
+            pts[base + 1 + j] = p
+    if side == "left":
+        pts[:, 0] *= -1
+    c, s = math.cos(roll), math.sin(roll)
+    pts[:, :2] = pts[:, :2] @ np.array([[c, s], [-s, c]])
+    pts *= palm
+    pts -= pts[[0, 5, 9, 13, 17]].mean(axis=0)
+    return pts + np.asarray(position, float)
+
+
+def project_landmarks(landmarks: np.ndarray, camera: Pinhole, size: tuple[int, int]) -> np.ndarray:
+    """MediaPipe's normalised image landmarks (x, y in 0..1 of the width and height; z relative to the wrist,
+    in units of the image width, smaller toward the camera) of camera-frame landmarks."""
+    w, h = size
+    out = np.zeros((len(landmarks), 3))
+    depth0 = -landmarks[0, 2]
+    for i, p in enumerate(landmarks):
+        u, v = camera.project(p)
+        out[i] = ((u + 0.5) / w, (v + 0.5) / h, -(p[2] - landmarks[0, 2]) * camera.fx / depth0 / w)
+    return out
