@@ -18,7 +18,8 @@ commands:
   demo                      the whole graph in simulation: teach a style, play it, report
   data ls|show|export|...   the matcher's datasets
   record --out FILE         record every message of a session (MCAP)
-  calibrate <what>          camera, color, dynamixel
+  calibrate <what>          camera, color, hand, dynamixel
+  signs teach|ls|forget     your own hand signs for commands (sbd run signs recognises them)
   bench <name>              benchmarks: bus, matcher, blend, ...
 """
 
@@ -49,6 +50,7 @@ COMMANDS = {
     "data": "sbd.data:main",
     "record": "sbd.record:main",
     "calibrate": "sbd.calibrate:main",
+    "signs": "services.ui_buttons.signs:main",
 }
 
 

@@ -58,6 +58,7 @@ SERVICES: Registry[type | Chosen] = Registry("service", "sbd.services", {
     "ui-buttons": "services.ui_buttons.service:UiButtonsService",
     "dashboard": "services.dashboard.service:DashboardService",
     "motions": "services.motions.service:MotionsService",
+    "signs": "services.ui_buttons.signs:SignsService",
 })
 
 

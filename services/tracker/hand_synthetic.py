@@ -96,30 +96,37 @@ def hand_landmarks(position: Sequence[float] = (0.0, 0.0, -0.6), curl: Sequence[
     centre (the mean of landmarks 0, 5, 9, 13, 17) at ``position``, turned by ``roll`` rad in the image plane,
     each finger (thumb, index, middle, ring, pinky) curled by ``curl`` (0 straight, 1 a fist: the tip folded back
     toward the palm)."""
-    curls = [float(curl)] * 5 if np.isscalar(curl) else [float(c) for c in curl]
-    if len(curls) != 5:
-        raise ValueError(f"curl: expected one number or five, got {len(curls)}")
-    pts = np.zeros((21, 3))
+    curls = np.full(5, float(curl)) if np.isscalar(curl) else np.asarray(curl, dtype=np.float64)
+    if curls.shape != (5,):
+        raise ValueError(f"curl: expected one number or five, got {curls.size}")
+    return hand_landmarks_many(np.asarray(position, float)[None], curls[None], palm, roll, side)[0]
+
+
+def hand_landmarks_many(positions: np.ndarray, curls: np.ndarray, palm: float = 0.09, roll: float = 0.0,
+                        side: str = "right") -> np.ndarray:
+    """``hand_landmarks`` of n frames at once: ``positions`` (n, 3), ``curls`` (n, 5) → (n, 21, 3)."""
+    positions, curls = np.asarray(positions, float).reshape(-1, 3), np.asarray(curls, float).reshape(-1, 5)
+    n = len(positions)
+    pts = np.zeros((n, 21, 3))
     for f, base in enumerate((1, 5, 9, 13, 17)):
         kx, ky = _KNUCKLES[base]
-        pts[base] = (kx, ky, 0.0)
         heading = math.radians(_DIRECTIONS[base])
-        p = np.array([kx, ky, 0.0])
-        bend = curls[f] * (math.radians(100) if f == 0 else math.radians(115))  # per joint, our choice
+        p = np.tile([kx, ky, 0.0], (n, 1))
+        pts[:, base] = p
+        bend = curls[:, f] * (math.radians(100) if f == 0 else math.radians(115))  # per joint, our choice
         for j, length in enumerate(_SEGMENTS[base]):
-            pitch = bend * (j + 1) / 1.0 if f else bend * (j + 1) / 2
+            pitch = np.minimum(bend * (j + 1) / (1.0 if f else 2.0), math.pi)
             # a finger bends toward the camera (+z) and back down the palm as it curls
-            up = math.cos(min(pitch, math.pi))
-            out = math.sin(min(pitch, math.pi))
-            p = p + length * np.array([math.sin(heading) * up, math.cos(heading) * up, out])
-            pts[base + 1 + j] = p
+            up, out = np.cos(pitch), np.sin(pitch)
+            p = p + length * np.column_stack([math.sin(heading) * up, math.cos(heading) * up, out])
+            pts[:, base + 1 + j] = p
     if side == "left":
-        pts[:, 0] *= -1
+        pts[..., 0] *= -1
     c, s = math.cos(roll), math.sin(roll)
-    pts[:, :2] = pts[:, :2] @ np.array([[c, s], [-s, c]])
+    pts[..., :2] = pts[..., :2] @ np.array([[c, s], [-s, c]])
     pts *= palm
-    pts -= pts[[0, 5, 9, 13, 17]].mean(axis=0)
-    return pts + np.asarray(position, float)
+    pts -= pts[:, [0, 5, 9, 13, 17]].mean(axis=1, keepdims=True)
+    return pts + positions[:, None, :]
 
 
 def project_landmarks(landmarks: np.ndarray, camera: Pinhole, size: tuple[int, int]) -> np.ndarray:
