@@ -255,15 +255,17 @@ def calibrate_main(argv: list[str]) -> int:
     old = tomllib.loads(out.read_text()) if out.exists() else {}
     base = WorkspaceConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in old.items()})
     try:
-        low, high = fit_box(found, a.quantile, a.margin)
+        low, high = fit_box(found, a.quantile, 0.0)
     except ValueError as exc:
         print(f"sbd calibrate hand: error: {exc} (of {frames} frames)", file=sys.stderr)
         return 2
-    for k in range(3):  # an axis the sweep did not span (the fixed depth) keeps its span, centred on the sweep
-        if high[k] - low[k] < 0.01:
+    for k in range(3):
+        if high[k] - low[k] < 0.01:  # an axis the sweep did not span (the fixed depth) keeps its span
             half = (base.hand_high[k] - base.hand_low[k]) / 2
             mid = (low[k] + high[k]) / 2
             low[k], high[k] = mid - half, mid + half
+        else:
+            low[k], high[k] = low[k] - a.margin, high[k] + a.margin
     data = {**{f: list(v) if isinstance(v, tuple) else v for f, v in vars(base).items()},
             "hand_low": low, "hand_high": high}
     WorkspaceConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})  # it reads back

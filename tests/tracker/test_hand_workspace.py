@@ -81,9 +81,13 @@ def test_calibrate_hand_fits_the_box_from_a_video(tmp_path, capsys):
     video = tmp_path / "sweep.avi"
     render_hand_video(video, cam, truth, [True] * len(truth))
     out = tmp_path / "ws.toml"
-    assert calibrate_main(["--video", str(video), "--out", str(out), "--margin", "0"]) == 0
+    out.write_text('axes = ["-z", "x", "y"]\n')  # kept: only the hand's box is calibrated
+    assert calibrate_main(["--video", str(video), "--out", str(out), "--margin", "0.01"]) == 0
     ws = load_workspace(str(out))
-    assert np.allclose(ws.config.hand_low[:2], [-0.1, -0.1], atol=0.01)
-    assert np.allclose(ws.config.hand_high[:2], [0.1, 0.1], atol=0.01)
+    assert np.allclose(ws.config.hand_low[:2], [-0.11, -0.11], atol=0.01)
+    assert np.allclose(ws.config.hand_high[:2], [0.11, 0.11], atol=0.01)
+    # the fixed depth spans nothing: that axis keeps the default span (40 cm), centred on the plane
+    assert np.allclose([ws.config.hand_low[2], ws.config.hand_high[2]], [-0.8, -0.4])
+    assert ws.config.axes == ("-z", "x", "y")
     assert "30 positions" in capsys.readouterr().out
     assert calibrate_main(["--video", str(tmp_path / "none.avi"), "--out", str(out)]) == 2
