@@ -24,6 +24,7 @@ import time
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, Callable
 
 import cv2
 import numpy as np
@@ -133,13 +134,18 @@ class HandTracker(CameraTracker):
             except WorkspaceError as exc:
                 raise ConfigError(f"option 'workspace': {exc}") from None
         self.api = None
-        self.detect_landmarks = None
+        self.detect_landmarks: Callable[[np.ndarray, int], Any] | None = None
         if o.backend == "mediapipe":
             from services.tracker.hand_mediapipe import MediapipeError, find_api
             try:
                 self.api = find_api(o.model)
             except MediapipeError as exc:
                 raise ConfigError(str(exc)) from None
+            try:  # the model loads here: a bad file is a bad option, not a crash of the loop
+                self.detect_landmarks = self.api.make()
+            except Exception as exc:  # MediaPipe raises RuntimeError (and others) for a file it cannot read
+                raise ConfigError(f"option 'model': {self.api.describe()} could not load the hand model: "
+                                  f"{exc}") from None
         self.settings = marker_settings(o)
         super().__init__(options)  # opens the camera last: a bad option fails before a device is taken
         self.camera_model: Pinhole | None = self.fixed_camera
@@ -152,7 +158,6 @@ class HandTracker(CameraTracker):
     def setup_outputs(self) -> None:
         if self.api is not None:
             self.log.info("hand backend: %s", self.api.describe())
-            self.detect_landmarks = self.api.make()
         self.pub = self.publisher("hand", self.options.entity)
         self.target_pub = self.publisher("target", self.options.robot) if self.options.robot else None
 

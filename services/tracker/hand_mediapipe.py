@@ -6,6 +6,9 @@ landmarks into a ``hand/<entity>`` message (metres, closed, side).
   ``hand_landmarker.task`` — current wheels ship none — given by ``--model FILE``;
 - **legacy Solutions API** (``mediapipe.solutions.hands``, wheels up to 0.10.14): bundles its hand model.
 
+Checked by hand with mediapipe 0.10.14 (not a test: it is no test dependency): both APIs are found, the legacy
+detector runs (no hand in an empty frame), the Tasks API takes a ``--model`` file and refuses one it cannot read.
+
 ``--model`` chooses the Tasks API; without it the legacy API is used where it exists. Nothing is ever
 downloaded: a missing model is an error that says what was found and what to pass. ``find_api`` makes the
 choice and says it (status ``api``, and a log line at start).
