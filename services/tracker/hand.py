@@ -69,6 +69,8 @@ class HandOptions(CameraOptions):
     fixed_depth: float = option(0.6, "m from the camera, --depth fixed", gt=0)
     hand_size: float | None = option(None, "m, --depth estimated: the marker's palm diameter (default 0.08) or "
                                            "MediaPipe's wrist-to-middle-knuckle length (0.09)", gt=0)
+    swap_sides: bool = option(True, "mediapipe: swap its handedness label (it assumes a mirrored selfie image; "
+                                    "--no-swap-sides where a version labels unmirrored images right)")
     intrinsics: str | None = option(None, "JSON/TOML with camera_matrix (3x3): the calibrated camera",
                                     metavar="FILE")
     fov: float = option(60.0, "degrees: horizontal field of view of an uncalibrated webcam", gt=1, lt=179)
@@ -186,7 +188,7 @@ class HandTracker(CameraTracker):
         msg = {"t": frame.t, "position": position, "closed": landmarks_closed(found.landmarks),
                "landmarks": landmarks.tolist(), "confidence": min(1.0, max(0.0, found.confidence))}
         if found.side is not None:
-            msg["side"] = found.side
+            msg["side"] = found.side if self.options.swap_sides else {"left": "right", "right": "left"}[found.side]
         return msg
 
     def process(self, frame: Frame) -> bool:
