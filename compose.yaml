@@ -42,33 +42,55 @@ services:
     <<: *sbd
     profiles: [sim]
     command: sbd run device --driver sim-create --robot robot1 --mode client --connect tcp/router:7447
+  kinematics:
+    <<: *sbd
+    profiles: [sim]
+    command: sbd run kinematics --robot robot1 --model create --leader person --mode client --connect tcp/router:7447
 
-  # -- hardware: an iRobot Create 2 on a USB serial cable, the teaching box, a webcam ------------------------
+  # -- hardware: a webcam over the floor, an iRobot Create 2 on a USB serial cable, the teaching box ---------
+  # The camera is the pose source of the person (shoe markers 7+8), the robot (12) and the teacher's broomstick
+  # robot (20), on the floor calibration data/floor.json (sbd calibrate camera, docs/TRACKERS.md). The Create
+  # and its kinematics read one body, create2. Another device path on the host: edit the HOST side of
+  # `devices` (HOST:CONTAINER), or give `sbd up --device HOST:CONTAINER`. `sbd up --profile hardware --check`
+  # opens every device and says what is missing.
+  camera:
+    <<: *sbd
+    profiles: [hardware]
+    devices: ["/dev/video0:/dev/video0"]
+    volumes: ["sbd-data:/app/data"]
+    command: sbd run tracker --source aruco --camera /dev/video0 --markers 7+8:person,12:robot1,20:broom --calibration data/floor.json --mode client --connect tcp/router:7447
   create:
     <<: *sbd
     profiles: [hardware]
     devices: ["/dev/ttyUSB0:/dev/ttyUSB0"]
     command: sbd run device --driver create --robot robot1 --port /dev/ttyUSB0 --profile create2 --mode client --connect tcp/router:7447
+  create-kinematics:
+    <<: *sbd
+    profiles: [hardware]
+    command: sbd run kinematics --robot robot1 --model create --leader person --body create2 --mode client --connect tcp/router:7447
   buttons:
     <<: *sbd
     profiles: [hardware]
     devices: ["/dev/ttyACM0:/dev/ttyACM0"]
     command: sbd run device --driver arduino --device box --port /dev/ttyACM0 --mode client --connect tcp/router:7447
 
-  # -- the learning and the body model, for either profile ----------------------------------------------------
+  # -- the learning, the teaching box's interaction and the dashboard, for either profile ----------------------
   matcher:
     <<: *sbd
     profiles: [sim, hardware]
     volumes: ["sbd-data:/app/data"]
     command: sbd run matcher --robot robot1 --leader person --teacher broom --features planar --data-dir data/robot1 --mode client --connect tcp/router:7447
-  kinematics:
-    <<: *sbd
-    profiles: [sim, hardware]
-    command: sbd run kinematics --robot robot1 --model create --leader person --mode client --connect tcp/router:7447
   ui:
     <<: *sbd
     profiles: [sim, hardware]
     command: sbd run ui-buttons --device box --mode client --connect tcp/router:7447
+  # published on the host's loopback only; in its container it binds every interface, so it asks for the token
+  # it prints (docker compose logs dashboard). `sbd up` serves it on 127.0.0.1:8080 (the ports mapping).
+  dashboard:
+    <<: *sbd
+    profiles: [sim, hardware]
+    ports: ["127.0.0.1:8080:8080"]
+    command: sbd run dashboard --http 0.0.0.0:8080 --mode client --connect tcp/router:7447
 
   # -- arm: a simulated SO-101 arm (MuJoCo), its resolved-motion-rate kinematics and its motion programs ------
   arm:
@@ -122,6 +144,10 @@ services:
   secure-ui:
     <<: *secure
     command: sbd run ui-buttons --device box --tls /certs --connect tls/secure-router:7448
+  secure-dashboard:
+    <<: *secure
+    ports: ["127.0.0.1:8443:8080"]
+    command: sbd run dashboard --http 0.0.0.0:8080 --tls /certs --connect tls/secure-router:7448
 
 volumes:
   sbd-data: {}

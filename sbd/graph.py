@@ -13,6 +13,17 @@ ROBOT = "robot1"                     # the robot of one pair (compose.yaml, the 
 PERSON = "person"                    # the entity a planar robot reacts to
 TEACHER = "broom"                    # the broomstick robot a teacher moves while recording
 ROUTER_LISTEN = "tcp/0.0.0.0:7447"   # the router's endpoint in a container (Zenoh's default port)
+BOX = "box"                          # the teaching box's device id
+# the hardware profile's devices, as a container sees them (compose.yaml maps the host's onto them)
+CREATE_PORT = "/dev/ttyUSB0"         # the Create 2's USB serial cable (an FTDI adapter)
+BOX_PORT = "/dev/ttyACM0"            # the teaching box's Arduino Uno
+CAMERA = "/dev/video0"               # the webcam looking down at the floor (docs/TRACKERS.md)
+CALIBRATION = "data/floor.json"      # its floor calibration (sbd calibrate camera --out data/floor.json)
+BODY = "create2"                     # the hardware robot's body: its device and its kinematics read it
+# who wears which ArUco marker (docs/TRACKERS.md): the person's shoes, the robot, the teacher's broomstick robot
+MARKERS = f"7+8:{PERSON},12:{ROBOT},20:{TEACHER}"
+DASHBOARD_HTTP = "0.0.0.0:8080"      # the dashboard in a container; compose publishes it on the host's loopback
+DASHBOARD_PORTS = ["127.0.0.1:8080:8080"]
 RESTART_POLICIES = ("no", "always", "on-failure", "unless-stopped")
 
 
@@ -25,6 +36,8 @@ class ServiceSpec:
     profiles: list[str] = field(default_factory=list)  # compose profiles it runs in (none: every profile)
     restart: str = "no"                  # Compose restart policy: no | always | on-failure | unless-stopped
     alive: tuple[str, str] | None = None  # the liveliness token (service, id) that says it is up
+    devices: list[str] = field(default_factory=list)  # Compose devices, HOST:CONTAINER paths the command opens
+    ports: list[str] = field(default_factory=list)    # Compose ports, [IP:]HOST:CONTAINER it serves on
 
     @property
     def is_router(self) -> bool:
@@ -65,10 +78,23 @@ def device(driver: str, robot: str = ROBOT, *extra: str, name: str = "robot") ->
     return ServiceSpec(name, ["run", "device", "--driver", driver, "--robot", robot, *extra], alive=("device", robot))
 
 
-def buttons(port: str, box: str = "box", name: str = "buttons") -> ServiceSpec:
+def buttons(port: str, box: str = BOX, name: str = "buttons") -> ServiceSpec:
     """The Arduino teaching box on a serial port."""
     return ServiceSpec(name, ["run", "device", "--driver", "arduino", "--device", box, "--port", port],
                        alive=("device", box))
+
+
+def aruco_camera(camera: str = CAMERA, markers: str = MARKERS, calibration: str = CALIBRATION,
+                 name: str = "camera") -> ServiceSpec:
+    """The pose source of a lab: an ArUco tracker on a camera, publishing ``pose/<entity>`` for every entity
+    of ``markers`` (the person, the robot, the teacher), on the floor of ``calibration``."""
+    return ServiceSpec(name, ["run", "tracker", "--source", "aruco", "--camera", camera, "--markers", markers,
+                              "--calibration", calibration], alive=("tracker", "aruco"))
+
+
+def create(port: str = CREATE_PORT, robot: str = ROBOT, body: str = BODY, name: str = "create") -> ServiceSpec:
+    """A real iRobot Create on a serial port; ``--profile`` is the body it reads (docs/BODIES.md)."""
+    return device("create", robot, "--port", port, "--profile", body, name=name)
 
 
 def matcher(robot: str = ROBOT, leader: str = PERSON, *, teacher: str | None = None, features: str | None = None,
@@ -98,8 +124,9 @@ def ui_buttons(box: str = "box", name: str = "ui", robot: str | None = None) -> 
     return ServiceSpec(name, ["run", "ui-buttons", "--device", box, *_opt("robot", robot)], alive=("ui-buttons", box))
 
 
-def dashboard(http: str, name: str = "dashboard") -> ServiceSpec:
-    return ServiceSpec(name, ["run", "dashboard", "--http", http])
+def dashboard(http: str, name: str = "dashboard", ports: list[str] | None = None) -> ServiceSpec:
+    return ServiceSpec(name, ["run", "dashboard", "--http", http], alive=("dashboard", "dashboard"),
+                       ports=list(ports or []))
 
 
 # -- graphs ---------------------------------------------------------------------------------------------------
@@ -146,18 +173,31 @@ def arm_profile() -> list[ServiceSpec]:
     return [arm, kinematics_, motions(ARM, data_dir="data/motions")]
 
 
+def hardware_profile() -> list[ServiceSpec]:
+    """Profile ``hardware``'s own services: the camera (the pose source: the real Create publishes only
+    ``state/``), the Create 2 and its kinematics on one body (``BODY``), the teaching box. Each names the device
+    it opens as a container sees it; compose's ``devices`` map the host's onto them."""
+    camera = aruco_camera()
+    camera.devices = [f"{CAMERA}:{CAMERA}"]
+    robot = create()
+    robot.devices = [f"{CREATE_PORT}:{CREATE_PORT}"]
+    box = buttons(BOX_PORT)
+    box.devices = [f"{BOX_PORT}:{BOX_PORT}"]
+    # compose's names are one namespace: "kinematics" is the sim profile's (the original Create's body)
+    return [camera, robot, kinematics(ROBOT, "create", PERSON, name="create-kinematics", body=BODY), box]
+
+
 def profile(name: str) -> list[ServiceSpec]:
     """The services ``compose.yaml`` runs in profile ``name`` (``sim``, ``hardware`` or ``arm``), router first; every
     one restarts on failure, as a lab runs them."""
     sim = [walker(PERSON, seed=1),
            demonstrator("polite", seed=2),
-           device("sim-create", ROBOT)]
-    hardware = [device("create", ROBOT, "--port", "/dev/ttyUSB0", "--profile", "create2", name="create"),
-                buttons("/dev/ttyACM0")]
+           device("sim-create", ROBOT),
+           kinematics(ROBOT, "create", PERSON)]
     shared = [matcher(ROBOT, PERSON, teacher=TEACHER, features="planar", data_dir="data/robot1"),
-              kinematics(ROBOT, "create", PERSON),
-              ui_buttons("box")]
-    own = {"sim": [*sim, *shared], "hardware": [*hardware, *shared], "arm": arm_profile()}
+              ui_buttons(BOX),
+              dashboard(DASHBOARD_HTTP, ports=DASHBOARD_PORTS)]
+    own = {"sim": [*sim, *shared], "hardware": [*hardware_profile(), *shared], "arm": arm_profile()}
     if name not in own:
         raise ValueError(f"profile: unknown profile {name!r}; known: {', '.join(own)}")
     specs = [router(), *own[name]]

@@ -2,6 +2,11 @@
 of its own; prefixes each one's output with its name; supervises them (Compose ``restart`` policies, with
 backoff); stops them all cleanly on Ctrl-C or when a service without a restart policy dies.
 
+Services run on this machine as their containers would (``sbd.compose.on_host``): compose's ``devices`` put the
+host's paths in the commands (``--device HOST:CONTAINER`` overrides one, as ``docker run --device`` does), and
+``ports`` turn a container's all-interfaces bind into the published address (the dashboard on 127.0.0.1:8080;
+``--http`` moves it). ``--check`` opens every device of the profile and says what is missing (``sbd.check``).
+
 ``--tls DIR`` runs it secure (docs/SECURITY.md): the router speaks mutual TLS only with the certificates of
 ``sbd security init --dir DIR`` and enforces the access control of the graph it runs; every service connects
 with its own identity's certificate."""
@@ -17,7 +22,7 @@ from typing import Any
 
 from sbd import compose
 from sbd.graph import ServiceSpec
-from sbd.procs import GraphError, Harness
+from sbd.procs import GraphError, Harness, free_port
 
 DEFAULT_COMPOSE = Path(__file__).resolve().parent.parent / "compose.yaml"
 SECURE_PROFILE = "secure"  # compose.yaml's containers of `sbd up --tls` (docs/SECURITY.md §2)
@@ -49,6 +54,57 @@ def secure_acl(tls_dir: str, specs: list[ServiceSpec], out: Path) -> Path:
     return out
 
 
+def dashboard_http(spec: ServiceSpec) -> str | None:
+    """The ``--http`` of a dashboard's command, or None for another service."""
+    if spec.argv[:2] != ["run", "dashboard"]:
+        return None
+    argv = spec.argv
+    for i, arg in enumerate(argv):
+        if arg == "--http" and i + 1 < len(argv):
+            return argv[i + 1]
+        if arg.startswith("--http="):
+            return arg.split("=", 1)[1]
+    return "127.0.0.1:8080"  # the dashboard's own default
+
+
+def local_specs(specs: list[ServiceSpec], devices: list[str], http: str | None) -> list[ServiceSpec]:
+    """``specs`` as they run here: compose's device and port mappings (``devices``: ``--device HOST:CONTAINER``
+    overrides) and the dashboard on ``http`` (port 0: a free one). ``ComposeError`` for a ``--device`` that no
+    service opens."""
+    overrides = {}
+    for text in devices:
+        host, container = compose.device_pair(text, "--device")
+        overrides[container] = host
+    known = {compose.device_pair(d)[1] for s in specs for d in s.devices}
+    unknown = sorted(set(overrides) - known)
+    if unknown:
+        raise compose.ComposeError(f"--device: no service of these profiles opens {', '.join(unknown)} (they open "
+                                   f"{', '.join(sorted(known)) or 'no device'})")
+    out = [compose.on_host(s, overrides) for s in specs]
+    if http is not None:
+        host, _, port = http.rpartition(":")
+        if not host or not port.isdigit():
+            raise compose.ComposeError(f"--http: {http!r} is not HOST:PORT")
+        http = f"{host}:{port if port != '0' else free_port()}"
+        for s in out:
+            old = dashboard_http(s)
+            if old is not None:
+                s.argv = [a for a in _without_http(s.argv)] + ["--http", http]
+    return out
+
+
+def _without_http(argv: list[str]) -> list[str]:
+    out, skip = [], False
+    for arg in argv:
+        if skip:
+            skip = False
+        elif arg == "--http":
+            skip = True
+        elif not arg.startswith("--http="):
+            out.append(arg)
+    return out
+
+
 def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="sbd up", description=__doc__)
     parser.add_argument("--file", "-f", default=str(DEFAULT_COMPOSE), help="compose file (default: the repo's)")
@@ -58,8 +114,15 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--port", type=int, default=0, help="port of the local router (default: a free one)")
     parser.add_argument("--tls", metavar="DIR", help="secure: mutual TLS and the graph's access control with "
                         "the certificates of DIR (sbd security init --dir DIR)")
+    parser.add_argument("--device", action="append", default=[], metavar="HOST:CONTAINER",
+                        help="run the service that opens CONTAINER (a path of compose's devices, e.g. /dev/ttyUSB0) "
+                        "on the host's HOST instead, repeatable")
+    parser.add_argument("--http", metavar="HOST:PORT", help="where the dashboard serves (port 0: a free one; "
+                        "default: compose's ports, 127.0.0.1:8080)")
     parser.add_argument("--no-restart", action="store_true", help="ignore restart policies")
     parser.add_argument("--dry-run", action="store_true", help="print the commands and exit")
+    parser.add_argument("--check", action="store_true", help="open every device of the profiles, check the "
+                        "graph, say what is missing, and exit (1 if something is)")
     args = parser.parse_args(argv)
     profiles = args.profile or ["sim"]
     if SECURE_PROFILE in profiles:
@@ -68,12 +131,18 @@ def main(argv: list[str]) -> int:
         return 2
     try:
         specs = compose.select(compose.load(args.file), profiles)
+        specs = local_specs(specs, args.device, args.http)
     except compose.ComposeError as exc:
         print(f"sbd up: {exc}", file=sys.stderr)
         return 2
     if not specs:
         print(f"sbd up: no service in profiles {profiles}", file=sys.stderr)
         return 2
+    if args.check:
+        from sbd import check
+
+        print(f"sbd up --check: profile {', '.join(profiles)} ({args.file})", flush=True)
+        return check.report(check.run(specs), sys.stdout)
     scratch = tempfile.TemporaryDirectory(prefix="sbd-up-")
     if args.tls:
         acl_file = secure_acl(args.tls, specs, Path(scratch.name) / "acl.json")
@@ -88,6 +157,12 @@ def main(argv: list[str]) -> int:
         signal.signal(signal.SIGTERM, lambda *a: harness.request_stop())
         print(f"sbd up: router at {harness.router}; `sbd status --connect {harness.router}` lists the services",
               flush=True)
+        scheme = "https" if args.tls else "http"
+        for spec in specs:
+            http = dashboard_http(spec)
+            if http is not None:
+                print(f"sbd up: dashboard at {scheme}://{http}/" + ("" if http.startswith("127.") else
+                      " (it prints the token it asks for)"), flush=True)
         try:
             harness.start_all(specs)
         except GraphError as exc:

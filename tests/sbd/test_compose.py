@@ -26,8 +26,9 @@ def test_profiles_and_router():
     assert any(s.is_router and not s.profiles for s in specs.values()), "a router in every profile"
     sim = {s.name for s in compose.select(specs, ["sim"])}
     hardware = {s.name for s in compose.select(specs, ["hardware"])}
-    assert {"router", "walker", "teacher", "robot", "matcher", "kinematics", "ui"} <= sim
+    assert {"router", "walker", "teacher", "robot", "matcher", "kinematics", "ui", "dashboard"} <= sim
     assert "create" not in sim and "create" in hardware and "robot" not in hardware
+    assert {"camera", "create-kinematics", "dashboard"} <= hardware  # the pose source, one body, the page
 
 
 @pytest.mark.parametrize("name", sorted(compose.load(COMPOSE)))
@@ -75,6 +76,25 @@ def test_localise_rewrites_endpoints_and_session():
         "router", "--listen", "tcp/127.0.0.1:9"]
 
 
+def test_on_host_maps_devices_and_published_ports():
+    """A local run takes compose's own mappings: the host's device path where the command names the container's
+    (an override wins, as ``docker run --device``), and a published port's host address for an all-interfaces
+    bind."""
+    from sbd.graph import ServiceSpec
+
+    spec = ServiceSpec("create", ["run", "device", "--port", "/dev/ttyUSB0", "--x=/dev/ttyUSB0"],
+                       devices=["/dev/ttyUSB1:/dev/ttyUSB0"])
+    assert compose.on_host(spec).argv == ["run", "device", "--port", "/dev/ttyUSB1", "--x=/dev/ttyUSB1"]
+    moved = compose.on_host(spec, {"/dev/ttyUSB0": "/dev/pts/7", "/dev/video0": "/x"})
+    assert moved.argv[3] == "/dev/pts/7" and moved.devices == ["/dev/pts/7:/dev/ttyUSB0"]
+    web = ServiceSpec("dashboard", ["run", "dashboard", "--http", "0.0.0.0:8080"], ports=["127.0.0.1:9000:8080"])
+    assert compose.on_host(web).argv[-1] == "127.0.0.1:9000"
+    open_web = ServiceSpec("dashboard", ["run", "dashboard", "--http", "0.0.0.0:8080"], ports=["8080"])
+    assert compose.on_host(open_web).argv[-1] == "0.0.0.0:8080"  # published on every interface: so here too
+    with pytest.raises(compose.ComposeError, match="HOST:CONTAINER"):
+        compose.port_pair("web:8080")
+
+
 def test_bad_compose_files_are_named(tmp_path):
     f = tmp_path / "c.yaml"
     f.write_text("services:\n  a:\n    command: python x.py\n")
@@ -82,6 +102,9 @@ def test_bad_compose_files_are_named(tmp_path):
         compose.load(f)
     f.write_text("services:\n  a:\n    command: sbd router\n    restart: sometimes\n")
     with pytest.raises(compose.ComposeError, match="restart"):
+        compose.load(f)
+    f.write_text("services:\n  a:\n    command: sbd router\n    devices: /dev/ttyUSB0\n")
+    with pytest.raises(compose.ComposeError, match="'a': devices must be a list"):
         compose.load(f)
     f.write_text("services: [")
     with pytest.raises(compose.ComposeError, match="YAML"):
@@ -101,6 +124,8 @@ def test_compose_is_the_graph_of_sbd_graph(profile):
         endpoints = [] if spec.is_router else ["--mode", "client", "--connect", "tcp/router:7447"]
         assert in_compose[name].argv == [*spec.argv, *endpoints], name
         assert in_compose[name].restart == spec.restart, name
+        if not spec.is_router:
+            assert (in_compose[name].devices, in_compose[name].ports) == (spec.devices, spec.ports), name
 
 
 def test_a_dumped_graph_loads_back(tmp_path):
@@ -111,3 +136,6 @@ def test_a_dumped_graph_loads_back(tmp_path):
     f.write_text(compose.dump(specs))
     loaded = compose.load(f)
     assert [(s.name, s.argv, s.restart) for s in loaded.values()] == [(s.name, s.argv, s.restart) for s in specs]
+    hardware = [s for s in graph.profile("hardware") if not s.is_router]
+    f.write_text(compose.dump(hardware))
+    assert [(s.devices, s.ports) for s in compose.load(f).values()] == [(s.devices, s.ports) for s in hardware]

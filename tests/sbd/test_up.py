@@ -123,7 +123,8 @@ def test_the_real_compose_sim_profile_starts_and_stops_cleanly(tmp_path):
     """``sbd up --profile sim`` on the repository's compose.yaml: every service comes up, Ctrl-C stops all."""
     port = free_port()
     router = f"tcp/127.0.0.1:{port}"
-    proc = subprocess.Popen([sys.executable, "-m", "sbd", "up", "--profile", "sim", "--port", str(port)],
+    proc = subprocess.Popen([sys.executable, "-m", "sbd", "up", "--profile", "sim", "--port", str(port),
+                             "--http", "127.0.0.1:0"],
                             cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             env={**__import__("os").environ, "PYTHONPATH": str(REPO)})
     lines = []
@@ -131,7 +132,7 @@ def test_the_real_compose_sim_profile_starts_and_stops_cleanly(tmp_path):
     reader.start()
     try:
         expected = {("tracker", "person"), ("tracker", "broom"), ("device", "robot1"), ("matcher", "robot1"),
-                    ("kinematics", "robot1"), ("ui-buttons", "box")}
+                    ("kinematics", "robot1"), ("ui-buttons", "box"), ("dashboard", "dashboard")}
 
         def alive():
             with Bus(BusConfig(mode="client", connect=[router])) as bus:
@@ -142,6 +143,8 @@ def test_the_real_compose_sim_profile_starts_and_stops_cleanly(tmp_path):
         assert proc.wait(20) == 0
         reader.join(5)
         assert not [line for line in lines if "Traceback" in line], "".join(lines)
+        url = next(line.split(" at ")[1].strip() for line in lines if line.startswith("sbd up: dashboard at"))
+        assert any(f"[dashboard] dashboard at {url}" in line for line in lines)  # the page sbd up announced
         assert (tmp_path / "data" / "robot1").is_dir()  # the matcher's data dir, relative to where up runs
     finally:
         if proc.poll() is None:

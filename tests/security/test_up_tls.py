@@ -26,7 +26,7 @@ def up(tmp_path):
     port = free_port()
     log = open(tmp_path / "up.log", "w+")
     proc = subprocess.Popen([sys.executable, "-m", "sbd", "up", "--tls", str(certs), "--port", str(port),
-                             "--no-restart"], cwd=tmp_path, stdout=log, stderr=subprocess.STDOUT)
+                             "--no-restart", "--http", "127.0.0.1:0"], cwd=tmp_path, stdout=log, stderr=subprocess.STDOUT)
     bus = None
     try:
         bus = Bus(BusConfig(mode="client", connect=[f"tls/127.0.0.1:{port}"],
