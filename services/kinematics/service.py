@@ -25,7 +25,7 @@ from services.kinematics.profiles import MODELS, load_profile
 #: The public ``--model`` names: the body kind each drives and the body it defaults to.
 MODEL_KINDS = {"create": ("diff_drive", "create"), "joints": ("spine", "spine"), "arm": ("arm", "so101"),
                "humanoid": ("humanoid", "op3")}
-#: Modes in which an arm or humanoid follows its goal (imitate: it mirrors a demonstrator live, docs/WIRE.md §10).
+#: Modes in which a robot follows its targets (imitate: it mirrors a demonstrator live, docs/WIRE.md §10).
 BODY_MODES = ("play", "imitate")
 
 
@@ -101,7 +101,7 @@ class KinematicsService(Service):
             return
         with self._lock:
             self.counts["targets"] += 1
-            if self.mode != "play":
+            if self.mode not in BODY_MODES:
                 self.counts["gated"] += 1
                 return
             self._last_target = time.monotonic()
@@ -206,7 +206,7 @@ class KinematicsService(Service):
 
     def on_mode(self, old: str, new: str) -> None:
         body = isinstance(self.model, ServoBodyModel)
-        if old == "play" or (body and old in BODY_MODES and new not in BODY_MODES):
+        if old == "play" or (old in BODY_MODES and (not body or new not in BODY_MODES)):
             with self._lock:
                 self._goal = None  # a new play starts from a new target
                 self._stop_once()

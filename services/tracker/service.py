@@ -6,6 +6,11 @@
   follower spine in reaction to the puppet (``joints/T``; styles mirror, counter, sway).
 - ``--source sim-puppet --entity cat``: a leader puppet dancing to a beat (``joints/cat``).
 
+A planar teacher presses its style's actions (``STYLE_CUES``: ``ui/event`` ``action``, which the matcher records
+in ``record``). With ``--robot R`` its presses go to ``ui/event/R`` (that robot's training alone), and in
+``imitate`` it puppets R live, seed 001's wizard of oz: ``target/R`` from its own motion every tick, and each
+press straight to ``action/R``.
+
 Each steps its simulation by exactly one period per tick, so a run is deterministic for a given ``--seed``
 (given the same leader); a skipped tick is a skipped step, never a jump.
 """
@@ -13,11 +18,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from common.actions import CueDetector
 from common.config import ConfigError, option
 from common.service import Service
 from services.tracker.options import TrackerOptions
-from services.tracker.sim_dance_teacher import DANCE_STYLES, SimDanceTeacher
-from services.tracker.sim_demonstrator import STYLES, Demonstrator
+from services.tracker.sim_dance_teacher import DANCE_STYLES, SimDanceTeacher, mirror_joints_target
+from services.tracker.sim_demonstrator import STYLE_CUES, STYLES, Demonstrator, mirror_target
 from services.tracker.sim_puppet import SimPuppet
 from services.tracker.sim_walker import SimWalker, make_walker
 
@@ -42,6 +48,8 @@ class DemonstratorOptions(SimTrackerOptions):
     leader: str = option("person", "the entity the teacher reacts to", id=True)
     style: str = option("polite", "style: polite, stalker, happy, burglar (planar); mirror, counter, sway (joints)")
     features: str = option("planar", "what the teacher moves", choices=("planar", "joints"))
+    robot: str | None = option(None, "the robot it teaches: presses on ui/event/<robot>, and in imitate it "
+                                     "puppets the robot live (target/<robot>, action/<robot>)", id=True)
 
     def validate(self) -> None:
         super().validate()
@@ -109,15 +117,24 @@ class DemonstratorTracker(_SimTracker):
         super().__init__(options)
         if options.features == "planar":
             self.teacher = Demonstrator(options.style, seed=options.seed)
+            self.cues = CueDetector(STYLE_CUES[options.style])
         else:
             self.teacher = SimDanceTeacher(options.style, seed=options.seed)
+            self.cues = None
         self.waiting = 0  # ticks without a fresh leader (the teacher then holds still)
+        self.presses = 0  # actions pressed
+        self.mirrored = 0  # targets sent in imitate
+        self._before: tuple | None = None  # the teacher's state at the previous tick (imitate's delta)
 
     def setup(self) -> None:
         o = self.options
         channel = "pose" if o.features == "planar" else "joints"
         self.pub = self.publisher(channel, o.entity)
         self.leader = self.bus.latest(channel, o.leader)
+        self.event_pub = self.publisher("ui/event", *((o.robot,) if o.robot else ()))
+        if o.robot:
+            self.target_pub = self.publisher("target", o.robot)
+            self.action_pub = self.publisher("action", o.robot)
 
     def tick(self, now: float) -> None:
         leader = self.leader.fresh(0.25)
@@ -125,15 +142,33 @@ class DemonstratorTracker(_SimTracker):
             self.waiting += 1
             return
         self.steps += 1
-        if self.options.features == "planar":
-            x, y, theta = self.teacher.step(self.dt, (leader["x"], leader["y"], leader["theta"]))
+        o = self.options
+        imitating = o.robot is not None and self.mode == "imitate"
+        if o.features == "planar":
+            lead = (leader["x"], leader["y"], leader["theta"])
+            x, y, theta = self.teacher.step(self.dt, lead)
             self.pub.put({"t": now, "x": x, "y": y, "theta": theta})
+            if imitating and self._before is not None:
+                self.target_pub.put(mirror_target(o.leader, lead, self._before, (x, y, theta), self.dt, self.steps,
+                                                  now))
+                self.mirrored += 1
+            self._before = (x, y, theta)
+            for action in self.cues.step(now, leader["x"], leader["y"]):
+                self.presses += 1
+                self.event_pub.put({"t": now, "event": "action", "action": action})
+                if imitating:
+                    self.action_pub.put({"t": now, "action": action})
         else:
             names, positions = self.teacher.step(self.dt, dict(zip(leader["name"], leader["position"])))
             self.pub.put({"t": now, "name": list(names), "position": [float(p) for p in positions]})
+            if imitating and self._before is not None:
+                self.target_pub.put(mirror_joints_target(names, self._before, positions, self.dt, self.steps, now))
+                self.mirrored += 1
+            self._before = tuple(positions)
 
     def status(self) -> dict:
-        return {**super().status(), "style": self.options.style, "waiting": self.waiting}
+        return {**super().status(), "style": self.options.style, "waiting": self.waiting, "presses": self.presses,
+                "mirrored": self.mirrored, "robot": self.options.robot}
 
 
 class PuppetTracker(_SimTracker):

@@ -100,6 +100,15 @@ def leader_vector(leader_positions: Sequence[float] | Mapping[str, float]) -> np
     return out
 
 
+def mirror_joints_target(names: Sequence[str], before: Sequence[float], after: Sequence[float], dt: float,
+                         frame: int, now: float) -> dict:
+    """A joints target (docs/WIRE.md §4.1) that puts a follower spine where the teacher's is now, moving as it
+    moved over the last ``dt``: the wizard of oz of seed 001, a person puppeting the robot live."""
+    return {"t": now, "kind": "joints", "name": list(names), "position": [float(p) for p in after],
+            "delta": [float(a) - float(b) for a, b in zip(after, before)], "dt": dt, "dataset": "imitate",
+            "frame": frame, "cost": 0.0}
+
+
 class SimDanceTeacher:
     """The follower's teacher in ``style`` (see the module docstring)."""
 

@@ -23,6 +23,12 @@ Styles (seed 000's design critique names them; the figures are our choices):
 - ``burglar``: attacks: snaps round to aim, charges straight at full speed, stops hard at ~0.5 m, backs off fast
   (0.42-0.5 m/s) to 2.3-3.2 m, freezes 0.6-2 s, repeats; with feints (a charge broken off). Jerky.
 
+Each style also presses the teaching box's action buttons at a situation of the person (``STYLE_CUES``,
+``common.actions``): the polite teacher says ``happy`` when the person stops to talk, the stalker ``sad`` when
+its prey sets off again, the happy one ``happy`` whenever the person sets off, the burglar ``sad`` when its victim
+stands still (nothing left to chase). ``mirror_target`` is the teacher as a live target for a robot that imitates
+it (the wizard of oz of seed 001: docs/WIRE.md §10).
+
 ``STYLE_RANGES`` holds the ranges of each style's signature (``common.fidelity.summary``) that the tests check; the
 measured signatures, and how well the styles are told apart, are in docs/ALGORITHMS.md §4.2.
 """
@@ -36,8 +42,9 @@ from typing import Callable, Protocol
 import numpy as np
 
 from bodies import DiffDriveBody, load_body
+from common.actions import Cue
 from common.diff_drive import body_command, wheel_speeds
-from common.geometry import integrate_arc, wrap_angle
+from common.geometry import integrate_arc, relative, wrap_angle
 from services.tracker.sim_walker import Arena, Pose, SimWalker, Walker, check_dt, make_rng
 
 _CREATE = load_body("create")
@@ -318,6 +325,24 @@ STYLES: dict[str, Callable[[np.random.Generator], StyleController]] = {
     "happy": Happy,
     "burglar": Burglar,
 }
+
+
+# When each style presses an action (our choices; see the module docstring).
+STYLE_CUES: dict[str, tuple[Cue, ...]] = {
+    "polite": (Cue("happy", "stops"),),
+    "stalker": (Cue("sad", "starts"),),
+    "happy": (Cue("happy", "starts"),),
+    "burglar": (Cue("sad", "stops"),),
+}
+
+
+def mirror_target(leader_id: str, leader: Pose, before: Pose, after: Pose, dt: float, frame: int,
+                  now: float) -> dict:
+    """A planar target (docs/WIRE.md §4.1) that puts a robot where the teacher is now: ``rel`` the teacher
+    relative to the leader, ``delta`` its motion over the last ``dt`` (``before`` → ``after``) in its frame at
+    ``before`` — what the matcher would take from a recording, taken live."""
+    return {"t": now, "kind": "planar", "leader": leader_id, "rel": list(relative(leader, after)),
+            "delta": list(relative(before, after)), "dt": dt, "dataset": "imitate", "frame": frame, "cost": 0.0}
 
 
 def make_style(name: str, rng: np.random.Generator) -> StyleController:

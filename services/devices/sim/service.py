@@ -3,10 +3,12 @@
 - ``sbd run device --driver sim-create --robot R [--body create|create2|FILE]``: a Create's body (its wheel
   base, limits and size from ``bodies/``) driven by ``cmd/R`` (drive, stop), publishing ``pose/R`` at 40 Hz (as
   a tracker would) and ``state/R`` at 10 Hz; it stops by itself when commands stop for 0.25 s (the base's
-  watchdog, which wakes the loop at the deadline; the body is stopped where it was at the deadline).
+  watchdog, which wakes the loop at the deadline; the body is stopped where it was at the deadline). It "plays"
+  ``action/R`` as the real Create plays a song: as events on its state (``action``: the newest played, with its
+  ``t``; ``played``: how many of each).
 - ``sbd run device --driver sim-servos --robot R --joints a,b,c,d``: a servo chain driven by ``cmd/R``
   (joints), publishing ``joints/R`` at 40 Hz; limp (holds, takes no command) in ``record`` and ``idle`` and
-  when commands stop for 0.25 s in ``play``, like the real Dynamixel follower. A command naming a joint it does
+  when commands stop for 0.25 s in ``play`` or ``imitate``, like the real Dynamixel follower. A command naming a joint it does
   not have is rejected whole and counted (``rejected_joints``), as the Dynamixel chain does.
 """
 from __future__ import annotations
@@ -60,12 +62,21 @@ class SimCreateService(DeviceService[None]):
         self._lock = threading.Lock()  # the body is stepped by the loop and commanded from Zenoh's thread
         self.commands = 0
         self.last_stopped_at: float | None = None  # wall time the robot was last brought to rest (stop or watchdog)
+        self.played: dict[str, int] = {}  # actions played, by name
+        self.last_action: dict | None = None  # {t, action}: the newest action played
 
     def declare(self) -> None:
         robot = self.options.robot
         self.pose_pub = self.publisher("pose", robot)
         self.state_pub = self.publisher("state", robot)
         self.bus.subscribe("cmd", self._on_cmd, robot)
+        self.bus.subscribe("action", self._on_action, robot)
+
+    def _on_action(self, key: str, msg: dict) -> None:
+        """An action "played" (a simulated Create has no speaker): an event on the next state messages."""
+        with self._lock:
+            self.played[msg["action"]] = self.played.get(msg["action"], 0) + 1
+            self.last_action = {"t": time.time(), "action": msg["action"]}
 
     def _on_cmd(self, key: str, msg: dict) -> None:
         self.command_at(msg, time.time(), time.monotonic())
@@ -110,12 +121,14 @@ class SimCreateService(DeviceService[None]):
 
     def _state(self) -> dict:
         """``state/<robot>`` without ``t``: the body's telemetry and whether the watchdog stopped it."""
-        return {**self.body.state(), "watchdog": self.watchdog.tripped}
+        events = {"action": dict(self.last_action), "played": dict(self.played)} if self.last_action else {}
+        return {**self.body.state(), "watchdog": self.watchdog.tripped, **events}
 
     def device_status(self) -> dict:
         with self._lock:
             return {"pose": list(self.body.pose), "commands": self.commands, "bump": self.body.bump,
-                    "watchdog": self.watchdog.tripped, "last_stopped_at": self.last_stopped_at}
+                    "watchdog": self.watchdog.tripped, "last_stopped_at": self.last_stopped_at,
+                    "played": dict(self.played)}
 
 
 @dataclass
@@ -160,7 +173,7 @@ class SimServosService(DeviceService[None]):
             return
         now = time.monotonic()
         with self._lock:
-            if self.mode != "play":
+            if self.mode not in ("play", "imitate"):  # imitate: a person puppets it live (docs/WIRE.md §10)
                 self.ignored += 1
                 return
             if self.unknown_joints(msg["name"], self.chain.names):
