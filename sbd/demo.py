@@ -5,9 +5,16 @@ against a person the matcher has never seen, and report how well the style came 
    robot; the demo presses *training* on the (virtual) button box, the matcher records.
 2. play: *training* again; the person walks a new path (seed S + 1000) and the robot reacts through
    matcher → kinematics → simulated Create. With ``--compare`` the same path is played again with the
-   ``master`` and ``random-patches`` algorithms and with the pursuit reference (follow at 1 m).
-3. report: ``report.json`` (fidelity per algorithm, latency, ticks) and ``report.png`` in ``--out``; with
+   ``master`` and ``random-patches`` algorithms, with the pursuit reference (follow at 1 m, the demo driving
+   in mode ``move``) and with the wizard of oz of seed 001 (mode ``imitate``: the scripted teacher acts the style
+   on the play walk and puppets the robot live, its presses straight to ``action/<robot>``).
+3. report: ``report.json`` (fidelity per algorithm, latency, ticks, actions) and ``report.png`` in ``--out``; with
    ``--style all`` one folder per style plus the confusion table.
+
+Actions (``common.actions``): the teacher presses its style's happy/sad at situations of the person
+(``STYLE_CUES``); the report's ``actions`` scores each generation's ``action/<robot>`` messages against where the
+same situations recur on the play walk: precision and recall within ±1 s, beside a random-timing baseline (as many
+actions at uniformly random times).
 
 ``--robots N`` teaches N robots side by side in one session, each its own style (``--styles``, default polite
 and happy) with its own teacher and teaching box: each box's ui-buttons runs ``--robot R`` and so speaks on
@@ -30,6 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
+from common import actions as acts
 from common import fidelity
 from common.bus import Bus, BusConfig
 from common.timing import RateLoop, percentiles_ms
@@ -40,6 +48,8 @@ from sbd.procs import GraphError, Harness, free_port
 STYLES = ("polite", "stalker", "happy", "burglar")
 DANCE_STYLES = ("mirror", "counter", "sway")
 ALGORITHMS = ("dancer", "master", "random-patches")
+REFERENCES = ("pursuit", "imitate")  # follow at 1 m (planar only); the wizard of oz puppeting the robot (seed 001)
+ACTION_TOL_S = 1.0  # a generated action within this of the situation's recurrence is a hit
 RATE = 40.0
 JOINTS = ("head_tilt", "body_roll", "body_pan", "body_tilt")
 
@@ -59,9 +69,12 @@ class World:
         make = graph.walker if self.channel == "pose" else graph.puppet
         return make(self.leader, seed, name="leader")
 
-    def teacher_spec(self, pair: "Pair", seed: int) -> ServiceSpec:
+    def teacher_spec(self, pair: "Pair", seed: int, puppet: bool = False) -> ServiceSpec:
+        """The pair's scripted teacher; a scoped pair's presses go to its robot alone, and a ``puppet`` (imitate)
+        drives its robot live."""
+        robot = pair.robot if pair.scoped or puppet else None
         return graph.demonstrator(pair.style, seed, pair.teacher, self.leader, features=self.features,
-                                  name=f"teacher{pair.suffix}")
+                                  name=f"teacher{pair.suffix}", robot=robot)
 
     def device_args(self, pair: "Pair") -> tuple[str, ...]:
         """The device's --driver and options; a planar robot of several starts at its own place."""
@@ -132,6 +145,8 @@ class Run:
     leader: list = field(default_factory=list)
     follower: list = field(default_factory=list)
     latencies: list = field(default_factory=list)
+    times: list = field(default_factory=list)      # wall time of each sample
+    actions: list = field(default_factory=list)    # (t, action): pressed (record) or sent to the robot (play)
     ticks: int = 0
     missed: int = 0
 
@@ -188,6 +203,13 @@ class Demo:
         self._last_cause: dict[str, float] = {}
         for p in self.pairs:
             self.bus.subscribe("cmd", lambda key, msg, robot=p.robot: self._on_cmd(robot, msg), p.robot)
+        # actions: pressed while recording (a scoped pair's on its own key), sent to each robot while playing
+        self._actions: dict[str, list] | None = None
+        self._presses: dict[str, list] | None = None
+        self.bus.subscribe("ui/event", lambda key, msg: self._on_press(None, msg))
+        for p in self.pairs:
+            self.bus.subscribe("ui/event", lambda key, msg, robot=p.robot: self._on_press(robot, msg), p.robot)
+            self.bus.subscribe("action", lambda key, msg, robot=p.robot: self._on_action(robot, msg), p.robot)
         first = self.pairs[0].robot
         self.mode, self.button_pub, self.cmd_pub = self.modes[first], self.buttons[first], self.cmd_pubs[first]
 
@@ -197,6 +219,18 @@ class Demo:
         if latencies is not None and "cause_t" in msg and msg["cause_t"] != self._last_cause.get(robot):
             self._last_cause[robot] = msg["cause_t"]
             latencies[robot].append(time.time() - msg["cause_t"])
+
+    def _on_press(self, robot: str | None, msg: dict) -> None:
+        presses = self._presses
+        if presses is not None and msg["event"] == "action":
+            for r in ([robot] if robot else list(presses)):
+                if r in presses:
+                    presses[r].append((msg["t"], msg["action"]))
+
+    def _on_action(self, robot: str, msg: dict) -> None:
+        actions = self._actions
+        if actions is not None and robot in actions:
+            actions[robot].append((msg["t"], msg["action"]))
 
     def matcher(self, op: str = "status", request: dict | None = None, robot: str | None = None) -> dict:
         robot = robot or self.pairs[0].robot
@@ -240,6 +274,11 @@ class Demo:
         live): one Run per robot. With ``pursuit`` the demo drives each robot itself."""
         runs = {robot: Run() for robot in followers}
         self._latencies = {robot: run.latencies for robot, run in runs.items()}
+        collected = {robot: run.actions for robot, run in runs.items()}
+        if all(robot != entity for robot, entity in followers.items()):
+            self._presses = collected   # recording: the teacher's presses
+        else:
+            self._actions = collected   # playing: what each robot is told to do
         loop = RateLoop(RATE)
         progress = Progress(label, seconds)
         start_status = {robot: self.matcher(robot=robot) for robot in followers}
@@ -255,7 +294,9 @@ class Demo:
             else:
                 if started is None:
                     started = time.monotonic()
+                wall = time.time()
                 for robot, run in runs.items():
+                    run.times.append(wall)
                     run.leader.append(self.world.state(lead))
                     run.follower.append(self.world.state(fols[robot]))
                     if pursuit is not None:
@@ -267,7 +308,7 @@ class Demo:
             if started is not None and elapsed >= seconds:
                 break
         progress.end()
-        self._latencies = None
+        self._latencies = self._presses = self._actions = None
         for robot, run in runs.items():
             end_status = self.matcher(robot=robot)
             run.ticks = end_status["counts"]["ticks"] - start_status[robot]["counts"]["ticks"]
@@ -312,14 +353,16 @@ class Demo:
         return runs
 
     def play(self, algorithm: str, first: bool) -> dict[str, Run]:
-        """Play the unseen path with ``algorithm`` (or the pursuit reference) from the same start."""
+        """Play the unseen path with ``algorithm`` (or a reference: pursuit, imitate) from the same start."""
         a, g = self.args, self.graph
         if first:
             self.press("training", "play")  # the recording is committed
         else:
             self.set_mode("idle")
         w = self.world
-        g.stop(*(f"robot{p.suffix}" for p in self.pairs), "leader")
+        g.stop(*(f"robot{p.suffix}" for p in self.pairs), "leader", *(f"teacher{p.suffix}" for p in self.pairs))
+        if algorithm == "imitate":
+            return self.imitate()
         pursuit = None
         if algorithm == "pursuit":
             from services.kinematics.profiles import load_diff_drive_profile
@@ -331,17 +374,29 @@ class Demo:
         specs = [*(w.robot_spec(p) for p in self.pairs), w.leader_spec(a.seed + 1000)]
         g.start_all(specs)
         g.wait_alive(self.bus, specs)
-        if not first and pursuit is None:
-            self.set_mode("play")
+        if not first:
+            # pursuit: the demo drives the base itself, in `move` (the matcher and the kinematics idle in it)
+            self.set_mode("play" if pursuit is None else "move")
         return self.sample(self._label(f"play {algorithm}"), a.play_s, {p.robot: p.robot for p in self.pairs},
                            pursuit)
+
+    def imitate(self) -> dict[str, Run]:
+        """Seed 001's wizard of oz on the unseen path: each teacher acts its style there and puppets its robot
+        live (mode ``imitate``: the matcher is idle, the kinematics follows the teacher's targets)."""
+        a, g, w = self.args, self.graph, self.world
+        specs = [*(w.robot_spec(p) for p in self.pairs), w.leader_spec(a.seed + 1000),
+                 *(w.teacher_spec(p, a.seed + k, puppet=True) for k, p in enumerate(self.pairs))]
+        g.start_all(specs)
+        g.wait_alive(self.bus, specs)
+        self.set_mode("imitate")
+        return self.sample(self._label("imitate"), a.play_s, {p.robot: p.robot for p in self.pairs})
 
     def algorithms(self) -> list[str]:
         """What is played: the dancer; with --compare the other algorithms and pursuit; several robots always
         play pursuit too (each must beat it)."""
         planar = self.world is PLANAR
         if self.args.compare:
-            return [*ALGORITHMS, "pursuit"] if planar else list(ALGORITHMS)
+            return [*ALGORITHMS, "pursuit", "imitate"] if planar else [*ALGORITHMS, "imitate"]
         return ["dancer", "pursuit"] if len(self.pairs) > 1 and planar else ["dancer"]
 
     def run(self) -> dict:
@@ -368,7 +423,7 @@ def report(style: str, args: argparse.Namespace, world: World, demo: Run, plays:
            out: Path) -> dict:
     demo_sig = world.signature(*demo.arrays())
     fid, sigs = {}, {}
-    for name in (*ALGORITHMS, "pursuit"):
+    for name in (*ALGORITHMS, *REFERENCES):
         if name in plays and len(plays[name].leader) > 2:
             sigs[name] = world.signature(*plays[name].arrays())
             fid[name] = round(fidelity.fidelity(demo_sig, sigs[name], mirror=world is PLANAR), 4)
@@ -379,7 +434,7 @@ def report(style: str, args: argparse.Namespace, world: World, demo: Run, plays:
     result = {
         "style": style, "record_s": args.record_s, "play_s": args.play_s, "ticks": dancer.ticks,
         "missed_ticks": dancer.missed, "latency_ms": {"p50": lat["p50_ms"], "p99": lat["p99_ms"]},
-        "fidelity": fid, "confusion": {},
+        "fidelity": fid, "confusion": {}, "actions": action_report(style, world, demo, plays),
         "demonstration": world_summary(world, demo_sig),
         "generation": {k: world_summary(world, v) for k, v in sigs.items()},
         "datasets": datasets, "seed": args.seed,
@@ -392,6 +447,30 @@ def report(style: str, args: argparse.Namespace, world: World, demo: Run, plays:
                         **{f"{k}_follower": v.arrays()[1] for k, v in plays.items()})
     result["_signatures"] = {"demo": demo_sig, "dancer": sigs.get("dancer")}
     return result
+
+
+def action_report(style: str, world: World, demo: Run, plays: dict[str, Run]) -> dict | None:
+    """How well each generation places the style's actions (``common.actions``): where the demonstration's
+    situations recur on the play walk (the style's cues run on that person) against the robot's ``action/``
+    messages, precision and recall within ``ACTION_TOL_S``; ``random``: the dancer's actions at random times."""
+    from services.tracker.sim_demonstrator import STYLE_CUES
+
+    cues = STYLE_CUES.get(style) if world is PLANAR else None
+    if not cues:
+        return None
+    out: dict = {"cues": [f"{c.action} when the person {c.when}" for c in cues], "tolerance_s": ACTION_TOL_S,
+                 "demonstrated": len(demo.actions), "scores": {}}
+    for name, run in plays.items():
+        if name == "pursuit" or len(run.times) < 2:
+            continue
+        lead = np.asarray(run.leader, float)
+        expected = acts.cue_events(run.times, lead[:, :2], cues)
+        span = (run.times[0], run.times[-1])
+        generated = [(t, a) for t, a in run.actions if span[0] <= t <= span[1]]
+        out["scores"][name] = acts.score(generated, expected, ACTION_TOL_S)
+        if name == "dancer":
+            out["random"] = acts.random_baseline(generated, expected, span, ACTION_TOL_S, seed=1)
+    return out
 
 
 def team_report(pairs: list[Pair], args: argparse.Namespace, world: World, demos: dict[str, Run],
@@ -508,6 +587,8 @@ def summary(result: dict) -> str:
              f"{result['ticks']} ticks, {result['missed_ticks']} missed, "
              f"latency p50 {result['latency_ms']['p50']:.2f} ms p99 {result['latency_ms']['p99']:.2f} ms",
              "  fidelity (lower is better): " + ", ".join(f"{k} {v:.3f}" for k, v in f.items() if v is not None)]
+    if result.get("actions"):
+        lines.append(actions_line(result["actions"]))
     d, g = result["demonstration"], result["generation"].get("dancer", {})
     if "mean_distance" not in d:
         return "\n".join(lines)
@@ -517,6 +598,19 @@ def summary(result: dict) -> str:
             lines.append(f"  {label:14}{s['mean_distance']:>11.2f}{s['mean_speed']:>11.2f}"
                          f"{s['still_share']:>8.2f}{s['mean_turn_rate']:>12.2f}")
     return "\n".join(lines)
+
+
+def actions_line(a: dict) -> str:
+    """The actions of a report in one line: precision/recall (hits of generated/expected) per generation."""
+    def pr(s: dict) -> str:
+        f = lambda v: "-" if v is None else f"{v:.2f}"  # noqa: E731
+        return f"P {f(s['precision'])} R {f(s['recall'])}"
+
+    parts = [f"{name} {pr(s)} ({s['hits']} of {s['generated']}/{s['expected']})" for name, s in a["scores"].items()]
+    if "random" in a:
+        parts.insert(1, f"random timing {pr(a['random'])}")
+    return (f"  actions ({'; '.join(a['cues'])}; {a['demonstrated']} pressed, ±{a['tolerance_s']:g} s): "
+            + ", ".join(parts))
 
 
 def confusion_table(table: dict) -> str:
@@ -541,7 +635,8 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--record-s", type=float, default=60.0, help="seconds of demonstration (default 60)")
     parser.add_argument("--play-s", type=float, default=60.0, help="seconds of play per algorithm (default 60)")
     parser.add_argument("--seed", type=int, default=1)
-    parser.add_argument("--compare", action="store_true", help="also play master, random-patches and pursuit")
+    parser.add_argument("--compare", action="store_true", help="also play master, random-patches, pursuit and "
+                        "imitate (the wizard of oz of seed 001: the teacher puppets the robot live)")
     parser.add_argument("--headless", action="store_true", help="no dashboard")
     parser.add_argument("--http-port", type=int, default=8080, help="dashboard port (0: a free one)")
     parser.add_argument("--robots", type=int, default=1,

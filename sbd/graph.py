@@ -66,10 +66,12 @@ def puppet(entity: str, seed: int, name: str = "leader") -> ServiceSpec:
 
 
 def demonstrator(style: str, seed: int, teacher: str = TEACHER, leader: str = PERSON, features: str | None = None,
-                 name: str = "teacher") -> ServiceSpec:
-    """The scripted teacher acting out ``style`` around ``leader``."""
+                 name: str = "teacher", robot: str | None = None) -> ServiceSpec:
+    """The scripted teacher acting out ``style`` around ``leader``; with ``robot`` it teaches that robot alone
+    (its action presses on ``ui/event/<robot>``) and puppets it in ``imitate``."""
     return ServiceSpec(name, ["run", "tracker", "--source", "sim-demonstrator", *_opt("features", features),
-                              "--style", style, "--entity", teacher, "--leader", leader, "--seed", str(seed)],
+                              "--style", style, "--entity", teacher, "--leader", leader, "--seed", str(seed),
+                              *_opt("robot", robot)],
                        alive=("tracker", teacher))
 
 

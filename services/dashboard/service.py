@@ -140,6 +140,8 @@ class DashboardService(Service):
                            lambda key, msg: self.state.on_target(key.rsplit("/", 1)[1], msg, time.time()), "*")
         self.bus.subscribe("touch",
                            lambda key, msg: self.state.on_touch(key.rsplit("/", 1)[1], msg, time.time()), "*")
+        self.bus.subscribe("action",  # discrete actions sent to the robots: the page flashes them (actions.js)
+                           lambda key, msg: self.state.on_action(key.rsplit("/", 1)[1], msg, time.time()), "*")
         self.mode_heard = self.bus.latest("mode")
         # every robot's mode: the session-wide key and each robot's own (docs/WIRE.md §10.1)
         self.bus.subscribe("mode", lambda key, msg: self.robot_modes.on_session(msg["mode"], time.monotonic()))

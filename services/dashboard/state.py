@@ -96,6 +96,9 @@ def clean(value: Any) -> Any:
     return value
 
 
+ACTION_FLASH_S = 2.0  # s an action sent to a robot stays in the live frames, for the page to flash (our choice)
+
+
 class DashboardState:
     """See the module docstring."""
 
@@ -114,6 +117,8 @@ class DashboardState:
         self._touch: dict[str, set[str]] = {}  # robot -> sensors pressed now (from touch/<robot> edges)
         self._device_bodies: dict[str, str] = {}  # robot -> body its device's status names
         self._drag_theta: dict[str, float] = {}
+        self._actions: deque[tuple[float, str, str, int]] = deque(maxlen=32)  # (now, robot, action, n) of action/*
+        self._action_count = 0
 
     # -- inputs --------------------------------------------------------------------------------------------
     def on_pose(self, entity: str, msg: dict, now: float) -> None:
@@ -147,6 +152,12 @@ class DashboardState:
                 self._targets[robot] = (msg, now)
             else:
                 self._targets.pop(robot, None)
+
+    def on_action(self, robot: str, msg: dict, now: float) -> None:
+        """A valid ``action/<robot>`` message: shown for ``ACTION_FLASH_S`` (actions.js flashes it)."""
+        with self._lock:
+            self._action_count += 1
+            self._actions.append((now, robot, msg["action"], self._action_count))
 
     def on_touch(self, robot: str, msg: dict, now: float) -> None:
         """A ``touch/<robot>`` edge: the sensor is lit from its press to its release."""
@@ -293,8 +304,10 @@ class DashboardState:
             targets[robot] = {"position": [_r(p) for p in msg["position"]], "age": _r(age, 3),
                               "stale": age > c.stale_s}
         touch = {robot: sorted(s) for robot, s in self._touch.items() if s}
+        self._trim(self._actions, now - ACTION_FLASH_S)
+        actions = [{"robot": r, "action": a, "age": _r(now - t, 3), "n": n} for t, r, a, n in self._actions]
         return {"now": _r(now, 3), "mode": mode, "poses": poses, "joints": joints, "targets": targets,
-                "touch": touch}
+                "touch": touch, "actions": actions}
 
     def _status(self, now: float) -> dict:
         c = self.config

@@ -66,6 +66,7 @@ function onLive(live) {
   sbd.lastFrame = performance.now();
   setMode(live.mode);
   sbd.poses = live.poses;
+  sbd.actions = live.actions || [];  // action/<robot> of the last seconds: actions.js flashes them
   for (const [e, p] of Object.entries(live.poses)) {
     const trail = (sbd.trails[e] ||= []);
     if (sbd.seen["pose:" + e] !== p.n) trail.push([live.now, p.x, p.y]);
