@@ -20,7 +20,11 @@ def test_demo_records_plays_and_reports(tmp_path):
     for key in ("style", "record_s", "play_s", "ticks", "missed_ticks", "latency_ms", "fidelity", "confusion"):
         assert key in report, key
     assert report["style"] == "polite"
-    assert set(report["fidelity"]) == {"dancer", "master", "random-patches", "pursuit"}
+    assert set(report["fidelity"]) == {"dancer", "master", "random-patches", "pursuit", "imitate"}
+    actions = report["actions"]  # the polite teacher's happy presses, scored where the person stops again
+    assert actions["cues"] == ["happy when the person stops"] and set(actions["scores"]) == {"dancer"}
+    dancer = actions["scores"]["dancer"]
+    assert dancer["hits"] <= min(dancer["generated"], dancer["expected"]) and "random" in actions
     assert report["fidelity"]["dancer"] is not None and report["fidelity"]["dancer"] >= 0
     assert report["ticks"] > 6 * 40 * 0.8           # the matcher played nearly every tick
     assert 0 < report["latency_ms"]["p50"] < 50     # pose → command through matcher and kinematics
