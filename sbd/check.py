@@ -32,7 +32,7 @@ FRAME_TIMEOUT_S = 5.0   # longest a camera may take to deliver its first frame
 
 @dataclass
 class Finding:
-    service: str   # the compose service it is about ("graph" for the graph as a whole)
+    service: str   # the compose service it is about
     level: str     # OK, WARN, MISSING or FAIL
     text: str
 
@@ -48,15 +48,6 @@ class Built:
     service: str              # "device", "tracker", ...
     cls: type
     options: Any
-
-
-def _flag(argv: list[str], name: str) -> str | None:
-    for i, arg in enumerate(argv):
-        if arg == name and i + 1 < len(argv):
-            return argv[i + 1]
-        if arg.startswith(name + "="):
-            return arg.split("=", 1)[1]
-    return None
 
 
 def _within(seconds: float, fn: Callable[[], Any]) -> Any:

@@ -145,6 +145,30 @@ def test_check_opens_the_emulated_devices_and_sees_the_markers(tmp_path, emulato
     assert create.mode == "passive"  # closed again: Start, Passive (the robot charges)
 
 
+def test_check_fails_a_silent_robot_and_a_camera_of_another_size(tmp_path, emulators, monkeypatch):
+    """A port where no Create answers, and a camera whose frames are not the size the floor was calibrated
+    for: each a FAIL that says why."""
+    _, box = emulators
+    lab(tmp_path, 0.5)  # data/floor.json for 480x360
+    other = tmp_path / "other.avi"
+    synthetic.write_video(other, [synthetic.floor_image((320, 240))] * 3, FPS)
+    master, slave = os.openpty()  # a serial port with nothing behind it
+    silent = os.ttyname(slave)
+    try:
+        monkeypatch.chdir(tmp_path)
+        specs = up.local_specs(compose.select(compose.load(COMPOSE), ["hardware"]),
+                               [f"{silent}:{graph.CREATE_PORT}", f"{box.port}:{graph.BOX_PORT}",
+                                f"{other}:{graph.CAMERA}"], "127.0.0.1:0")
+        findings = check.run(specs)
+    finally:
+        os.close(master)
+        os.close(slave)
+    text = "\n".join(f.line() for f in findings)
+    assert f"FAIL     create: create on {silent}: no stream frames" in text
+    assert "gives 320x240 frames, but data/floor.json was made for 480x360: calibrate again" in text
+    assert check.report(findings, io.StringIO()) == 1
+
+
 @pytest.mark.slow  # sbd up: a router and seven services as processes
 def test_sbd_up_hardware_profile_drives_the_emulated_create_in_play(tmp_path, emulators):
     """The exact commands of the hardware profile, localised by ``sbd up``: the camera's poses reach the
