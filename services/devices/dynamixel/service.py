@@ -3,10 +3,10 @@
 - Publishes ``joints/<robot>`` at ``--rate`` (40 Hz) in radians: ``joint = direction · (servo − offset)`` from the
   profile, clamped to the profile's limits. Servos that do not answer are left out of the message.
 - ``--role leader`` (a puppet moved by hand): torque off always, only read; commands are ignored.
-- ``--role follower``: limp (torque off) in ``idle`` and ``record``. In ``play`` a ``cmd/<robot>`` joints command
-  engages it (goal = present position first, then torque on: torque on drives to the stored goal) and its
-  positions, clamped to the limits, go out in one SYNC WRITE (optional ``velocity`` → moving speed, capped by
-  the profile's ``max_speed``); between commands it holds its last goal; ``stop`` holds where it is; after
+- ``--role follower``: limp (torque off) in ``idle`` and ``record``. In ``play`` and ``imitate`` a ``cmd/<robot>``
+  joints command engages it (goal = present position first, then torque on: torque on drives to the stored goal)
+  and its positions, clamped to the limits, go out in one SYNC WRITE (optional ``velocity`` → moving speed, capped
+  by the profile's ``max_speed``); between commands it holds its last goal; ``stop`` holds where it is; after
   ``--watchdog`` (0.25 s) without a joints command it goes limp again (docs/WIRE.md §4.2;
   ``safety.CommandWatchdog``, the loop woken at the deadline itself). Each goal is also clamped to the servo's
   own limits (CW/CCW Angle Limit, Min/Max Position Limit), read when the servo first answers and again after it
@@ -37,6 +37,7 @@ from services.devices.dynamixel.bus import BusStats, DynamixelBus, DynamixelBusC
 from services.devices.dynamixel.control_tables import DEFAULT_TABLE, ControlTable, table_for
 from services.devices.dynamixel.profile import DxlJoint, DxlProfile, ProfileError, default_profile, load_profile
 
+FOLLOW_MODES = ("play", "imitate")  # a follower takes commands in these (imitate: puppeted live, docs/WIRE.md §10)
 STATE_EVERY = 4  # ticks between state/<robot> messages: 10 Hz at 40 Hz (our choice; docs/WIRE.md §9.4)
 PORT_ERRORS = (OSError, termios.error)  # what a vanished port raises (serial.SerialException is an OSError)
 
@@ -183,7 +184,7 @@ class DynamixelService(DeviceService[DynamixelBus]):
         if kind not in ("joints", "stop"):
             return  # a drive command means nothing to a servo chain
         with self._lock:
-            if not self.follower or self.mode != "play":
+            if not self.follower or self.mode not in FOLLOW_MODES:
                 self.ignored += 1
                 return
             if kind == "joints" and self.unknown_joints(msg["name"], self.by_name):
@@ -246,10 +247,10 @@ class DynamixelService(DeviceService[DynamixelBus]):
         with self._lock:
             cmd, cmd_at, self._pending = self._pending, self._pending_at, None
             force_limp, self._force_limp = self._force_limp, False
-        if self.mode != "play" or force_limp:
+        if self.mode not in FOLLOW_MODES or force_limp:
             if self.active or force_limp:
                 self._go_limp()
-            if self.mode != "play":
+            if self.mode not in FOLLOW_MODES:
                 return
         if cmd is not None and cmd["kind"] == "joints" and mono - cmd_at < self.watchdog.timeout_s:
             self.watchdog.feed(cmd_at)

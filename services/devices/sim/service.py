@@ -8,8 +8,8 @@
   ``t``; ``played``: how many of each).
 - ``sbd run device --driver sim-servos --robot R --joints a,b,c,d``: a servo chain driven by ``cmd/R``
   (joints), publishing ``joints/R`` at 40 Hz; limp (holds, takes no command) in ``record`` and ``idle`` and
-  when commands stop for 0.25 s in ``play`` or ``imitate``, like the real Dynamixel follower. A command naming a joint it does
-  not have is rejected whole and counted (``rejected_joints``), as the Dynamixel chain does.
+  when commands stop for 0.25 s in ``play`` or ``imitate``, like the real Dynamixel follower. A command naming a
+  joint it does not have is rejected whole and counted (``rejected_joints``), as the Dynamixel chain does.
 """
 from __future__ import annotations
 

@@ -319,3 +319,16 @@ def test_a_lost_port_gives_ok_false_then_reconnects(rig, tmp_path):
         assert [second.register(i, "torque_enable") for i in IDS] == [0, 0, 0, 0]
     finally:
         first.close()
+
+
+def test_follower_takes_commands_in_imitate_as_in_play(rig):
+    """Imitate: a person puppets the spine live (docs/WIRE.md §10); the follower engages as in play."""
+    r = rig(2, "follower")
+    r.set_mode("imitate")
+    deadline = time.monotonic() + 5
+    while r.torque() != [1, 1, 1, 1]:
+        assert time.monotonic() < deadline, f"torque {r.torque()} in imitate"
+        r.send([0.2, 0.1, -0.1, 0.0])
+        time.sleep(0.05)  # the command rate (20 Hz), not a synchronisation
+    r.set_mode("idle")
+    wait_for(lambda: r.torque() == [0, 0, 0, 0], 5, "limp again in idle")
