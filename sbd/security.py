@@ -405,7 +405,7 @@ class SecurityOptions:
     tls: str | None = option(None, "secure mode: mutual TLS with the certificates of this directory (sbd "
                              "security init); client mode only", metavar="DIR")
     verify_name: bool = option(True, "check that the router's certificate names the host connected to")
-    user: str | None = option(None, "usrpwd user name (default: the service's identity, e.g. kinematics-robot1)")
+    auth_user: str | None = option(None, "usrpwd user name (default: the service's identity, e.g. kinematics-robot1)")
     password_file: str | None = option(None, "file holding the usrpwd password (docs/SECURITY.md §4)",
                                        metavar="FILE")
 
@@ -414,7 +414,7 @@ class SecurityOptions:
         return self.tls is not None or self.password_file is not None
 
 
-SECURITY_FIELDS = {"tls", "verify_name", "user", "password_file"}
+SECURITY_FIELDS = {"tls", "verify_name", "auth_user", "password_file"}
 
 
 def options_for(service: str, argv: Sequence[str]) -> tuple[type, CommonOptions, SecurityOptions]:
@@ -449,7 +449,7 @@ def options_for(service: str, argv: Sequence[str]) -> tuple[type, CommonOptions,
 def credentials(sec: SecurityOptions, name: str) -> tuple[TlsConfig | None, UserPassword | None]:
     """The TLS and usrpwd settings of identity ``name`` (``SecurityError`` naming a missing file)."""
     tls = tls_for(sec.tls, name, sec.verify_name) if sec.tls is not None else None
-    usrpwd = UserPassword(sec.user or name, read_password(sec.password_file)) if sec.password_file else None
+    usrpwd = UserPassword(sec.auth_user or name, read_password(sec.password_file)) if sec.password_file else None
     return tls, usrpwd
 
 

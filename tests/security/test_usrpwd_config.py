@@ -85,3 +85,27 @@ def test_credentials_name_the_identity_and_the_missing_file(tmp_path):
     assert tls.cert.endswith("kinematics-robot1.crt") and usrpwd == UserPassword("kinematics-robot1", "s3cret")
     with pytest.raises(security.SecurityError, match="no matcher-robot1.crt.*--identity matcher-robot1"):
         security.credentials(sec, "matcher-robot1")
+
+
+def test_the_security_flags_collide_with_no_service_option():
+    """`sbd run S --tls …` parses S's own options beside the security group: a service option named like a
+    security flag (the touch service's `--user` once met `--user` here) would break that service's start."""
+    import argparse
+    import dataclasses
+
+    from common import config
+    from sbd import registry
+    from sbd.security import SECURITY_FIELDS, SecurityOptions
+
+    classes = []
+    for service in registry.service_names():
+        entry = registry.chooser(service)
+        names = entry.registry.names() if entry else [None]
+        classes += [(service, name, registry.resolve(service, name)) for name in names]
+    assert len(classes) > 15
+    for service, name, cls in classes:
+        parser = argparse.ArgumentParser()
+        config.add_arguments(parser, cls.Options)
+        config.add_arguments(parser.add_argument_group("security"), SecurityOptions)  # argparse: no conflict
+        own = {f.name for f in dataclasses.fields(cls.Options)}
+        assert not own & SECURITY_FIELDS, (service, name, own & SECURITY_FIELDS)
