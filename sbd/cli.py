@@ -17,6 +17,7 @@ commands:
   up                        run the graph of compose.yaml as local processes
   demo                      the whole graph in simulation: teach a style, play it, report
   data ls|show|export|...   the matcher's datasets
+  programs ls|export|...    motion programs (JSON or CSV, between labs)
   record --out FILE         record every message of a session (MCAP)
   calibrate <what>          camera, color, dynamixel
   bench <name>              benchmarks: bus, matcher, blend, ...
@@ -47,6 +48,7 @@ COMMANDS = {
     "bench": "sbd.bench:main",
     "demo": "sbd.demo:main",
     "data": "sbd.data:main",
+    "programs": "sbd.programs:main",
     "record": "sbd.record:main",
     "calibrate": "sbd.calibrate:main",
 }

@@ -57,7 +57,11 @@ class Offline:
         pass
 
 
-class Online:
+class Remote:
+    """The queryables ``srv/<service>/<robot>/<op>`` of a running service, from a client session."""
+
+    service = "matcher"
+
     def __init__(self, robot: str, session: str, connect: list[str]) -> None:
         from common.bus import Bus, BusConfig
 
@@ -65,7 +69,22 @@ class Online:
         self.robot = robot
 
     def _call(self, op: str, request: dict | None = None) -> Any:
-        return self.bus.call(self.bus.keys.srv("matcher", self.robot, op), request or {}, timeout=10.0)
+        return self.bus.call(self.bus.keys.srv(self.service, self.robot, op), request or {}, timeout=10.0)
+
+    def close(self) -> None:
+        self.bus.close()
+
+
+def add_location(parser: argparse.ArgumentParser, what: str) -> None:
+    """``--data-dir DIR`` (offline) or ``--robot R [--session S] [--connect EP]`` (a running service)."""
+    where = parser.add_mutually_exclusive_group(required=True)
+    where.add_argument("--data-dir", help=f"a {what}'s data directory (offline)")
+    where.add_argument("--robot", help=f"ask the running {what} of this robot (online)")
+    parser.add_argument("--session", default="default")
+    parser.add_argument("--connect", action="append", metavar="EP", help=f"default {DEFAULT_ENDPOINT}")
+
+
+class Online(Remote):
 
     def ls(self) -> list[dict]:
         return self._call("datasets")["datasets"]
@@ -84,9 +103,6 @@ class Online:
 
     def trash(self) -> list[dict]:
         return self._call("trash")["trash"]
-
-    def close(self) -> None:
-        self.bus.close()
 
 
 def write_csv(data: dict, out) -> None:
@@ -109,11 +125,7 @@ def write_csv(data: dict, out) -> None:
 
 def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="sbd data", description=__doc__)
-    where = parser.add_mutually_exclusive_group(required=True)
-    where.add_argument("--data-dir", help="a matcher's data directory (offline)")
-    where.add_argument("--robot", help="ask the running matcher of this robot (online)")
-    parser.add_argument("--session", default="default")
-    parser.add_argument("--connect", action="append", metavar="EP", help=f"default {DEFAULT_ENDPOINT}")
+    add_location(parser, "matcher")
     sub = parser.add_subparsers(dest="cmd", required=True)
     sub.add_parser("ls", help="list the datasets")
     for name in ("show", "rm"):

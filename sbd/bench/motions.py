@@ -3,6 +3,10 @@
 - edit exactness: translate / scale / rotate keep the centroid and the shape (pairwise distances, scaled) to
   1e-9 over random programs; undo after a chain of edits restores bit-exactly (through the store, reloaded);
 - player timing: lateness of each point against the schedule, p50 / p99 (goal p99 ≤ 2 ms), a 100 Hz program;
+  beside it, to read a FAIL: the machine's own timer (plain timed waits on the same schedule, no player), the
+  player while another thread of the process works flat out (the service answering a large ``get``), and the
+  player on a simulator's time (``SimClock`` fed at 10 Hz by a simulation at 0.8× real time, lateness against
+  the simulation's true time);
 - stop latency: ``stop()`` to the player's end (goal ≤ one 50 ms tick of the service loop);
 - loading 1 000 stored programs (goal ≤ 1 s); matching against a library of 1 000 movements (goal ≤ 5 ms).
 """
@@ -11,12 +15,13 @@ from __future__ import annotations
 import argparse
 import json
 import tempfile
+import threading
 import time
 
 import numpy as np
 
 from services.motions.library import Library, Movement, resample_path
-from services.motions.player import Player, schedule
+from services.motions.player import Player, SimClock, percentiles, schedule
 from services.motions.program import apply_edit, parse_program
 from services.motions.store import ProgramStore
 
@@ -66,6 +71,67 @@ def jitter(seconds: float = 3.0, hz: float = 100.0) -> dict:
     return player.result.jitter_ms()
 
 
+def timer(seconds: float = 3.0, hz: float = 100.0) -> dict:
+    """The machine's wake-up lateness alone: timed waits on the player's schedule, nothing sent."""
+    wake, late = threading.Event(), []
+    start = time.monotonic()
+    for t in np.arange(0, seconds, 1 / hz):
+        due = start + t
+        left = due - time.monotonic()
+        if left > 0:
+            wake.wait(left)
+        late.append(time.monotonic() - due)
+    return percentiles(late)
+
+
+def jitter_busy(seconds: float = 3.0) -> dict:
+    """The player while another thread of the process runs Python flat out (it holds the GIL)."""
+    stop = threading.Event()
+
+    def work() -> None:
+        rows = np.zeros((20_000, 3)).tolist()
+        while not stop.is_set():
+            [float(v) for row in rows for v in row]   # what serialising a large program costs
+
+    worker = threading.Thread(target=work, daemon=True)
+    worker.start()
+    try:
+        return jitter(seconds)
+    finally:
+        stop.set()
+        worker.join(2)
+
+
+def jitter_sim(seconds: float = 3.0, hz: float = 100.0, rate: float = 0.8) -> dict:
+    """The player on a simulator's time: lateness against the simulation's true time (sim s, in ms)."""
+    clock, w0, stop = SimClock(), time.time(), threading.Event()
+
+    def sim_time(wall: float) -> float:
+        return (wall - w0) * rate
+
+    def report() -> None:
+        while True:
+            now = time.time()
+            # as the body service: stepped to the wall once a 20 ms tick, in 2 ms MuJoCo steps
+            stepped = sim_time(w0 + np.floor((now - w0) / 0.02) * 0.02)
+            clock.observe(np.floor(stepped / 0.002) * 0.002, now)
+            if stop.wait(0.1):
+                return
+
+    reporter = threading.Thread(target=report, daemon=True)
+    reporter.start()
+    time.sleep(1.0)   # reports: the rate is measured before the play starts
+    times = np.arange(0, seconds, 1 / hz)
+    sent: list[float] = []
+    player = Player(times, np.zeros((len(times), 3)), lambda k, pt, dt: sent.append(sim_time(time.time())),
+                    clock=clock.now, rate=clock.rate).start()
+    player.thread.join(seconds / rate + 5)
+    stop.set()
+    reporter.join(2)
+    late = np.array(sent) - sent[0] - times[:len(sent)]
+    return percentiles(late.tolist())
+
+
 def stop_latency(trials: int = 20) -> float:
     t = np.arange(0, 60, 0.01)
     worst = 0.0
@@ -109,7 +175,8 @@ def main(argv: list[str]) -> int:
     args = parser.parse_args(argv)
     rng = np.random.default_rng(0)
     with tempfile.TemporaryDirectory(prefix="sbd-bench-motions-") as root:
-        out = {"edits_exact": edits_exact(rng), "undo_exact": undo_exact(rng, root), "jitter_ms": jitter(),
+        out = {"edits_exact": edits_exact(rng), "undo_exact": undo_exact(rng, root), "timer_ms": timer(),
+               "jitter_ms": jitter(), "jitter_busy_ms": jitter_busy(), "jitter_sim_ms": jitter_sim(),
                "stop_latency_ms": stop_latency(), "load_1000_s": load_1000(rng, root),
                "library_match_ms": library_match(rng)}
     checks = [
@@ -117,6 +184,12 @@ def main(argv: list[str]) -> int:
         ("undo restores bit-exactly", out["undo_exact"], "exact", "exact"),
         ("player jitter p99", out["jitter_ms"]["p99"] <= GOALS["jitter_p99_ms"],
          f"{out['jitter_ms']['p99']:.3f} ms (p50 {out['jitter_ms']['p50']:.3f})", "≤ 2 ms"),
+        ("  the machine's timer alone, p99", True, f"{out['timer_ms']['p99']:.3f} ms (p50 {out['timer_ms']['p50']:.3f})",
+         "(reference)"),
+        ("  with a busy thread beside it, p99", True,
+         f"{out['jitter_busy_ms']['p99']:.3f} ms (p50 {out['jitter_busy_ms']['p50']:.3f})", "(reference)"),
+        ("  on simulated time (0.8x), p99", True,
+         f"{out['jitter_sim_ms']['p99']:.3f} ms (p50 {out['jitter_sim_ms']['p50']:.3f})", "(reference)"),
         ("stop latency (worst of 20)", out["stop_latency_ms"] <= GOALS["stop_latency_ms"],
          f"{out['stop_latency_ms']:.3f} ms", "≤ one 50 ms tick"),
         ("load 1 000 programs", out["load_1000_s"] <= GOALS["load_1000_s"], f"{out['load_1000_s']:.3f} s", "≤ 1 s"),
@@ -126,7 +199,8 @@ def main(argv: list[str]) -> int:
     failed = False
     for label, ok, figure, goal in checks:
         failed |= not ok
-        print(f"{label:42} {figure:28} goal {goal:18} {'ok' if ok else 'FAIL'}")
+        print(f"{label:42} {figure:28} goal {goal:18} {'ok' if ok else 'FAIL'}" if goal != "(reference)"
+              else f"{label:42} {figure:28} {goal}")
     if args.json:
         print(json.dumps(out))
     return 1 if failed else 0

@@ -28,7 +28,7 @@ from common.config import CommonOptions, option
 from common.service import Service
 
 from .library import Library
-from .player import Player, PlayResult, schedule
+from .player import Player, PlayResult, SimClock, schedule
 from .program import DIRECTIONS, EDITS, ProgramError, apply_edit
 from .store import ProgramStore, Recording
 
@@ -49,6 +49,8 @@ class MotionsOptions(CommonOptions):
     speed: float = option(1.0, "default play speed (a play's `speed` replaces it)", gt=0)
     library_threshold: float | None = option(None, "movement library: squared feature distance under which a "
                                              "movement updates its match (default: leave-one-out)", gt=0)
+    clock: str = option("sim", "what a play on the simulated twin is timed by: its simulated time (state.sim_time; "
+                        "wall time until it reports one) or wall time", choices=("sim", "wall"))
 
 
 class MotionsService(Service):
@@ -69,6 +71,7 @@ class MotionsService(Service):
         self.playing: dict | None = None     # {name, version, on, robot, performed: {t, points}}
         self.last_play: dict | None = None
         self.counts = {"recorded": 0, "edits": 0, "plays": 0, "refused": 0, "commands": 0, "unknown_commands": 0}
+        self.sim_clock = SimClock()          # the simulated twin's time, from its state.sim_time
         self._next_publish = 0.0
 
     def default_id(self) -> str:
@@ -119,6 +122,8 @@ class MotionsService(Service):
 
     # -- inputs ------------------------------------------------------------------------------------------
     def _on_sample(self, robot: str, channel: str, msg: dict) -> None:
+        if channel == "effector" and robot == self.options.sim_robot and isinstance(msg.get("sim_time"), (int, float)):
+            self.sim_clock.observe(float(msg["sim_time"]), float(msg["t"]))
         if channel == "effector":
             if "effector" not in msg:
                 return
@@ -265,7 +270,7 @@ class MotionsService(Service):
             return
         jitter = result.jitter_ms()
         entry = {"on": play["on"], "complete": result.complete, "sent": result.sent, "total": result.total,
-                 "speed": play["speed"], "jitter_ms": jitter, "t": time.time()}
+                 "speed": play["speed"], "clock": play["clock"], "jitter_ms": jitter, "t": time.time()}
         perf = play["performed"]
         performed = {"on": play["on"], "t": perf["t"], "points": perf["points"], "names": perf.get("names")}
         try:
@@ -370,16 +375,22 @@ class MotionsService(Service):
                 pub.put({"t": now, "kind": "joints", "name": names, "position": pos, "delta": delta, "dt": dt,
                          "dataset": prog.name, "frame": float(k)})
 
+        clock = request.get("clock", o.clock)
+        if clock not in ("sim", "wall"):
+            raise ProgramError(f"clock: expected 'sim' or 'wall', got {clock!r}")
+        # simulated time only on the twin, and only once it has told its time (a sim without sim_time: wall)
+        clock = "sim" if clock == "sim" and on == "sim" and self.sim_clock.ready else "wall"
+        timing = {"clock": self.sim_clock.now, "rate": self.sim_clock.rate} if clock == "sim" else {}
         times, points = schedule(prog, float(speed))
         self.playing = {"name": h.name, "version": h.current, "on": on, "robot": robot, "speed": float(speed),
-                        "kind": "effector" if prog.kind == "effector" else "joints",
+                        "kind": "effector" if prog.kind == "effector" else "joints", "clock": clock,
                         "performed": {"t": [], "points": []}}
-        self.player = Player(times, points, send, on_done=lambda r: self.wake.set()).start()
+        self.player = Player(times, points, send, on_done=lambda r: self.wake.set(), **timing).start()
         self.selected = h.name
         self.session = "play"
         self.counts["plays"] += 1
         return {"playing": h.name, "version": h.current, "on": on, "robot": robot, "points": int(len(times)),
-                "duration": float(times[-1])}
+                "duration": float(times[-1]), "clock": clock}
 
     def op_stop(self, request: dict) -> dict:
         stopped_record = self.recording is not None

@@ -2,6 +2,7 @@
 faults (docs/MOTIONS.md §6) is one test here."""
 from __future__ import annotations
 
+import threading
 import time
 
 import numpy as np
@@ -157,6 +158,36 @@ def test_play_on_robot_only_after_sim_and_performed_is_kept(rig):
     with pytest.raises(RuntimeError, match="simulation first"):
         rig.call("play", {"on": "robot"})
     assert rig.call("play", {"on": "robot", "force": True})["on"] == "robot"
+
+
+def test_a_play_on_the_twin_follows_its_simulated_time(rig):
+    # the twin runs at half speed: its state reports sim_time advancing 0.5 s per wall second, at 20 Hz
+    w0, stop = time.time(), threading.Event()
+
+    def twin():
+        while not stop.wait(0.05):   # the simulator's state stream is the input under test
+            now = time.time()
+            rig.sim_state.put({"t": now, "ok": True, "sim_time": 0.5 * (now - w0), "effector": [0.0, 0.0, 0.0]})
+
+    thread = threading.Thread(target=twin, daemon=True)
+    thread.start()
+    try:
+        wait_for(lambda: rig.svc.sim_clock.rate() != 1.0, 5, "the twin's rate measured")
+        t = np.linspace(0, 0.5, 26)
+        rig.call("put", {"program": {"name": "slow", "kind": "effector", "t": t.tolist(),
+                                     "points": np.column_stack([t, t, t]).tolist()}})
+        assert rig.call("play", {"on": "sim"})["clock"] == "sim"
+        got = rig.sim_targets.wait(26, 10)
+        wait_for(lambda: (rig.status()["last_play"] or {}).get("complete"), 10, "played through")
+    finally:
+        stop.set()
+        thread.join(1)
+    stamps = [m["t"] for m in got]
+    assert stamps[-1] - stamps[0] == pytest.approx(1.0, abs=0.15)   # 0.5 s of simulated time at half speed
+    last = rig.status()["last_play"]
+    assert last["clock"] == "sim" and last["jitter_ms"]["p99"] < 20
+    with pytest.raises(RuntimeError, match="clock: expected"):
+        rig.call("play", {"on": "sim", "clock": "moon"})
 
 
 def test_stop_interrupts_a_play_at_once(rig):   # PRESS: a replay that could not be stopped
