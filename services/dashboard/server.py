@@ -11,6 +11,7 @@
     POST /api/press     {button, pressed?, client?}: a press of the virtual button box
     POST /api/pose      {entity, x, y, theta?, end?, client?}: a dragged marker
     POST /api/touch     {robot, sensor, pressed, client?}: a face of the drawn robot pressed or let go
+    POST /api/motions   {robot, op, request?, client?}: an operation of the robot's motions service
     POST /api/release   {client}: the page is going away; release what it holds
 
 A handler's ``ValueError`` is a 400 reply ``{error}`` naming the field; anything else a 500. A page that
@@ -56,6 +57,8 @@ class Handlers(Protocol):
     def body(self, robot: str) -> dict: ...
 
     def touch(self, client: str | None, robot: str, sensor: str, pressed: bool) -> dict: ...
+
+    def motions(self, client: str | None, robot: str, op: str, request: dict) -> dict: ...
 
     def client_gone(self, client: str) -> None: ...
 
@@ -254,7 +257,7 @@ class _Handler(BaseHTTPRequestHandler):
     def do_POST(self) -> None:
         path = self.path.split("?", 1)[0]
         routes = {"/api/press": self._press, "/api/pose": self._pose, "/api/touch": self._touch,
-                  "/api/release": self._release}
+                  "/api/release": self._release, "/api/motions": self._motions}
         route = routes.get(path)
         if route is None:
             self._json(404, {"error": f"no such control: {path}"})
@@ -304,6 +307,13 @@ class _Handler(BaseHTTPRequestHandler):
             raise ValueError("field 'pressed': expected true or false")
         return self.server.dashboard.handlers.touch(_client(body), _text(body, "robot"), _text(body, "sensor"),
                                                     pressed)
+
+    def _motions(self, body: dict) -> dict:
+        request = body.get("request", {})
+        if not isinstance(request, dict):
+            raise ValueError("field 'request': expected a JSON object")
+        return self.server.dashboard.handlers.motions(_client(body), _text(body, "robot"), _text(body, "op"),
+                                                      request)
 
     def _release(self, body: dict) -> dict:
         return self.server.dashboard.handlers.release(_text(body, "client"))

@@ -10,6 +10,10 @@ effector target (``target/<robot>`` kind ``effector``) and the faces ``touch/<ro
 robot has comes from its device's status (``body``, polled from ``srv/device/*/status``) or ``--body ROBOT=NAME``.
 A face of the drawing held down with the mouse is a touch: ``touch/<robot>`` pressed, then released.
 
+Motion programs: ``program/<robot>`` (latched) and ``state/<robot>.effector`` while that robot records are kept
+for the page's programs panel, which reaches the robot's motions service through ``POST /api/motions``
+(``srv/motions/<robot>/<op>``, ``MOTIONS_OPS``).
+
 The page's controls go to the bus as a real box's would: the teaching buttons are presses of the virtual box
 ``device/<--device>/button`` (ui-buttons decides chords, holds and modes exactly as for the Arduino box; undo is
 the approve+disapprove chord), and a dragged marker is published as ``pose/<entity>`` by the service's loop at a
@@ -35,6 +39,11 @@ DATASETS_EVERY_S = 2.0  # the datasets list is refreshed at least this often (ou
 DRAG_TIMEOUT_S = 0.5    # a drag the page stopped updating (closed, frozen) ends after this long (our choice; the
                         # page sends at least every 0.2 s while the mouse is held still)
 MODE_SILENT_S = 2.5     # no mode message for this long: the page says nobody owns it (≥1 Hz: docs/WIRE.md §7)
+# what the programs panel may ask a motions service (docs/MOTIONS.md); the rest (put, import, library) is not
+# something a page's buttons do
+MOTIONS_OPS = ("list", "get", "edit", "undo", "redo", "select", "play", "stop", "record", "delete", "restore",
+               "trash")
+MOTIONS_TIMEOUT_S = 5.0  # a motions op answers in milliseconds; a big `get` (20 000 points) in well under this
 
 
 def parse_http(value: str) -> tuple[str, int]:
@@ -134,6 +143,10 @@ class DashboardService(Service):
                            lambda key, msg: self.state.on_target(key.rsplit("/", 1)[1], msg, time.time()), "*")
         self.bus.subscribe("touch",
                            lambda key, msg: self.state.on_touch(key.rsplit("/", 1)[1], msg, time.time()), "*")
+        self.bus.subscribe("program",
+                           lambda key, msg: self.state.on_program(key.rsplit("/", 1)[1], msg, time.time()), "*")
+        self.bus.subscribe("state",
+                           lambda key, msg: self.state.on_state(key.rsplit("/", 1)[1], msg, time.time()), "*")
         self.mode_heard = self.bus.latest("mode")
         self.bus.watch_alive(self._on_alive)
         host, port = parse_http(self.options.http)
@@ -325,6 +338,19 @@ class DashboardService(Service):
                 pub = self._touch_pubs[robot] = self.publisher("touch", robot)
             pub.put({"t": time.time(), "sensor": sensor, "pressed": pressed})
             self.counts["touches"] += 1
+
+    def motions(self, client: str | None, robot: str, op: str, request: dict) -> dict:
+        """The programs panel: one operation of the motions service of ``robot`` (``srv/motions/<robot>/<op>``),
+        its reply as it is; its error reply is a ValueError (a 400 naming what the service refused)."""
+        if self._quit.is_set():
+            raise ValueError("the dashboard is stopping")
+        check_id(robot, "robot")
+        if op not in MOTIONS_OPS:
+            raise ValueError(f"field 'op': {op!r} is not a programs panel operation ({', '.join(MOTIONS_OPS)})")
+        try:
+            return self.bus.call(self.bus.keys.srv("motions", robot, op), request, timeout=MOTIONS_TIMEOUT_S)
+        except RuntimeError as exc:
+            raise ValueError(str(exc)) from None
 
     def press(self, client: str | None, button: str, pressed: bool | None) -> dict:
         """A press of the virtual box: ``pressed`` True/False mirrors the page's button going down/up, None is

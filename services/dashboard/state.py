@@ -19,6 +19,10 @@ from bodies import ArticulatedBody
 from bodies.articulated import FACES
 from common.config import check_fields, option
 
+PROGRAM_FIELDS = ("mode", "program", "version", "playing", "progress", "recording", "starts_in")  # program/<robot>
+RECORDING_MAX = 20_000  # points of a live recording kept (a program's own limit, docs/MOTIONS.md §1)
+RECORDING_SENT = 400    # at most this many of them in each live frame (evenly picked, the newest always); ours
+
 # Fields of a matcher's status reply that the page shows (docs/WIRE.md §8).
 MATCHER_FIELDS = ("robot", "role", "mode", "match", "patch_switches", "datasets", "frames", "seconds",
                   "recording", "playing", "algorithm", "features", "problems")
@@ -96,6 +100,11 @@ def clean(value: Any) -> Any:
     return value
 
 
+def _evenly(n: int, k: int) -> list[int]:
+    """``k`` indices spread evenly over ``range(n)``, the first and the last included."""
+    return [round(i * (n - 1) / (k - 1)) for i in range(k)]
+
+
 class DashboardState:
     """See the module docstring."""
 
@@ -114,6 +123,8 @@ class DashboardState:
         self._touch: dict[str, set[str]] = {}  # robot -> sensors pressed now (from touch/<robot> edges)
         self._device_bodies: dict[str, str] = {}  # robot -> body its device's status names
         self._drag_theta: dict[str, float] = {}
+        self._programs: dict[str, tuple[dict, float]] = {}  # robot -> (program/<robot>, now it came)
+        self._recordings: dict[str, tuple[str, float, deque]] = {}  # robot -> (name, now it samples from, points)
 
     # -- inputs --------------------------------------------------------------------------------------------
     def on_pose(self, entity: str, msg: dict, now: float) -> None:
@@ -153,6 +164,28 @@ class DashboardState:
         with self._lock:
             pressed = self._touch.setdefault(robot, set())
             (pressed.add if msg["pressed"] else pressed.discard)(msg["sensor"])
+
+    def on_program(self, robot: str, msg: dict, now: float) -> None:
+        """``program/<robot>``: the robot's motions session. A new ``recording`` starts the live recording
+        drawn on the page (``state/<robot>.effector`` once its countdown is over); its end clears it."""
+        with self._lock:
+            self._programs[robot] = ({k: msg.get(k) for k in PROGRAM_FIELDS}, now)
+            name = msg.get("recording")
+            have = self._recordings.get(robot)
+            if not name:
+                self._recordings.pop(robot, None)
+            elif have is None or have[0] != name:
+                starts = now + max(0.0, float(msg.get("starts_in") or 0.0))
+                self._recordings[robot] = (name, starts, deque(maxlen=RECORDING_MAX))
+
+    def on_state(self, robot: str, msg: dict, now: float) -> None:
+        """``state/<robot>``: its ``effector`` joins the robot's live recording, if one is running."""
+        with self._lock:
+            rec = self._recordings.get(robot)
+            effector = msg.get("effector")
+            if rec is None or now < rec[1] or not isinstance(effector, (list, tuple)) or len(effector) != 3:
+                return
+            rec[2].append([_r(v) for v in effector])
 
     def on_device_body(self, robot: str, body: str) -> None:
         """The body a device's status names for its robot (sim-arm, sim-humanoid, a servo chain's profile)."""
@@ -293,8 +326,21 @@ class DashboardState:
             targets[robot] = {"position": [_r(p) for p in msg["position"]], "age": _r(age, 3),
                               "stale": age > c.stale_s}
         touch = {robot: sorted(s) for robot, s in self._touch.items() if s}
+        programs = {}
+        for robot, (msg, received) in list(self._programs.items()):
+            age = now - received
+            if age > c.forget_s:
+                del self._programs[robot]
+                continue
+            programs[robot] = {**msg, "age": _r(age, 3), "stale": age > 2.5 * c.stale_s}  # republished at 1 Hz
+        recordings = {}
+        for robot, (name, _, points) in self._recordings.items():
+            n = len(points)
+            picked = list(points) if n <= RECORDING_SENT else [points[int(k)] for k in
+                                                               _evenly(n, RECORDING_SENT)]
+            recordings[robot] = {"name": name, "n": n, "points": picked}
         return {"now": _r(now, 3), "mode": mode, "poses": poses, "joints": joints, "targets": targets,
-                "touch": touch}
+                "touch": touch, "programs": clean(programs), "recordings": recordings}
 
     def _status(self, now: float) -> dict:
         c = self.config

@@ -228,19 +228,23 @@ class MotionsService(Service):
             version = self.store.programs[self.selected].current if self.selected in self.store.programs else 0
             playing = self.player is not None and self.player.playing
             progress = min(1.0, self.player.progress()) if self.player is not None else 0.0
+            rec = self.recording
             msg = {"t": now, "mode": self.session, "program": self.selected, "version": version,
-                   "playing": playing, "progress": progress}
+                   "playing": playing, "progress": progress,
+                   # ours: the recording in progress and the seconds of its countdown left (docs/MOTIONS.md §5)
+                   "recording": rec.name if rec else None,
+                   "starts_in": max(0.0, self.record_from - time.time()) if rec else 0.0}
         self.pub_program.put(msg)
         self._next_publish = now + REPUBLISH_S
 
     # -- record ------------------------------------------------------------------------------------------
-    def _start_record(self) -> dict:
+    def _start_record(self, kind: str | None = None, countdown: float | None = None) -> dict:
         if self.recording is None:
             self._stop_play()
             o = self.options
             now = time.time()
-            self.recording = self.store.start_recording(o.record, "base", None, now)
-            self.record_from = now + o.countdown
+            self.recording = self.store.start_recording(kind or o.record, "base", None, now)
+            self.record_from = now + (o.countdown if countdown is None else countdown)
             self.session = "record"
         return {"recording": self.recording.name, "starts_in": max(0.0, self.record_from - time.time())}
 
@@ -293,7 +297,7 @@ class MotionsService(Service):
 
     def op_list(self, request: dict) -> dict:
         return {"programs": [h.summary() for _, h in sorted(self.store.programs.items())],
-                "selected": self.selected}
+                "selected": self.selected, "robot": self.options.robot, "sim_robot": self.options.sim_robot}
 
     def op_get(self, request: dict) -> dict:
         h = self.store.get(self._name(request))
@@ -339,7 +343,13 @@ class MotionsService(Service):
         if request.get("stop"):
             self._finish_record()
             return {"recording": None, "selected": self.selected}
-        return self._start_record()
+        kind, countdown = request.get("kind"), request.get("countdown")
+        if kind is not None and kind not in ("effector", "joints"):
+            raise ProgramError(f"kind: a recording is 'effector' or 'joints', got {kind!r}")
+        if countdown is not None and (isinstance(countdown, bool) or not isinstance(countdown, (int, float))
+                                      or not 0 <= countdown <= 60):
+            raise ProgramError(f"countdown: expected seconds from 0 to 60, got {countdown!r}")
+        return self._start_record(kind, countdown)
 
     def op_play(self, request: dict) -> dict:
         o = self.options

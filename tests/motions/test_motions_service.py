@@ -247,3 +247,25 @@ def test_library_ops_update_a_repeated_movement_and_add_a_new_one(rig):
     up = rig.call("library_add", {"name": "circle2"})
     assert up["action"] == "update" and up["movement"] == "circle" and up["count"] == 2
     assert rig.status()["library"] == 2
+
+
+def test_record_joints_with_the_ops_kind_and_countdown(rig):
+    joints = rig.bus.publisher("joints", "arm")
+    wait_for(lambda: joints.matched, 5, "joints/arm subscribed")
+    with pytest.raises(RuntimeError, match="countdown: expected"):
+        rig.call("record", {"countdown": -1})
+    with pytest.raises(RuntimeError, match="kind: a recording"):
+        rig.call("record", {"kind": "keyframes"})
+    name = rig.call("record", {"kind": "joints", "countdown": 0})["recording"]
+    msg = rig.program.wait(1, 5, where=lambda m: m.get("recording") == name)[-1]
+    assert msg["mode"] == "record" and msg["starts_in"] == 0.0
+    base = time.time()
+    for k in range(4):
+        joints.put({"t": base + 0.02 * k, "name": ["a", "b"], "position": [0.1 * k, -0.1 * k]})
+    wait_for(lambda: rig.status()["counts"]["recorded"] >= 4, 5, "joint samples recorded")
+    rig.state.put({"t": base + 1, "ok": True, "effector": [1.0, 1.0, 1.0]})   # not what this recording takes
+    rig.call("record", {"stop": True})
+    got = rig.call("get", {"name": name})["program"]
+    assert got["kind"] == "joints" and got["names"] == ["a", "b"] and len(got["t"]) == 4
+    assert np.allclose(got["t"], [0.0, 0.02, 0.04, 0.06]) and got["points"][3] == pytest.approx([0.3, -0.3])
+    assert rig.call("list")["sim_robot"] == "arm-sim"

@@ -14,6 +14,9 @@ const sbd = (window.sbd = {
   targets: {},    // robot -> {position, age, stale}: its effector target (newest live frame)
   touch: {},      // robot -> [sensor, ...] pressed now (touch/<robot> edges)
   touching: null, // {robot, sensor} while the mouse holds a face down
+  programs: {},   // robot -> program/<robot> of its motions service (newest live frame)
+  recordings: {}, // robot -> {name, n, points}: its recording in progress (state/<robot>.effector)
+  overlays: [],   // (g, robot, project, poses, body) => void: drawn over each 3-D view (programs.js)
   frames: 0, snapshots: 0, posted: 0, postErrors: 0, now: 0,
 });
 
@@ -90,6 +93,8 @@ function onLive(live) {
   for (const e of Object.keys(sbd.joints)) if (!live.joints[e]) delete sbd.joints[e];
   sbd.targets = live.targets || {};
   sbd.touch = live.touch || {};
+  sbd.programs = live.programs || {};
+  sbd.recordings = live.recordings || {};
   for (const b of Object.values(sbd.bodies)) {
     while (b.trail.length && b.trail[0][0] < live.now - cfg.trail_s) b.trail.shift();
   }
@@ -497,6 +502,8 @@ function linkPoses(body, q) {
   return poses;
 }
 sbd.linkPoses = linkPoses;
+sbd.jointMap = (names, positions) => jointMap(names, positions);
+sbd.tcpOf = (body, poses) => tcpOf(body, poses);
 
 function jointMap(names, positions) {
   const q = {};
@@ -694,6 +701,7 @@ function drawBody(c, robot, b) {
     g.fillStyle = col; g.font = "11px system-ui, sans-serif"; g.textAlign = "left";
     g.fillText(target.stale ? `target, ${target.age.toFixed(0)} s old` : "target", x + d + 3, y + 4);
   }
+  for (const overlay of sbd.overlays) overlay(g, robot, P, poses, body);
   g.fillStyle = "#999"; g.font = "11px system-ui, sans-serif"; g.textAlign = "left";
   g.fillText(stale ? "no joints heard (rest pose)" : "", 6, r.height - 6);
 }
