@@ -102,7 +102,7 @@ def jitter_busy(seconds: float = 3.0) -> dict:
         worker.join(2)
 
 
-def jitter_sim(seconds: float = 3.0, hz: float = 100.0, rate: float = 0.8) -> dict:
+def jitter_sim(seconds: float = 3.0, hz: float = 100.0, rate: float = 0.8, warm_s: float = 1.0) -> dict:
     """The player on a simulator's time: lateness against the simulation's true time (sim s, in ms)."""
     clock, w0, stop = SimClock(), time.time(), threading.Event()
 
@@ -112,15 +112,14 @@ def jitter_sim(seconds: float = 3.0, hz: float = 100.0, rate: float = 0.8) -> di
     def report() -> None:
         while True:
             now = time.time()
-            # as the body service: stepped to the wall once a 20 ms tick, in 2 ms MuJoCo steps
-            stepped = sim_time(w0 + np.floor((now - w0) / 0.02) * 0.02)
-            clock.observe(np.floor(stepped / 0.002) * 0.002, now)
+            # as the body service reports: stepped to the wall just before, in whole 2 ms MuJoCo steps
+            clock.observe(np.floor(sim_time(now) / 0.002) * 0.002, now)
             if stop.wait(0.1):
                 return
 
     reporter = threading.Thread(target=report, daemon=True)
     reporter.start()
-    time.sleep(1.0)   # reports: the rate is measured before the play starts
+    time.sleep(warm_s)   # reports: the rate is measured before the play starts
     times = np.arange(0, seconds, 1 / hz)
     sent: list[float] = []
     player = Player(times, np.zeros((len(times), 3)), lambda k, pt, dt: sent.append(sim_time(time.time())),
@@ -142,18 +141,18 @@ def stop_latency(trials: int = 20) -> float:
     return worst
 
 
-def load_1000(rng: np.random.Generator, root: str) -> float:
+def load_1000(rng: np.random.Generator, root: str) -> tuple[float, float]:
     store = ProgramStore(f"{root}/many")
     for k in range(1000):
         p = _program(rng, 200, f"p{k:04d}")
         store.put(p.as_dict(), 1.0)
         store.commit_edit(p.name, apply_edit(p, "up"), 2.0)
     fresh = ProgramStore(f"{root}/many")
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     fresh.load_all()
-    elapsed = time.perf_counter() - t0
+    elapsed, cpu = time.perf_counter() - t0, time.process_time() - c0
     assert len(fresh.programs) == 1000
-    return elapsed
+    return elapsed, cpu   # wall and CPU s: on a shared machine the wall waits for a core
 
 
 def library_match(rng: np.random.Generator) -> float:
@@ -177,8 +176,9 @@ def main(argv: list[str]) -> int:
     with tempfile.TemporaryDirectory(prefix="sbd-bench-motions-") as root:
         out = {"edits_exact": edits_exact(rng), "undo_exact": undo_exact(rng, root), "timer_ms": timer(),
                "jitter_ms": jitter(), "jitter_busy_ms": jitter_busy(), "jitter_sim_ms": jitter_sim(),
-               "stop_latency_ms": stop_latency(), "load_1000_s": load_1000(rng, root),
-               "library_match_ms": library_match(rng)}
+               "stop_latency_ms": stop_latency()}
+        out["load_1000_s"], out["load_1000_cpu_s"] = load_1000(rng, root)
+        out["library_match_ms"] = library_match(rng)
     checks = [
         ("edit exactness (centroid, shape ≤ 1e-9)", out["edits_exact"], "exact", "exact"),
         ("undo restores bit-exactly", out["undo_exact"], "exact", "exact"),
@@ -192,7 +192,8 @@ def main(argv: list[str]) -> int:
          f"{out['jitter_sim_ms']['p99']:.3f} ms (p50 {out['jitter_sim_ms']['p50']:.3f})", "(reference)"),
         ("stop latency (worst of 20)", out["stop_latency_ms"] <= GOALS["stop_latency_ms"],
          f"{out['stop_latency_ms']:.3f} ms", "≤ one 50 ms tick"),
-        ("load 1 000 programs", out["load_1000_s"] <= GOALS["load_1000_s"], f"{out['load_1000_s']:.3f} s", "≤ 1 s"),
+        ("load 1 000 programs", out["load_1000_s"] <= GOALS["load_1000_s"],
+         f"{out['load_1000_s']:.3f} s (CPU {out['load_1000_cpu_s']:.3f})", "≤ 1 s"),
         ("library match, 1 000 movements", out["library_match_ms"] <= GOALS["library_match_ms"],
          f"{out['library_match_ms']:.3f} ms", "≤ 5 ms"),
     ]

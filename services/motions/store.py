@@ -387,9 +387,9 @@ def load_file(path: Path, name: str) -> History | LoadReport:
         try:
             if typ == "version":
                 close_recording(False)
-                prog = parse_program(from_disk(r["program"]))
+                prog = parse_program(from_disk(r["program"]), name)   # the file's name is the program's
                 v = int(r["v"])
-                h.versions[v], h.parents[v], h.current = replace(prog, name=name), r.get("parent"), v
+                h.versions[v], h.parents[v], h.current = prog, r.get("parent"), v
             elif typ == "cursor":
                 if int(r["v"]) in h.versions:
                     h.current = int(r["v"])
