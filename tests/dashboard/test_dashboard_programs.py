@@ -11,7 +11,7 @@ from common.config import parse
 from services.motions.service import MotionsOptions, MotionsService
 from support import Collector, wait_for, wait_status
 from test_dashboard import Dash, browser, new_page, screenshot  # noqa: F401 - browser is a fixture
-from test_dashboard_body import SO101, JointsStream, mujoco_tcp, next_frames
+from test_dashboard_body import BENT, SO101, JointsStream, mujoco_tcp, next_frames
 
 PANEL = '.programs[data-robot="arm1"]'
 
@@ -98,7 +98,6 @@ def test_the_programs_panel_draws_edits_plays_and_records(spawn, serve, buses, b
             assert coloured_somewhere(page, "arm1", performed[5:-5], "#2e7d32")
 
             # the timeline: a chosen time puts the cursor on the plan there; a keyframe stores the posture now
-            screenshot(page, "dashboard-programs-played.png")
             page.evaluate(f"""() => {{ const s = document.querySelector('{PANEL} .scrub');
                 s.value = '0.6'; s.dispatchEvent(new Event('input')); }}""")
             next_frames(page, 1)
@@ -125,6 +124,20 @@ def test_the_programs_panel_draws_edits_plays_and_records(spawn, serve, buses, b
             click(page, 'button[data-op="stop"]')
             page.wait_for_function("sbd.motions.arm1.loaded && sbd.motions.arm1.loaded.name.startsWith('rec-')")
             assert len(page.evaluate("sbd.motions.arm1.loaded.program.t")) == 12
+
+            # a keyframe program (seed 002) is drawn as its tool centre point's path, eased between the keys
+            motions.store.put({"name": "bow", "kind": "keyframes", "names": SO101, "t": [0.0, 1.0],
+                               "points": [[0.0] * 6, BENT]}, 5.0)
+            # selected elsewhere (a spoken "next", another page): the page follows program/arm1
+            bus.call(bus.keys.srv("motions", "arm1", "select"), {"name": "bow"}, timeout=5)
+            page.wait_for_function("sbd.motions.arm1.loaded.name === 'bow'")
+            next_frames(page, 1)
+            path = page.evaluate("sbd.motions.arm1.paths['arm1:so101'].planned")
+            assert len(path) == 9 and path[0] == pytest.approx(rest, abs=1e-6)
+            assert path[-1] == pytest.approx(mujoco_tcp(BENT), abs=1e-6)
+            click(page, 'li[data-name="circle"]')   # and a click on the list selects
+            page.wait_for_function("sbd.motions.arm1.loaded.name === 'circle'")
+            assert motions.selected == "circle"
             assert errors == []
         finally:
             page.close()

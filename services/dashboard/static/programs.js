@@ -11,6 +11,7 @@
   const EDITS = ["up", "down", "left", "right", "forward", "back", "bigger", "smaller", "roll", "pitch", "yaw",
                  "faster", "slower", "smooth", "resample"];
   const REFRESH_MS = 3000;  // the list is read again at least this often (the service has no change stream)
+  const minJerk = (u) => u * u * u * (10 - 15 * u + 6 * u * u);  // the player's easing between keyframes
 
   // robot -> {list, sim_robot, selected, loaded: {name, version, program, performed}, scrub, key, busy, note}
   const motions = (sbd.motions = {});
@@ -218,8 +219,8 @@
     const rows = [];
     for (let k = 0; k < points.length; k++) {
       if (kind === "keyframes" && k > 0) {
-        for (let s = 1; s < 8; s++) {  // minimum jerk between two keys, as the player samples them
-          const u = s / 8, w = u * u * u * (10 - 15 * u + 6 * u * u);
+        for (let s = 1; s < 8; s++) {  // eased between two keys, as the player samples them
+          const w = minJerk(s / 8);
           rows.push(points[k - 1].map((a, j) => a + (points[k][j] - a) * w));
         }
       }
@@ -228,13 +229,14 @@
     return rows.map((row) => sbd.tcpOf(body, sbd.linkPoses(body, sbd.jointMap(names, row))));
   }
 
-  function pointAt(p, t) {  // the program's point at time t (linear between samples), base frame
+  function pointAt(p, t) {  // the program's point at time t (keyframes eased, samples linearly), base frame
     const ts = p.t;
     let k = 0;
     while (k < ts.length - 1 && ts[k + 1] < t) k++;
     if (k >= ts.length - 1) return p.points[ts.length - 1];
-    const u = (t - ts[k]) / (ts[k + 1] - ts[k] || 1);
-    return p.points[k].map((a, j) => a + (p.points[k + 1][j] - a) * Math.min(1, Math.max(0, u)));
+    let u = Math.min(1, Math.max(0, (t - ts[k]) / (ts[k + 1] - ts[k] || 1)));
+    if (p.kind === "keyframes") u = minJerk(u);
+    return p.points[k].map((a, j) => a + (p.points[k + 1][j] - a) * u);
   }
 
   function stroke(g, pts, colour, width, dash) {
