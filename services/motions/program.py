@@ -21,6 +21,7 @@ from common.keys import ID_PATTERN
 
 KINDS = ("effector", "joints", "keyframes")
 MAX_POINTS = 20_000            # a version is one record (≤ 1 MiB, common/records.py): 20 000 × 3 floats fit; ours
+MAX_VALUES = 120_000           # times and positions of one version, 8 bytes each: within that record; ours
 STEP_M = 0.05                  # translate step (PRESS: 5 cm)
 SCALE_UP, SCALE_DOWN = 1.1, 0.9  # bigger / smaller about the centroid (PRESS)
 TURN_DEG = 45.0                # roll / pitch / yaw about the centroid's axes (PRESS)
@@ -32,6 +33,11 @@ AXES = {"roll": 0, "pitch": 1, "yaw": 2}
 EDITS = (*DIRECTIONS, "translate", "bigger", "smaller", "scale", *AXES, "faster", "slower", "time_scale",
          "smooth", "resample", "set_keyframe")
 SPATIAL = (*DIRECTIONS, "translate", "bigger", "smaller", "scale", *AXES)
+
+
+def max_points(dim: int) -> int:
+    """The most points a version of ``dim`` values per point holds (a humanoid's 20 joints: 5 714)."""
+    return min(MAX_POINTS, MAX_VALUES // (dim + 1))
 
 
 class ProgramError(ValueError):
@@ -148,8 +154,8 @@ def parse_program(data: Any, name: str | None = None) -> Program:
     raw_t = data.get("t")
     if not isinstance(raw_t, (list, tuple, np.ndarray)):
         raise ProgramError(f"t: expected an array of numbers, got {type(raw_t).__name__}")
-    if len(raw_t) > MAX_POINTS:
-        raise ProgramError(f"t: {len(raw_t)} points is over the {MAX_POINTS} limit")
+    if len(raw_t) > max_points(dim):
+        raise ProgramError(f"t: {len(raw_t)} points is over the limit of {max_points(dim)} for {dim} values a point")
     t = _numbers("t", raw_t)
     check_times(t)
     raw_p = data.get("points")
@@ -334,8 +340,8 @@ def apply_edit(p: Program, edit: str, args: Any = None) -> Program:
         if hz <= 0:
             raise ProgramError("args: a resample rate must be > 0 Hz")
         n = int(math.floor(p.duration * hz + 1e-9)) + 1
-        if n > MAX_POINTS:
-            raise ProgramError(f"args: {n} points at {hz} Hz is over the {MAX_POINTS} limit")
+        if n > max_points(p.points.shape[1]):
+            raise ProgramError(f"args: {n} points at {hz} Hz is over the limit of {max_points(p.points.shape[1])}")
         t = np.arange(n) / hz
         if p.duration - t[-1] > 1e-9:
             t = np.append(t, p.duration)   # the end is kept
@@ -343,6 +349,9 @@ def apply_edit(p: Program, edit: str, args: Any = None) -> Program:
     else:
         out = _set_keyframe(p, args)
     check_times(out.t)
+    if len(out) > max_points(out.points.shape[1]):
+        raise ProgramError(f"edit: {edit} would make {len(out)} points, over the limit of "
+                           f"{max_points(out.points.shape[1])}")
     step = {"edit": edit}
     if args is not None:
         step["args"] = args if not isinstance(args, tuple) else list(args)

@@ -29,13 +29,21 @@ from common.service import Service
 
 from .library import Library
 from .player import Player, PlayResult, SimClock, schedule
-from .program import DIRECTIONS, EDITS, ProgramError, apply_edit
+from .program import DIRECTIONS, EDITS, ProgramError, apply_edit, max_points
 from .store import ProgramStore, Recording
 
 REPUBLISH_S = 1.0   # program/<robot> is latched: republished at least this often (docs/WIRE.md §7)
 # command words (docs/WIRE.md §10) → operations; the edits are the edit names themselves
 WORDS = {"record": "record", "edit": "edit", "feedback": "edit", "play": "play", "replay": "play", "stop": "stop",
          "undo": "undo", "redo": "redo", "save": "save", "next": "next", "previous": "previous"}
+
+
+def thin(n: int, most: int) -> list[int]:
+    """Indices of at most ``most`` of ``n`` samples, evenly spread, the first and the last kept (what a long
+    play performed is stored within one record)."""
+    if n <= most:
+        return list(range(n))
+    return sorted({round(k * (n - 1) / (most - 1)) for k in range(most)})
 
 
 @dataclass
@@ -139,6 +147,11 @@ class MotionsService(Service):
                 if channel == "effector" or list(names) == rec.names:
                     if rec.append(msg["t"], point, now):
                         self.counts["recorded"] += 1
+                    if rec.full:   # as long as a version may be: stored, and the recording ends
+                        self.log.warning("recording %s: %d samples, the most a version holds; ended", rec.name,
+                                         len(rec.t))
+                        self._finish_record()
+                        self.wake.set()
             play = self.playing
             if play is not None and play["robot"] == robot and play["kind"] == channel:
                 perf = play["performed"]
@@ -276,7 +289,9 @@ class MotionsService(Service):
         entry = {"on": play["on"], "complete": result.complete, "sent": result.sent, "total": result.total,
                  "speed": play["speed"], "clock": play["clock"], "jitter_ms": jitter, "t": time.time()}
         perf = play["performed"]
-        performed = {"on": play["on"], "t": perf["t"], "points": perf["points"], "names": perf.get("names")}
+        keep = thin(len(perf["t"]), max_points(len(perf["points"][0]))) if perf["t"] else []
+        performed = {"on": play["on"], "t": [perf["t"][k] for k in keep],
+                     "points": [perf["points"][k] for k in keep], "names": perf.get("names")}
         try:
             self.store.record_play(play["name"], play["version"], entry, performed if perf["t"] else None,
                                    time.time())

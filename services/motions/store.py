@@ -21,7 +21,7 @@ from common import records
 from common.records import fsync_dir, move_to_trash, stamp_name
 
 from .library import Movement
-from .program import Program, ProgramError, check_name, from_csv, parse_program, to_csv
+from .program import Program, ProgramError, check_name, from_csv, max_points, parse_program, to_csv
 
 MAGIC = b"SBDMOTN1"      # file signature, format version 1
 SUFFIX = ".motion"
@@ -83,9 +83,15 @@ class Recording:
                                                 "created": now}))
         self.flush()
 
+    @property
+    def full(self) -> bool:
+        """It holds as many samples as a version may (``program.max_points``): the recording must end."""
+        return bool(self.t) and len(self.t) >= max_points(len(self.points[0]))
+
     def append(self, t: float, point: Iterable[float], now: float) -> bool:
-        """One sample at its source's time ``t`` (s); a time not after the last is dropped (returns False)."""
-        if self.t and t <= self.t[-1]:
+        """One sample at its source's time ``t`` (s); a time not after the last is dropped (returns False), and
+        so is every sample once the recording is ``full``."""
+        if self.t and (t <= self.t[-1] or self.full):
             return False
         row = [float(v) for v in point]
         self.t.append(float(t))
@@ -373,8 +379,9 @@ def load_file(path: Path, name: str) -> History | LoadReport:
     def close_recording(recovered: bool) -> None:
         nonlocal rec
         if rec is not None and samples[0] and recovered:
+            most = max_points(len(samples[1][0]))   # what a version holds (files before the limit held more)
             prog = _recorded(name, rec["kind"], rec["frame"], rec.get("names"), float(rec.get("created", 0.0)),
-                             *samples, recovered=True)
+                             samples[0][:most], samples[1][:most], recovered=True)
             v = max(h.versions, default=0) + 1
             h.versions[v], h.parents[v], h.current = prog, (h.current or None), v
             report.recovered = True

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from common.config import parse
-from services.motions.service import MotionsOptions, MotionsService
+from services.motions.service import MotionsOptions, MotionsService, thin
 from support import Collector, wait_for, wait_status
 from test_program import effector
 
@@ -269,3 +269,9 @@ def test_record_joints_with_the_ops_kind_and_countdown(rig):
     assert got["kind"] == "joints" and got["names"] == ["a", "b"] and len(got["t"]) == 4
     assert np.allclose(got["t"], [0.0, 0.02, 0.04, 0.06]) and got["points"][3] == pytest.approx([0.3, -0.3])
     assert rig.call("list")["sim_robot"] == "arm-sim"
+
+
+def test_thin_keeps_the_ends_and_spreads_evenly():
+    assert thin(3, 5) == [0, 1, 2]
+    assert thin(10, 4) == [0, 3, 6, 9]
+    assert len(thin(100_001, 597)) == 597

@@ -172,3 +172,26 @@ def test_sigkill_during_record_loses_at_most_a_second(tmp_path):
     again = ProgramStore(tmp_path)
     again.load_all()
     assert len(again.get("crash").versions) == 2 and again.get("crash").parents[2] == 1
+
+
+def test_a_recording_ends_full_at_what_a_version_holds_and_loads_again(tmp_path):
+    from services.motions.program import max_points
+
+    names = [f"j{k}" for k in range(200)]   # many values a point: the record's size is the limit
+    most = max_points(200)
+    assert most == 120_000 // 201
+    s = ProgramStore(tmp_path)
+    rec = s.start_recording("joints", "base", names, 1.0)
+    for k in range(most + 5):
+        accepted = rec.append(0.01 * k, [0.001 * k] * 200, 1.0)
+        assert accepted == (k < most)
+    assert rec.full
+    h = rec.finish(2.0)
+    assert len(h.program) == most
+    again = ProgramStore(tmp_path)
+    again.load_all()                           # PRESS: saved with no way to load it
+    assert len(again.get(h.name).program) == most
+    with pytest.raises(ProgramError, match=rf"t: {most + 1} points is over the limit of {most}"):
+        s.put({"name": "big", "kind": "joints", "names": names, "t": [0.01 * k for k in range(most + 1)],
+               "points": [[0.0] * 200] * (most + 1)}, 3.0)
+    assert "big" not in s.programs and not (tmp_path / "big.motion").exists()
