@@ -12,7 +12,7 @@ import json
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 from common import messages
 from sbd.router import DEFAULT_ENDPOINT
@@ -143,7 +143,8 @@ def main(argv: list[str]) -> int:
 
     store = Offline(args.data_dir) if args.data_dir else Online(args.robot, args.session,
                                                                  args.connect or [DEFAULT_ENDPOINT])
-    try:
+
+    def own() -> None:
         if args.cmd == "ls":
             rows = store.ls()
             for r in rows:
@@ -171,15 +172,25 @@ def main(argv: list[str]) -> int:
         elif args.cmd == "import":
             data = messages.unpack(Path(args.file).read_bytes(), messages.MAX_DATASET_PAYLOAD)
             print(store.import_(data))
-        elif args.cmd == "rm":
+
+    return run("sbd data", store, args, own)
+
+
+def run(prog: str, store: Any, args: argparse.Namespace, own: Callable[[], None]) -> int:
+    """The commands every store has (``rm``, ``restore``, ``trash``), ``own`` for the others; a store's error is
+    printed as ``<prog>: error: ...`` (exit 1), and the store is closed."""
+    try:
+        if args.cmd == "rm":
             print(f"moved to the trash: {store.rm(args.name)}")
         elif args.cmd == "restore":
             print(f"restored {store.restore(args.name, args.folder)}")
         elif args.cmd == "trash":
             for item in store.trash():
                 print(f"{item['folder']}: {' '.join(item['names'])}")
+        else:
+            own()
     except (ValueError, RuntimeError, OSError) as exc:
-        print(f"sbd data: error: {exc}", file=sys.stderr)
+        print(f"{prog}: error: {exc}", file=sys.stderr)
         return 1
     finally:
         store.close()

@@ -13,7 +13,7 @@ import sys
 import time
 from pathlib import Path
 
-from sbd.data import Remote, add_location
+from sbd.data import Remote, add_location, run
 from sbd.router import DEFAULT_ENDPOINT
 
 
@@ -58,8 +58,8 @@ class Offline:
     def rm(self, name: str) -> str:
         return self.store.delete(name, time.time())
 
-    def restore(self, name: str, folder: str | None) -> dict:
-        return self.store.restore(name, folder).summary()
+    def restore(self, name: str, folder: str | None) -> str:
+        return self.store.restore(name, folder).name
 
     def trash(self) -> list[dict]:
         return self.store.trash()
@@ -88,8 +88,8 @@ class Online(Remote):
     def rm(self, name: str) -> str:
         return self._call("delete", {"name": name})["trash"]
 
-    def restore(self, name: str, folder: str | None) -> dict:
-        return self._call("restore", {"name": name, **({"folder": folder} if folder else {})})
+    def restore(self, name: str, folder: str | None) -> str:
+        return self._call("restore", {"name": name, **({"folder": folder} if folder else {})})["name"]
 
     def trash(self) -> list[dict]:
         return self._call("trash")["trash"]
@@ -125,7 +125,7 @@ def main(argv: list[str]) -> int:
     except ValueError as exc:
         print(f"sbd programs: error: {exc}", file=sys.stderr)
         return 1
-    try:
+    def own() -> None:
         if args.cmd == "ls":
             rows = store.ls()
             for r in rows:
@@ -150,16 +150,5 @@ def main(argv: list[str]) -> int:
             text = sys.stdin.read() if args.file == "-" else Path(args.file).read_text()
             fmt = "csv" if args.csv or args.file.lower().endswith(".csv") else "json"
             print(store.import_(text, fmt, args.name)["name"])
-        elif args.cmd == "rm":
-            print(f"moved to the trash: {store.rm(args.name)}")
-        elif args.cmd == "restore":
-            print(f"restored {store.restore(args.name, args.folder)['name']}")
-        elif args.cmd == "trash":
-            for item in store.trash():
-                print(f"{item['folder']}: {' '.join(item['names'])}")
-    except (ValueError, RuntimeError, OSError) as exc:
-        print(f"sbd programs: error: {exc}", file=sys.stderr)
-        return 1
-    finally:
-        store.close()
-    return 0
+
+    return run("sbd programs", store, args, own)
