@@ -81,6 +81,7 @@ class MotionsService(Service):
         self.counts = {"recorded": 0, "edits": 0, "plays": 0, "refused": 0, "commands": 0, "unknown_commands": 0}
         self.sim_clock = SimClock()          # the simulated twin's time, from its state.sim_time
         self._next_publish = 0.0
+        self._dirty = threading.Event()      # program/<robot> to republish at the next tick
 
     def default_id(self) -> str:
         return self.options.robot
@@ -124,7 +125,7 @@ class MotionsService(Service):
         def call(request: dict) -> dict:
             with self._lock:
                 reply = handler(request)
-            self.wake.set()   # program/<robot> tells the change at once
+            self._changed()
             return reply
         return call
 
@@ -151,7 +152,7 @@ class MotionsService(Service):
                         self.log.warning("recording %s: %d samples, the most a version holds; ended", rec.name,
                                          len(rec.t))
                         self._finish_record()
-                        self.wake.set()
+                        self._changed()
             play = self.playing
             if play is not None and play["robot"] == robot and play["kind"] == channel:
                 perf = play["performed"]
@@ -165,7 +166,7 @@ class MotionsService(Service):
         if robot is not None and robot != self.options.robot:
             return
         self._commands.put(msg)
-        self.wake.set()
+        self._changed()
 
     def on_mode(self, old: str, new: str) -> None:
         with self._lock:
@@ -233,10 +234,17 @@ class MotionsService(Service):
         with self._lock:
             if self.playing is not None and self.player is not None and not self.player.playing:
                 self._end_play(self.player.result)
-        if now >= self._next_publish or self.wake.is_set():
+        if now >= self._next_publish or self._dirty.is_set():
             self.publish_program(now)
 
+    def _changed(self) -> None:
+        """Something program/<robot> tells may have changed: the next tick, at once, republishes it (the loop
+        clears ``wake`` before it ticks, so the tick cannot ask ``wake`` itself)."""
+        self._dirty.set()
+        self.wake.set()
+
     def publish_program(self, now: float) -> None:
+        self._dirty.clear()
         with self._lock:
             version = self.store.programs[self.selected].current if self.selected in self.store.programs else 0
             playing = self.player is not None and self.player.playing
@@ -410,7 +418,7 @@ class MotionsService(Service):
         self.playing = {"name": h.name, "version": h.current, "on": on, "robot": robot, "speed": float(speed),
                         "kind": "effector" if prog.kind == "effector" else "joints", "clock": clock,
                         "performed": {"t": [], "points": []}}
-        self.player = Player(times, points, send, on_done=lambda r: self.wake.set(), **timing).start()
+        self.player = Player(times, points, send, on_done=lambda r: self._changed(), **timing).start()
         self.selected = h.name
         self.session = "play"
         self.counts["plays"] += 1

@@ -135,6 +135,8 @@ def test_the_programs_panel_draws_edits_plays_and_records(spawn, serve, buses, b
             path = page.evaluate("sbd.motions.arm1.paths['arm1:so101'].planned")
             assert len(path) == 9 and path[0] == pytest.approx(rest, abs=1e-6)
             assert path[-1] == pytest.approx(mujoco_tcp(BENT), abs=1e-6)
+            assert len(page.evaluate("sbd.motions.arm1.drawn.arm1.skeleton")) == len(SO101)  # the posture at 0.6 s
+            screenshot(page, "dashboard-programs-keyframes.png")
             click(page, 'li[data-name="circle"]')   # and a click on the list selects
             page.wait_for_function("sbd.motions.arm1.loaded.name === 'circle'")
             assert motions.selected == "circle"

@@ -275,3 +275,12 @@ def test_thin_keeps_the_ends_and_spreads_evenly():
     assert thin(3, 5) == [0, 1, 2]
     assert thin(10, 4) == [0, 3, 6, 9]
     assert len(thin(100_001, 597)) == 597
+
+
+def test_program_state_tells_each_change_at_once(rig):
+    rig.call("put", {"program": effector().as_dict()})
+    for version in (2, 3, 4):   # republished every second anyway: each change must come well before that
+        t0 = time.monotonic()
+        rig.call("edit", {"edit": "up"})
+        rig.program.wait(1, 5, where=lambda m: m["version"] == version)
+        assert time.monotonic() - t0 < 0.4, f"program/arm told version {version} only after {time.monotonic() - t0:.2f} s"

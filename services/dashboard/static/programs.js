@@ -2,7 +2,8 @@
 // list and the selected program come from the service's queryables through POST /api/motions ({robot, op,
 // request}: list, get with performed, select, edit, undo, redo, play, stop, record, delete); the program is
 // drawn over the robot's 3-D view (and its simulated twin's): planned in purple, the last performance in green,
-// the recording in progress in red (state/<robot>.effector, live.recordings), the chosen time in orange.
+// the recording in progress in red (state/<robot>.effector, live.recordings), the chosen time in orange (and a
+// joint or keyframe program's posture then, as a skeleton).
 // A joint or keyframe program is drawn as the path of the tool centre point, by the page's own kinematics.
 "use strict";
 
@@ -252,7 +253,7 @@
     const world = (p) => v3.add(root.p, qrot(root.q, p));
     for (const [robot, m] of Object.entries(motions)) {
       if (robot !== view && m.sim_robot !== view) continue;
-      const drawn = (m.drawn[view] = { planned: [], performed: [], recording: [], cursor: null });
+      const drawn = (m.drawn[view] = { planned: [], performed: [], recording: [], cursor: null, skeleton: [] });
       const L = m.loaded;
       if (L) {
         const p = L.program, key = `${view}:${body.name}`;
@@ -269,8 +270,17 @@
         drawn.performed = paths.performed.filter(Boolean).map((q) => P(world(q)));
         stroke(g, drawn.planned, COLOURS.planned, 2.5);
         stroke(g, drawn.performed, COLOURS.performed, 2, [5, 3]);
-        const at = p.kind === "effector" ? pointAt(p, m.scrub)
-          : sbd.tcpOf(body, sbd.linkPoses(body, sbd.jointMap(p.names, pointAt(p, m.scrub))));
+        let at = pointAt(p, m.scrub);
+        if (p.kind !== "effector") {
+          // the posture at the chosen time, as a skeleton of the links' origins (seed 002 edits it there)
+          const posed = sbd.linkPoses(body, sbd.jointMap(p.names, at));
+          at = sbd.tcpOf(body, posed);
+          drawn.skeleton = body.links.filter((k) => posed[k.parent]).map((k) =>
+            [P(v3.add(root.p, qrot(root.q, posed[k.parent].p))), P(v3.add(root.p, qrot(root.q, posed[k.name].p)))]);
+          g.strokeStyle = COLOURS.cursor; g.lineWidth = 3; g.globalAlpha = 0.8; g.beginPath();
+          for (const [[x0, y0], [x1, y1]] of drawn.skeleton) { g.moveTo(x0, y0); g.lineTo(x1, y1); }
+          g.stroke(); g.globalAlpha = 1;
+        }
         if (at) {
           const [x, y] = P(world(at));
           drawn.cursor = [x, y];
