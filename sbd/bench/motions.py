@@ -2,11 +2,12 @@
 
 - edit exactness: translate / scale / rotate keep the centroid and the shape (pairwise distances, scaled) to
   1e-9 over random programs; undo after a chain of edits restores bit-exactly (through the store, reloaded);
-- player timing: lateness of each point against the schedule, p50 / p99 (goal p99 ≤ 2 ms), a 100 Hz program;
-  beside it, to read a FAIL: the machine's own timer (plain timed waits on the same schedule, no player), the
-  player while another thread of the process works flat out (the service answering a large ``get``), and the
-  player on a simulator's time (``SimClock`` fed at 10 Hz by a simulation at 0.8× real time, lateness against
-  the simulation's true time);
+- player timing: lateness of each point against the schedule, p50 / p99 (goal p99 ≤ 2 ms), a 100 Hz program,
+  the player as the service runs it (at a real-time priority where the system allows it); beside it, to read a
+  FAIL: the player at the normal priority, the machine's own timer (plain timed waits on the same schedule, no
+  player), the player while another thread of the process works flat out (the service answering a large
+  ``get``), and the player on a simulator's time (``SimClock`` fed at 10 Hz by a simulation at 0.8× real time,
+  lateness against the simulation's true time);
 - stop latency: ``stop()`` to the player's end (goal ≤ one 50 ms tick of the service loop);
 - loading 1 000 stored programs (goal ≤ 1 s); matching against a library of 1 000 movements (goal ≤ 5 ms).
 """
@@ -21,7 +22,7 @@ import time
 import numpy as np
 
 from services.motions.library import Library, Movement, resample_path
-from services.motions.player import Player, SimClock, percentiles, schedule
+from services.motions.player import REALTIME_PRIORITY, Player, SimClock, percentiles, schedule
 from services.motions.program import apply_edit, parse_program
 from services.motions.store import ProgramStore
 
@@ -62,13 +63,14 @@ def undo_exact(rng: np.random.Generator, root: str) -> bool:
     return store.get("u").program.same(p) and again.get("u").program.same(p)
 
 
-def jitter(seconds: float = 3.0, hz: float = 100.0) -> dict:
+def jitter(seconds: float = 3.0, hz: float = 100.0, realtime: int = REALTIME_PRIORITY) -> dict:
+    """The player as the service runs it (at a real-time priority where the system allows it: ``realtime``)."""
     t = np.arange(0, seconds, 1 / hz)
     p = parse_program({"name": "j", "kind": "effector", "t": t.tolist(), "points": np.zeros((len(t), 3)).tolist()})
     times, points = schedule(p)
-    player = Player(times, points, lambda k, pt, dt: None).start()
+    player = Player(times, points, lambda k, pt, dt: None, realtime=realtime).start()
     player.thread.join(seconds + 5)
-    return player.result.jitter_ms()
+    return {**player.result.jitter_ms(), "realtime": player.result.realtime}
 
 
 def timer(seconds: float = 3.0, hz: float = 100.0) -> dict:
@@ -123,7 +125,7 @@ def jitter_sim(seconds: float = 3.0, hz: float = 100.0, rate: float = 0.8, warm_
     times = np.arange(0, seconds, 1 / hz)
     sent: list[float] = []
     player = Player(times, np.zeros((len(times), 3)), lambda k, pt, dt: sent.append(sim_time(time.time())),
-                    clock=clock.now, rate=clock.rate).start()
+                    clock=clock.now, rate=clock.rate, realtime=REALTIME_PRIORITY).start()
     player.thread.join(seconds / rate + 5)
     stop.set()
     reporter.join(2)
@@ -135,7 +137,7 @@ def stop_latency(trials: int = 20) -> float:
     t = np.arange(0, 60, 0.01)
     worst = 0.0
     for _ in range(trials):
-        player = Player(t, np.zeros((len(t), 3)), lambda k, pt, dt: None).start()
+        player = Player(t, np.zeros((len(t), 3)), lambda k, pt, dt: None, realtime=REALTIME_PRIORITY).start()
         time.sleep(0.037)   # stop at some point between two sends
         worst = max(worst, player.stop(2.0).stopped_after_s * 1000.0)
     return worst
@@ -175,15 +177,19 @@ def main(argv: list[str]) -> int:
     rng = np.random.default_rng(0)
     with tempfile.TemporaryDirectory(prefix="sbd-bench-motions-") as root:
         out = {"edits_exact": edits_exact(rng), "undo_exact": undo_exact(rng, root), "timer_ms": timer(),
-               "jitter_ms": jitter(), "jitter_busy_ms": jitter_busy(), "jitter_sim_ms": jitter_sim(),
+               "jitter_ms": jitter(), "jitter_normal_ms": jitter(realtime=0), "jitter_busy_ms": jitter_busy(),
+               "jitter_sim_ms": jitter_sim(),
                "stop_latency_ms": stop_latency()}
         out["load_1000_s"], out["load_1000_cpu_s"] = load_1000(rng, root)
         out["library_match_ms"] = library_match(rng)
     checks = [
         ("edit exactness (centroid, shape ≤ 1e-9)", out["edits_exact"], "exact", "exact"),
         ("undo restores bit-exactly", out["undo_exact"], "exact", "exact"),
-        ("player jitter p99", out["jitter_ms"]["p99"] <= GOALS["jitter_p99_ms"],
+        ("player jitter p99" + ("" if out["jitter_ms"]["realtime"] else " (no real-time priority)"),
+         out["jitter_ms"]["p99"] <= GOALS["jitter_p99_ms"],
          f"{out['jitter_ms']['p99']:.3f} ms (p50 {out['jitter_ms']['p50']:.3f})", "≤ 2 ms"),
+        ("  at the normal priority, p99", True,
+         f"{out['jitter_normal_ms']['p99']:.3f} ms (p50 {out['jitter_normal_ms']['p50']:.3f})", "(reference)"),
         ("  the machine's timer alone, p99", True, f"{out['timer_ms']['p99']:.3f} ms (p50 {out['timer_ms']['p50']:.3f})",
          "(reference)"),
         ("  with a busy thread beside it, p99", True,

@@ -12,6 +12,7 @@ simulation. Neither depends on any other stream (a leader's poses, the service's
 from __future__ import annotations
 
 import math
+import os
 import sys
 import threading
 import time
@@ -28,6 +29,8 @@ SPIN_S = 0.0005     # the player yields in a loop for this last part of each wai
 SWITCH_S = 0.0005   # the interpreter's thread switch interval while a player runs (default 5 ms: a busy thread of
                     # the service, e.g. a large `get`, held the GIL that long past a point's time); ours
 KEYFRAME_HZ = 50.0   # keyframes are sampled at this rate between keys (a servo board's update rate); ours
+REALTIME_PRIORITY = 10  # SCHED_FIFO priority of a player thread where the system allows it (1..99; a robot's
+                        # control loops usually run at 50-90, so a player stays below them); ours
 SIM_RATE_WINDOW_S = 2.0  # SimClock measures the simulator's rate over this much of its reports (wall s); ours
 
 _switch_lock = threading.Lock()
@@ -48,6 +51,17 @@ def _fast_switching(on: bool) -> None:
             _switch_users -= 1
             if _switch_users == 0:
                 sys.setswitchinterval(_switch_before)
+
+
+def _realtime(priority: int) -> bool:
+    """This thread to SCHED_FIFO at ``priority``; False where the system refuses (no CAP_SYS_NICE or rtprio
+    limit, not Linux). The wake-up of a timed wait then no longer queues behind other processes: on the shared
+    2-core machine at load 4-9, p99 lateness 0.03 ms against 2-9 ms (docs/MOTIONS.md §8)."""
+    try:
+        os.sched_setscheduler(threading.get_native_id(), os.SCHED_FIFO, os.sched_param(priority))
+        return True
+    except (AttributeError, OSError, ValueError):
+        return False
 
 
 class SimClock:
@@ -135,6 +149,7 @@ class PlayResult:
     total: int = 0
     complete: bool = False
     late_s: list[float] = field(default_factory=list)   # actual − scheduled send time per point, s
+    realtime: bool = False                              # the thread ran at a real-time priority
     stopped_after_s: float | None = None                # stop() → the thread's last instruction, s
 
     def jitter_ms(self) -> dict:
@@ -148,9 +163,10 @@ class Player:
 
     def __init__(self, times: np.ndarray, points: np.ndarray, send: Callable[[int, np.ndarray, float], None],
                  clock: Callable[[], float] = time.monotonic, on_done: Callable[[PlayResult], None] | None = None,
-                 rate: Callable[[], float] = lambda: 1.0):
+                 rate: Callable[[], float] = lambda: 1.0, realtime: int = 0):
         self.times, self.points, self.send, self.clock, self.on_done = times, points, send, clock, on_done
         self.rate = rate
+        self.realtime = realtime   # SCHED_FIFO priority for the thread (0: the normal scheduler)
         self.result = PlayResult(total=int(times.shape[0]))
         self._stop = threading.Event()
         self._stop_at: float | None = None
@@ -180,6 +196,8 @@ class Player:
 
     def _run(self) -> None:
         r = self.result
+        if self.realtime > 0:
+            r.realtime = _realtime(self.realtime)
         try:
             prev = 0.0
             for k in range(r.total):

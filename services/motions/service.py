@@ -1,11 +1,13 @@
-"""``sbd run motions --robot R [--data-dir DIR] [--countdown 3] [--sim-robot R-sim] [--record effector|joints]``:
+"""``sbd run motions --robot R [--data-dir DIR] [--countdown 3] [--sim-robot R-sim] [--record effector|joints]
+[--clock sim|wall] [--realtime 10]``:
 motion programs — record, edit, play, one instance per robot (docs/MOTIONS.md).
 
 - ``record`` (mode, or the ``record`` command word): after ``--countdown`` s, every ``state/R.effector``
   (``--record effector``) or ``joints/R`` (``--record joints``) is appended, at its own ``t``, to a new program;
   ``stop`` or leaving ``record`` ends it.
 - edits (the ``edit`` op, or command words in any mode): each is a new version; the mode is kept.
-- ``play`` (op, mode, or command word): ``target/<R or the sim robot>`` at the program's timestamps; a version
+- ``play`` (op, mode, or command word): ``target/<R or the sim robot>`` at the program's timestamps (on the twin's
+  simulated time, ``--clock``; the player thread at a real-time priority where allowed, ``--realtime``); a version
   plays on the robot only after it was played through on ``--sim-robot`` (unless ``force``). What the robot
   did meanwhile (``state.effector`` or ``joints``) is stored beside the version.
 - ``program/R`` (latched) is republished every second and on every change.
@@ -28,7 +30,7 @@ from common.config import CommonOptions, option
 from common.service import Service
 
 from .library import Library
-from .player import Player, PlayResult, SimClock, schedule
+from .player import REALTIME_PRIORITY, Player, PlayResult, SimClock, schedule
 from .program import DIRECTIONS, EDITS, ProgramError, apply_edit, max_points
 from .store import ProgramStore, Recording
 
@@ -57,6 +59,8 @@ class MotionsOptions(CommonOptions):
     speed: float = option(1.0, "default play speed (a play's `speed` replaces it)", gt=0)
     library_threshold: float | None = option(None, "movement library: squared feature distance under which a "
                                              "movement updates its match (default: leave-one-out)", gt=0)
+    realtime: int = option(REALTIME_PRIORITY, "SCHED_FIFO priority of the player thread while it plays, where the "
+                           "system allows it (0: the normal scheduler)", ge=0, le=99)
     clock: str = option("sim", "what a play on the simulated twin is timed by: its simulated time (state.sim_time; "
                         "wall time until it reports one) or wall time", choices=("sim", "wall"))
 
@@ -295,7 +299,8 @@ class MotionsService(Service):
             return
         jitter = result.jitter_ms()
         entry = {"on": play["on"], "complete": result.complete, "sent": result.sent, "total": result.total,
-                 "speed": play["speed"], "clock": play["clock"], "jitter_ms": jitter, "t": time.time()}
+                 "speed": play["speed"], "clock": play["clock"], "realtime": result.realtime, "jitter_ms": jitter,
+                 "t": time.time()}
         perf = play["performed"]
         keep = thin(len(perf["t"]), max_points(len(perf["points"][0]))) if perf["t"] else []
         performed = {"on": play["on"], "t": [perf["t"][k] for k in keep],
@@ -418,7 +423,8 @@ class MotionsService(Service):
         self.playing = {"name": h.name, "version": h.current, "on": on, "robot": robot, "speed": float(speed),
                         "kind": "effector" if prog.kind == "effector" else "joints", "clock": clock,
                         "performed": {"t": [], "points": []}}
-        self.player = Player(times, points, send, on_done=lambda r: self._changed(), **timing).start()
+        self.player = Player(times, points, send, on_done=lambda r: self._changed(),
+                             realtime=o.realtime, **timing).start()
         self.selected = h.name
         self.session = "play"
         self.counts["plays"] += 1

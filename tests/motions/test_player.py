@@ -1,6 +1,7 @@
 """The player's schedule on the wall clock and on a simulator's own time (``SimClock``), with no bus."""
 from __future__ import annotations
 
+import os
 import sys
 import threading
 import time
@@ -110,3 +111,26 @@ def test_a_player_lowers_the_switch_interval_while_it_plays():
     finally:
         player.stop()
     assert sys.getswitchinterval() == before
+
+
+def test_a_player_takes_a_real_time_priority_where_the_system_allows_it():
+    def allowed() -> bool:   # what this system says, asked the same way from a thread of its own
+        out = []
+
+        def probe() -> None:
+            try:
+                os.sched_setscheduler(threading.get_native_id(), os.SCHED_FIFO, os.sched_param(10))
+                out.append(True)
+            except (AttributeError, OSError):
+                out.append(False)
+
+        t = threading.Thread(target=probe)
+        t.start()
+        t.join()
+        return out[0]
+
+    times = np.arange(0, 0.05, 0.01)
+    for priority, expected in ((0, False), (10, allowed())):
+        player = Player(times, np.zeros((5, 3)), lambda k, p, dt: None, realtime=priority).start()
+        player.thread.join(2)
+        assert player.result.realtime is expected and player.result.complete
