@@ -202,12 +202,17 @@ class Player:
             prev = 0.0
             for k in range(r.total):
                 due = self.start_at + float(self.times[k])
-                while True:   # a simulator's rate may change while it waits: wait again for what is left
-                    left = (due - self.clock()) / self.rate() - SPIN_S
-                    if left <= 0 or self._stop.wait(left):
+                # wait (on the wall) for what is left by the clock, again after each wake: a simulator's clock may
+                # change its rate or hold meanwhile; yield in a loop only for the last SPIN_S (a timed wait wakes
+                # a fraction of a ms late), so a real-time thread never spins for longer
+                while not self._stop.is_set():
+                    left = (due - self.clock()) / self.rate()
+                    if left <= 0:
                         break
-                while self.clock() < due and not self._stop.is_set():
-                    time.sleep(0)   # the last SPIN_S: a timed wait wakes up late by a fraction of a ms
+                    if left > SPIN_S:
+                        self._stop.wait(left - SPIN_S)
+                    else:
+                        time.sleep(0)
                 if self._stop.is_set():
                     break
                 r.late_s.append(self.clock() - due)
