@@ -38,6 +38,7 @@ SOURCES: Registry[type] = Registry("--source", "sbd.sources", {
     "replay": "services.tracker.replay:ReplayTracker",
     "aruco": "services.tracker.aruco:ArucoTracker",
     "color": "services.tracker.color:ColorTracker",
+    "hand": "services.tracker.hand:HandTracker",
 })
 DRIVERS: Registry[type] = Registry("--driver", "sbd.drivers", {
     "sim-create": "services.devices.sim.service:SimCreateService",
@@ -56,7 +57,10 @@ SERVICES: Registry[type | Chosen] = Registry("service", "sbd.services", {
     "device": Chosen("driver", DRIVERS),
     "ui-buttons": "services.ui_buttons.service:UiButtonsService",
     "dashboard": "services.dashboard.service:DashboardService",
+    "foxglove": "services.dashboard.foxglove_service:FoxgloveBridge",
     "motions": "services.motions.service:MotionsService",
+    "touch": "services.motions.touch.service:TouchService",
+    "signs": "services.ui_buttons.signs:SignsService",
 })
 
 
