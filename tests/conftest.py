@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import threading
+from typing import Callable
 
 import pytest
 
@@ -70,8 +71,9 @@ def buses():
 class Served:
     """A service served in this process (``Service.serve``) on its own peer bus, in a thread of its own."""
 
-    def __init__(self, service: Service) -> None:
+    def __init__(self, service: Service, before: Callable[[Bus], None] | None = None) -> None:
         self.service = service
+        self.before = before
         self.endpoint = f"tcp/127.0.0.1:{free_port()}"
         self.bus = Bus(BusConfig(mode="peer", listen=[self.endpoint]))
         self.stop = threading.Event()
@@ -81,6 +83,8 @@ class Served:
 
     def _serve(self) -> None:
         try:
+            if self.before is not None:  # e.g. the test's subscribers on this bus, before the first message
+                self.before(self.bus)
             self.service.serve(self.bus, self.stop)
         except BaseException as exc:  # reported by the fixture: a thread's exception is otherwise lost
             self.error = exc
@@ -93,12 +97,13 @@ class Served:
 
 @pytest.fixture
 def serve():
-    """``serve(service) -> Served``: the service runs in-process until the test ends; its loop must have
-    stopped by then without an exception."""
+    """``serve(service, before=None) -> Served``: the service runs in-process until the test ends; its loop must
+    have stopped by then without an exception. ``before(bus)`` runs on the service's own bus first (a subscriber
+    declared there hears every message the service publishes, from the first)."""
     started: list[Served] = []
 
-    def start(service: Service) -> Served:
-        served = Served(service)
+    def start(service: Service, before: Callable[[Bus], None] | None = None) -> Served:
+        served = Served(service, before)
         started.append(served)
         return served
 

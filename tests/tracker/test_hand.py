@@ -129,11 +129,14 @@ def test_service_publishes_hands_and_targets_while_closed_in_imitate(serve, buse
     path, truth = videos["plane"]
     tracker = HandTracker(parse(HandOptions, ["--source", "hand", "--video", str(path), "--camera-fps", "60",
                                               "--robot", "arm1"]))
-    served = serve(tracker)
-    bus = buses([served.endpoint])
     hands, targets = Collector(), Collector()
-    bus.subscribe("hand", hands, "hand")
-    bus.subscribe("target", targets, "arm1")
+
+    def listen(own):  # on the tracker's own bus: every message from the first frame on
+        own.subscribe("hand", hands, "hand")
+        own.subscribe("target", targets, "arm1")
+
+    served = serve(tracker, before=listen)
+    bus = buses([served.endpoint])
     mode = bus.publisher("mode")
     wait_for(lambda: mode.matched, 5, "the tracker subscribes to mode")
     mode.put({"t": 0.0, "mode": "imitate"})
@@ -144,7 +147,6 @@ def test_service_publishes_hands_and_targets_while_closed_in_imitate(serve, buse
     assert status["backend"] == "marker" and status["api"] == "opencv colour marker" and status["robot"] == "arm1"
     assert status["hands"] == status["frames"] and status["rejected"] == {}
     ws = WorkspaceMap()
-    t0 = hands.messages[0]["t"]
     by_t = {}
     for m in hands.messages:
         by_t[m["t"]] = m
@@ -154,5 +156,6 @@ def test_service_publishes_hands_and_targets_while_closed_in_imitate(serve, buse
         hand = by_t[target["t"]]  # each target carries its frame's capture time
         assert hand["closed"] and target["kind"] == "effector"
         assert np.allclose(target["position"], ws.to_robot(hand["position"]))
-    closed_hands = [m for m in hands.messages if m["closed"] and m["t"] > t0]
+    # the mode reaches the tracker while the video plays: count the closed hands from the first target on
+    closed_hands = [m for m in hands.messages if m["closed"] and m["t"] > targets.messages[0]["t"]]
     assert len(targets.messages) >= len(closed_hands) - 1 > 0
