@@ -19,6 +19,7 @@ commands:
   data ls|show|export|...   the matcher's datasets
   record --out FILE         record every message of a session (MCAP)
   calibrate <what>          camera, color, dynamixel
+  command WORDS [--robot R] type a command: record, 'hey bigger 2', stop (docs/COMMANDS.md)
   bench <name>              benchmarks: bus, matcher, blend, ...
 """
 
@@ -49,6 +50,7 @@ COMMANDS = {
     "data": "sbd.data:main",
     "record": "sbd.record:main",
     "calibrate": "sbd.calibrate:main",
+    "command": "sbd.command:main",
 }
 
 

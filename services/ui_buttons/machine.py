@@ -9,10 +9,11 @@ a list of effects for the owner to publish:
 - :class:`SetMode` -> ``mode`` (``idle``/``record``/``play``)
 - :class:`Event` -> ``ui/event`` (``approve``, ``disapprove``, ``undo``, ``reset``, ``action`` + ``action``)
 - :class:`SetLed` -> ``device/<dev>/led`` (only changes; :meth:`~TeachingMachine.leds` gives all of them)
+- :class:`Say` -> a confirmation for the person (spoken back where a voice is installed, and logged)
 
 Rules (constants in :class:`MachineConfig`):
 
-- Starts in ``idle``. The training button (on press) toggles record/play; from idle it goes to record.
+- Starts in ``home`` (``idle``; PRESS: ``imitate``). The training button (on press) toggles record/play; from idle it goes to record.
 - Training light: blinks (0.5 s period) in record, off in play and idle; it flashes fast (0.1 s) while reset is
   held and for 1 s after a reset fires, which overrides the mode's light.
 - Approve / disapprove: the event is emitted when the button is up again *and* 0.15 s (``chord_s``) have
@@ -23,6 +24,11 @@ Rules (constants in :class:`MachineConfig`):
   again gives another undo.
 - Reset: only after a 1 s hold (fires while still held); a shorter hold does nothing. The mode is unchanged.
 - Happy / sad (``action_buttons``): ``action`` events on press, with the button's name as the action.
+- Command words (:meth:`~TeachingMachine.command`, the ``ui/command`` vocabulary of ``words``; PRESS, seed
+  003): ``record``, ``edit`` (``feedback``), ``play`` (``replay``) and ``move`` enter their mode; ``stop``
+  goes back to ``home``, and so does ``save`` in ``record`` (it ends the recording). The other words (edits,
+  undo/redo, next/previous) keep the mode: the motions service applies them. Each accepted word gives a
+  :class:`Say`; a word outside the vocabulary is counted (``ignored_commands``) and does nothing.
 - Mode republishing: :meth:`~TeachingMachine.republish` returns ``SetMode`` when ``republish_s`` (1 s) have
   passed since the mode was last emitted (or followed), otherwise nothing.
 """
@@ -35,8 +41,9 @@ from typing import Union
 from common import buttons
 from common.config import check_fields, option
 from common.messages import MODES
+from services.ui_buttons.words import canonical
 
-IDLE, RECORD, PLAY = "idle", "record", "play"
+IDLE, RECORD, PLAY, IMITATE, EDIT, MOVE = "idle", "record", "play", "imitate", "edit", "move"
 
 
 @dataclass(frozen=True)
@@ -56,6 +63,7 @@ class MachineConfig:
     reset_blink_s: float = option(0.1, gt=0)  # training light fast-flash period while reset is held / confirmed (ours)
     reset_confirm_s: float = option(1.0, gt=0)  # fast flash continues this long after reset fired (our choice)
     republish_s: float = option(1.0, gt=0)  # mode republish interval (at least once a second: docs/WIRE.md §7)
+    home: str = option(IDLE, choices=MODES)  # the mode at start and after `stop` (idle; PRESS: imitate, seed 003)
 
     def __post_init__(self) -> None:
         check_fields(self, ValueError, "MachineConfig.{}")
@@ -87,7 +95,17 @@ class SetLed:
     period_s: float | None = None
 
 
-Effect = Union[SetMode, Event, SetLed]
+@dataclass(frozen=True)
+class Say:
+    """Confirm to the person what a command did (``text``: a few words, never a command phrase)."""
+
+    text: str
+
+
+Effect = Union[SetMode, Event, SetLed, Say]
+
+#: The mode each mode word enters (``stop``: the machine's ``home``).
+COMMAND_MODES = {"record": RECORD, "edit": EDIT, "play": PLAY, "move": MOVE}
 
 
 @dataclass(frozen=True)
@@ -111,7 +129,7 @@ class TeachingMachine:
     def __init__(self, config: MachineConfig | None = None) -> None:
         self.config = config or MachineConfig()
         c = self.config
-        self._mode = IDLE
+        self._mode = c.home
         self._held: set[str] = set()
         self._votes: dict[str, _Vote] = {}  # approve/disapprove presses
         self._reset_down_at: float | None = None
@@ -121,6 +139,7 @@ class TeachingMachine:
         self._led_out: dict[str, tuple[str, float | None]] = {}  # last emitted LED states
         self._last_mode_at: float | None = None
         self.ignored = 0  # button inputs that did nothing (unknown name, repeated down, up without down)
+        self.ignored_commands = 0  # command words outside the vocabulary
 
     # --- queries -------------------------------------------------------------------------------------------
 
@@ -186,6 +205,23 @@ class TeachingMachine:
         self._mode = mode
         self._last_mode_at = now
         return self._advance(now) + self._led_effects(now)
+
+    def command(self, word: str, now: float) -> list[Effect]:
+        """A command word (``ui/command``; an alias such as ``feedback`` is taken as its canonical word)."""
+        w = canonical(word)
+        if w is None:
+            self.ignored_commands += 1
+            return []
+        effects = self._advance(now)
+        target = COMMAND_MODES.get(w)
+        if w == "stop" or (w == "save" and self._mode == RECORD):
+            target = self.config.home
+        if target is not None and target != self._mode:
+            self._mode = target
+            effects += [self._mode_effect(now), Say(f"{target} mode")]
+        elif target is None:
+            effects.append(Say(w))  # an edit or a program word: the motions service applies it
+        return effects + self._led_effects(now)
 
     def lost(self, now: float) -> list[Effect]:
         """The button source went away: forget held buttons. A held reset is cancelled and a held

@@ -1,8 +1,11 @@
-"""``sbd run ui-buttons [--device DEV] [--keyboard]``: the teaching interaction on the bus.
+"""``sbd run ui-buttons [--device DEV] [--keyboard] [--home imitate] [--speech [--mic DEV | --wav FILE]]``: the
+teaching interaction on the bus.
 
-Button presses (``device/DEV/button`` from the Arduino box or the dashboard, or keys with ``--keyboard``) go
-through the pure ``TeachingMachine``; its effects become ``mode`` (owned here and republished every second),
-``ui/event`` and ``device/DEV/led`` messages. A ``mode`` published by someone else is followed.
+Button presses (``device/DEV/button`` from the Arduino box or the dashboard, or keys with ``--keyboard``) and
+command words (``ui/command``: typed, signed, or spoken with ``--speech``, docs/COMMANDS.md) go through the pure
+``TeachingMachine``; its effects become ``mode`` (owned here and republished every second), ``ui/event`` and
+``device/DEV/led`` messages, and spoken-back confirmations (``--voice``). A ``mode`` published by someone else
+is followed.
 """
 from __future__ import annotations
 
@@ -16,7 +19,8 @@ from dataclasses import dataclass
 from common.config import CommonOptions, ConfigError, option
 from common.service import Service
 from services.ui_buttons.keyboard import KeyboardInput
-from services.ui_buttons.machine import Event, MachineConfig, SetLed, SetMode, TeachingMachine
+from services.ui_buttons.machine import Event, MachineConfig, Say, SetLed, SetMode, TeachingMachine
+from services.ui_buttons.words import canonical
 
 
 @dataclass
@@ -25,6 +29,22 @@ class UiButtonsOptions(CommonOptions):
                          id=True)
     keyboard: bool = option(False, "also take the buttons from this terminal's keys (t, a, d, u, h, s, r r, q)")
     rate: float = option(40.0, "Hz of the machine's timers (holds, chords, blinking)", gt=0)
+    home: str = option("idle", "the mode at start and after the command `stop` (PRESS: imitate)",
+                       choices=("idle", "imitate"))
+    speech: bool = option(False, "listen for spoken commands (\"hey record\", \"stop\"; PocketSphinx, offline)")
+    mic: str | None = option(None, "with --speech: the microphone (a sounddevice name or index; default input)",
+                             metavar="DEV")
+    wav: str | None = option(None, "with --speech: listen to this 16 kHz mono WAV file instead of a microphone",
+                             metavar="FILE")
+    voice: str = option("auto", "say confirmations back (auto: with --speech, festival or espeak-ng if installed)",
+                        choices=("auto", "festival", "espeak-ng", "off"))
+
+    def validate(self) -> None:
+        super().validate()
+        if (self.mic is not None or self.wav is not None) and not self.speech:
+            raise ConfigError(f"option {'mic' if self.mic is not None else 'wav'!r}: needs --speech")
+        if self.mic is not None and self.wav is not None:
+            raise ConfigError("option 'wav': give --mic or --wav, not both")
 
 
 class UiButtonsService(Service):
@@ -36,7 +56,7 @@ class UiButtonsService(Service):
     def __init__(self, options: UiButtonsOptions) -> None:
         self.rate_hz = options.rate
         super().__init__(options)
-        self.machine = TeachingMachine(MachineConfig())
+        self.machine = TeachingMachine(MachineConfig(home=options.home))
         # the machine is fed from Zenoh's threads and the loop; reentrant because a put can deliver our own
         # message to our own mode subscriber on the same thread
         self._lock = threading.RLock()
@@ -44,7 +64,11 @@ class UiButtonsService(Service):
         self._said: deque[float] = deque(maxlen=64)  # the stamps of our latest mode messages: their echoes
         self.keyboard: KeyboardInput | None = None
         self._started = False  # setup published the first mode and lights: effects can be published
-        self.counts = {"buttons": 0, "events": 0, "modes": 0, "leds": 0}
+        self.counts = {"buttons": 0, "events": 0, "modes": 0, "leds": 0, "commands": 0, "unknown_commands": 0,
+                       "heard": 0, "heard_rejected": 0}
+        self.listener = None  # speech.Listener with --speech
+        self.voice = None  # speech.Voice when confirmations are spoken
+        self.speech_error: str | None = None
 
     def default_id(self) -> str:
         return self.options.device
@@ -55,6 +79,15 @@ class UiButtonsService(Service):
         self.event_pub = self.publisher("ui/event")
         self.led_pub = self.publisher("device/led", dev)
         self.bus.subscribe("device/button", self._on_button, dev)
+        self.command_pub = self.publisher("ui/command")
+        self.bus.subscribe("ui/command", self._on_command)
+        if self.options.voice != "off" and (self.options.speech or self.options.voice != "auto"):
+            from services.ui_buttons.speech import Voice
+
+            self.voice = Voice(self.options.voice)
+            self.log.info("confirmations: %s", self.voice.engine or "no voice installed (festival, espeak-ng)")
+        if self.options.speech:
+            self._start_speech()
         if self.options.keyboard:
             if not os.isatty(sys.stdin.fileno()):
                 raise ConfigError("option 'keyboard': standard input is not a terminal")
@@ -84,6 +117,51 @@ class UiButtonsService(Service):
             self._apply(self.machine.button(msg["button"], msg["pressed"], time.monotonic()))
             if self.machine.mode != before:
                 self.log.info("%s pressed: mode %s -> %s", msg["button"], before, self.machine.mode)
+
+    def _start_speech(self) -> None:
+        """--speech: a listening thread (microphone or WAV) publishing ``ui/command``; --voice speaks back."""
+        from services.ui_buttons import speech  # pocketsphinx is loaded only when speech is asked for
+
+        o = self.options
+        try:
+            if o.wav is not None:
+                source = speech.wav_chunks(o.wav)
+            else:
+                source = lambda stop: speech.microphone(o.mic, stop)  # noqa: E731
+            self.listener = speech.Listener(source, self._on_heard, self._on_speech_end)
+        except speech.SpeechError as exc:
+            raise ConfigError(f"option {'wav' if o.wav is not None else 'speech'!r}: {exc}") from None
+        self.listener.start()
+        self.log.info("listening to %s", o.wav or o.mic or "the default microphone")
+
+    def _on_heard(self, heard) -> None:
+        """The listening thread decided an utterance: a command is published as ``ui/command``."""
+        with self._lock:
+            self.counts["heard" if heard.command is not None else "heard_rejected"] += 1
+        if heard.command is None:
+            self.log.debug("heard %r: not a command (%s)", heard.text, heard.reason)
+            return
+        self.log.info("heard %r (confidence %.2f)", heard.text, heard.confidence)
+        self.command_pub.put(heard.command.message(time.time(), "speech", confidence=heard.confidence))
+
+    def _on_speech_end(self, error: Exception | None) -> None:
+        if error is not None:
+            self.speech_error = str(error)
+            self.log.error("speech stopped: %s", error)
+        else:
+            self.log.info("speech input ended")
+
+    def _on_command(self, key: str, msg: dict) -> None:
+        with self._lock:
+            self.counts["commands"] += 1
+            if canonical(msg["command"]) is None:
+                self.counts["unknown_commands"] += 1
+                self.log.info("command %r from %s: unknown, ignored", msg["command"], msg["source"])
+                return
+            before = self.machine.mode
+            self._apply(self.machine.command(msg["command"], time.monotonic()))
+            if self.machine.mode != before:
+                self.log.info("%s %r: mode %s -> %s", msg["source"], msg["command"], before, self.machine.mode)
 
     def _on_mode_message(self, key: str, msg: dict) -> None:
         # Followed here, under the lock, not deferred to the loop as other services do: a mode deferred there
@@ -143,11 +221,21 @@ class UiButtonsService(Service):
                     msg["period"] = effect.period_s
                 self.led_pub.put(msg)
                 self.counts["leds"] += 1
+            elif isinstance(effect, Say) and self.voice is not None:
+                self.voice.say(effect.text)
 
     def teardown(self) -> None:
         if self.keyboard is not None:
             self.keyboard.close()
+        if self.listener is not None:
+            self.listener.stop()
+        if self.voice is not None:
+            self.voice.close()
 
     def status(self) -> dict:
         with self._lock:
-            return {"device": self.options.device, "held": sorted(self.machine.held), **self.counts}
+            extra = {}
+            if self.listener is not None:
+                extra = {"speech": self.options.wav or self.options.mic or "default", "speech_error": self.speech_error,
+                         "voice": self.voice.engine if self.voice is not None else None}
+            return {"device": self.options.device, "held": sorted(self.machine.held), **self.counts, **extra}
