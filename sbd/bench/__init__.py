@@ -14,6 +14,7 @@ BENCHES = {
     "style": "sbd.bench.style:main",
     "motions": "sbd.bench.motions:main",
     "ik": "sbd.bench.ik:main",
+    "speech": "sbd.bench.speech:main",
 }
 
 

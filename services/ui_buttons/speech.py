@@ -20,6 +20,7 @@ error when none is), and :func:`synthesise` / :func:`mix_noise` make test and be
 """
 from __future__ import annotations
 
+import hashlib
 import math
 import os
 import queue
@@ -53,7 +54,7 @@ class SpeechConfig:
     # grammar path vs free phones, per frame of the command's words, in thousands of the decoder's log units;
     # measured: commands -21 … -50, non-command speech that covers the utterance -42 … -51 (docs/COMMANDS.md §4)
     min_llr: float = option(-43.0, lt=0)
-    min_cover: float = option(0.85, gt=0)  # the command's words / the utterance's speech frames (measured, ours)
+    min_cover: float = option(0.85, ge=0)  # the command's words / the utterance's speech frames (measured, ours)
     max_utterance_s: float = option(3.0, gt=0)  # longer speech is not a command (ours: a command is ~1 s)
     pad_s: float = option(0.25, ge=0)  # audio kept around each utterance the endpointer found (ours)
     vad_mode: int = option(2, ge=0, le=3)  # the endpointer's aggressiveness, 0-3 (ours)
@@ -319,23 +320,29 @@ def festival_available(voices: Sequence[str] = tuple(FESTIVAL_VOICES)) -> bool:
     return all(any(root.glob(f"*/{names[v]}") for root in roots) for v in voices)
 
 
-def synthesise(items: Sequence[tuple[str, str, float]], out_dir: str | os.PathLike,
-               timeout: float = 300.0) -> list[Path]:
-    """Say each ``(text, voice, speed)`` with Festival into ``out_dir`` as a 16 kHz WAV, all in one Festival run
-    (its start-up dominates a single phrase). ``speed`` 1 is the voice's own; 1.25 is a quarter faster."""
-    out = Path(out_dir)
+def synthesise(items: Sequence[tuple[str, str, float]], cache_dir: str | os.PathLike,
+               timeout: float = 600.0) -> list[Path]:
+    """Say each ``(text, voice, speed)`` with Festival as a 16 kHz WAV under ``cache_dir`` (named by a hash of
+    the three, so a phrase is synthesised once), the missing ones in one Festival run (its start-up dominates a
+    single phrase). ``speed`` 1 is the voice's own; 1.25 is a quarter faster."""
+    out = Path(cache_dir)
     out.mkdir(parents=True, exist_ok=True)
     lines = ["(define (sbd-say text file) (let ((u (utt.synth (eval (list 'Utterance 'Text text)))))"
              " (utt.wave.resample u 16000) (utt.save.wave u file 'riff)))"]
     paths: list[Path] = []
-    current = None
-    for k, (text, voice, speed) in enumerate(items):
+    current, todo = None, []
+    for text, voice, speed in items:
         if voice not in FESTIVAL_VOICES:
             raise ValueError(f"voice {voice!r} is not one of {', '.join(FESTIVAL_VOICES)}")
         if not (speed > 0 and math.isfinite(speed)):
             raise ValueError(f"speed {speed!r} must be a positive number")
         if any(ch in text for ch in '"\\'):
             raise ValueError(f"text {text!r}: no quotes or backslashes")
+        path = out / (hashlib.sha1(f"{voice}|{speed:.4f}|{text}".encode()).hexdigest()[:16] + ".wav")
+        paths.append(path)
+        if path.exists() or path in todo:
+            continue
+        todo.append(path)
         if voice != current:
             lines.append(f"({FESTIVAL_VOICES[voice]})")
             if voice == "slt":
@@ -345,16 +352,20 @@ def synthesise(items: Sequence[tuple[str, str, float]], out_dir: str | os.PathLi
             lines.append(f'(set! hts_engine_params (append sbd-hts-params (list (list "-r" {speed}))))')
         else:  # a diphone voice: Festival's duration stretch
             lines.append(f"(Parameter.set 'Duration_Stretch {1.0 / speed:.4f})")
-        path = out / f"{k:04d}.wav"
-        lines.append(f'(sbd-say "{text}" "{path}")')
-        paths.append(path)
+        lines.append(f'(sbd-say "{text}" "{path}.part")')
+    if not todo:
+        return paths
     with tempfile.NamedTemporaryFile("w", suffix=".scm", delete=False) as script:
         script.write("\n".join(lines) + "\n")
     try:
         done = subprocess.run(["festival", "-b", script.name], capture_output=True, text=True, timeout=timeout)
     finally:
         os.unlink(script.name)
-    missing = [p for p in paths if not p.exists()]
+    for path in todo:  # complete files only: a killed run leaves no half WAV in the cache
+        part = Path(f"{path}.part")
+        if part.exists():
+            part.replace(path)
+    missing = [p for p in todo if not p.exists()]
     if done.returncode != 0 or missing:
         raise SpeechError(f"festival failed ({done.returncode}): {done.stderr.strip()[-300:]}")
     return paths
