@@ -65,7 +65,7 @@ def run(cache: Path, snr: float, seed: int, config: SpeechConfig, words=None, se
     for path, voice, speed, word in pos:
         heard = heard_in(rec, mix_noise(read_wav(path), snr, rng))
         rows.append({"said": word, "voice": voice, "speed": speed,
-                     "utterances": [[h.text, round(h.llr, 2), round(h.cover, 3), h.reason] for h in heard]})
+                     "utterances": [[h.text, round(h.llr, 2), round(h.cover, 3), round(h.phone_ratio, 3), h.reason] for h in heard]})
         got = [h.command.word for h in heard if h.command]
         ok = got == [word]
         right += ok
@@ -79,7 +79,7 @@ def run(cache: Path, snr: float, seed: int, config: SpeechConfig, words=None, se
         speech_s += len(pcm) / RATE
         heard = heard_in(rec, mix_noise(pcm, snr, rng))
         rows.append({"said": text, "voice": voice, "speed": speed, "negative": True,
-                     "utterances": [[h.text, round(h.llr, 2), round(h.cover, 3), h.reason] for h in heard]})
+                     "utterances": [[h.text, round(h.llr, 2), round(h.cover, 3), round(h.phone_ratio, 3), h.reason] for h in heard]})
         for h in heard:
             if h.command is not None:
                 false.append({"voice": voice, "speed": speed, "said": text, "heard": h.command.word})
@@ -89,7 +89,7 @@ def run(cache: Path, snr: float, seed: int, config: SpeechConfig, words=None, se
             "false_commands": len(false), "false_per_min": len(false) / max(1e-9, minutes),
             "non_command_minutes": minutes, "snr_db": snr, "wrong": wrong, "false": false,
             "synth_s": t_synth, "utterances": rows, "recognise_s": time.monotonic() - t0 - t_synth,
-            "config": {"min_llr": config.min_llr, "min_cover": config.min_cover,
+            "config": {"min_llr": config.min_llr, "min_cover": config.min_cover, "max_phone_ratio": config.max_phone_ratio,
                        "max_utterance_s": config.max_utterance_s}}
 
 
@@ -102,11 +102,12 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--cache", default="out/speech-cache", help="where the synthesised WAVs are kept")
     parser.add_argument("--min-llr", type=float, default=SpeechConfig().min_llr)
     parser.add_argument("--min-cover", type=float, default=SpeechConfig().min_cover)
+    parser.add_argument("--max-phone-ratio", type=float, default=SpeechConfig().max_phone_ratio)
     args = parser.parse_args(argv)
     if not festival_available():
         print("sbd bench speech: needs festival, festvox-us-slt-hts and festvox-kallpc16k (apt)", file=sys.stderr)
         return 2
-    config = SpeechConfig(min_llr=args.min_llr, min_cover=args.min_cover)
+    config = SpeechConfig(min_llr=args.min_llr, min_cover=args.min_cover, max_phone_ratio=args.max_phone_ratio)
     r = run(Path(args.cache), args.snr, args.seed, config)
     failed = [k for k, goal in GOALS.items() if (r[k] < goal if k == "accuracy" else r[k] > goal)]
     if args.json:

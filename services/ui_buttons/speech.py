@@ -10,6 +10,8 @@ by a free phone loop, and the command is kept only if
   ratio per frame over the command's words, ``llr``, is at least ``min_llr`` (a likelihood-ratio confidence);
 - the command's words cover the utterance's speech (``cover`` ≥ ``min_cover``): a sentence in which some
   stretch happens to resemble "hey down" is not a command;
+- the free phone loop finds not many more sounds over the phrase's span than the phrase has
+  (``phone_ratio`` ≤ ``max_phone_ratio``): a sentence squeezed into "hey replay" has more;
 - the utterance is short (≤ ``max_utterance_s``): a command is a second or so.
 
 Utterances are cut by PocketSphinx's voice-activity endpointer. Audio is 16 kHz mono 16-bit. The thresholds were
@@ -52,9 +54,10 @@ class SpeechError(RuntimeError):
 @dataclass(frozen=True)
 class SpeechConfig:
     # grammar path vs free phones, per frame of the command's words, in thousands of the decoder's log units;
-    # measured: commands -21 … -50, non-command speech that covers the utterance -42 … -51 (docs/COMMANDS.md §4)
-    min_llr: float = option(-43.0, lt=0)
-    min_cover: float = option(0.85, ge=0)  # the command's words / the utterance's speech frames (measured, ours)
+    # commands -9 … -50, sentences forced into a phrase mostly below -45 (sbd bench speech, docs/COMMANDS.md §4)
+    min_llr: float = option(-46.0, lt=0)
+    min_cover: float = option(0.6, ge=0)  # the command's words / the utterance's speech frames (measured, §4)
+    max_phone_ratio: float = option(2.05, gt=0)  # phones the free loop finds over the phrase / its own (§4)
     max_utterance_s: float = option(3.0, gt=0)  # longer speech is not a command (ours: a command is ~1 s)
     pad_s: float = option(0.25, ge=0)  # audio kept around each utterance the endpointer found (ours)
     vad_mode: int = option(2, ge=0, le=3)  # the endpointer's aggressiveness, 0-3 (ours)
@@ -77,6 +80,7 @@ class Heard:
     start_s: float  # within the stream
     end_s: float
     reason: str = ""
+    phone_ratio: float = 0.0  # phones the free loop found over the phrase's span / the phrase's own phones
 
 
 def _pocketsphinx():
@@ -98,10 +102,13 @@ class Recogniser:
         self.decoder = ps.Decoder(hmm=str(model / "en-us"), dict=str(model / "cmudict-en-us.dict"), lm=None,
                                   loglevel="FATAL")
         self.phrases = phrases()
+        self._phones: dict[str, int] = {}  # phones per word of the grammar
         for text, _ in self.phrases:
             for w in text.split():
-                if self.decoder.lookup_word(w) is None:
+                pron = self.decoder.lookup_word(w)
+                if pron is None:
                     raise SpeechError(f"speech: the word {w!r} is not in PocketSphinx's dictionary")
+                self._phones[w] = len(pron.split())
         alternatives = " | ".join(text for text, _ in self.phrases)
         self.decoder.add_jsgf_string("commands", f"#JSGF V1.0;\ngrammar commands;\npublic <c> = {alternatives};\n")
         self.decoder.add_allphone_file("phones", str(model / "en-us-phone.lm.bin"))
@@ -137,24 +144,28 @@ class Recogniser:
         llr = (sum(s[3] for s in words) - _overlap(phone_segs, first, last)) / frames / 1000.0
         speech = sum(b - a + 1 for w, a, b, _ in phone_segs if w != _PHONE_SILENCE and not w.startswith(_FILLERS))
         cover = frames / max(1, speech)
+        found = sum(1 for w, a, b, _ in phone_segs if w != _PHONE_SILENCE and not w.startswith(_FILLERS)
+                    and a <= last and b >= first)
+        phone_ratio = found / max(1, sum(self._phones.get(w[0], 1) for w in words))
         confidence = 1.0 / (1.0 + math.exp(-(llr - c.min_llr) / c.confidence_scale))
+        seen = (llr, cover, confidence, phone_ratio)
         if llr < c.min_llr:
-            return self._reject(text, start_s, end_s, f"unlike the phrase (llr {llr:.1f} < {c.min_llr:g})",
-                                llr, cover, confidence)
+            return self._reject(text, start_s, end_s, f"unlike the phrase (llr {llr:.1f} < {c.min_llr:g})", *seen)
         if cover < c.min_cover:
-            return self._reject(text, start_s, end_s, f"more speech than the phrase (cover {cover:.2f})",
-                                llr, cover, confidence)
+            return self._reject(text, start_s, end_s, f"more speech than the phrase (cover {cover:.2f})", *seen)
+        if phone_ratio > c.max_phone_ratio:
+            return self._reject(text, start_s, end_s, f"more sounds than the phrase (×{phone_ratio:.2f})", *seen)
         try:
             command = parse(text)
         except CommandError as exc:  # cannot happen with this grammar; never publish a non-command
-            return self._reject(text, start_s, end_s, str(exc), llr, cover, confidence)
+            return self._reject(text, start_s, end_s, str(exc), *seen)
         self.counts["commands"] += 1
-        return Heard(text, command, confidence, llr, cover, start_s, end_s)
+        return Heard(text, command, confidence, llr, cover, start_s, end_s, "", phone_ratio)
 
     def _reject(self, text: str, start_s: float, end_s: float, reason: str, llr: float = -math.inf,
-                cover: float = 0.0, confidence: float = 0.0) -> Heard:
+                cover: float = 0.0, confidence: float = 0.0, phone_ratio: float = 0.0) -> Heard:
         self.counts["rejected"] += 1
-        return Heard(text, None, confidence, llr, cover, start_s, end_s, reason)
+        return Heard(text, None, confidence, llr, cover, start_s, end_s, reason, phone_ratio)
 
     # -- a stream ------------------------------------------------------------------------------------------
     def stream(self, chunks: Iterable[np.ndarray]) -> Iterator[Heard]:

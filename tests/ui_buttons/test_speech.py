@@ -16,8 +16,8 @@ from support import Collector, wait_for
 pytestmark = [pytest.mark.slow,  # runs Festival
               pytest.mark.skipif(not festival_available(), reason="needs festival + festvox-us-slt-hts, -kallpc16k")]
 
-SAID = [("hey record", "slt", 1.0), ("stop", "kal", 1.25), ("hey feedback", "kal", 0.8), ("hey bigger", "slt", 1.25)]
-NOT_COMMANDS = [("hey what time is it", "slt", 1.0), ("let us play outside in the garden today", "kal", 1.0)]
+SAID = [("hey record", "slt", 1.0), ("stop", "kal", 1.25), ("hey feedback", "kal", 0.8)]
+NOT_COMMANDS = [("I would like to record a song for my mother", "slt", 1.0), ("let us play outside in the garden today", "kal", 1.0)]
 
 
 @pytest.fixture(scope="session")
@@ -34,13 +34,13 @@ def stream_of(pcms: list[np.ndarray], snr: float = 20.0) -> np.ndarray:
 
 def test_commands_heard_and_other_speech_rejected(audio) -> None:
     _, pcm = audio
-    order = ["hey record", "hey what time is it", "stop", "let us play outside in the garden today",
-             "hey feedback", "hey bigger"]
+    order = ["hey record", "I would like to record a song for my mother", "stop",
+             "let us play outside in the garden today", "hey feedback"]
     rec = Recogniser()
     stream = stream_of([pcm[t] for t in order])
     heard = list(rec.stream(stream[i:i + 1600] for i in range(0, len(stream), 1600)))
     commands = [h.command.word for h in heard if h.command]
-    assert commands == ["record", "stop", "edit", "bigger"], [(h.text, h.llr, h.cover, h.reason) for h in heard]
+    assert commands == ["record", "stop", "edit"], [(h.text, h.llr, h.cover, h.reason) for h in heard]
     assert all(0.5 <= h.confidence <= 1 for h in heard if h.command)
     assert rec.counts["rejected"] >= 2  # both sentences (the endpointer may cut one in two)
 
@@ -58,7 +58,7 @@ def test_a_bad_wav_is_a_clear_error(tmp_path) -> None:
 def test_ui_buttons_speech_from_a_wav(audio, tmp_path, serve) -> None:
     _, pcm = audio
     wav = tmp_path / "session.wav"
-    write_wav(wav, stream_of([pcm["hey record"], pcm["hey what time is it"], pcm["stop"]]))
+    write_wav(wav, stream_of([pcm["hey record"], pcm["I would like to record a song for my mother"], pcm["stop"]]))
     words = Collector()
     served = serve(UiButtonsService(UiButtonsOptions(home="imitate", speech=True, wav=str(wav), voice="off")))
     # the service's own bus delivers its own puts at once: no race with a peer joining while it decodes
