@@ -22,6 +22,7 @@ commands:
   record --out FILE         record every message of a session (MCAP)
   calibrate <what>          camera, color, hand, dynamixel
   signs teach|ls|forget     your own hand signs for commands (sbd run signs recognises them)
+  command WORDS [--robot R] type a command: record, 'hey bigger 2', stop (docs/COMMANDS.md)
   bench <name>              benchmarks: bus, matcher, blend, ...
 """
 
@@ -61,6 +62,7 @@ COMMANDS = {
     "record": "sbd.record:main",
     "calibrate": "sbd.calibrate:main",
     "signs": "services.ui_buttons.signs:main",
+    "command": "sbd.command:main",
 }
 
 
