@@ -21,8 +21,7 @@ the examples to their own word's, pooled per kind of sign (at least ``min_thresh
 before any word has two examples). A window nearest to a word but beyond the threshold is no command; after a command the recogniser waits ``refractory`` s and starts a fresh window,
 and a static sign fires again only after the hand has left it.
 
-The vocabulary check uses ``VOCABULARY`` below (docs/WIRE.md §10), kept here until the shared word list lands;
-a sign for another word is allowed (the receivers count and ignore unknown commands) but ``teach`` warns.
+The vocabulary check uses the one word list, ``words.SPOKEN`` (docs/COMMANDS.md); a sign for another word is allowed (the receivers count and ignore unknown commands) but ``teach`` warns.
 """
 from __future__ import annotations
 
@@ -43,11 +42,9 @@ from common import records
 from common.config import CommonOptions, ConfigError, option
 from common.keys import check_id
 from common.service import Service
+from services.ui_buttons.words import SPOKEN
 
 #: docs/WIRE.md §10's ui/command vocabulary (kept here in one place until the shared word list exists)
-VOCABULARY = ("record", "edit", "feedback", "play", "replay", "move", "stop", "up", "down", "left", "right",
-              "forward", "back", "bigger", "smaller", "roll", "pitch", "yaw", "faster", "slower", "undo", "redo",
-              "save", "next", "previous")
 MAGIC = b"SBDSIGN1"        # file signature, format version 1
 FILE_NAME = "signs.rec"
 POINTS = 16                # a sequence is resampled to this many frames (our choice: enough for a 2 s sign)
@@ -578,8 +575,8 @@ def teach(book: SignBook, word: str, next_frame: Callable[[float], dict | None],
           sleep: Callable[[float], None] = time.sleep) -> list[Example]:
     """Record ``examples`` examples of ``word`` and add them to ``book``; returns them."""
     check_id(word, "word")
-    if word not in VOCABULARY:
-        say(f"note: {word!r} is not a command word ({', '.join(VOCABULARY)}); receivers will ignore it")
+    if word not in SPOKEN:
+        say(f"note: {word!r} is not a command word ({', '.join(SPOKEN)}); receivers will ignore it")
     added = []
     for k in range(examples):
         say(f"example {k + 1} of {examples} of {word!r}: {'hold the shape' if static else 'make the sign'} "
