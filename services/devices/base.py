@@ -108,6 +108,7 @@ class DeviceService(Service, Generic[D]):
         self._link_thread: threading.Thread | None = None
         self.active_driver: D | None = None  # loop-owned: the driver the loop works with
         self.rejected_joints = 0  # joints commands rejected for naming a joint the device lacks
+        self.refused_idle = 0     # drive commands refused because the session's mode is idle
 
     def default_id(self) -> str:
         return self.options.robot
@@ -211,10 +212,26 @@ class DeviceService(Service, Generic[D]):
             self._reported = (driver, reason)
         self._lost.set()
 
+    def drive_allowed(self, msg: dict) -> bool:
+        """Defence in depth for a wheeled base (docs/SECURITY.md §6): a ``drive`` command moves it only outside
+        ``idle``, whoever sent it; ``stop`` is always obeyed. A refused drive is counted (``refused_idle``)."""
+        if msg["kind"] == "drive" and self.mode == "idle":
+            self.refused_idle += 1
+            return False
+        return True
+
+    def on_mode(self, old: str, new: str) -> None:
+        if new == "idle" and old != "idle":
+            self.enter_idle()
+
+    def enter_idle(self) -> None:
+        """The session went idle: a wheeled base stops here rather than wait for its watchdog (a servo chain
+        overrides ``on_mode`` to go limp)."""
+
     def status(self) -> dict:
         link = self.link.status() if self.supervised else {}  # a simulation has no connection to report
         return {"driver": self.driver_name, "port": getattr(self.options, "port", None), **link,
-                "watchdog_trips": self.watchdog.trips, **self.device_status()}
+                "watchdog_trips": self.watchdog.trips, "refused_idle": self.refused_idle, **self.device_status()}
 
     def teardown(self) -> None:
         self._quit.set()

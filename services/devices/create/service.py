@@ -223,9 +223,14 @@ class CreateService(DeviceService[CreateDriver]):
     def _on_cmd(self, key: str, msg: dict) -> None:
         if msg["kind"] not in ("drive", "stop"):
             return  # a joints command means nothing to a wheeled base
+        if not self.drive_allowed(msg):
+            return
         with self._lock:
             self._cmd, self._cmd_at = msg, time.monotonic()
         self.wake.set()
+
+    def enter_idle(self) -> None:
+        self._on_cmd("", {"t": time.time(), "kind": "stop"})
 
     def _on_action(self, key: str, msg: dict) -> None:
         with self._lock:

@@ -125,9 +125,14 @@ class OdriveService(DeviceService[OdriveDriver]):
     def _on_cmd(self, key: str, msg: dict) -> None:
         if msg["kind"] not in ("drive", "stop"):
             return
+        if not self.drive_allowed(msg):
+            return
         with self._lock:
             self._cmd, self._cmd_at = msg, time.monotonic()
         self.wake.set()
+
+    def enter_idle(self) -> None:
+        self._on_cmd("", {"t": time.time(), "kind": "stop"})
 
     def _on_clear_errors(self, request: dict) -> dict:
         driver = self.active_driver

@@ -70,10 +70,13 @@ class SimCreateService(DeviceService[None]):
     def _on_cmd(self, key: str, msg: dict) -> None:
         self.command_at(msg, time.time(), time.monotonic())
 
+    def enter_idle(self) -> None:
+        self._on_cmd("", {"t": time.time(), "kind": "stop"})
+
     def command_at(self, msg: dict, now: float, mono: float) -> None:
         """A ``cmd/<robot>`` message arriving at wall time ``now``, monotonic ``mono`` (the clock passed in, as
         ``tick_at`` takes it)."""
-        if msg["kind"] not in ("drive", "stop"):
+        if msg["kind"] not in ("drive", "stop") or not self.drive_allowed(msg):
             return  # a joints command means nothing to a wheeled base
         with self._lock:
             self._watch(now, mono)  # a watchdog stop the loop has not acted on yet comes before this command
