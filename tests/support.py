@@ -118,6 +118,27 @@ def wait_status(bus: Bus, service: str, instance: str, timeout: float = 10.0) ->
     return wait_for(ask, timeout, f"status of {service}/{instance}")
 
 
+def set_mode(bus: Bus, mode_pub: Any, mode: str, service: str = "device", instance: str = "robot1",
+             timeout: float = 5.0) -> dict:
+    """Say ``mode`` on ``mode_pub`` (a ``mode`` publisher) until ``service``/``instance``'s status is in it, as
+    a mode owner republishes it (docs/WIRE.md §7: a first put can go before the publisher is matched); returns
+    that status. A wheeled base drives only outside ``idle`` (docs/SECURITY.md §6): put it in ``play`` first."""
+
+    def entered() -> dict | None:
+        mode_pub.put({"t": time.time(), "mode": mode})
+        status = wait_status(bus, service, instance)
+        return status if status["mode"] == mode else None
+
+    return wait_for(entered, timeout, f"{service}/{instance} in mode {mode}", interval=0.05)
+
+
+def enter_mode(service: Any, mode: str) -> None:
+    """Put a service that is not served in ``mode`` the way its loop does before a tick when a mode message
+    came (``Service._apply_mode``: ``on_mode`` runs), for tests that call its handlers directly."""
+    service._pending_mode = mode
+    service._apply_mode()
+
+
 def run_device_loop(device: Any, until: float, start: float = 0.0, wall: float = 1000.0) -> list[float]:
     """A ``DeviceService``'s loop on a controlled clock from monotonic ``start`` to ``until``: a tick every
     period, and one at each deadline the base asked to be woken at (what its timer does); wall time is ``wall``
@@ -133,4 +154,4 @@ def run_device_loop(device: Any, until: float, start: float = 0.0, wall: float =
 
 
 __all__ = ["wait_for", "ServiceProcess", "Collector", "peer_bus", "put_raw", "wait_status", "free_port",
-           "messages", "run_device_loop"]
+           "messages", "set_mode", "enter_mode", "run_device_loop"]

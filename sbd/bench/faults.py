@@ -153,6 +153,19 @@ class Watch:
         return self.seen.get(what, -math.inf) > since
 
 
+def enter_mode(bus: Bus, mode: str, service: str, instance: str, timeout: float = 10.0) -> bool:
+    """Say ``mode`` until ``service``/``instance`` reports it (said again each time round, as a mode owner does:
+    docs/WIRE.md §7, a publisher's first message can go before it is matched); False when it never did."""
+    pub = bus.publisher("mode")
+
+    def entered() -> bool:
+        pub.put({"t": time.time(), "mode": mode})
+        replies = bus.query(bus.keys.srv(service, instance, "status"), timeout=1)
+        return bool(replies) and bool(replies[0][0]) and replies[0][1].get("mode") == mode
+
+    return bool(wait_until(entered, timeout, interval=0.1))
+
+
 def kill_cases(graph: Graph, watch: Watch, bus: Bus, rows: list[Row]) -> None:
     mode = bus.publisher("mode")
 
@@ -360,6 +373,7 @@ def serial_cases(work: Path, rows: list[Row]) -> None:
             return
         cmd = bus.publisher("cmd", "c1")
         wait_until(lambda: cmd.matched, 5)
+        playing = enter_mode(bus, "play", "device", "c1")  # a wheeled base refuses drive in idle (docs/SECURITY.md §6)
         start = len(emulator.commands())
         for _ in range(10):
             cmd.put({"t": time.time(), "kind": "drive", "v": 5.0, "omega": 40.0})
@@ -367,8 +381,9 @@ def serial_cases(work: Path, rows: list[Row]) -> None:
         drives = [c for c in emulator.commands()[start:] if c and c[0] == 145]
         speeds = [abs(int.from_bytes(c[i:i + 2], "big", signed=True)) for c in drives for i in (1, 3)]
         rows.append(Row("command beyond the limits (Create over its Open Interface)",
-                        f"asked 5 m/s and 40 rad/s; wheels got at most {max(speeds, default=0)} mm/s",
-                        "≤ 500 mm/s", bool(speeds) and max(speeds) <= 500))
+                        f"asked 5 m/s and 40 rad/s; wheels got at most {max(speeds, default=0)} mm/s"
+                        f"{'' if playing else ' (the service never entered play)'}",
+                        "≤ 500 mm/s", playing and bool(speeds) and max(speeds) <= 500))
         gone = time.monotonic()
         emulator.vanish()
         reported = wait_until(lambda: any(t > gone and not ok for t, ok in states), 5)
@@ -389,20 +404,31 @@ def serial_cases(work: Path, rows: list[Row]) -> None:
 
 
 def sim_clamp_case(bus: Bus, watch: Watch, rows: list[Row]) -> None:
-    """Drive the simulated Create far beyond its limits (in idle, so that kinematics stays silent)."""
-    bus.publisher("mode").put({"t": time.time(), "mode": "idle"})
-    time.sleep(0.3)
+    """Drive the simulated Create far beyond its limits, in ``record``: there the kinematics commands nothing (it
+    commands only in ``play``: docs/WIRE.md §7) and the device takes drive commands (it refuses them in ``idle``:
+    docs/SECURITY.md §6)."""
+    case, goal = "command beyond the limits (simulated Create)", "≤ 0.5 m/s (or stopped at a wall), every command taken"
+    status = lambda: bus.call(bus.keys.srv("device", ROBOT, "status"), timeout=2)  # noqa: E731
+    if not enter_mode(bus, "record", "device", ROBOT):
+        rows.append(Row(case, "the device never entered record", goal, False))
+        return
     cmd = bus.publisher("cmd", ROBOT)
+    wait_until(lambda: cmd.matched, 5)
+    taken_before, sent = status()["commands"], 0
     t0 = time.monotonic()
     while time.monotonic() - t0 < 1.5:
         cmd.put({"t": time.time(), "kind": "drive", "v": 4.0, "omega": 0.0})
+        sent += 1
         time.sleep(0.02)
+    # a command refused (as in idle) would pass the speed limit by not moving at all: count what it took
+    taken = wait_until(lambda: (n := status()["commands"] - taken_before) >= sent and n, 2) or \
+        status()["commands"] - taken_before
     with watch.lock:
         last = [p for p in watch.robot if p[0] > t0 + 0.8]
     speed = math.hypot(last[-1][1] - last[0][1], last[-1][2] - last[0][2]) / (last[-1][0] - last[0][0]) \
         if len(last) > 2 else math.nan
-    rows.append(Row("command beyond the limits (simulated Create)", f"asked 4 m/s; moved at {speed:.3f} m/s",
-                    "≤ 0.5 m/s (or stopped at a wall)", speed <= 0.5 + 0.02))
+    rows.append(Row(case, f"asked 4 m/s; moved at {speed:.3f} m/s; {taken} of {sent} commands taken", goal,
+                    speed <= 0.5 + 0.02 and taken >= sent))
 
 
 def run(n_hostile: int, train_s: float, work_dir: str | None = None) -> list[Row]:

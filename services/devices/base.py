@@ -13,8 +13,12 @@ The base owns what makes a device fail safe and recover, so that a device keeps 
 - the loop's side of it: each tick, a driver the link thread opened or lost is announced once with
   ``connected(driver, mono)`` / ``disconnected(driver, mono)``, then ``control(now, mono, driver)`` runs
   (``driver`` is None while there is none);
+- a wheeled base's mode gate (docs/SECURITY.md §6): ``drive_allowed(msg)`` refuses a ``drive`` while the
+  session's mode is ``idle`` (counted in ``refused_idle``), and ``enter_idle()`` runs when the mode becomes
+  ``idle`` (the base stops at once);
 - the standard status fields: ``driver``, ``port``, ``connected``, ``connects``, ``connect_failures``,
-  ``losses``, ``last_error``, ``retry_s``, ``watchdog_trips``, then the device's ``device_status()``;
+  ``losses``, ``last_error``, ``retry_s``, ``watchdog_trips``, ``refused_idle``, then the device's
+  ``device_status()``;
 - the contract options of ``DeviceOptions``: ``--driver`` (the name ``sbd run`` chose the class by, its key in
   ``sbd/registry.py``: the one place a driver is named), ``--robot R`` (the service's default id) and
   ``--port URL``.
@@ -214,7 +218,9 @@ class DeviceService(Service, Generic[D]):
 
     def drive_allowed(self, msg: dict) -> bool:
         """Defence in depth for a wheeled base (docs/SECURITY.md §6): a ``drive`` command moves it only outside
-        ``idle``, whoever sent it; ``stop`` is always obeyed. A refused drive is counted (``refused_idle``)."""
+        ``idle``, whoever sent it; ``stop`` is always obeyed. A refused drive is counted (``refused_idle``).
+        Ask it under the lock that ``enter_idle``'s stop takes, so that a drive let through just before the mode
+        changed is overridden by that stop rather than landing after it."""
         if msg["kind"] == "drive" and self.mode == "idle":
             self.refused_idle += 1
             return False

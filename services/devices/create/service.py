@@ -3,7 +3,8 @@ the bus (docs/WIRE.md §9.2, docs/DEVICES.md §2).
 
 - ``cmd/R``: ``drive`` → Drive Direct (145) wheel speeds, clamped to the profile's wheel limit with the path
   kept; ``stop`` → both wheels 0 at once. No command for ``--watchdog`` s (0.25 s, docs/WIRE.md §4.2) → stop by
-  itself.
+  itself. In ``idle`` a ``drive`` is refused (``refused_idle``) and entering ``idle`` stops the wheels at once
+  (docs/SECURITY.md §6).
 - ``action/R``: plays the action's song (the profile's ``happy``/``sad`` unless ``--song`` says otherwise); an
   unknown action is counted (``unknown_actions`` in status and state) and logged at most once a second.
 - ``state/R`` at ``--state-rate`` (20 Hz): battery, bumps, wheel drops, cliffs, OI mode, stream errors,
@@ -223,9 +224,9 @@ class CreateService(DeviceService[CreateDriver]):
     def _on_cmd(self, key: str, msg: dict) -> None:
         if msg["kind"] not in ("drive", "stop"):
             return  # a joints command means nothing to a wheeled base
-        if not self.drive_allowed(msg):
-            return
-        with self._lock:
+        with self._lock:  # decided under the lock enter_idle's stop takes: a drive cannot land after that stop
+            if not self.drive_allowed(msg):
+                return
             self._cmd, self._cmd_at = msg, time.monotonic()
         self.wake.set()
 

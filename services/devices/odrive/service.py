@@ -6,7 +6,8 @@
   ``--gear-ratio`` and ``--directions`` → 0x0D to each axis, repeated every tick (``--rate``, 40 Hz) so a lost
   frame is repaired within a tick. ``stop`` → velocity 0 at once, held in closed loop (stop and hold:
   docs/WIRE.md §4.2).
-  No command for ``--watchdog`` s (0.25 s, docs/WIRE.md §4.2) → velocity 0 by itself.
+  No command for ``--watchdog`` s (0.25 s, docs/WIRE.md §4.2) → velocity 0 by itself. In ``idle`` a ``drive`` is
+  refused (``refused_idle``) and entering ``idle`` sets velocity 0 at once (docs/SECURITY.md §6).
 - Heartbeat supervision: a heartbeat missing for over ``--heartbeat-timeout`` s (0.5), an axis error, or an
   axis that is not in closed loop ``--arm-timeout`` s after the request → velocity 0 and idle on both axes,
   ``ok: false``, ``fault`` in state. Driving resumes only when the condition is gone and a new drive command
@@ -125,9 +126,9 @@ class OdriveService(DeviceService[OdriveDriver]):
     def _on_cmd(self, key: str, msg: dict) -> None:
         if msg["kind"] not in ("drive", "stop"):
             return
-        if not self.drive_allowed(msg):
-            return
-        with self._lock:
+        with self._lock:  # decided under the lock enter_idle's stop takes: a drive cannot land after that stop
+            if not self.drive_allowed(msg):
+                return
             self._cmd, self._cmd_at = msg, time.monotonic()
         self.wake.set()
 

@@ -3,7 +3,9 @@
 - ``sbd run device --driver sim-create --robot R [--body create|create2|FILE]``: a Create's body (its wheel
   base, limits and size from ``bodies/``) driven by ``cmd/R`` (drive, stop), publishing ``pose/R`` at 40 Hz (as
   a tracker would) and ``state/R`` at 10 Hz; it stops by itself when commands stop for 0.25 s (the base's
-  watchdog, which wakes the loop at the deadline; the body is stopped where it was at the deadline).
+  watchdog, which wakes the loop at the deadline; the body is stopped where it was at the deadline). In
+  ``idle`` it refuses ``drive`` (counted in ``refused_idle``) and entering ``idle`` stops it at once
+  (docs/SECURITY.md §6); ``stop`` is always obeyed.
 - ``sbd run device --driver sim-servos --robot R --joints a,b,c,d``: a servo chain driven by ``cmd/R``
   (joints), publishing ``joints/R`` at 40 Hz; limp (holds, takes no command) in ``record`` and ``idle`` and
   when commands stop for 0.25 s in ``play``, like the real Dynamixel follower. A command naming a joint it does
@@ -76,9 +78,11 @@ class SimCreateService(DeviceService[None]):
     def command_at(self, msg: dict, now: float, mono: float) -> None:
         """A ``cmd/<robot>`` message arriving at wall time ``now``, monotonic ``mono`` (the clock passed in, as
         ``tick_at`` takes it)."""
-        if msg["kind"] not in ("drive", "stop") or not self.drive_allowed(msg):
+        if msg["kind"] not in ("drive", "stop"):
             return  # a joints command means nothing to a wheeled base
-        with self._lock:
+        with self._lock:  # decided under the lock enter_idle's stop takes: a drive cannot land after that stop
+            if not self.drive_allowed(msg):
+                return
             self._watch(now, mono)  # a watchdog stop the loop has not acted on yet comes before this command
             if msg["kind"] == "drive":
                 self.body.command(msg["v"], msg["omega"], mono)

@@ -17,7 +17,7 @@ from services.devices.create.emulator import RESET_BANNER, CreateEmulator, Emula
 from services.devices.create.profiles import CREATE2
 from services.devices.create.service import CreateOptions, PassiveGuard, parse_song
 from services.devices.safety import Backoff, CommandWatchdog
-from support import Collector, ServiceProcess, wait_for, wait_status
+from support import Collector, ServiceProcess, set_mode, wait_for, wait_status
 
 STOP = bytes([145, 0, 0, 0, 0])
 
@@ -37,6 +37,7 @@ class Robot:
     bus: object
     cmd: object
     action: object
+    mode: object
     states: Collector
     emu: CreateEmulator
     link: Path
@@ -46,6 +47,9 @@ class Robot:
 
     def status(self) -> dict:
         return wait_status(self.bus, "device", "r1")
+
+    def set_mode(self, mode: str) -> dict:
+        return set_mode(self.bus, self.mode, mode, "device", "r1")
 
     def next_state(self, where, timeout: float = 5.0) -> dict:
         """Wait for a state published after this call that satisfies ``where``."""
@@ -72,7 +76,8 @@ def emu():
 
 @pytest.fixture
 def robot(spawn, buses, emu, tmp_path):
-    def start(*extra: str) -> Robot:
+    def start(*extra: str, mode: str = "play") -> Robot:
+        """The service on the emulator, in ``mode`` (in ``idle`` it refuses drive: docs/SECURITY.md §6)."""
         link = tmp_path / "create2"
         link.symlink_to(emu.port)
         proc, endpoint = spawn.service("device", "--driver", "create", "--robot", "r1", "--port", str(link),
@@ -84,8 +89,10 @@ def robot(spawn, buses, emu, tmp_path):
         cmd = bus.publisher("cmd", "r1")
         action = bus.publisher("action", "r1")
         wait_for(lambda: cmd.matched and action.matched, 5, "the service subscribed to cmd/r1 and action/r1")
-        r = Robot(proc, bus, cmd, action, states, emu, link)
+        r = Robot(proc, bus, cmd, action, bus.publisher("mode"), states, emu, link)
         r.next_state(lambda m: m["ok"])
+        if mode != "idle":
+            r.set_mode(mode)
         return r
     return start
 

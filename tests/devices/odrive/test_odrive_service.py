@@ -22,7 +22,7 @@ from services.devices.odrive import cansimple as cs
 from services.devices.odrive.cansimple import AxisState
 from services.devices.odrive.fake_node import FakeOdrive
 from services.devices.odrive.service import OdriveOptions, OdriveService
-from support import Collector, free_port, wait_for, wait_status
+from support import Collector, free_port, set_mode, wait_for, wait_status
 
 from odrive_support import multicast_works
 
@@ -36,6 +36,7 @@ class Rig:
     fake: FakeOdrive
     bus: object
     cmd: object
+    mode: object
     states: Collector
 
     def drive(self, v: float, omega: float = 0.0) -> None:
@@ -46,6 +47,9 @@ class Rig:
 
     def status(self) -> dict:
         return wait_status(self.bus, "device", "r1")
+
+    def set_mode(self, mode: str) -> dict:
+        return set_mode(self.bus, self.mode, mode, "device", "r1")
 
     def next_state(self, where, timeout: float = 5.0) -> dict:
         mark = time.monotonic()
@@ -65,14 +69,18 @@ class Rig:
         return self.fake.axis(node)["input_vel"]
 
 
-def connect(bus, svc, fake) -> Rig:
+def connect(bus, svc, fake, mode: str = "play") -> Rig:
+    """The test's side of a started service, the service in ``mode`` (in ``idle`` it refuses drive:
+    docs/SECURITY.md §6)."""
     wait_status(bus, "device", "r1")
     states = Collector()
     bus.subscribe("state", states, "r1")
     cmd = bus.publisher("cmd", "r1")
     wait_for(lambda: cmd.matched, 5, "the service subscribed to cmd/r1")
-    rig = Rig(svc, fake, bus, cmd, states)
+    rig = Rig(svc, fake, bus, cmd, bus.publisher("mode"), states)
     rig.next_state(lambda m: m["ok"])
+    if mode != "idle":
+        rig.set_mode(mode)
     return rig
 
 
@@ -82,7 +90,7 @@ def rig(monkeypatch, buses):
     monkeypatch.setattr(common.service, "install_signal_handlers", lambda: None)
     started: list[tuple[OdriveService, threading.Thread, FakeOdrive]] = []
 
-    def start(*extra: str) -> Rig:
+    def start(*extra: str, mode: str = "play") -> Rig:
         channel = f"svc-{uuid.uuid4().hex[:8]}"
         fake = FakeOdrive("virtual", channel, (0, 1))
         endpoint = f"tcp/127.0.0.1:{free_port()}"
@@ -92,7 +100,7 @@ def rig(monkeypatch, buses):
         thread = threading.Thread(target=svc.run, name="odrive-service", daemon=True)
         thread.start()
         started.append((svc, thread, fake))
-        return connect(buses([endpoint]), svc, fake)
+        return connect(buses([endpoint]), svc, fake, mode)
 
     yield start
     for svc, thread, fake in started:

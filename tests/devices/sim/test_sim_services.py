@@ -7,7 +7,7 @@ from bodies import load_body
 from common.config import ConfigError
 from sbd.registry import options_for
 from services.devices.sim.diff_drive_body import DiffDriveBody
-from support import Collector, run_device_loop, wait_for, wait_status
+from support import Collector, enter_mode, run_device_loop, set_mode, wait_for, wait_status
 
 
 def drive_for(pub, seconds, v, omega=0.0, rate=20.0):
@@ -36,6 +36,7 @@ def create(spawn, buses):
         bus.subscribe("pose", poses, "r1")
         cmd = bus.publisher("cmd", "r1")
         wait_for(lambda: cmd.matched, 5, "the device subscribed to cmd/r1")
+        set_mode(bus, bus.publisher("mode"), "play", "device", "r1")  # it refuses drive in idle (docs/SECURITY.md §6)
         poses.wait(1)
         return bus, cmd, poses
     return start
@@ -125,15 +126,10 @@ def servos(spawn, buses):
 NAMES = ["head_tilt", "body_roll", "body_pan", "body_tilt"]
 
 
-def set_mode(bus, mode_pub, mode, robot):
-    mode_pub.put({"t": time.time(), "mode": mode})
-    wait_for(lambda: wait_status(bus, "device", robot)["mode"] == mode, 5)
-
-
 @pytest.mark.slow
 def test_servos_are_limp_and_ignore_commands_outside_play(servos):
     bus, cmd, mode, joints = servos
-    set_mode(bus, mode, "record", "s1")
+    set_mode(bus, mode, "record", "device", "s1")
     cmd.put({"t": time.time(), "kind": "joints", "name": NAMES, "position": [1.0, 1.0, 1.0, 1.0]})
     wait_for(lambda: wait_status(bus, "device", "s1")["ignored"] == 1, 5)
     joints.clear()
@@ -144,7 +140,7 @@ def test_servos_are_limp_and_ignore_commands_outside_play(servos):
 @pytest.mark.slow
 def test_servos_follow_commands_in_play_within_their_speed_limit(servos):
     bus, cmd, mode, joints = servos
-    set_mode(bus, mode, "play", "s1")
+    set_mode(bus, mode, "play", "device", "s1")
     joints.clear()
     end = time.monotonic() + 1.0
     while time.monotonic() < end:
@@ -162,7 +158,7 @@ def test_servos_follow_commands_in_play_within_their_speed_limit(servos):
 @pytest.mark.slow
 def test_servos_reject_a_command_naming_a_joint_they_do_not_have(servos):
     bus, cmd, mode, joints = servos
-    set_mode(bus, mode, "play", "s1")
+    set_mode(bus, mode, "play", "device", "s1")
     bad = {"kind": "joints", "name": NAMES[:2] + ["tail"], "position": [1.0, -1.0, 1.0]}
     joints.clear()
     for _ in range(6):  # sent across several ticks, long enough for a move to show
@@ -175,9 +171,12 @@ def test_servos_reject_a_command_naming_a_joint_they_do_not_have(servos):
 
 
 def sim_create(*argv: str):
-    """A simulated Create built as ``sbd run device --driver sim-create`` builds it, not served."""
+    """A simulated Create built as ``sbd run device --driver sim-create`` builds it, not served, in ``play`` (in
+    ``idle`` it refuses drive commands: docs/SECURITY.md §6)."""
     cls, options = options_for("device", ["--driver", "sim-create", "--robot", "r1", *argv])
-    return cls(options)
+    device = cls(options)
+    enter_mode(device, "play")
+    return device
 
 
 def drive(v: float) -> dict:
