@@ -14,7 +14,7 @@ import pytest
 from common.config import CommonOptions, parse
 from common.service import Service
 from sbd.status import collect, format_table
-from support import REPO, Collector, wait_for, wait_status
+from support import REPO, Collector, set_mode, wait_for, wait_status
 
 
 class Probe(Service):
@@ -193,8 +193,9 @@ def test_garbage_on_a_subscribed_key_is_counted_and_the_service_runs_on(spawn, b
     assert status["commands"] == 0  # none of them drove the robot
     assert status["pose"] == [0.0, 0.0, 0.0]
     assert proc.alive()
-    # the service still works: a valid command is obeyed
+    # the service still works: a valid command is obeyed (in play: it refuses drive in idle, docs/SECURITY.md §6)
     from common.messages import encode
+    set_mode(bus, bus.publisher("mode"), "play", "device", "r1")
     bus.session.put(key, encode("cmd", {"t": time.time(), "kind": "drive", "v": 0.2, "omega": 0.0}))
     wait_for(lambda: wait_status(bus, "device", "r1")["commands"] == 1, 5, "the valid command")
 
