@@ -235,6 +235,15 @@ class Demo:
         self.mode_pub.put({"t": time.time(), "mode": mode})
         self.wait_mode(mode)
 
+    def wait_devices(self, mode: str) -> None:
+        """Until every robot's device says it is in ``mode``: a device started after the mode was said learns it
+        from its owner's republish (within a second, docs/WIRE.md §7), and in ``idle`` it takes no motion
+        command (docs/SECURITY.md §6)."""
+        for p in self.pairs:
+            status = self.bus.keys.srv("device", p.robot, "status")
+            self.graph.wait_for(lambda: self.bus.call(status, timeout=5.0)["mode"] == mode, 10,
+                                f"the device of {p.robot} to enter {mode}")
+
     def sample(self, label: str, seconds: float, followers: dict[str, str], pursuit=None) -> dict[str, Run]:
         """Sample the leader and each follower (``{robot: entity}``) at 40 Hz for ``seconds`` (once all are
         live): one Run per robot. With ``pursuit`` the demo drives each robot itself."""
@@ -320,19 +329,25 @@ class Demo:
             self.set_mode("idle")
         w = self.world
         g.stop(*(f"robot{p.suffix}" for p in self.pairs), "leader")
+        kinematics = [graph.kinematics(p.robot, w.model, w.leader, name=f"kinematics{p.suffix}") for p in self.pairs]
         pursuit = None
         if algorithm == "pursuit":
             from services.kinematics.profiles import load_diff_drive_profile
             from services.kinematics.pursuit import Pursuit
             pursuit = Pursuit(load_diff_drive_profile("create"))
+            # the reference alone drives each robot, in play (a device takes no drive in idle: docs/SECURITY.md
+            # §6): the kinematics, which would follow the matcher's targets, is stopped meanwhile
+            g.stop(*(k.name for k in kinematics))
         else:
             for p in self.pairs:
                 self.matcher("swap", {"algorithm": algorithm}, robot=p.robot)
-        specs = [*(w.robot_spec(p) for p in self.pairs), w.leader_spec(a.seed + 1000)]
+        specs = [*(w.robot_spec(p) for p in self.pairs), w.leader_spec(a.seed + 1000),
+                 *(k for k in kinematics if pursuit is None and k.name not in g.children)]  # back after pursuit
         g.start_all(specs)
         g.wait_alive(self.bus, specs)
-        if not first and pursuit is None:
+        if not first:
             self.set_mode("play")
+        self.wait_devices("play")
         return self.sample(self._label(f"play {algorithm}"), a.play_s, {p.robot: p.robot for p in self.pairs},
                            pursuit)
 
