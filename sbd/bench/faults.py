@@ -133,12 +133,14 @@ class Watch:
         with self.lock:
             return next((t - t0 for t in self.drive_times if t > t0), math.inf)
 
-    def moving(self) -> bool:
-        """The robot really drives: over 1 mm across its last three poses (20 ms at 100 Hz: 0.05 m/s). A creep
+    def moving(self, since: float = -math.inf) -> bool:
+        """The robot really drives: over 1 mm across its last three poses (20 ms at 100 Hz: 0.05 m/s), all received
+        after ``since`` (a restarted device starts at its initial pose: the jump to it is not driving). A creep
         would pass a looser test while a stop goes unseen between two poses."""
         with self.lock:
             last = self.robot[-3:]
-        return len(last) == 3 and abs(last[-1][1] - last[0][1]) + abs(last[-1][2] - last[0][2]) > 1e-3
+        return len(last) == 3 and last[0][0] > since and \
+            abs(last[-1][1] - last[0][1]) + abs(last[-1][2] - last[0][2]) > 1e-3
 
     def stopped_since(self, t0: float) -> float | None:
         """Receive time of the first robot pose after ``t0`` from which the robot stood still (two equal poses)."""
@@ -192,7 +194,7 @@ def kill_cases(graph: Graph, watch: Watch, bus: Bus, rows: list[Row]) -> None:
             back = wait_until(lambda: graph.pid(name) != pid and ("ui-buttons", "box") in bus.alive(0.2), 5)
         else:
             back = wait_until(lambda: graph.pid(name) != pid and watch.fresh(signal_of_life, killed + 0.3)
-                              and watch.moving(), 8)
+                              and watch.moving(since=killed + 0.3), 8)
         resumed = time.monotonic() - killed if back else math.inf
         # when did the robot come to rest? The simulated Create says (a dead router carries no poses, and a
         # quick restart leaves only a short still spell); the poses seen here are the cross-check
