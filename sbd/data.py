@@ -12,7 +12,7 @@ import json
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 from common import messages
 from sbd.router import DEFAULT_ENDPOINT
@@ -57,7 +57,11 @@ class Offline:
         pass
 
 
-class Online:
+class Remote:
+    """The queryables ``srv/<service>/<robot>/<op>`` of a running service, from a client session."""
+
+    service = "matcher"
+
     def __init__(self, robot: str, session: str, connect: list[str]) -> None:
         from common.bus import Bus, BusConfig
 
@@ -65,7 +69,22 @@ class Online:
         self.robot = robot
 
     def _call(self, op: str, request: dict | None = None) -> Any:
-        return self.bus.call(self.bus.keys.srv("matcher", self.robot, op), request or {}, timeout=10.0)
+        return self.bus.call(self.bus.keys.srv(self.service, self.robot, op), request or {}, timeout=10.0)
+
+    def close(self) -> None:
+        self.bus.close()
+
+
+def add_location(parser: argparse.ArgumentParser, what: str) -> None:
+    """``--data-dir DIR`` (offline) or ``--robot R [--session S] [--connect EP]`` (a running service)."""
+    where = parser.add_mutually_exclusive_group(required=True)
+    where.add_argument("--data-dir", help=f"a {what}'s data directory (offline)")
+    where.add_argument("--robot", help=f"ask the running {what} of this robot (online)")
+    parser.add_argument("--session", default="default")
+    parser.add_argument("--connect", action="append", metavar="EP", help=f"default {DEFAULT_ENDPOINT}")
+
+
+class Online(Remote):
 
     def ls(self) -> list[dict]:
         return self._call("datasets")["datasets"]
@@ -84,9 +103,6 @@ class Online:
 
     def trash(self) -> list[dict]:
         return self._call("trash")["trash"]
-
-    def close(self) -> None:
-        self.bus.close()
 
 
 def write_csv(data: dict, out) -> None:
@@ -109,11 +125,7 @@ def write_csv(data: dict, out) -> None:
 
 def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="sbd data", description=__doc__)
-    where = parser.add_mutually_exclusive_group(required=True)
-    where.add_argument("--data-dir", help="a matcher's data directory (offline)")
-    where.add_argument("--robot", help="ask the running matcher of this robot (online)")
-    parser.add_argument("--session", default="default")
-    parser.add_argument("--connect", action="append", metavar="EP", help=f"default {DEFAULT_ENDPOINT}")
+    add_location(parser, "matcher")
     sub = parser.add_subparsers(dest="cmd", required=True)
     sub.add_parser("ls", help="list the datasets")
     for name in ("show", "rm"):
@@ -131,7 +143,8 @@ def main(argv: list[str]) -> int:
 
     store = Offline(args.data_dir) if args.data_dir else Online(args.robot, args.session,
                                                                  args.connect or [DEFAULT_ENDPOINT])
-    try:
+
+    def own() -> None:
         if args.cmd == "ls":
             rows = store.ls()
             for r in rows:
@@ -159,15 +172,25 @@ def main(argv: list[str]) -> int:
         elif args.cmd == "import":
             data = messages.unpack(Path(args.file).read_bytes(), messages.MAX_DATASET_PAYLOAD)
             print(store.import_(data))
-        elif args.cmd == "rm":
+
+    return run("sbd data", store, args, own)
+
+
+def run(prog: str, store: Any, args: argparse.Namespace, own: Callable[[], None]) -> int:
+    """The commands every store has (``rm``, ``restore``, ``trash``), ``own`` for the others; a store's error is
+    printed as ``<prog>: error: ...`` (exit 1), and the store is closed."""
+    try:
+        if args.cmd == "rm":
             print(f"moved to the trash: {store.rm(args.name)}")
         elif args.cmd == "restore":
             print(f"restored {store.restore(args.name, args.folder)}")
         elif args.cmd == "trash":
             for item in store.trash():
                 print(f"{item['folder']}: {' '.join(item['names'])}")
+        else:
+            own()
     except (ValueError, RuntimeError, OSError) as exc:
-        print(f"sbd data: error: {exc}", file=sys.stderr)
+        print(f"{prog}: error: {exc}", file=sys.stderr)
         return 1
     finally:
         store.close()

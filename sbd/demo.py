@@ -6,7 +6,7 @@ against a person the matcher has never seen, and report how well the style came 
 2. play: *training* again; the person walks a new path (seed S + 1000) and the robot reacts through
    matcher → kinematics → simulated Create. With ``--compare`` the same path is played again with the
    ``master`` and ``random-patches`` algorithms, with the pursuit reference (follow at 1 m, the demo driving
-   in mode ``move``) and with the wizard of oz of seed 001 (mode ``imitate``: the scripted teacher acts the style
+   each robot in play, the kinematics stopped) and with the wizard of oz of seed 001 (mode ``imitate``: the scripted teacher acts the style
    on the play walk and puppets the robot live, its presses straight to ``action/<robot>``).
 3. report: ``report.json`` (fidelity per algorithm, latency, ticks, actions) and ``report.png`` in ``--out``; with
    ``--style all`` one folder per style plus the confusion table.
@@ -269,6 +269,15 @@ class Demo:
         self.mode_pub.put({"t": time.time(), "mode": mode})
         self.wait_mode(mode)
 
+    def wait_devices(self, mode: str) -> None:
+        """Until every robot's device says it is in ``mode``: a device started after the mode was said learns it
+        from its owner's republish (within a second, docs/WIRE.md §7), and in ``idle`` it takes no motion
+        command (docs/SECURITY.md §6)."""
+        for p in self.pairs:
+            status = self.bus.keys.srv("device", p.robot, "status")
+            self.graph.wait_for(lambda: self.bus.call(status, timeout=5.0)["mode"] == mode, 10,
+                                f"the device of {p.robot} to enter {mode}")
+
     def sample(self, label: str, seconds: float, followers: dict[str, str], pursuit=None) -> dict[str, Run]:
         """Sample the leader and each follower (``{robot: entity}``) at 40 Hz for ``seconds`` (once all are
         live): one Run per robot. With ``pursuit`` the demo drives each robot itself."""
@@ -361,34 +370,41 @@ class Demo:
             self.set_mode("idle")
         w = self.world
         g.stop(*(f"robot{p.suffix}" for p in self.pairs), "leader", *(f"teacher{p.suffix}" for p in self.pairs))
+        kinematics = [graph.kinematics(p.robot, w.model, w.leader, name=f"kinematics{p.suffix}") for p in self.pairs]
         if algorithm == "imitate":
-            return self.imitate()
+            return self.imitate(kinematics)
         pursuit = None
         if algorithm == "pursuit":
             from services.kinematics.profiles import load_diff_drive_profile
             from services.kinematics.pursuit import Pursuit
             pursuit = Pursuit(load_diff_drive_profile("create"))
+            # the reference alone drives each robot, in play (a device takes no drive in idle: docs/SECURITY.md
+            # §6): the kinematics, which would follow the matcher's targets, is stopped meanwhile
+            g.stop(*(k.name for k in kinematics))
         else:
             for p in self.pairs:
                 self.matcher("swap", {"algorithm": algorithm}, robot=p.robot)
-        specs = [*(w.robot_spec(p) for p in self.pairs), w.leader_spec(a.seed + 1000)]
+        specs = [*(w.robot_spec(p) for p in self.pairs), w.leader_spec(a.seed + 1000),
+                 *(k for k in kinematics if pursuit is None and k.name not in g.children)]  # back after pursuit
         g.start_all(specs)
         g.wait_alive(self.bus, specs)
         if not first:
-            # pursuit: the demo drives the base itself, in `move` (the matcher and the kinematics idle in it)
-            self.set_mode("play" if pursuit is None else "move")
+            self.set_mode("play")
+        self.wait_devices("play")
         return self.sample(self._label(f"play {algorithm}"), a.play_s, {p.robot: p.robot for p in self.pairs},
                            pursuit)
 
-    def imitate(self) -> dict[str, Run]:
+    def imitate(self, kinematics: list[ServiceSpec]) -> dict[str, Run]:
         """Seed 001's wizard of oz on the unseen path: each teacher acts its style there and puppets its robot
         live (mode ``imitate``: the matcher is idle, the kinematics follows the teacher's targets)."""
         a, g, w = self.args, self.graph, self.world
         specs = [*(w.robot_spec(p) for p in self.pairs), w.leader_spec(a.seed + 1000),
-                 *(w.teacher_spec(p, a.seed + k, puppet=True) for k, p in enumerate(self.pairs))]
+                 *(w.teacher_spec(p, a.seed + k, puppet=True) for k, p in enumerate(self.pairs)),
+                 *(k for k in kinematics if k.name not in g.children)]  # back after pursuit
         g.start_all(specs)
         g.wait_alive(self.bus, specs)
         self.set_mode("imitate")
+        self.wait_devices("imitate")
         return self.sample(self._label("imitate"), a.play_s, {p.robot: p.robot for p in self.pairs})
 
     def algorithms(self) -> list[str]:

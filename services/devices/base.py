@@ -13,8 +13,12 @@ The base owns what makes a device fail safe and recover, so that a device keeps 
 - the loop's side of it: each tick, a driver the link thread opened or lost is announced once with
   ``connected(driver, mono)`` / ``disconnected(driver, mono)``, then ``control(now, mono, driver)`` runs
   (``driver`` is None while there is none);
+- a wheeled base's mode gate (docs/SECURITY.md §6): ``drive_allowed(msg)`` refuses a ``drive`` while the
+  session's mode is ``idle`` (counted in ``refused_idle``), and ``enter_idle()`` runs when the mode becomes
+  ``idle`` (the base stops at once);
 - the standard status fields: ``driver``, ``port``, ``connected``, ``connects``, ``connect_failures``,
-  ``losses``, ``last_error``, ``retry_s``, ``watchdog_trips``, then the device's ``device_status()``;
+  ``losses``, ``last_error``, ``retry_s``, ``watchdog_trips``, ``refused_idle``, then the device's
+  ``device_status()``;
 - the contract options of ``DeviceOptions``: ``--driver`` (the name ``sbd run`` chose the class by, its key in
   ``sbd/registry.py``: the one place a driver is named), ``--robot R`` (the service's default id) and
   ``--port URL``.
@@ -108,6 +112,7 @@ class DeviceService(Service, Generic[D]):
         self._link_thread: threading.Thread | None = None
         self.active_driver: D | None = None  # loop-owned: the driver the loop works with
         self.rejected_joints = 0  # joints commands rejected for naming a joint the device lacks
+        self.refused_idle = 0     # drive commands refused because the session's mode is idle
 
     def default_id(self) -> str:
         return self.options.robot
@@ -211,10 +216,28 @@ class DeviceService(Service, Generic[D]):
             self._reported = (driver, reason)
         self._lost.set()
 
+    def drive_allowed(self, msg: dict) -> bool:
+        """Defence in depth for a wheeled base (docs/SECURITY.md §6): a ``drive`` command moves it only outside
+        ``idle``, whoever sent it; ``stop`` is always obeyed. A refused drive is counted (``refused_idle``).
+        Ask it under the lock that ``enter_idle``'s stop takes, so that a drive let through just before the mode
+        changed is overridden by that stop rather than landing after it."""
+        if msg["kind"] == "drive" and self.mode == "idle":
+            self.refused_idle += 1
+            return False
+        return True
+
+    def on_mode(self, old: str, new: str) -> None:
+        if new == "idle" and old != "idle":
+            self.enter_idle()
+
+    def enter_idle(self) -> None:
+        """The session went idle: a wheeled base stops here rather than wait for its watchdog (a servo chain
+        overrides ``on_mode`` to go limp)."""
+
     def status(self) -> dict:
         link = self.link.status() if self.supervised else {}  # a simulation has no connection to report
         return {"driver": self.driver_name, "port": getattr(self.options, "port", None), **link,
-                "watchdog_trips": self.watchdog.trips, **self.device_status()}
+                "watchdog_trips": self.watchdog.trips, "refused_idle": self.refused_idle, **self.device_status()}
 
     def teardown(self) -> None:
         self._quit.set()

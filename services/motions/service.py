@@ -1,11 +1,13 @@
-"""``sbd run motions --robot R [--data-dir DIR] [--countdown 3] [--sim-robot R-sim] [--record effector|joints]``:
+"""``sbd run motions --robot R [--data-dir DIR] [--countdown 3] [--sim-robot R-sim] [--record effector|joints]
+[--clock sim|wall] [--realtime 10]``:
 motion programs — record, edit, play, one instance per robot (docs/MOTIONS.md).
 
 - ``record`` (mode, or the ``record`` command word): after ``--countdown`` s, every ``state/R.effector``
   (``--record effector``) or ``joints/R`` (``--record joints``) is appended, at its own ``t``, to a new program;
   ``stop`` or leaving ``record`` ends it.
 - edits (the ``edit`` op, or command words in any mode): each is a new version; the mode is kept.
-- ``play`` (op, mode, or command word): ``target/<R or the sim robot>`` at the program's timestamps; a version
+- ``play`` (op, mode, or command word): ``target/<R or the sim robot>`` at the program's timestamps (on the twin's
+  simulated time, ``--clock``; the player thread at a real-time priority where allowed, ``--realtime``); a version
   plays on the robot only after it was played through on ``--sim-robot`` (unless ``force``). What the robot
   did meanwhile (``state.effector`` or ``joints``) is stored beside the version.
 - ``program/R`` (latched) is republished every second and on every change.
@@ -28,14 +30,22 @@ from common.config import CommonOptions, option
 from common.service import Service
 
 from .library import Library
-from .player import Player, PlayResult, schedule
-from .program import DIRECTIONS, EDITS, ProgramError, apply_edit
+from .player import REALTIME_PRIORITY, Player, PlayResult, SimClock, schedule
+from .program import DIRECTIONS, EDITS, ProgramError, apply_edit, max_points
 from .store import ProgramStore, Recording
 
 REPUBLISH_S = 1.0   # program/<robot> is latched: republished at least this often (docs/WIRE.md §7)
 # command words (docs/WIRE.md §10) → operations; the edits are the edit names themselves
 WORDS = {"record": "record", "edit": "edit", "feedback": "edit", "play": "play", "replay": "play", "stop": "stop",
          "undo": "undo", "redo": "redo", "save": "save", "next": "next", "previous": "previous"}
+
+
+def thin(n: int, most: int) -> list[int]:
+    """Indices of at most ``most`` of ``n`` samples, evenly spread, the first and the last kept (what a long
+    play performed is stored within one record)."""
+    if n <= most:
+        return list(range(n))
+    return sorted({round(k * (n - 1) / (most - 1)) for k in range(most)})
 
 
 @dataclass
@@ -49,6 +59,10 @@ class MotionsOptions(CommonOptions):
     speed: float = option(1.0, "default play speed (a play's `speed` replaces it)", gt=0)
     library_threshold: float | None = option(None, "movement library: squared feature distance under which a "
                                              "movement updates its match (default: leave-one-out)", gt=0)
+    realtime: int = option(REALTIME_PRIORITY, "SCHED_FIFO priority of the player thread while it plays, where the "
+                           "system allows it (0: the normal scheduler)", ge=0, le=99)
+    clock: str = option("sim", "what a play on the simulated twin is timed by: its simulated time (state.sim_time; "
+                        "wall time until it reports one) or wall time", choices=("sim", "wall"))
 
 
 class MotionsService(Service):
@@ -69,7 +83,9 @@ class MotionsService(Service):
         self.playing: dict | None = None     # {name, version, on, robot, performed: {t, points}}
         self.last_play: dict | None = None
         self.counts = {"recorded": 0, "edits": 0, "plays": 0, "refused": 0, "commands": 0, "unknown_commands": 0}
+        self.sim_clock = SimClock()          # the simulated twin's time, from its state.sim_time
         self._next_publish = 0.0
+        self._dirty = threading.Event()      # program/<robot> to republish at the next tick
 
     def default_id(self) -> str:
         return self.options.robot
@@ -113,12 +129,14 @@ class MotionsService(Service):
         def call(request: dict) -> dict:
             with self._lock:
                 reply = handler(request)
-            self.wake.set()   # program/<robot> tells the change at once
+            self._changed()
             return reply
         return call
 
     # -- inputs ------------------------------------------------------------------------------------------
     def _on_sample(self, robot: str, channel: str, msg: dict) -> None:
+        if channel == "effector" and robot == self.options.sim_robot and isinstance(msg.get("sim_time"), (int, float)):
+            self.sim_clock.observe(float(msg["sim_time"]), float(msg["t"]))
         if channel == "effector":
             if "effector" not in msg:
                 return
@@ -134,6 +152,11 @@ class MotionsService(Service):
                 if channel == "effector" or list(names) == rec.names:
                     if rec.append(msg["t"], point, now):
                         self.counts["recorded"] += 1
+                    if rec.full:   # as long as a version may be: stored, and the recording ends
+                        self.log.warning("recording %s: %d samples, the most a version holds; ended", rec.name,
+                                         len(rec.t))
+                        self._finish_record()
+                        self._changed()
             play = self.playing
             if play is not None and play["robot"] == robot and play["kind"] == channel:
                 perf = play["performed"]
@@ -147,7 +170,7 @@ class MotionsService(Service):
         if robot is not None and robot != self.options.robot:
             return
         self._commands.put(msg)
-        self.wake.set()
+        self._changed()
 
     def on_mode(self, old: str, new: str) -> None:
         with self._lock:
@@ -215,27 +238,38 @@ class MotionsService(Service):
         with self._lock:
             if self.playing is not None and self.player is not None and not self.player.playing:
                 self._end_play(self.player.result)
-        if now >= self._next_publish or self.wake.is_set():
+        if now >= self._next_publish or self._dirty.is_set():
             self.publish_program(now)
 
+    def _changed(self) -> None:
+        """Something program/<robot> tells may have changed: the next tick, at once, republishes it (the loop
+        clears ``wake`` before it ticks, so the tick cannot ask ``wake`` itself)."""
+        self._dirty.set()
+        self.wake.set()
+
     def publish_program(self, now: float) -> None:
+        self._dirty.clear()
         with self._lock:
             version = self.store.programs[self.selected].current if self.selected in self.store.programs else 0
             playing = self.player is not None and self.player.playing
             progress = min(1.0, self.player.progress()) if self.player is not None else 0.0
+            rec = self.recording
             msg = {"t": now, "mode": self.session, "program": self.selected, "version": version,
-                   "playing": playing, "progress": progress}
+                   "playing": playing, "progress": progress,
+                   # ours: the recording in progress and the seconds of its countdown left (docs/MOTIONS.md §5)
+                   "recording": rec.name if rec else None,
+                   "starts_in": max(0.0, self.record_from - time.time()) if rec else 0.0}
         self.pub_program.put(msg)
         self._next_publish = now + REPUBLISH_S
 
     # -- record ------------------------------------------------------------------------------------------
-    def _start_record(self) -> dict:
+    def _start_record(self, kind: str | None = None, countdown: float | None = None) -> dict:
         if self.recording is None:
             self._stop_play()
             o = self.options
             now = time.time()
-            self.recording = self.store.start_recording(o.record, "base", None, now)
-            self.record_from = now + o.countdown
+            self.recording = self.store.start_recording(kind or o.record, "base", None, now)
+            self.record_from = now + (o.countdown if countdown is None else countdown)
             self.session = "record"
         return {"recording": self.recording.name, "starts_in": max(0.0, self.record_from - time.time())}
 
@@ -265,9 +299,12 @@ class MotionsService(Service):
             return
         jitter = result.jitter_ms()
         entry = {"on": play["on"], "complete": result.complete, "sent": result.sent, "total": result.total,
-                 "speed": play["speed"], "jitter_ms": jitter, "t": time.time()}
+                 "speed": play["speed"], "clock": play["clock"], "realtime": result.realtime, "jitter_ms": jitter,
+                 "t": time.time()}
         perf = play["performed"]
-        performed = {"on": play["on"], "t": perf["t"], "points": perf["points"], "names": perf.get("names")}
+        keep = thin(len(perf["t"]), max_points(len(perf["points"][0]))) if perf["t"] else []
+        performed = {"on": play["on"], "t": [perf["t"][k] for k in keep],
+                     "points": [perf["points"][k] for k in keep], "names": perf.get("names")}
         try:
             self.store.record_play(play["name"], play["version"], entry, performed if perf["t"] else None,
                                    time.time())
@@ -288,7 +325,7 @@ class MotionsService(Service):
 
     def op_list(self, request: dict) -> dict:
         return {"programs": [h.summary() for _, h in sorted(self.store.programs.items())],
-                "selected": self.selected}
+                "selected": self.selected, "robot": self.options.robot, "sim_robot": self.options.sim_robot}
 
     def op_get(self, request: dict) -> dict:
         h = self.store.get(self._name(request))
@@ -334,7 +371,13 @@ class MotionsService(Service):
         if request.get("stop"):
             self._finish_record()
             return {"recording": None, "selected": self.selected}
-        return self._start_record()
+        kind, countdown = request.get("kind"), request.get("countdown")
+        if kind is not None and kind not in ("effector", "joints"):
+            raise ProgramError(f"kind: a recording is 'effector' or 'joints', got {kind!r}")
+        if countdown is not None and (isinstance(countdown, bool) or not isinstance(countdown, (int, float))
+                                      or not 0 <= countdown <= 60):
+            raise ProgramError(f"countdown: expected seconds from 0 to 60, got {countdown!r}")
+        return self._start_record(kind, countdown)
 
     def op_play(self, request: dict) -> dict:
         o = self.options
@@ -370,16 +413,23 @@ class MotionsService(Service):
                 pub.put({"t": now, "kind": "joints", "name": names, "position": pos, "delta": delta, "dt": dt,
                          "dataset": prog.name, "frame": float(k)})
 
+        clock = request.get("clock", o.clock)
+        if clock not in ("sim", "wall"):
+            raise ProgramError(f"clock: expected 'sim' or 'wall', got {clock!r}")
+        # simulated time only on the twin, and only once it has told its time (a sim without sim_time: wall)
+        clock = "sim" if clock == "sim" and on == "sim" and self.sim_clock.ready else "wall"
+        timing = {"clock": self.sim_clock.now, "rate": self.sim_clock.rate} if clock == "sim" else {}
         times, points = schedule(prog, float(speed))
         self.playing = {"name": h.name, "version": h.current, "on": on, "robot": robot, "speed": float(speed),
-                        "kind": "effector" if prog.kind == "effector" else "joints",
+                        "kind": "effector" if prog.kind == "effector" else "joints", "clock": clock,
                         "performed": {"t": [], "points": []}}
-        self.player = Player(times, points, send, on_done=lambda r: self.wake.set()).start()
+        self.player = Player(times, points, send, on_done=lambda r: self._changed(),
+                             realtime=o.realtime, **timing).start()
         self.selected = h.name
         self.session = "play"
         self.counts["plays"] += 1
         return {"playing": h.name, "version": h.current, "on": on, "robot": robot, "points": int(len(times)),
-                "duration": float(times[-1])}
+                "duration": float(times[-1]), "clock": clock}
 
     def op_stop(self, request: dict) -> dict:
         stopped_record = self.recording is not None

@@ -2,13 +2,14 @@
 faults (docs/MOTIONS.md §6) is one test here."""
 from __future__ import annotations
 
+import threading
 import time
 
 import numpy as np
 import pytest
 
 from common.config import parse
-from services.motions.service import MotionsOptions, MotionsService
+from services.motions.service import MotionsOptions, MotionsService, thin
 from support import Collector, wait_for, wait_status
 from test_program import effector
 
@@ -159,6 +160,36 @@ def test_play_on_robot_only_after_sim_and_performed_is_kept(rig):
     assert rig.call("play", {"on": "robot", "force": True})["on"] == "robot"
 
 
+def test_a_play_on_the_twin_follows_its_simulated_time(rig):
+    # the twin runs at half speed: its state reports sim_time advancing 0.5 s per wall second, at 20 Hz
+    w0, stop = time.time(), threading.Event()
+
+    def twin():
+        while not stop.wait(0.05):   # the simulator's state stream is the input under test
+            now = time.time()
+            rig.sim_state.put({"t": now, "ok": True, "sim_time": 0.5 * (now - w0), "effector": [0.0, 0.0, 0.0]})
+
+    thread = threading.Thread(target=twin, daemon=True)
+    thread.start()
+    try:
+        wait_for(lambda: rig.svc.sim_clock.rate() != 1.0, 5, "the twin's rate measured")
+        t = np.linspace(0, 0.5, 26)
+        rig.call("put", {"program": {"name": "slow", "kind": "effector", "t": t.tolist(),
+                                     "points": np.column_stack([t, t, t]).tolist()}})
+        assert rig.call("play", {"on": "sim"})["clock"] == "sim"
+        got = rig.sim_targets.wait(26, 10)
+        wait_for(lambda: (rig.status()["last_play"] or {}).get("complete"), 10, "played through")
+    finally:
+        stop.set()
+        thread.join(1)
+    stamps = [m["t"] for m in got]
+    assert stamps[-1] - stamps[0] == pytest.approx(1.0, abs=0.15)   # 0.5 s of simulated time at half speed
+    last = rig.status()["last_play"]
+    assert last["clock"] == "sim" and last["jitter_ms"]["p99"] < 20
+    with pytest.raises(RuntimeError, match="clock: expected"):
+        rig.call("play", {"on": "sim", "clock": "moon"})
+
+
 def test_stop_interrupts_a_play_at_once(rig):   # PRESS: a replay that could not be stopped
     t = np.arange(0, 10, 0.02)
     rig.call("put", {"program": {"name": "long", "kind": "effector", "t": t.tolist(),
@@ -216,3 +247,40 @@ def test_library_ops_update_a_repeated_movement_and_add_a_new_one(rig):
     up = rig.call("library_add", {"name": "circle2"})
     assert up["action"] == "update" and up["movement"] == "circle" and up["count"] == 2
     assert rig.status()["library"] == 2
+
+
+def test_record_joints_with_the_ops_kind_and_countdown(rig):
+    joints = rig.bus.publisher("joints", "arm")
+    wait_for(lambda: joints.matched, 5, "joints/arm subscribed")
+    with pytest.raises(RuntimeError, match="countdown: expected"):
+        rig.call("record", {"countdown": -1})
+    with pytest.raises(RuntimeError, match="kind: a recording"):
+        rig.call("record", {"kind": "keyframes"})
+    name = rig.call("record", {"kind": "joints", "countdown": 0})["recording"]
+    msg = rig.program.wait(1, 5, where=lambda m: m.get("recording") == name)[-1]
+    assert msg["mode"] == "record" and msg["starts_in"] == 0.0
+    base = time.time()
+    for k in range(4):
+        joints.put({"t": base + 0.02 * k, "name": ["a", "b"], "position": [0.1 * k, -0.1 * k]})
+    wait_for(lambda: rig.status()["counts"]["recorded"] >= 4, 5, "joint samples recorded")
+    rig.state.put({"t": base + 1, "ok": True, "effector": [1.0, 1.0, 1.0]})   # not what this recording takes
+    rig.call("record", {"stop": True})
+    got = rig.call("get", {"name": name})["program"]
+    assert got["kind"] == "joints" and got["names"] == ["a", "b"] and len(got["t"]) == 4
+    assert np.allclose(got["t"], [0.0, 0.02, 0.04, 0.06]) and got["points"][3] == pytest.approx([0.3, -0.3])
+    assert rig.call("list")["sim_robot"] == "arm-sim"
+
+
+def test_thin_keeps_the_ends_and_spreads_evenly():
+    assert thin(3, 5) == [0, 1, 2]
+    assert thin(10, 4) == [0, 3, 6, 9]
+    assert len(thin(100_001, 597)) == 597
+
+
+def test_program_state_tells_each_change_at_once(rig):
+    rig.call("put", {"program": effector().as_dict()})
+    for version in (2, 3, 4):   # republished every second anyway: each change must come well before that
+        t0 = time.monotonic()
+        rig.call("edit", {"edit": "up"})
+        rig.program.wait(1, 5, where=lambda m: m["version"] == version)
+        assert time.monotonic() - t0 < 0.4, f"program/arm told version {version} only after {time.monotonic() - t0:.2f} s"
