@@ -238,6 +238,11 @@ def grants(service: str, instance: str, argv: Sequence[str] = ()) -> Grants:
     if service == "tracker":
         g.puts += ["pose/*", "joints/*", "points/*", "pixels/*", "hand/*"]
         g.subs += ["pose/*", "joints/*"]  # a scripted teacher follows its leader; a walker avoids an entity
+        if _flag(argv, "--source") == "sim-demonstrator":
+            # a scripted teacher presses its style's actions; with --robot it teaches that robot alone and puppets
+            # it in imitate (docs/WIRE.md §10)
+            own = _flag(argv, "--robot")
+            g.puts += [f"ui/event/{own}", f"target/{own}", f"action/{own}"] if own else ["ui/event"]
     elif service == "device":
         g.puts += [f"state/{instance}", f"pose/{instance}", f"joints/{instance}", f"touch/{instance}",
                    f"device/{instance}/button"]
