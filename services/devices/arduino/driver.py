@@ -1,5 +1,5 @@
-"""Driver for the Arduino buttons box (no Zenoh): buttons in, LEDs out, over the line protocol of
-:mod:`.protocol`.
+"""Driver for the Arduino buttons box (no Zenoh): buttons and touch pads in, LEDs out, over the line protocol
+of :mod:`.protocol`.
 
 Typical use (one thread, or several: every call takes one lock around the port)::
 
@@ -8,7 +8,7 @@ Typical use (one thread, or several: every call takes one lock around the port):
     drv.set_led("training", "blink", 0.5)
     while True:
         try:
-            for ev in drv.read_events(timeout=0.05):   # [protocol.Button(name, pressed), ...]
+            for ev in drv.read_events(timeout=0.05):   # [protocol.Button(name, pressed) | protocol.Touch(...), ...]
                 ...
         except ArduinoConnectionError:
             ...                                # the port is closed; call drv.reopen() (with a back-off)
@@ -22,15 +22,18 @@ Guarantees:
   line) are counted in ``stats.ok_extra``.
 - Lines before the first HELLO are ignored (an Uno prints bootloader junk; a port can hold stale bytes).
 - Garbage lines (unparsable, over 64 characters, non-ASCII) are counted in ``stats.garbage`` and skipped;
-  they never raise. Duplicate BTN lines (a state the driver already knows) are absorbed.
-- Button events are changes of the known state: BTN lines, and the differences that a ``STATE?`` resync
-  finds (so after a reconnect a button held down comes out as one ``pressed=True`` event).
+  they never raise. Duplicate BTN or TOUCH lines (a state the driver already knows: a ``down`` for a pad
+  already down) are absorbed and counted in ``stats.duplicates``.
+- Events are changes of the known state, buttons (:class:`Button`) and touch pads (:class:`Touch`) alike: BTN
+  and TOUCH lines, and the differences that a ``STATE?`` resync finds (so after a reconnect a button or pad
+  held down comes out as one ``pressed=True`` event).
 - The LED states asked for with :meth:`set_led` are remembered and re-applied after every reset of the
   device (HELLO in the middle of a session) and every reopen; a redundant ``set_led`` sends nothing.
 - A port that fails (unplugged: read/write errors) or a device that stops answering closes the port and
-  raises :class:`ArduinoConnectionError` (:class:`ArduinoTimeoutError` for the latter); button states become
-  unknown (all up), queued events are dropped, and ``held_when_closed`` lists the buttons that were down (a
-  service publishes their release, or tells the state machine ``lost()``). :meth:`reopen` opens the same port again, waits for HELLO
+  raises :class:`ArduinoConnectionError` (:class:`ArduinoTimeoutError` for the latter); button and pad states
+  become unknown (all up), queued events are dropped, and ``held_when_closed`` / ``pads_held_when_closed``
+  list the buttons / pads that were down (a service publishes their release, or tells the state machine
+  ``lost()``). :meth:`reopen` opens the same port again, waits for HELLO
   and resyncs.
 """
 from __future__ import annotations
@@ -38,14 +41,14 @@ from __future__ import annotations
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, NoReturn
 
 import serial
 
 from services.devices.arduino.protocol import (
-    CMD_LED, CMD_PING, CMD_STATE, DEVICE_KIND, MAX_LINE, PROTO_VERSION, Button, DeviceLine, Err, Hello, Led,
-    Ok, Pong, ProtocolError, format_led, format_ping, format_state_query, parse_line, period_to_ms,
+    CMD_LED, CMD_PING, CMD_STATE, DEVICE_KIND, MAX_LINE, PROTO_VERSION, Button, DeviceLine, Edge, Err, Hello,
+    Led, Ok, Pong, ProtocolError, Touch, format_led, format_ping, format_state_query, parse_line, period_to_ms,
 )
 
 
@@ -96,7 +99,7 @@ class DriverStats:
     garbage: int = 0  # device lines that did not parse (skipped)
     pre_hello: int = 0  # lines ignored while waiting for HELLO
     unexpected: int = 0  # valid lines out of place (a PONG or OK nobody waited for)
-    duplicates: int = 0  # BTN lines that repeated the known state
+    duplicates: int = 0  # BTN or TOUCH lines that repeated the known state (a down for a pad already down)
     resets: int = 0  # HELLOs in the middle of a session (the device reset by itself)
     reconnects: int = 0  # successful reopen() calls
     no_reset_opens: int = 0  # opens where no HELLO came and the board answered PING (it did not reset)
@@ -107,11 +110,13 @@ class DriverStats:
 
 @dataclass(frozen=True)
 class DeviceState:
-    """What ``STATE?`` reported (button -> pressed, LED name -> Led), after LED states were re-applied."""
+    """What ``STATE?`` reported (button -> pressed, LED name -> Led, pad -> touched), after LED states were
+    re-applied."""
 
     hello: Hello | None  # None: the board answered without resetting (no HELLO on this connection)
     buttons: dict[str, bool]
     leds: dict[str, Led]
+    pads: dict[str, bool] = field(default_factory=dict)  # empty: a box without touch pads
 
 
 class ArduinoButtons:
@@ -130,14 +135,17 @@ class ArduinoButtons:
         self._hello: Hello | None = None
         self._buttons: dict[str, bool] = {}  # known debounced states
         self._button_names: list[str] = []  # from the last STATE?
+        self._pads: dict[str, bool] = {}  # known debounced touch pad states
+        self._pad_names: list[str] = []  # from the last STATE?
         self._device_leds: dict[str, Led] = {}  # what the device shows, as far as we know
         self._wanted: dict[str, tuple[str, int | None]] = {}  # set_led() calls: name -> (state, period_ms)
-        self._events: deque[Button] = deque()
+        self._events: deque[Edge] = deque()
         self._reset_seen = False
         self._recovering = False
         self._listing = False  # inside a STATE? reply
         self._discarding = False  # dropping the rest of an overlong line
         self.held_when_closed: list[str] = []  # buttons that were down when the port last closed or was lost
+        self.pads_held_when_closed: list[str] = []  # the same for touch pads
         self.answered_without_reset = False  # the last open got no HELLO and the board answered PING instead
 
     # --- life cycle ----------------------------------------------------------------------------------------
@@ -205,6 +213,17 @@ class ArduinoButtons:
         return list(self._button_names)
 
     @property
+    def pads(self) -> dict[str, bool]:
+        """Known touch pad states (empty while closed: unknown)."""
+        with self._lock:
+            return dict(self._pads)
+
+    @property
+    def pad_names(self) -> list[str]:
+        """The device's touch pads, from the last STATE? (empty: a box without pads)."""
+        return list(self._pad_names)
+
+    @property
     def led_names(self) -> list[str]:
         """The device's LEDs, from the last STATE?."""
         return list(self._device_leds)
@@ -231,7 +250,7 @@ class ArduinoButtons:
             self._maybe_recover()
 
     def resync(self) -> DeviceState:
-        """``STATE?``: refresh every button and LED state; changed buttons become events for read_events()."""
+        """``STATE?``: refresh every button, pad and LED state; changed ones become events for read_events()."""
         with self._lock:
             self._require_open()
             state = self._resync()
@@ -247,9 +266,9 @@ class ArduinoButtons:
             self._maybe_recover()
             return rtt
 
-    def read_events(self, timeout: float) -> list[Button]:
-        """Button events (changes), waiting up to ``timeout`` s for the first; more that arrived together
-        come in the same list. ``[]`` when nothing happened."""
+    def read_events(self, timeout: float) -> list[Edge]:
+        """Button and touch pad events (changes, in the box's order), waiting up to ``timeout`` s for the
+        first; more that arrived together come in the same list. ``[]`` when nothing happened."""
         deadline = time.monotonic() + max(0.0, timeout)
         while True:
             with self._lock:  # released between polls so other threads can send LED commands
@@ -288,8 +307,10 @@ class ArduinoButtons:
     def _close_port(self) -> None:
         if self._connected:
             self.held_when_closed = [name for name, pressed in self._buttons.items() if pressed]
+            self.pads_held_when_closed = [name for name, pressed in self._pads.items() if pressed]
         self._connected = False
         self._buttons.clear()
+        self._pads.clear()
         self._device_leds.clear()
         self._events.clear()
         self._buf.clear()
@@ -430,13 +451,14 @@ class ArduinoButtons:
         except ProtocolError as exc:
             self._garbage(raw, str(exc))
             return None
-        if isinstance(message, Button):
-            if self._buttons.get(message.name, False) == message.pressed:
-                self._buttons[message.name] = message.pressed
+        if isinstance(message, (Button, Touch)):
+            states = self._buttons if isinstance(message, Button) else self._pads
+            if states.get(message.name, False) == message.pressed:
+                states[message.name] = message.pressed
                 if not self._listing:
                     self.stats.duplicates += 1
             else:
-                self._buttons[message.name] = message.pressed
+                states[message.name] = message.pressed
                 self._events.append(message)
         elif isinstance(message, Led):
             self._device_leds[message.name] = message
@@ -489,9 +511,11 @@ class ArduinoButtons:
             self._listing = False
         buttons = {m.name: m.pressed for m in seen if isinstance(m, Button)}
         self._button_names = list(buttons)
+        pads = {m.name: m.pressed for m in seen if isinstance(m, Touch)}
+        self._pad_names = list(pads)
         leds = {m.name: m for m in seen if isinstance(m, Led)}
         self._device_leds = dict(leds)
-        return DeviceState(self._hello, dict(buttons), dict(leds))  # type: ignore[arg-type]
+        return DeviceState(self._hello, dict(buttons), dict(leds), dict(pads))  # type: ignore[arg-type]
 
     def _apply_led(self, name: str, state: str, period_ms: int | None, line: str) -> None:
         current = self._device_leds.get(name)
@@ -528,4 +552,4 @@ class ArduinoButtons:
 
     def _snapshot(self) -> DeviceState:
         return DeviceState(self._hello, {n: self._buttons.get(n, False) for n in self._button_names},  # type: ignore[arg-type]
-                           dict(self._device_leds))
+                           dict(self._device_leds), {n: self._pads.get(n, False) for n in self._pad_names})

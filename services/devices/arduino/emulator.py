@@ -15,6 +15,8 @@ Behaviour, as the sketch:
 - Debounced ``BTN <name> down|up`` (``debounce_s``, 15 ms): :meth:`press` / :meth:`release` move the raw
   "pin"; with ``bounce=N`` the contact chatters N extra times, ``bounce_interval_s`` apart, and the debounce
   must filter it (one BTN line). :meth:`glitch` is a spike shorter than the debounce: no BTN line at all.
+  Touch pads are the same inputs with ``pad=True`` (``press("chest", pad=True)``): debounced alike, reported
+  as ``TOUCH <name> down|up``; ``STATE?`` lists them between the buttons and the LEDs.
 - Host lines answered by :func:`protocol.parse_command`, the Python statement of the sketch's parser: the
   same ``OK``/``ERR``/``PONG``/``STATE?`` lines, the same 64-character limit, blank lines ignored.
 - LEDs: state (on/off/blink + period) kept and queryable (:meth:`led`, :meth:`led_lit` computes the blink
@@ -54,18 +56,20 @@ from typing import Callable
 from common import timing
 from services.devices.arduino.protocol import (
     CMD_LED, CMD_PING, CMD_STATE, DEVICE_KIND, MAX_LINE, PROTO_VERSION, Button, CommandError, ErrCode,
-    Hello, Led, LedCommand, Ok, Ping, Pong, StateQuery, format_line, parse_command,
+    Hello, Led, LedCommand, Ok, Ping, Pong, StateQuery, Touch, format_line, parse_command,
 )
 
 DEFAULT_BUTTONS = ("training", "reset", "approve", "disapprove", "happy", "sad")  # docs/DEVICES.md §4
 DEFAULT_LEDS = ("training", "approve", "disapprove")  # docs/DEVICES.md §4
+DEFAULT_PADS = ("head", "chest", "l_arm", "r_arm", "l_leg", "r_leg")  # the sketch's PAD_PINS (docs/DEVICES.md §4)
 
 
 @dataclass(frozen=True)
 class EmulatorConfig:
     buttons: tuple[str, ...] = DEFAULT_BUTTONS  # button names in the sketch's table order
     leds: tuple[str, ...] = DEFAULT_LEDS  # LED names in the sketch's table order
-    fw: str = "1.0.0-emu"  # firmware version in HELLO (the sketch's FW_VERSION, marked as emulated)
+    pads: tuple[str, ...] = DEFAULT_PADS  # touch pad names in the sketch's table order (() : a box without pads)
+    fw: str = "1.1.0-emu"  # firmware version in HELLO (the sketch's FW_VERSION, marked as emulated)
     debounce_s: float = 0.015  # the sketch's DEBOUNCE_MS
     boot_s: float = 0.05  # reset -> HELLO delay (real Uno ~1.6 s; short for tests, our choice)
     reset_on_open: bool = True  # reset when a host opens the port, like an Uno's DTR reset (see module doc)
@@ -75,7 +79,7 @@ class EmulatorConfig:
     echo_ok: bool = False  # OK replies repeat the whole host line (`OK LED approve on`), as some firmwares do
 
     def __post_init__(self) -> None:
-        for what, names in (("buttons", self.buttons), ("leds", self.leds)):
+        for what, names in (("buttons", self.buttons), ("leds", self.leds), ("pads", self.pads)):
             for name in names:
                 if not name or not all("a" <= c <= "z" or c == "_" for c in name):
                     raise ValueError(f"EmulatorConfig.{what}: name {name!r} is not [a-z_]+")
@@ -124,9 +128,12 @@ class ArduinoEmulator:
         self.config = config or EmulatorConfig()
         self.stats = EmulatorStats()
         self._lock = threading.RLock()
-        self._pins = {name: _Pin() for name in self.config.buttons}
+        # every input, keyed by its line's kind (Button, Touch) and name, in the sketch's polling order
+        self._pins: dict[tuple[type, str], _Pin] = {
+            **{(Button, name): _Pin() for name in self.config.buttons},
+            **{(Touch, name): _Pin() for name in self.config.pads}}
         self._leds = {name: _LedOut() for name in self.config.leds}
-        self._schedule: list[tuple[float, int, str, bool]] = []  # (time, seq, button, raw level)
+        self._schedule: list[tuple[float, int, tuple[type, str], bool]] = []  # (time, seq, input, raw level)
         self._seq = itertools.count()
         self._master: int | None = None
         self._slave: int | None = None
@@ -206,51 +213,57 @@ class ArduinoEmulator:
         """True from a reset until its HELLO is sent."""
         return self._boot_at is not None
 
-    # --- the physical side: buttons ------------------------------------------------------------------------
+    # --- the physical side: buttons and touch pads ------------------------------------------------------------
 
-    def press(self, name: str, bounce: int = 0, bounce_interval_s: float = 0.001) -> None:
-        """Push a button now; ``bounce`` extra down/up chatters ``bounce_interval_s`` apart precede the
-        final down (the debounce makes one ``BTN <name> down`` of them, ``debounce_s`` after the last)."""
-        self._schedule_level(name, True, bounce, bounce_interval_s, 0.0)
+    def press(self, name: str, bounce: int = 0, bounce_interval_s: float = 0.001, *, pad: bool = False) -> None:
+        """Push a button (``pad=True``: touch a pad) now; ``bounce`` extra down/up chatters
+        ``bounce_interval_s`` apart precede the final down (the debounce makes one ``BTN <name> down`` of them,
+        ``debounce_s`` after the last)."""
+        self._schedule_level(self._key(name, pad), True, bounce, bounce_interval_s, 0.0)
 
-    def release(self, name: str, bounce: int = 0, bounce_interval_s: float = 0.001) -> None:
-        """Let a button go now, with optional bounce like :meth:`press`."""
-        self._schedule_level(name, False, bounce, bounce_interval_s, 0.0)
+    def release(self, name: str, bounce: int = 0, bounce_interval_s: float = 0.001, *, pad: bool = False) -> None:
+        """Let a button (a pad) go now, with optional bounce like :meth:`press`."""
+        self._schedule_level(self._key(name, pad), False, bounce, bounce_interval_s, 0.0)
 
-    def tap(self, name: str, hold_s: float = 0.05, bounce: int = 0, bounce_interval_s: float = 0.001) -> None:
+    def tap(self, name: str, hold_s: float = 0.05, bounce: int = 0, bounce_interval_s: float = 0.001, *,
+            pad: bool = False) -> None:
         """Press now and release ``hold_s`` later (scheduled; returns at once)."""
-        self._schedule_level(name, True, bounce, bounce_interval_s, 0.0)
-        self._schedule_level(name, False, bounce, bounce_interval_s, hold_s)
+        key = self._key(name, pad)
+        self._schedule_level(key, True, bounce, bounce_interval_s, 0.0)
+        self._schedule_level(key, False, bounce, bounce_interval_s, hold_s)
 
-    def glitch(self, name: str, width_s: float = 0.004) -> None:
-        """A spike of the raw level lasting ``width_s`` (shorter than the debounce: no BTN line)."""
+    def glitch(self, name: str, width_s: float = 0.004, *, pad: bool = False) -> None:
+        """A spike of the raw level lasting ``width_s`` (shorter than the debounce: no BTN/TOUCH line)."""
+        key = self._key(name, pad)
         with self._lock:
-            pin = self._pin(name)
+            pin = self._pins[key]
             now = time.monotonic()
-            self._push(now, name, not pin.planned)
-            self._push(now + width_s, name, pin.planned)
+            self._push(now, key, not pin.planned)
+            self._push(now + width_s, key, pin.planned)
         self._wake()
 
-    def _schedule_level(self, name: str, level: bool, bounce: int, interval: float, delay: float) -> None:
+    def _schedule_level(self, key: tuple[type, str], level: bool, bounce: int, interval: float,
+                        delay: float) -> None:
         if bounce < 0 or interval <= 0:
             raise ValueError(f"bounce must be >= 0 and bounce_interval_s > 0, got {bounce}, {interval}")
         with self._lock:
-            pin = self._pin(name)
+            pin = self._pins[key]
             t = time.monotonic() + delay
             levels = [level] + [not level, level] * bounce
             for i, lv in enumerate(levels):
-                self._push(t + i * interval, name, lv)
+                self._push(t + i * interval, key, lv)
             pin.planned = level
         self._wake()
 
-    def _push(self, t: float, name: str, level: bool) -> None:
-        heapq.heappush(self._schedule, (t, next(self._seq), name, level))
+    def _push(self, t: float, key: tuple[type, str], level: bool) -> None:
+        heapq.heappush(self._schedule, (t, next(self._seq), key, level))
 
-    def _pin(self, name: str) -> _Pin:
-        try:
-            return self._pins[name]
-        except KeyError:
-            raise ValueError(f"no button {name!r} (buttons: {', '.join(self._pins)})") from None
+    def _key(self, name: str, pad: bool) -> tuple[type, str]:
+        key = (Touch if pad else Button, name)
+        if key not in self._pins:
+            what, names = ("pad", self.config.pads) if pad else ("button", self.config.buttons)
+            raise ValueError(f"no {what} {name!r} ({what}s: {', '.join(names) or 'none'})")
+        return key
 
     @property
     def settled(self) -> bool:
@@ -261,9 +274,17 @@ class ArduinoEmulator:
 
     @property
     def buttons(self) -> dict[str, bool]:
-        """The debounced states, as STATE? would report them."""
+        """The buttons' debounced states, as STATE? would report them."""
+        return self._stable(Button)
+
+    @property
+    def pads(self) -> dict[str, bool]:
+        """The touch pads' debounced states, as STATE? would report them."""
+        return self._stable(Touch)
+
+    def _stable(self, kind: type) -> dict[str, bool]:
         with self._lock:
-            return {name: pin.stable for name, pin in self._pins.items()}
+            return {name: pin.stable for (k, name), pin in self._pins.items() if k is kind}
 
     # --- LEDs ------------------------------------------------------------------------------------------------
 
@@ -406,7 +427,7 @@ class ArduinoEmulator:
             out.mode, out.period_ms, out.start = "off", 0, now
 
     def _boot_done(self, now: float) -> None:
-        # setup(): buttons start as they are (a held button is "down" in STATE?, no BTN line for it)
+        # setup(): inputs start as they are (a held button is "down" in STATE?, no BTN line for it)
         self._boot_at = None
         for pin in self._pins.values():
             pin.stable = pin.last_raw = pin.raw
@@ -417,8 +438,8 @@ class ArduinoEmulator:
 
     def _step(self, now: float) -> None:
         while self._schedule and self._schedule[0][0] <= now:
-            t, _, name, level = heapq.heappop(self._schedule)
-            pin = self._pins[name]
+            t, _, key, level = heapq.heappop(self._schedule)
+            pin = self._pins[key]
             pin.raw = level
             if self._boot_at is None and level != pin.last_raw:  # pollButtons(): the raw reading changed
                 pin.last_raw = level
@@ -427,10 +448,10 @@ class ArduinoEmulator:
             if now < self._boot_at:
                 return
             self._boot_done(now)
-        for name, pin in self._pins.items():
+        for (kind, name), pin in self._pins.items():  # pollInputs(): the buttons, then the pads
             if pin.last_raw != pin.stable and now - pin.last_change >= self.config.debounce_s:
                 pin.stable = pin.last_raw
-                self._send(format_line(Button(name, pin.stable)))
+                self._send(format_line(kind(name, pin.stable)))
 
     def _feed(self, data: bytes) -> None:
         if self._boot_at is not None:  # the bootloader eats them
@@ -465,8 +486,8 @@ class ArduinoEmulator:
             self._send(format_line(Pong()))
             self._ok(CMD_PING, line)
         elif isinstance(command, StateQuery):
-            for name, pin in self._pins.items():
-                self._send(format_line(Button(name, pin.stable)))
+            for (kind, name), pin in self._pins.items():  # the buttons, then the pads
+                self._send(format_line(kind(name, pin.stable)))
             for name in self._leds:
                 self._send(format_line(self.led(name)))
             self._ok(CMD_STATE, line)
@@ -551,7 +572,8 @@ def _main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m services.devices.arduino.emulator",
         description="Emulate the Arduino buttons box on a pseudo-terminal until Ctrl-C. Type "
-                    "'p NAME' / 'r NAME' / 't NAME' (press, release, tap), 'g TEXT' (garbage line), "
+                    "'p NAME' / 'r NAME' / 't NAME' (press, release, tap a button), 'pp NAME' / 'pr NAME' / "
+                    "'pt NAME' (the same for a touch pad), 'g TEXT' (garbage line), "
                     "'reset', 'vanish', 'reappear' or 'state' on stdin.")
     parser.add_argument("--boot-s", type=float, default=1.6, help="reset -> HELLO delay (default 1.6, an Uno)")
     parser.add_argument("--fw", default=EmulatorConfig.fw, help="firmware version in HELLO")
@@ -581,16 +603,18 @@ def _main(argv: list[str] | None = None) -> int:
 
 def _console(emu: ArduinoEmulator, words: list[str]) -> None:
     cmd, args = words[0], words[1:]
-    actions: dict[str, Callable[[str], None]] = {"p": emu.press, "r": emu.release, "t": emu.tap}
+    actions: dict[str, Callable[..., None]] = {"p": emu.press, "r": emu.release, "t": emu.tap}
     if cmd in actions and len(args) == 1:
         actions[cmd](args[0])
+    elif cmd[:1] == "p" and cmd[1:] in actions and len(args) == 1:
+        actions[cmd[1:]](args[0], pad=True)
     elif cmd == "g":
         emu.send_garbage(" ".join(args).encode("latin-1", "replace") + b"\n")
     elif cmd in ("reset", "vanish", "reappear") and not args:
         getattr(emu, cmd)()
         print(f"{cmd}: port {emu.port} (-> {emu.pty_path or 'gone'})", flush=True)
     elif cmd == "state":
-        print({"buttons": emu.buttons, "leds": {n: (l.state, l.period_s) for n, l in emu.leds.items()},
+        print({"buttons": emu.buttons, "pads": emu.pads, "leds": {n: (l.state, l.period_s) for n, l in emu.leds.items()},
                "host_connected": emu.host_connected}, flush=True)
     else:
         raise ValueError(f"unknown console command {' '.join(words)!r}")

@@ -10,14 +10,16 @@ Wire format (ASCII, one line per message, ``\\n``-terminated, at most 64 charact
     device -> host                         host -> device
     HELLO buttons proto=1 fw=<version>     LED <name> on|off|blink <period_ms>
     BTN <name> down|up                     STATE?
-    LED <name> on|off|blink <period_ms>    PING
+    TOUCH <name> down|up                   PING
+    LED <name> on|off|blink <period_ms>
     OK <cmd> [...]    (LED, STATE?, PING)
     ERR <code> <text>
     PONG
 
 Every non-blank host line gets exactly one ``OK <cmd>`` or ``ERR <code> <text>`` (``PING`` gets ``PONG`` and
-then ``OK PING``; ``STATE?`` gets one ``BTN`` line per button, one ``LED`` line per LED, then
-``OK STATE?``). The command word after ``OK`` decides: a firmware that echoes the whole line
+then ``OK PING``; ``STATE?`` gets one ``BTN`` line per button, one ``TOUCH`` line per touch pad, one ``LED``
+line per LED, then ``OK STATE?``). ``TOUCH`` lines are an addition to proto 1 (firmware 1.1): a box without
+pads sends none, and an older host counts them as garbage. The command word after ``OK`` decides: a firmware that echoes the whole line
 (``OK LED approve on``) is understood, the rest kept in :attr:`Ok.rest`. A blank host line is ignored without a reply. Blink periods are a full on+off cycle; they are
 milliseconds on the wire and seconds (SI) in the typed messages: this module is the only place that converts.
 """
@@ -97,6 +99,19 @@ class Button:
 
 
 @dataclass(frozen=True)
+class Touch:
+    """``TOUCH <name> down|up``: a touch pad (a TTP223 module) changed, debounced like a button."""
+
+    name: str
+    pressed: bool
+
+
+Edge = Union[Button, Touch]  # a debounced contact change: a button or a touch pad
+_EDGE_KINDS: dict[str, tuple[type, str]] = {"BTN": (Button, "button"), "TOUCH": (Touch, "pad")}  # word -> kind
+EDGE_WORDS: dict[type, str] = {cls: word for word, (cls, _) in _EDGE_KINDS.items()}  # kind -> the line's word
+
+
+@dataclass(frozen=True)
 class Led:
     """``LED <name> on|off|blink <ms>``: an LED's state in a ``STATE?`` listing; ``period_s`` only for blink."""
 
@@ -127,7 +142,7 @@ class Pong:
     """``PONG``: the answer to ``PING`` (followed by ``OK PING``)."""
 
 
-DeviceLine = Union[Hello, Button, Led, Ok, Err, Pong]
+DeviceLine = Union[Hello, Button, Touch, Led, Ok, Err, Pong]
 
 
 def _text(line: str | bytes) -> str:
@@ -173,12 +188,13 @@ def parse_line(line: str | bytes) -> DeviceLine:
     if "" in fields:
         raise ProtocolError(f"empty field (double, leading or trailing space) in {text!r}")
     kind, args = fields[0], fields[1:]
-    if kind == "BTN":
+    if kind in _EDGE_KINDS:
+        cls, what = _EDGE_KINDS[kind]
         if len(args) != 2:
-            raise ProtocolError(f"BTN takes 2 fields (name, down|up), got {len(args)} in {text!r}")
+            raise ProtocolError(f"{kind} takes 2 fields (name, down|up), got {len(args)} in {text!r}")
         if args[1] not in ("down", "up"):
-            raise ProtocolError(f"BTN state {args[1]!r} is not down|up")
-        return Button(_name(args[0], "button"), args[1] == "down")
+            raise ProtocolError(f"{kind} state {args[1]!r} is not down|up")
+        return cls(_name(args[0], what), args[1] == "down")
     if kind == "LED":
         if len(args) < 2:
             raise ProtocolError(f"LED takes a name and a state, got {len(args)} fields in {text!r}")
@@ -230,8 +246,8 @@ def _parse_hello(args: list[str], text: str) -> Hello:
 
 def format_line(message: DeviceLine) -> str:
     """A device message as the sketch writes it (without the newline)."""
-    if isinstance(message, Button):
-        return f"BTN {message.name} {'down' if message.pressed else 'up'}"
+    if isinstance(message, (Button, Touch)):
+        return f"{EDGE_WORDS[type(message)]} {message.name} {'down' if message.pressed else 'up'}"
     if isinstance(message, Led):
         if message.state == "blink":
             return f"LED {message.name} blink {period_to_ms(message.period_s)}"

@@ -12,14 +12,14 @@ from services.devices.arduino.driver import (
     ArduinoButtons, ArduinoCommandError, ArduinoConnectionError, ArduinoError, ArduinoTimeoutError, DriverConfig,
 )
 from services.devices.arduino.emulator import ArduinoEmulator, EmulatorConfig, wait_for
-from services.devices.arduino.protocol import Button, Led, ProtocolError
+from services.devices.arduino.protocol import Button, Edge, Led, ProtocolError, Touch
 
 FAST = DriverConfig(hello_timeout_s=1.0, reply_timeout_s=0.3, poll_s=0.01, reopen_pause_s=0.02)
 
 
-def collect(drv: ArduinoButtons, n: int, timeout: float = 1.0) -> list[Button]:
-    """Read button events until there are ``n`` (or the deadline passes)."""
-    events: list[Button] = []
+def collect(drv: ArduinoButtons, n: int, timeout: float = 1.0) -> list[Edge]:
+    """Read button and pad events until there are ``n`` (or the deadline passes)."""
+    events: list[Edge] = []
     deadline = time.monotonic() + timeout
     while len(events) < n and time.monotonic() < deadline:
         events += drv.read_events(timeout=deadline - time.monotonic())
@@ -42,10 +42,12 @@ def drv(emu: ArduinoEmulator) -> Iterator[ArduinoButtons]:
 
 def test_open_waits_for_hello_ignoring_what_comes_before(emu: ArduinoEmulator) -> None:
     with ArduinoButtons(emu.port, FAST) as drv:
-        assert drv.hello is not None and drv.hello.fw == "1.0.0-emu"
+        assert drv.hello is not None and drv.hello.fw == "1.1.0-emu"
         assert drv.stats.pre_hello == 2 and drv.stats.garbage == 0
         assert drv.button_names == ["training", "reset", "approve", "disapprove", "happy", "sad"]
         assert drv.led_names == ["training", "approve", "disapprove"]
+        assert drv.pad_names == ["head", "chest", "l_arm", "r_arm", "l_leg", "r_leg"]
+        assert drv.pads == dict.fromkeys(drv.pad_names, False)
         assert drv.buttons == dict.fromkeys(drv.button_names, False)
 
 
@@ -76,6 +78,22 @@ def test_press_and_release_become_events(emu: ArduinoEmulator, drv: ArduinoButto
     assert collect(drv, 2) == [Button("happy", True), Button("happy", False)]
     assert drv.read_events(timeout=0.0) == []
     assert drv.buttons["happy"] is False
+
+
+def test_touch_pads_become_events_of_their_own(emu: ArduinoEmulator, drv: ArduinoButtons) -> None:
+    emu.press("chest", bounce=2, pad=True)
+    emu.press("approve")
+    assert sorted(collect(drv, 2), key=str) == [Button("approve", True), Touch("chest", True)]
+    assert drv.pads["chest"] is True and "chest" not in drv.buttons
+    emu.send_line("TOUCH chest down")  # a down for a pad already down: counted, no event
+    emu.send_line("TOUCH pad1 down")  # not a pad name ([a-z_]+): garbage
+    emu.send_line("TOUCH chest sideways")  # garbage
+    emu.release("chest", pad=True)
+    assert collect(drv, 1) == [Touch("chest", False)]
+    assert drv.stats.duplicates == 1 and drv.stats.garbage == 2
+    state = drv.resync()
+    assert state.pads == dict.fromkeys(drv.pad_names, False) and state.buttons["approve"] is True
+    assert drv.read_events(0.0) == []
 
 
 def test_led_commands_reach_the_emulator(emu: ArduinoEmulator, drv: ArduinoButtons) -> None:
@@ -122,11 +140,14 @@ def test_garbage_lines_are_counted_and_skipped(emu: ArduinoEmulator, drv: Arduin
 def test_vanish_raises_connection_error_and_reappear_reopens(emu: ArduinoEmulator, drv: ArduinoButtons) -> None:
     drv.set_led("training", "blink", 0.5)
     emu.press("approve")
-    assert collect(drv, 1) == [Button("approve", True)]
+    emu.press("l_arm", pad=True)
+    assert sorted(collect(drv, 2), key=str) == [Button("approve", True), Touch("l_arm", True)]
     emu.vanish()
     with pytest.raises(ArduinoConnectionError, match="lost"):
         collect(drv, 1)
     assert not drv.is_open and drv.buttons == {} and drv.held_when_closed == ["approve"]
+    assert drv.pads == {} and drv.pads_held_when_closed == ["l_arm"]
+    emu.release("l_arm", pad=True)  # let go while unplugged: the resync says nothing of it
     with pytest.raises(ArduinoConnectionError, match="not open"):
         drv.read_events(0.0)
     with pytest.raises(ArduinoConnectionError):

@@ -11,7 +11,7 @@ import serial
 from services.devices.arduino.emulator import ArduinoEmulator, EmulatorConfig, wait_for
 from services.devices.arduino.protocol import Led
 
-HELLO = b"HELLO buttons proto=1 fw=1.0.0-emu"
+HELLO = b"HELLO buttons proto=1 fw=1.1.0-emu"
 
 
 def read_line(ser: serial.Serial, timeout: float = 1.0) -> bytes:
@@ -63,7 +63,9 @@ def test_replies_like_the_sketch(emu: ArduinoEmulator, host: serial.Serial) -> N
     assert ask(host, b"LED approve on", b"OK LED") == [b"OK LED"]
     assert ask(host, b"STATE?", b"OK STATE?") == [
         b"BTN training up", b"BTN reset up", b"BTN approve up", b"BTN disapprove up", b"BTN happy up",
-        b"BTN sad up", b"LED training blink 500", b"LED approve on", b"LED disapprove off", b"OK STATE?"]
+        b"BTN sad up", b"TOUCH head up", b"TOUCH chest up", b"TOUCH l_arm up", b"TOUCH r_arm up",
+        b"TOUCH l_leg up", b"TOUCH r_leg up", b"LED training blink 500", b"LED approve on", b"LED disapprove off",
+        b"OK STATE?"]
     # a blank line gets no reply: the next reply is the PING's
     assert ask(host, b"\n  \nPING\r", b"OK PING") == [b"PONG", b"OK PING"]
     assert ask(host, b"LED happy on", b"ERR 3 unknown led") == [b"ERR 3 unknown led"]
@@ -95,6 +97,32 @@ def test_bounces_are_debounced_to_one_line(emu: ArduinoEmulator, host: serial.Se
     assert wait_for(lambda: emu.settled, 1.0)
     assert ask(host, b"PING", b"OK PING") == [b"PONG", b"OK PING"]  # no BTN sad in between
     assert emu.buttons["happy"] is False
+
+
+def test_pads_are_debounced_like_buttons_and_listed_by_state(emu: ArduinoEmulator, host: serial.Serial) -> None:
+    emu.press("chest", bounce=3, pad=True)
+    assert read_line(host) == b"TOUCH chest down"
+    emu.glitch("head", pad=True)  # shorter than the debounce: nothing
+    emu.tap("l_leg", hold_s=0.04, pad=True)
+    assert read_line(host) == b"TOUCH l_leg down"
+    assert read_line(host) == b"TOUCH l_leg up"
+    assert wait_for(lambda: emu.settled, 1.0)
+    listing = ask(host, b"STATE?", b"OK STATE?")
+    assert [line for line in listing if line.startswith(b"TOUCH")] == [
+        b"TOUCH head up", b"TOUCH chest down", b"TOUCH l_arm up", b"TOUCH r_arm up", b"TOUCH l_leg up",
+        b"TOUCH r_leg up"]
+    assert emu.pads["chest"] is True and emu.buttons["approve"] is False  # a pad is no button
+    emu.release("chest", pad=True)
+    assert read_line(host) == b"TOUCH chest up"
+
+
+def test_a_box_without_pads_lists_none() -> None:
+    with ArduinoEmulator(EmulatorConfig(boot_s=0.01, pads=())) as bare:
+        with serial.Serial(bare.port, 115200, timeout=0.05) as ser:
+            assert read_line(ser) == HELLO
+            assert not any(line.startswith(b"TOUCH") for line in ask(ser, b"STATE?", b"OK STATE?"))
+        with pytest.raises(ValueError, match="no pad 'chest' \\(pads: none\\)"):
+            bare.press("chest", pad=True)
 
 
 def test_reset_turns_leds_off_and_says_hello(emu: ArduinoEmulator, host: serial.Serial) -> None:
@@ -158,6 +186,10 @@ def test_boot_noise_precedes_hello() -> None:
 def test_bad_names_are_value_errors(emu: ArduinoEmulator) -> None:
     with pytest.raises(ValueError, match="no button 'nope'"):
         emu.press("nope")
+    with pytest.raises(ValueError, match="no pad 'approve' \\(pads: head, chest"):
+        emu.press("approve", pad=True)
+    with pytest.raises(ValueError, match="pads"):
+        EmulatorConfig(pads=("pad1",))
     with pytest.raises(ValueError, match="no LED 'nope'"):
         emu.led("nope")
     with pytest.raises(ValueError, match="buttons"):

@@ -4,7 +4,7 @@ import pytest
 from hypothesis import given, strategies as st
 
 from services.devices.arduino.protocol import (
-    Button, CommandError, Err, ErrCode, Hello, Led, LedCommand, Ok, Ping, Pong, ProtocolError, StateQuery,
+    Button, CommandError, Err, ErrCode, Hello, Led, LedCommand, Ok, Ping, Pong, ProtocolError, StateQuery, Touch,
     format_led, format_line, format_ping, format_state_query, parse_command, parse_line, period_to_ms,
 )
 
@@ -16,6 +16,8 @@ LEDS = ("training", "approve", "disapprove")
     ("HELLO buttons proto=1 fw=1.0.0-emu board=uno", Hello("buttons", 1, "1.0.0-emu")),
     ("BTN training down", Button("training", True)),
     ("BTN sad up", Button("sad", False)),
+    ("TOUCH chest down", Touch("chest", True)),  # a touch pad (docs/DEVICES.md §4)
+    ("TOUCH l_leg up", Touch("l_leg", False)),
     ("LED approve on", Led("approve", "on")),
     ("LED approve off", Led("approve", "off")),
     ("LED training blink 500", Led("training", "blink", 0.5)),
@@ -33,7 +35,8 @@ def test_parse_valid_lines(line: str, expected: object) -> None:
 
 
 @pytest.mark.parametrize("message", [
-    Hello("buttons", 1, "1.0.0"), Button("happy", True), Button("happy", False), Led("training", "blink", 0.1),
+    Hello("buttons", 1, "1.1.0"), Button("happy", True), Button("happy", False), Touch("head", True),
+    Touch("r_arm", False), Led("training", "blink", 0.1),
     Led("approve", "on"), Led("approve", "off"), Ok("PING"), Ok("LED", "training blink 500"), Err(1, "unknown command"), Pong(),
 ])
 def test_format_line_round_trips(message: object) -> None:
@@ -45,6 +48,12 @@ def test_format_line_round_trips(message: object) -> None:
     ("BTN training", "2 fields"),
     ("BTN Training down", "'Training'"),
     ("BTN training pressed", "'pressed'"),
+    ("TOUCH pad1 down", "pad name 'pad1' is not"),  # names are [a-z_]+: no digits
+    ("TOUCH l/leg down", "pad name 'l/leg'"),
+    ("TOUCH chest", "TOUCH takes 2 fields"),
+    ("TOUCH chest on", "TOUCH state 'on'"),
+    ("TOUCH chest down now", "TOUCH takes 2 fields"),
+    ("touch chest down", "unknown line type 'touch'"),
     ("BTN  training down", "empty field"),
     ("BTN training down ", "empty field"),
     ("LED training blink", "period"),

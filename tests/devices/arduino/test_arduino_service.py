@@ -17,7 +17,7 @@ from support import Collector, ServiceProcess, put_raw, wait_for, wait_status
 pytestmark = pytest.mark.slow  # spawns processes
 
 DEV = "box"
-HELLO = "HELLO buttons proto=1 fw=1.0.0-emu"
+HELLO = "HELLO buttons proto=1 fw=1.1.0-emu"
 
 
 @dataclass

@@ -1,6 +1,6 @@
 """The sketch and its Python twin answer alike: buttons.ino is compiled for the host (g++, a stub Arduino.h
-with a virtual millis() and scripted pins), fed the same host lines and button bounces as the emulator, and
-the two byte streams must be identical. Skipped without a C++ compiler."""
+with a virtual millis() and scripted pins), fed the same host lines, button and touch pad bounces as the
+emulator, and the two byte streams must be identical. Skipped without a C++ compiler."""
 from __future__ import annotations
 
 import shutil
@@ -31,6 +31,12 @@ class __FlashStringHelper;
 #define INPUT 0
 #define OUTPUT 1
 #define INPUT_PULLUP 2
+#define A0 14
+#define A1 15
+#define A2 16
+#define A3 17
+#define A4 18
+#define A5 19
 extern unsigned long g_ms;
 extern int g_pins[32];
 extern unsigned char g_rx[65536];
@@ -87,6 +93,7 @@ HOST_LINES = [
     b"PI\x00NG", b"STATE?\x00junk", b"\xff\xfe", b"LED disapprove blink 10", b"STATE?",
 ]
 APPROVE_PIN = 4  # the sketch's pin table
+CHEST_PIN = 15  # A1, the sketch's PAD_PINS
 
 
 def sketch_transcript(tmp: Path) -> bytes:
@@ -114,6 +121,16 @@ def sketch_transcript(tmp: Path) -> bytes:
     t += 100
     script += [f"{t} P {APPROVE_PIN} 1", f"{t + 4} P {APPROVE_PIN} 0"]  # a 4 ms glitch
     t += 100
+    for i, v in enumerate([1, 0, 1]):  # a pad touched with 1 bounce, held over the STATE? below
+        script.append(f"{t + i} P {CHEST_PIN} {v}")
+    t += 100
+    script.append(f"{t} X {state}")
+    t += 100
+    for i, v in enumerate([0, 1, 0]):  # let go with 1 bounce
+        script.append(f"{t + i} P {CHEST_PIN} {v}")
+    t += 100
+    script += [f"{t} P {CHEST_PIN} 1", f"{t + 4} P {CHEST_PIN} 0"]  # a 4 ms glitch of the pad
+    t += 100
     script += [f"{t} X {state}", f"{t + 50} E"]
     run = subprocess.run([str(exe)], input="\n".join(script).encode(), capture_output=True, timeout=10)
     assert run.returncode == 0
@@ -130,7 +147,7 @@ def read_until(ser: serial.Serial, marker: bytes, timeout: float = 1.0) -> bytes
 
 
 def emulator_transcript() -> bytes:
-    config = EmulatorConfig(fw="1.0.0", boot_s=0.02)
+    config = EmulatorConfig(fw="1.1.0", boot_s=0.02)
     with ArduinoEmulator(config) as emu, serial.Serial(emu.port, 115200, timeout=0.05) as ser:
         out = read_until(ser, b"\n")
         pings = 0
@@ -145,6 +162,14 @@ def emulator_transcript() -> bytes:
         assert wait_for(lambda: emu.settled, 1.0)
         emu.glitch("approve", width_s=0.004)
         assert wait_for(lambda: emu.settled, 1.0)
+        emu.press("chest", bounce=1, pad=True)
+        assert wait_for(lambda: emu.settled, 1.0)
+        ser.write(b"STATE?\n")
+        out += read_until(ser, b"OK STATE?\n")
+        emu.release("chest", bounce=1, pad=True)
+        assert wait_for(lambda: emu.settled, 1.0)
+        emu.glitch("chest", width_s=0.004, pad=True)
+        assert wait_for(lambda: emu.settled, 1.0)
         ser.write(b"STATE?\n")
         out += read_until(ser, b"OK STATE?\n")
         return out
@@ -154,6 +179,10 @@ def emulator_transcript() -> bytes:
 def test_sketch_and_emulator_say_the_same_bytes(tmp_path: Path) -> None:
     sketch = sketch_transcript(tmp_path)
     twin = emulator_transcript()
-    # the bounces made one down and one up, the glitch nothing, then the final STATE? listing
-    assert sketch.split(b"OK PING\n")[-1].startswith(b"BTN approve down\nBTN approve up\nBTN training up\n")
+    # the bounces made one down and one up, the glitch nothing, then the pad's down and a STATE? listing
+    # with the pad held, its up, and the final listing (the pad's glitch made nothing)
+    tail = sketch.split(b"OK PING\n")[-1].split(b"OK STATE?\n")
+    assert tail[0].startswith(b"BTN approve down\nBTN approve up\nTOUCH chest down\nBTN training up\n")
+    assert b"TOUCH head up\nTOUCH chest down\n" in tail[0] and b"TOUCH r_leg up\nLED training on\n" in tail[0]
+    assert tail[1].startswith(b"TOUCH chest up\nBTN training up\n") and b"TOUCH chest up\nTOUCH l_arm" in tail[1]
     assert sketch.split(b"\n") == twin.split(b"\n")

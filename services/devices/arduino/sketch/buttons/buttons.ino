@@ -1,11 +1,13 @@
-// Teaching box buttons and lights for an Arduino Uno: the line protocol of docs/DEVICES.md §4.
+// Teaching box buttons, touch pads and lights for an Arduino Uno: the line protocol of docs/DEVICES.md §4.
 //
 //   115200 8N1, ASCII lines ending in '\n', at most 64 characters, names [a-z_]+.
 //   device -> host: HELLO buttons proto=1 fw=<version>   (once after every reset)
 //                   BTN <name> down|up                   (debounced, DEBOUNCE_MS)
+//                   TOUCH <name> down|up                 (a touch pad, debounced the same way; fw 1.1)
 //                   OK <cmd> | ERR <code> <text>         (exactly one per non-blank host line)
 //   host -> device: LED <name> on|off|blink <period_ms>  (blinking runs here, on millis())
-//                   STATE?   (one BTN line per button, one LED line per LED, then OK STATE?)
+//                   STATE?   (one BTN line per button, one TOUCH line per pad, one LED line per LED,
+//                             then OK STATE?)
 //                   PING     (PONG, then OK PING)
 //
 // Error codes: 1 unknown command, 2 bad argument, 3 unknown led, 4 line too long.
@@ -15,7 +17,7 @@
 
 #include <Arduino.h>
 
-#define FW_VERSION "1.0.0"
+#define FW_VERSION "1.1.0"
 
 static const unsigned long BAUD = 115200;
 static const unsigned long DEBOUNCE_MS = 15;       // docs/DEVICES.md §4: 10-20 ms
@@ -25,18 +27,29 @@ static const unsigned int MAX_PERIOD_MS = 60000;   // longest blink period accep
 
 // ---- pin tables: the only place to edit for another wiring --------------------------------------------------
 // Buttons: INPUT_PULLUP, the switch connects the pin to GND (pressed = LOW).
+// Touch pads: TTP223 modules set to active-low output (jumper A closed, B open: momentary), OUT to the pin,
+// INPUT_PULLUP as for a button (touched = LOW; a pad with no module attached reads untouched).
 // LEDs: pin -> 220 ohm resistor -> LED anode, cathode to GND (on = HIGH).
 // Pins 0 and 1 are the USB serial port; 13 is flashed by the bootloader at reset: leave them free.
-struct ButtonPin { const char *name; uint8_t pin; };
+// Every table needs at least one entry (C++ has no empty arrays).
+struct InputPin { const char *name; uint8_t pin; };
 struct LedPin { const char *name; uint8_t pin; };
 
-static const ButtonPin BUTTON_PINS[] = {
+static const InputPin BUTTON_PINS[] = {
   {"training", 2},
   {"reset", 3},
   {"approve", 4},
   {"disapprove", 5},
   {"happy", 6},
   {"sad", 7},
+};
+static const InputPin PAD_PINS[] = {
+  {"head", A0},
+  {"chest", A1},
+  {"l_arm", A2},
+  {"r_arm", A3},
+  {"l_leg", A4},
+  {"r_leg", A5},
 };
 static const LedPin LED_PINS[] = {
   {"training", 9},
@@ -46,11 +59,12 @@ static const LedPin LED_PINS[] = {
 // --------------------------------------------------------------------------------------------------------------
 
 static const uint8_t N_BUTTONS = sizeof(BUTTON_PINS) / sizeof(BUTTON_PINS[0]);
+static const uint8_t N_PADS = sizeof(PAD_PINS) / sizeof(PAD_PINS[0]);
 static const uint8_t N_LEDS = sizeof(LED_PINS) / sizeof(LED_PINS[0]);
 
 enum LedMode : uint8_t { LED_OFF = 0, LED_ON = 1, LED_BLINK = 2 };
 
-struct ButtonState {
+struct InputState {
   bool stable;              // debounced state reported to the host (true = pressed)
   bool lastRaw;             // last raw reading
   unsigned long lastChange; // millis() when the raw reading last changed
@@ -63,7 +77,8 @@ struct LedState {
   bool lit;                 // what the pin currently shows
 };
 
-static ButtonState buttons[N_BUTTONS];
+static InputState buttons[N_BUTTONS];
+static InputState pads[N_PADS];
 static LedState leds[N_LEDS];
 
 static char lineBuf[MAX_LINE + 1];
@@ -88,10 +103,11 @@ static void sendErr(uint8_t code, const __FlashStringHelper *text) {
   endLine();
 }
 
-static void sendButton(uint8_t i) {
-  Serial.print(F("BTN "));
-  Serial.print(BUTTON_PINS[i].name);
-  Serial.print(buttons[i].stable ? F(" down") : F(" up"));
+// "BTN <name> down|up" or "TOUCH <name> down|up"
+static void sendInput(const __FlashStringHelper *word, const InputPin &pin, const InputState &state) {
+  Serial.print(word);
+  Serial.print(pin.name);
+  Serial.print(state.stable ? F(" down") : F(" up"));
   endLine();
 }
 
@@ -200,7 +216,8 @@ static void handleLine(char *line) {
   }
   if (strcmp(tok[0], "STATE?") == 0) {
     if (n != 1) { sendErr(2, F("unexpected argument")); return; }
-    for (uint8_t i = 0; i < N_BUTTONS; i++) sendButton(i);
+    for (uint8_t i = 0; i < N_BUTTONS; i++) sendInput(F("BTN "), BUTTON_PINS[i], buttons[i]);
+    for (uint8_t i = 0; i < N_PADS; i++) sendInput(F("TOUCH "), PAD_PINS[i], pads[i]);
     for (uint8_t i = 0; i < N_LEDS; i++) sendLed(i);
     sendOk("STATE?");
     return;
@@ -253,18 +270,29 @@ static void pollSerial() {
   }
 }
 
-// ---- buttons --------------------------------------------------------------------------------------------------
+// ---- buttons and touch pads: the same inputs, debounced alike ------------------------------------------------
 
-static void pollButtons(unsigned long now) {
-  for (uint8_t i = 0; i < N_BUTTONS; i++) {
-    bool raw = digitalRead(BUTTON_PINS[i].pin) == LOW;
-    if (raw != buttons[i].lastRaw) {
-      buttons[i].lastRaw = raw;
-      buttons[i].lastChange = now;
-    } else if (raw != buttons[i].stable && (now - buttons[i].lastChange) >= DEBOUNCE_MS) {
-      buttons[i].stable = raw;
-      sendButton(i);
+static void pollInputs(const __FlashStringHelper *word, const InputPin *pins, InputState *states, uint8_t n,
+                       unsigned long now) {
+  for (uint8_t i = 0; i < n; i++) {
+    bool raw = digitalRead(pins[i].pin) == LOW;
+    if (raw != states[i].lastRaw) {
+      states[i].lastRaw = raw;
+      states[i].lastChange = now;
+    } else if (raw != states[i].stable && (now - states[i].lastChange) >= DEBOUNCE_MS) {
+      states[i].stable = raw;
+      sendInput(word, pins[i], states[i]);
     }
+  }
+}
+
+// an input held at reset starts as pressed: STATE? reports it, no BTN/TOUCH line is sent for it
+static void startInputs(const InputPin *pins, InputState *states, uint8_t n, unsigned long now) {
+  for (uint8_t i = 0; i < n; i++) {
+    bool raw = digitalRead(pins[i].pin) == LOW;
+    states[i].stable = raw;
+    states[i].lastRaw = raw;
+    states[i].lastChange = now;
   }
 }
 
@@ -279,18 +307,12 @@ void setup() {
     leds[i].start = 0;
     leds[i].lit = false;
   }
-  for (uint8_t i = 0; i < N_BUTTONS; i++) {
-    pinMode(BUTTON_PINS[i].pin, INPUT_PULLUP);
-  }
+  for (uint8_t i = 0; i < N_BUTTONS; i++) pinMode(BUTTON_PINS[i].pin, INPUT_PULLUP);
+  for (uint8_t i = 0; i < N_PADS; i++) pinMode(PAD_PINS[i].pin, INPUT_PULLUP);
   delay(2);  // let the pull-ups settle before the first reading
   unsigned long now = millis();
-  for (uint8_t i = 0; i < N_BUTTONS; i++) {
-    // a button held at reset starts as pressed: STATE? reports it, no BTN line is sent for it
-    bool raw = digitalRead(BUTTON_PINS[i].pin) == LOW;
-    buttons[i].stable = raw;
-    buttons[i].lastRaw = raw;
-    buttons[i].lastChange = now;
-  }
+  startInputs(BUTTON_PINS, buttons, N_BUTTONS, now);
+  startInputs(PAD_PINS, pads, N_PADS, now);
   Serial.begin(BAUD);  // 8N1 is the default
   Serial.print(F("HELLO buttons proto=1 fw=" FW_VERSION));
   endLine();
@@ -299,6 +321,7 @@ void setup() {
 void loop() {
   pollSerial();
   unsigned long now = millis();
-  pollButtons(now);
+  pollInputs(F("BTN "), BUTTON_PINS, buttons, N_BUTTONS, now);
+  pollInputs(F("TOUCH "), PAD_PINS, pads, N_PADS, now);
   updateLeds(now);
 }
