@@ -164,7 +164,8 @@ def _text(line: str | bytes) -> str:
     return line
 
 
-def _name(value: str, what: str) -> str:
+def check_name(value: str, what: str) -> str:
+    """``value`` if it is a valid name (``[a-z_]+``) of a ``what`` (button, pad, LED), else ProtocolError."""
     if not _NAME.fullmatch(value):
         raise ProtocolError(f"{what} name {value!r} is not [a-z_]+")
     return value
@@ -194,11 +195,11 @@ def parse_line(line: str | bytes) -> DeviceLine:
             raise ProtocolError(f"{kind} takes 2 fields (name, down|up), got {len(args)} in {text!r}")
         if args[1] not in ("down", "up"):
             raise ProtocolError(f"{kind} state {args[1]!r} is not down|up")
-        return cls(_name(args[0], what), args[1] == "down")
+        return cls(check_name(args[0], what), args[1] == "down")
     if kind == "LED":
         if len(args) < 2:
             raise ProtocolError(f"LED takes a name and a state, got {len(args)} fields in {text!r}")
-        name, state = _name(args[0], "LED"), args[1]
+        name, state = check_name(args[0], "LED"), args[1]
         if state == "blink":
             if len(args) != 3:
                 raise ProtocolError(f"LED blink takes a period in ms, got {len(args) - 2} in {text!r}")
@@ -230,7 +231,7 @@ def parse_line(line: str | bytes) -> DeviceLine:
 def _parse_hello(args: list[str], text: str) -> Hello:
     if not args:
         raise ProtocolError(f"HELLO without a device name: {text!r}")
-    device = _name(args[0], "device")
+    device = check_name(args[0], "device")
     values: dict[str, str] = {}
     for field in args[1:]:
         match = _KEYVAL.fullmatch(field)
@@ -280,7 +281,7 @@ def period_to_ms(period_s: float | None) -> int:
 
 def format_led(name: str, state: str, period_s: float | None = None) -> str:
     """``LED <name> on|off|blink <ms>``; ``period_s`` is required for blink and ignored for on/off."""
-    _name(name, "LED")
+    check_name(name, "LED")
     if state not in LED_STATES:
         raise ProtocolError(f"LED state {state!r} is not one of {'|'.join(LED_STATES)}")
     line = f"LED {name} blink {period_to_ms(period_s)}" if state == "blink" else f"LED {name} {state}"

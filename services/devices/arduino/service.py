@@ -3,6 +3,10 @@ is the box id (every device takes ``--robot``); ``--device BOX`` is the same opt
 
 - Buttons: every debounced change the box reports is published on ``device/BOX/button`` as
   ``{t, button, pressed}``, in order, from one thread.
+- Touch pads (``TOUCH <name> down|up``): every edge is published on ``touch/R`` as ``{t, sensor, pressed}``
+  (docs/WIRE.md §10; the receiver measures the durations), ``R`` the ``--touch-robot`` (default: the box's own
+  id) and ``sensor`` the pad's name, or what ``--touch-map PAD=SENSOR,...`` names it (a ``<link>/<face>`` of
+  the robot's body, docs/TOUCH.md §1). Buttons and pads share one thread, one order and one release path.
 - LEDs: ``device/BOX/led`` ``{t, led, state, period?}`` is applied to the box (a blink without ``period``
   blinks at ``--blink-period``). An LED the box does not have, a period out of the sketch's range or a device
   ``ERR`` is counted in the status and logged (at most once a second per LED), never fatal.
@@ -11,13 +15,16 @@ is the box id (every device takes ``--robot``); ``--device BOX`` is the same opt
   answers (the log says which it was; ``hello`` stays empty). ``OK <cmd> ...`` replies (a firmware that echoes
   the line) are understood and counted (``ok_extra``). A lost port (read or
   write error, a device that stops answering a command or the keep-alive ``PING``) is reported on
-  ``state/BOX`` and reopened with a back-off (``--reconnect-min`` doubling to ``--reconnect-max``). Buttons that were
-  down when the port was lost are published as released; after the reopen the driver's ``STATE?`` resync
-  brings the differences as events (a button still held comes back as pressed) and re-applies the LEDs. A
+  ``state/BOX`` and reopened with a back-off (``--reconnect-min`` doubling to ``--reconnect-max``). Buttons and
+  pads that were down when the port was lost are published as released; after the reopen the driver's
+  ``STATE?`` resync brings the differences as events (one still held comes back as pressed) and re-applies
+  the LEDs. A
   reset of the box mid-session (a HELLO) is handled the same way by the driver.
 - ``state/BOX``: ``{t, ok, connected, hello, garbage, reconnects, resets, error}`` at 1 Hz and at once when
   ``ok``/``connected``/``hello``/``reconnects``/``resets`` change (docs/WIRE.md §9.5).
-- Garbage lines from the box are skipped by the driver and counted (``garbage`` in state and status).
+- Garbage lines from the box (a pad name that is not ``[a-z_]+`` included) are skipped by the driver and
+  counted (``garbage`` in state and status); a ``down`` for a pad or button already down is counted
+  (``duplicates``) and changes nothing.
 
 All serial I/O happens on the base's link thread ("arduino-link"): connect, read events, apply LEDs, ping.
 The Zenoh LED callback only stores the newest request per LED; the service loop only publishes ``state``; the
@@ -29,13 +36,15 @@ from __future__ import annotations
 
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from common.config import ConfigError, option
 from services.devices.arduino.driver import (
     ArduinoButtons, ArduinoCommandError, ArduinoConnectionError, ArduinoError, DriverConfig,
 )
-from services.devices.arduino.protocol import Hello, ProtocolError, format_led, format_line
+from services.devices.arduino.protocol import (
+    Button, Edge, Hello, ProtocolError, Touch, check_name, format_led, format_line,
+)
 from services.devices.base import DeviceOptions, DeviceService
 
 STATE_PERIOD_S = 1.0  # state/<dev> republish period (1 Hz, and at once on a change: docs/WIRE.md §9.5)
@@ -58,14 +67,42 @@ class ArduinoOptions(DeviceOptions):
                               ge=0)
     blink_period: float = option(0.5, "blink period, s, of a blink LED message without a period "
                                       "(ui_buttons' record blink)", gt=0)
+    touch_robot: str | None = option(None, "the robot whose touch/<robot> the pads' edges go to (default: the "
+                                           "box's own id)", metavar="R", id=True)
+    touch_map: list[str] = option([], "PAD=SENSOR,...: the sensor name a pad's edges carry on touch/<robot>, "
+                                      "e.g. chest=body_link/front (a face of the robot's body); others carry "
+                                      "the pad's name")
 
     def validate(self) -> None:
         if self.device is not None:
             self.robot = self.device
         self.device = self.robot
+        if self.touch_robot is None:
+            self.touch_robot = self.robot
         super().validate()
         if not self.port:
             raise ConfigError("option 'port': must not be empty")
+        pad_sensors(self.touch_map)
+
+
+def pad_sensors(items: list[str]) -> dict[str, str]:
+    """``--touch-map`` items ``PAD=SENSOR`` to {pad: sensor}; ConfigError naming the bad item. Two pads may not
+    carry one sensor name (its edges would interleave: a down for a sensor already down)."""
+    sensors: dict[str, str] = {}
+    for item in items:
+        pad, sep, sensor = item.partition("=")
+        try:
+            check_name(pad, "pad")
+        except ProtocolError as exc:
+            raise ConfigError(f"option 'touch_map': {item!r}: {exc}") from None
+        if not sep or not sensor or sensor != sensor.strip() or " " in sensor:
+            raise ConfigError(f"option 'touch_map': {item!r} is not PAD=SENSOR (a sensor name without spaces)")
+        if pad in sensors:
+            raise ConfigError(f"option 'touch_map': pad {pad!r} is mapped twice")
+        if sensor in sensors.values():
+            raise ConfigError(f"option 'touch_map': sensor {sensor!r} is named by two pads")
+        sensors[pad] = sensor
+    return sensors
 
 
 class ArduinoService(DeviceService[ArduinoButtons]):
@@ -82,7 +119,8 @@ class ArduinoService(DeviceService[ArduinoButtons]):
                                                              reply_timeout_s=options.reply_timeout))
         self._lock = threading.Lock()  # guards the fields below that two threads touch
         self._pending: dict[str, tuple[str, float | None]] = {}  # LED -> newest (state, period_s) not yet sent
-        self._down: set[str] = set()  # buttons last published as pressed
+        self._down: set[Edge] = set()  # the presses (Button or Touch, pressed) last published and not released
+        self._sensors = pad_sensors(options.touch_map)  # pad -> the sensor name its touch/<robot> edges carry
         self._led_names: list[str] | None = None  # the box's LEDs from the last STATE? (None: never connected)
         self._last_ok = 0.0  # link thread: the last time the box proved it answers (for the keep-alive)
         self._resets = 0  # link thread: the driver's resets count already logged
@@ -90,6 +128,7 @@ class ArduinoService(DeviceService[ArduinoButtons]):
         self._last_state_at = -float("inf")
         # counters (status)
         self.events = 0  # button messages published (releases after a loss included)
+        self.touches = 0  # touch/<robot> messages published (releases after a loss included)
         self.led_messages = 0  # device/<box>/led messages received
         self.leds_applied = 0  # LED requests handed to the driver (sent, or already so)
         self.led_unknown = 0  # requests for an LED the box does not have
@@ -105,6 +144,7 @@ class ArduinoService(DeviceService[ArduinoButtons]):
     def declare(self) -> None:
         box = self.opts.robot
         self.button_pub = self.publisher("device/button", box)
+        self.touch_pub = self.publisher("touch", self.opts.touch_robot)
         self.state_pub = self.publisher("state", box)
         self.bus.subscribe("device/led", self._on_led, box)
 
@@ -148,7 +188,8 @@ class ArduinoService(DeviceService[ArduinoButtons]):
 
     def device_status(self) -> dict:
         with self._lock:
-            down = sorted(self._down)
+            down = sorted(ev.name for ev in self._down if isinstance(ev, Button))
+            pads_down = sorted(ev.name for ev in self._down if isinstance(ev, Touch))
             pending = len(self._pending)
         stats = self.box.stats
         state = self._state(time.time())
@@ -157,15 +198,23 @@ class ArduinoService(DeviceService[ArduinoButtons]):
                 "pre_hello": stats.pre_hello, "duplicates": stats.duplicates, "unexpected": stats.unexpected,
                 "resets": stats.resets, "no_reset_opens": stats.no_reset_opens,
                 "ok_extra": stats.ok_extra, "events": self.events, "down": down,
+                "touch_robot": self.opts.touch_robot, "touches": self.touches, "pads_down": pads_down,
                 "led_messages": self.led_messages, "leds_applied": self.leds_applied,
                 "led_pending": pending, "led_unknown": self.led_unknown, "led_rejected": self.led_rejected,
                 "led_errors": self.led_errors + stats.command_errors, "pings": self.pings}
 
-    def _publish_button(self, name: str, pressed: bool) -> None:
-        self.button_pub.put({"t": time.time(), "button": name, "pressed": pressed})
+    def _publish(self, ev: Edge) -> None:
+        """A button's edge on device/<box>/button, a pad's on touch/<robot>; remembers what is held (first:
+        whoever hears the message and asks the status sees it counted)."""
         with self._lock:
-            (self._down.add if pressed else self._down.discard)(name)
-        self.events += 1
+            (self._down.add if ev.pressed else self._down.discard)(replace(ev, pressed=True))
+        if isinstance(ev, Touch):
+            self.touches += 1
+            self.touch_pub.put({"t": time.time(), "sensor": self._sensors.get(ev.name, ev.name),
+                                "pressed": ev.pressed})
+        else:
+            self.events += 1
+            self.button_pub.put({"t": time.time(), "button": ev.name, "pressed": ev.pressed})
 
     # -- the link thread ------------------------------------------------------------------------------------
 
@@ -182,8 +231,8 @@ class ArduinoService(DeviceService[ArduinoButtons]):
                         "(a board that does not reset when the port opens)")
         else:
             greeting = f"{format_line(state.hello)} (a HELLO after the reset that opening the port causes)"
-        self.log.info("%s: %s; buttons %s, LEDs %s", self.opts.port, greeting, ",".join(state.buttons),
-                      ",".join(state.leds))
+        self.log.info("%s: %s; buttons %s, pads %s, LEDs %s", self.opts.port, greeting, ",".join(state.buttons),
+                      ",".join(state.pads) or "none", ",".join(state.leds))
         return self.box
 
     def exchange(self, box: ArduinoButtons) -> str | None:
@@ -193,7 +242,7 @@ class ArduinoService(DeviceService[ArduinoButtons]):
                 self._last_ok = time.monotonic()
             events = box.read_events(timeout=READ_SLICE_S)
             for ev in events:
-                self._publish_button(ev.name, ev.pressed)
+                self._publish(ev)
             if events:
                 self._last_ok = time.monotonic()
             if self.opts.keepalive and time.monotonic() - self._last_ok >= self.opts.keepalive:
@@ -222,9 +271,9 @@ class ArduinoService(DeviceService[ArduinoButtons]):
         if lost:
             self.wake.set()  # state/<box> says so now
             with self._lock:
-                down = sorted(self._down)
-            for name in down:  # their release is unknown: nobody should think they are still held
-                self._publish_button(name, False)
+                down = sorted(self._down, key=lambda ev: (isinstance(ev, Touch), ev.name))
+            for ev in down:  # their release is unknown: nobody should think they are still held
+                self._publish(replace(ev, pressed=False))
 
     def _apply_pending(self, connected: bool) -> bool:
         """Hand the newest LED requests to the driver; True if the box answered one. Requests that arrive
