@@ -106,7 +106,8 @@ def pad_sensors(items: list[str]) -> dict[str, str]:
 
 
 class ArduinoService(DeviceService[ArduinoButtons]):
-    """The teaching box: buttons to ``device/<box>/button``, ``device/<box>/led`` to its lights."""
+    """The teaching box: buttons to ``device/<box>/button``, touch pads to ``touch/<touch robot>``,
+    ``device/<box>/led`` to its lights."""
 
     Options = ArduinoOptions
     rate_hz = 10.0  # the loop only publishes state/<box> (woken at once on a change)
