@@ -76,12 +76,16 @@ class Remote:
 
 
 def add_location(parser: argparse.ArgumentParser, what: str) -> None:
-    """``--data-dir DIR`` (offline) or ``--robot R [--session S] [--connect EP]`` (a running service)."""
+    """``--data-dir DIR`` (offline) or ``--robot R [--session S] [--connect EP] [--tls DIR]`` (a running
+    service; ``--tls``: as the lab operator, docs/SECURITY.md §3)."""
+    from sbd import security
+
     where = parser.add_mutually_exclusive_group(required=True)
     where.add_argument("--data-dir", help=f"a {what}'s data directory (offline)")
     where.add_argument("--robot", help=f"ask the running {what} of this robot (online)")
     parser.add_argument("--session", default="default")
     parser.add_argument("--connect", action="append", metavar="EP", help=f"default {DEFAULT_ENDPOINT}")
+    security.add_operator_tls(parser)
 
 
 class Online(Remote):

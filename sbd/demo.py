@@ -33,7 +33,7 @@ import numpy as np
 from common import fidelity
 from common.bus import Bus, BusConfig
 from common.timing import RateLoop, percentiles_ms
-from sbd import graph
+from sbd import graph, security
 from sbd.graph import ROBOT, ServiceSpec
 from sbd.procs import GraphError, Harness, free_port
 
@@ -111,6 +111,20 @@ def pairs_for(styles: list[str], world: World) -> list[Pair]:
                  PLACES[(k - 1) % len(PLACES)] if planar else None) for k, style in enumerate(styles, 1)]
 
 
+def secure_harness(tls_dir: str, session: str, world: World, pairs: list[Pair], out: Path) -> Harness:
+    """``--tls DIR``: the graph over mutual TLS, its router enforcing the access control of every service the
+    demo starts (as ``sbd up --tls``, docs/SECURITY.md §2); the demo itself is the lab operator (§3)."""
+    from sbd.up import SecureHarness, secure_acl
+
+    specs = [world.leader_spec(0), graph.dashboard("127.0.0.1:0")]
+    for p in pairs:
+        specs += [world.teacher_spec(p, 0), *graph.taught_robot(p.robot, p.teacher, p.box, leader=world.leader,
+                                                               model=world.model, device_args=world.device_args(p))]
+    out.mkdir(parents=True, exist_ok=True)
+    return SecureHarness(tls_dir, str(secure_acl(tls_dir, specs, out / "acl.json")), session,
+                         logs=out / "logs", out=None)
+
+
 def port_or_free(port: int) -> int:
     """``port`` if nothing listens there (0: any), else a free one: a busy 8080 must not stop the demo."""
     import socket
@@ -170,7 +184,9 @@ class Demo:
                  pairs: list[Pair] | None = None) -> None:
         self.args, self.out, self.style, self.world = args, out, style, world
         self.pairs = pairs or pairs_for([style], world)
-        self.graph = Harness(args.session, logs=out / "logs", out=None)
+        tls = getattr(args, "tls", None)
+        self.graph = Harness(args.session, logs=out / "logs", out=None) if tls is None else \
+            secure_harness(tls, args.session, world, self.pairs, out)
         self.bus: Bus | None = None
 
     # -- the bus side of the demo ------------------------------------------------------------------------
@@ -564,7 +580,12 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--styles", help="with --robots N: the N styles, comma-separated (default polite,happy,...)")
     parser.add_argument("--session", default="demo")
     parser.add_argument("--out", default="out/demo")
+    security.add_operator_tls(parser)
     args = parser.parse_args(argv)
+    if args.tls is not None and (args.robots != 1 or args.styles or (args.compare and not args.dance)):
+        print("sbd demo: --tls: the pursuit reference (--compare, --robots) drives the robots itself (cmd), "
+              "which the operator's identity may not (docs/SECURITY.md §3)", file=sys.stderr)
+        return 2
     world = DANCE if args.dance else PLANAR
     known = DANCE_STYLES if args.dance else STYLES
     args.style = args.style or known[0 if args.dance else 2]

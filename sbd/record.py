@@ -25,7 +25,7 @@ import foxglove
 from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 
 from common.bus import Bus
-from common.config import CommonOptions, ConfigError, option, parse
+from common.config import CommonOptions, ConfigError, option
 from common.log import get_logger, setup_logging
 from common.service import bus_config
 from services.dashboard.foxglove import SessionLog
@@ -115,7 +115,10 @@ def summary(counts: dict[str, int], seconds: float, path: str) -> str:
 
 
 def main(argv: list[str]) -> int:
-    options = parse(RecordOptions, argv, prog="sbd record", description=__doc__.split("\n\n")[0])
+    from sbd import security
+
+    # --tls DIR: as the lab operator (docs/SECURITY.md §3)
+    options = security.parse_tool(RecordOptions, argv, prog="sbd record", description=__doc__.split("\n\n")[0])
     setup_logging(options.log_level)
     stop = threading.Event()  # set by SIGINT/SIGTERM: the loop ends between two writes, never inside one
     for sig in (signal.SIGINT, signal.SIGTERM):

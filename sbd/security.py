@@ -20,20 +20,24 @@ import secrets
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable, Sequence
+from typing import Iterable, Sequence, TypeVar
 
 from common import config
-from common.bus import PEER_REFUSED, TlsConfig, UserPassword
+from common.bus import PEER_REFUSED, TlsConfig, UserPassword, use_security
 from common.config import CommonOptions, ConfigError, option
 
 DEFAULT_DIR = "certs"
 CA_NAME = "sbd-ca"
 ROUTER = "router"                 # the router's certificate (server auth) and its ACL identity
 DASHBOARD = "dashboard"           # the dashboard's identity (its id is its name)
+OPERATOR = "operator"             # the lab operator's tools: sbd status, data, programs, record, demo (§3)
 VALID_DAYS = 825                  # our choice: the longest leaf lifetime browsers still accept
 BACKDATE = datetime.timedelta(minutes=5)  # not_valid_before a few minutes back: clocks of a lab disagree
 ACL_FILE = "acl.json"             # written next to the certificates by `init` (the graph's rules)
 USERS_FILE = "users.txt"          # the router's usrpwd dictionary (`users`)
+
+
+O = TypeVar("O", bound=CommonOptions)
 
 
 class SecurityError(ConfigError):
@@ -233,6 +237,8 @@ def _flag(argv: Sequence[str], name: str) -> str | None:
 def grants(service: str, instance: str, argv: Sequence[str] = ()) -> Grants:
     """The rights of service ``service`` with id ``instance`` (``argv``: its command, for options such as the
     matcher's robot or the motions' simulated robot). Only what the service does (docs/SECURITY.md §3)."""
+    if service == OPERATOR:
+        return operator_grants()
     g = Grants(subs=["mode"], serves=[f"srv/{service}/{instance}/*"], tokens=[f"alive/{service}/{instance}"])
     robot = _flag(argv, "--robot") or instance
     if service == "tracker":
@@ -271,6 +277,16 @@ def grants(service: str, instance: str, argv: Sequence[str] = ()) -> Grants:
     return g
 
 
+def operator_grants() -> Grants:
+    """The lab operator's tools (docs/SECURITY.md §3): read every stream, ask every status and the matchers'
+    and motions' operations (``sbd data``, ``sbd programs``, the demo's ``swap``), watch liveliness, say the
+    mode and teaching events and press a teaching box's buttons (the demo); ``sbd record`` serves its own
+    status. Never ``cmd``, ``target``, ``state`` or a pose: the operator teaches and watches, it does not drive."""
+    return Grants(puts=["mode", "ui/event", "device/*/button"], subs=["**"],
+                  serves=["srv/record/*/*"], tokens=["alive/record/*"],
+                  queries=["srv/*/*/status", "srv/matcher/*/*", "srv/motions/*/*"], watches=True)
+
+
 def spec_service(spec) -> tuple[str, str, list[str]] | None:
     """``(service, id, argv)`` of a ``ServiceSpec`` that runs a service (None for the router and other
     commands): its declared liveliness token, else what ``sbd run`` would make of its command."""
@@ -285,8 +301,8 @@ def spec_service(spec) -> tuple[str, str, list[str]] | None:
 
 def graph_services(profiles: Iterable[str] = ("sim", "hardware", "arm"),
                    specs: Iterable | None = None) -> list[tuple[str, str, list[str]]]:
-    """``(service, id, argv)`` of every service of the graph's ``profiles`` (or of ``specs``), and the
-    dashboard; one per identity."""
+    """``(service, id, argv)`` of every service of the graph's ``profiles`` (or of ``specs``), the dashboard
+    and the operator's tools; one per identity."""
     from sbd import graph
 
     if specs is None:
@@ -297,6 +313,7 @@ def graph_services(profiles: Iterable[str] = ("sim", "hardware", "arm"),
         if found is not None:
             out.setdefault(identity(found[0], found[1]), found)
     out.setdefault(DASHBOARD, (DASHBOARD, DASHBOARD, []))
+    out.setdefault(OPERATOR, (OPERATOR, OPERATOR, []))
     return list(out.values())
 
 
@@ -437,13 +454,18 @@ def options_for(service: str, argv: Sequence[str]) -> tuple[type, CommonOptions,
         raise ConfigError(f"option 'security' in {source}: expected a table, got {type(table).__name__}")
     sec = config.from_mapping(SecurityOptions, table, source, prefix="security.")
     sec = config.from_mapping(SecurityOptions, {**vars(sec), **own})
-    explicit_mode = "mode" in cli or "mode" in file_values
-    if sec.enabled and not explicit_mode:
+    return cls, _build_secure(cls.Options, cli, file_values or None, source, sec.enabled, sec.tls is not None), sec
+
+
+def _build_secure(cls: type[O], cli: dict, file_values: dict | None, source: str, secure: bool, tls: bool) -> O:
+    """``config.build``, where secure mode is client mode: no ``--mode`` (flag or file) means client, and
+    ``--mode peer`` with TLS is refused (``PEER_REFUSED``)."""
+    if secure and "mode" not in cli and "mode" not in (file_values or {}):
         cli["mode"] = "client"
-    options = config.build(cls.Options, cli, file_values or None, source)
-    if sec.tls is not None and options.mode != "client":
+    options = config.build(cls, cli, file_values, source)
+    if tls and options.mode != "client":
         raise ConfigError(f"option 'mode': {PEER_REFUSED}")
-    return cls, options, sec
+    return options
 
 
 def credentials(sec: SecurityOptions, name: str) -> tuple[TlsConfig | None, UserPassword | None]:
@@ -451,6 +473,40 @@ def credentials(sec: SecurityOptions, name: str) -> tuple[TlsConfig | None, User
     tls = tls_for(sec.tls, name, sec.verify_name) if sec.tls is not None else None
     usrpwd = UserPassword(sec.auth_user or name, read_password(sec.password_file)) if sec.password_file else None
     return tls, usrpwd
+
+
+# -- the operator's tools: --tls DIR -----------------------------------------------------------------------
+class _OperatorTls(argparse.Action):
+    """``--tls DIR``: from here on every bus this process opens is the operator's (``DIR/operator.crt``, mutual
+    TLS, client mode); a missing certificate is a usage error naming the file and the ``init`` that makes it."""
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, value: object,
+                 option_string: str | None = None) -> None:
+        try:
+            use_security(tls_for(str(value), OPERATOR))
+        except SecurityError as exc:
+            raise argparse.ArgumentError(self, str(exc)) from None
+        setattr(namespace, self.dest, value)
+
+
+def add_operator_tls(parser: argparse.ArgumentParser) -> None:
+    """``--tls DIR`` on a tool of the lab operator (``sbd status``, ``data``, ``programs``, ``record``, ``demo``):
+    secure mode with the operator's identity (docs/SECURITY.md §3); ``args.tls`` is DIR, or None."""
+    parser.add_argument("--tls", metavar="DIR", action=_OperatorTls, default=None,
+                        help="secure mode: mutual TLS as the lab operator, with DIR/operator.crt (sbd security "
+                             "init --dir DIR); client mode only")
+
+
+def parse_tool(cls: type[O], argv: Sequence[str], prog: str, description: str | None = None) -> O:
+    """``config.parse`` for a tool built on ``CommonOptions`` (``sbd record``), with ``--tls DIR`` (the
+    operator's identity; secure mode is client mode)."""
+    parser = argparse.ArgumentParser(prog=prog, description=description)
+    config.add_arguments(parser, cls)
+    add_operator_tls(parser)
+    cli = vars(parser.parse_args(list(argv)))
+    tls = cli.pop("tls") is not None
+    file_values = config.load_toml(cli["config"]) if cli.get("config") else None
+    return _build_secure(cls, cli, file_values, cli.get("config", ""), tls, tls)
 
 
 # -- the command ----------------------------------------------------------------------------------------------

@@ -4,7 +4,8 @@ from __future__ import annotations
 import argparse
 import json
 
-from common.bus import Bus, BusConfig
+from common.bus import PEER_REFUSED, Bus, BusConfig
+from sbd import security
 from sbd.router import DEFAULT_ENDPOINT
 
 
@@ -40,7 +41,10 @@ def main(argv: list[str]) -> int:
                         help=f"router or peer to ask (default {DEFAULT_ENDPOINT})")
     parser.add_argument("--timeout", type=float, default=1.0)
     parser.add_argument("--json", action="store_true", help="print the replies as JSON")
+    security.add_operator_tls(parser)
     args = parser.parse_args(argv)
+    if args.tls is not None and args.mode == "peer":
+        parser.error(PEER_REFUSED)
     with Bus(BusConfig(session=args.session, mode=args.mode, connect=args.connect or [DEFAULT_ENDPOINT])) as bus:
         rows = collect(bus, args.timeout)
     if args.json:

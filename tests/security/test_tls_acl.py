@@ -16,11 +16,12 @@ from cryptography.hazmat.primitives import serialization
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
 from common.bus import PEER_REFUSED, Bus, BusConfig, TlsConfig, zenoh_config
-from sbd import router, security
+from common.config import ConfigError
+from sbd import router, security, status
 from support import Collector, free_port, wait_for
 
 SERVICES = [("kinematics", "robot1", []), ("device", "robot1", []), ("tracker", "person", []),
-            ("ui-buttons", "box", []), ("dashboard", "dashboard", [])]
+            ("ui-buttons", "box", []), ("dashboard", "dashboard", []), ("operator", "operator", [])]
 NAMES = [security.identity(s, i) for s, i, _ in SERVICES]
 RETRY_S = 0.5  # tries span this: several times Zenoh's 100 ms pause after a failed handshake
 
@@ -143,6 +144,53 @@ def test_only_the_kinematics_puts_cmd_and_only_the_device_receives_it(lab):
     assert sorted(m["t"] for m in at_device.messages) == [3.0, 4.0]
     # the tracker's subscription to cmd/* is denied: it holds only its own forgeries, delivered locally
     assert sorted(m["t"] for m in at_tracker.messages) == [1.0, 2.0]
+
+
+def test_the_operator_reads_status_and_says_the_mode_but_cannot_command(lab):
+    """The lab operator's tools (``sbd status``, ``sbd demo``, docs/SECURITY.md §3): ``status.collect`` lists the
+    device with its status reply, a mode the operator puts reaches the device, and it reads ``cmd/*`` (every
+    stream); its own ``cmd/robot1``, put or published, never reaches the device, while the kinematics' does."""
+    device, kinematics, operator = lab.bus("device-robot1"), lab.bus("kinematics-robot1"), lab.bus(security.OPERATOR)
+    device.queryable(device.keys.srv("device", "robot1", "status"), lambda req: {"mode": "idle"})
+    device.alive_token("device", "robot1")
+    modes, at_device, at_operator = Collector(), Collector(), Collector()
+    device.subscribe("mode", modes)
+    device.subscribe("cmd", at_device, "robot1")
+    operator.subscribe("cmd", at_operator, "*")
+    rows = wait_for(lambda: status.collect(operator, timeout=0.5), 5.0, "the device in sbd status")
+    assert rows == [{"service": "device", "id": "robot1", "mode": "idle"}]
+    forged, mode_pub = operator.publisher("cmd", "robot1"), operator.publisher("mode")
+    cmd_pub = kinematics.publisher("cmd", "robot1")
+    for pub in (forged, mode_pub, cmd_pub):
+        wait_for(lambda: pub.matched, 5.0, "the subscriptions announced to the publishers")
+    forged.put({"t": 1.0, "kind": "stop"})
+    operator.session.put(operator.keys.cmd("robot1"), forged._encode({"t": 2.0, "kind": "stop"}))
+    mode_pub.put({"t": 1.0, "mode": "record"})  # after the forgeries, on the same link
+    cmd_pub.put({"t": 3.0, "kind": "stop"})
+    modes.wait(1, where=lambda m: m["mode"] == "record")
+    at_device.wait(1, where=lambda m: m["t"] == 3.0)
+    at_operator.wait(1, where=lambda m: m["t"] == 3.0)  # the kinematics' command, through the router
+    assert [m["t"] for m in at_device.messages] == [3.0]
+
+
+def test_operator_tools_take_tls_as_the_operator(certs, tmp_path, capsys):
+    """``--tls DIR`` on a tool makes every later bus the operator's; a directory without ``operator.crt`` is a
+    usage error naming it; ``sbd record --tls`` is client mode and refuses ``--mode peer``."""
+    from common.bus import use_security
+    from sbd.record import RecordOptions
+
+    try:
+        options = security.parse_tool(RecordOptions, ["--tls", str(certs), "--out", "x.mcap"], "sbd record")
+        assert options.mode == "client" and BusConfig().tls.cert == str(certs / "operator.crt")
+        with pytest.raises(ConfigError, match="bypass the router's access control"):
+            security.parse_tool(RecordOptions, ["--tls", str(certs), "--mode", "peer", "--out", "x"], "sbd record")
+        shutil.copy(certs / "ca.crt", tmp_path / "ca.crt")  # a lab's directory without the operator's
+        with pytest.raises(SystemExit):
+            status.main(["--tls", str(tmp_path)])
+        assert f"argument --tls: no operator.crt in {tmp_path}" in capsys.readouterr().err
+    finally:
+        use_security()  # the process default back to plain for the other tests
+    assert BusConfig().tls is None
 
 
 def test_queries_and_liveliness_follow_the_graph(lab):
