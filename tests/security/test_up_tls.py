@@ -1,6 +1,7 @@
 """``sbd up --tls DIR``: the simulated graph over mutual TLS and the graph's access control, end to end — the
-teaching box pressed from the dashboard's identity, the matcher recording and playing, the kinematics' commands
-moving the simulated Create. The one process-spawning test of secure mode."""
+teaching box pressed by the lab operator's tools (the ``operator`` identity, as ``sbd demo --tls`` does), the
+matcher recording and playing, the kinematics' commands moving the simulated Create, ``sbd status`` listing every
+service. The one process-spawning test of secure mode."""
 from __future__ import annotations
 
 import subprocess
@@ -10,7 +11,7 @@ import time
 import pytest
 
 from common.bus import Bus, BusConfig
-from sbd import security
+from sbd import security, status
 from support import Collector, free_port, wait_for
 
 pytestmark = pytest.mark.slow  # sbd up: a router and six services as processes
@@ -30,7 +31,7 @@ def up(tmp_path):
     bus = None
     try:
         bus = Bus(BusConfig(mode="client", connect=[f"tls/127.0.0.1:{port}"],
-                            tls=security.tls_for(certs, security.DASHBOARD)))
+                            tls=security.tls_for(certs, security.OPERATOR)))
         yield bus, proc
     finally:
         if bus is not None:
@@ -77,3 +78,5 @@ def test_up_tls_runs_the_simulated_graph_end_to_end(up):
     poses.wait(1, timeout=15.0, where=moved)
     device = bus.query("sbd/default/srv/device/robot1/status", timeout=1.0)
     assert device and device[0][1]["commands"] > 0
+    rows = status.collect(bus)
+    assert {(r["service"], r["id"]) for r in rows} == SERVICES and not any("error" in r for r in rows)
