@@ -535,7 +535,9 @@ def main(argv: list[str]) -> int:
         print(f"{args.dir}/: ca.crt, {len(names)} certificates ({', '.join(names)}) and {ACL_FILE}\n"
               f"router:   sbd router --tls {args.dir} --acl {args.dir}/{ACL_FILE} --listen tls/0.0.0.0:7447\n"
               f"services: sbd run <service> --tls {args.dir} --connect tls/ROUTER:7447   (or: sbd up --tls "
-              f"{args.dir})\nkeep ca.key offline once every certificate is made")
+              f"{args.dir})\ntools:    sbd status|data|programs|record|demo --tls {args.dir} (the operator: "
+              f"reads everything, sets the mode, never commands a robot)\n"
+              f"keep ca.key offline once every certificate is made")
         return 0
     if args.what == "acl":
         services = graph_services(args.profile or ("sim", "hardware", "arm"))

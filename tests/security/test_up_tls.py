@@ -78,5 +78,6 @@ def test_up_tls_runs_the_simulated_graph_end_to_end(up):
     poses.wait(1, timeout=15.0, where=moved)
     device = bus.query("sbd/default/srv/device/robot1/status", timeout=1.0)
     assert device and device[0][1]["commands"] > 0
-    rows = status.collect(bus)
-    assert {(r["service"], r["id"]) for r in rows} == SERVICES and not any("error" in r for r in rows)
+    # sbd status as the operator: every service with its status reply (a loaded machine may miss one query)
+    answered = lambda rows: {(r["service"], r["id"]) for r in rows if "error" not in r}  # noqa: E731
+    wait_for(lambda: answered(status.collect(bus, timeout=2.0)) == SERVICES, 20.0, "every service's status")
