@@ -37,7 +37,7 @@ SOURCES: Registry[type] = Registry("--source", "sbd.sources", {
     "sim-puppet": "services.tracker.service:PuppetTracker",
     "replay": "services.tracker.replay:ReplayTracker",
     "aruco": "services.tracker.aruco:ArucoTracker",
-    "color": "services.tracker.color:ColorTracker",
+    "color": "services.tracker.body_markers:BodyColorTracker",  # the colour tracker, with --body (seed 004)
     "hand": "services.tracker.hand:HandTracker",
 })
 DRIVERS: Registry[type] = Registry("--driver", "sbd.drivers", {

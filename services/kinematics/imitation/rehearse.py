@@ -1,0 +1,91 @@
+"""Mental rehearsal (seed 004): an action performed on the body model, by the arm model's inverse kinematics and its
+forward kinematics, without commanding the robot (docs/IMITATION.md §4). Pure: no Zenoh.
+
+The path is played as the motions service plays a program and the kinematics service follows it: each point is
+the goal from its time on, and every tick (the kinematics' 40 Hz) one command steps toward the goal within the
+body's limits, integrating on the last command, as the kinematics does. The joints commanded are the body
+schema's prediction; their forward kinematics is the predicted path of the tool centre point. A stretch of ticks
+in which the model flags the goal unreachable (not there, and no progress) is reported with its times and how far
+the prediction stays from the goal.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from services.kinematics.arm import ArmModel
+
+RATE_HZ = 40.0    # the kinematics service's tick (services/kinematics/service.py)
+SETTLE_S = 0.5    # s rehearsed after the last point: the arm's time to reach it (our choice)
+
+
+@dataclass
+class Rehearsal:
+    """What the body model predicts for a path."""
+
+    t: np.ndarray             # (n,) s, the ticks
+    goal: np.ndarray          # (n, 3) m, the goal in force at each tick
+    predicted: np.ndarray     # (n, 3) m, the TCP by forward kinematics of each tick's command
+    joints: np.ndarray        # (n, joints) rad, each tick's command (wire order)
+    unreachable: list[tuple[float, float, float]]  # (t0, t1, largest distance m) of each unreachable stretch
+
+    @property
+    def error(self) -> np.ndarray:
+        return np.linalg.norm(self.predicted - self.goal, axis=1)
+
+    @property
+    def reachable(self) -> bool:
+        return not self.unreachable
+
+    def summary(self) -> dict:
+        """The figures a status or a reply carries (no arrays)."""
+        err = self.error
+        return {"ticks": int(len(self.t)), "duration_s": float(self.t[-1]) if len(self.t) else 0.0,
+                "reachable": self.reachable, "max_error_m": float(err.max()) if len(err) else 0.0,
+                "unreachable": [[round(a, 3), round(b, 3), round(d, 5)] for a, b, d in self.unreachable]}
+
+
+def rehearse(model: ArmModel, times: Sequence[float], points: Sequence[Sequence[float]],
+             start: Sequence[float] | None = None, rate_hz: float = RATE_HZ, settle_s: float = SETTLE_S) -> Rehearsal:
+    """Rehearse the effector path ``points`` (m, base frame) at ``times`` (s from 0) from the joints ``start``
+    (wire order; default the body's rest pose). The model is reset before and after: its last command is not the
+    robot's."""
+    t_in = np.asarray(times, dtype=float)
+    p_in = np.asarray(points, dtype=float).reshape(-1, 3)
+    if len(t_in) != len(p_in) or len(t_in) == 0:
+        raise ValueError(f"points: expected one point per time, got {len(p_in)} points for {len(t_in)} times")
+    dt = 1.0 / rate_hz
+    n = int(math.ceil((t_in[-1] + settle_s) / dt)) + 1
+    ticks = np.arange(n) * dt
+    q = np.array(model.rest if start is None else start, dtype=float)
+    model.reset()
+    goal, pred, joints, flags = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, len(q))), np.zeros(n, bool)
+    dist = np.zeros(n)
+    k = 0
+    try:
+        for i, now in enumerate(ticks):
+            while k + 1 < len(t_in) and t_in[k + 1] <= now + 1e-9:
+                k += 1
+            target = {"kind": "effector", "position": p_in[k].tolist()}
+            cmd = model.command(target, q, dt)
+            q = np.array(cmd.position)
+            joints[i], goal[i] = q, p_in[k]
+            pred[i] = model.fk(q)[0]
+            flags[i], dist[i] = model.unreachable, model.distance_m
+    finally:
+        model.reset()
+    stretches = []
+    i = 0
+    while i < n:
+        if flags[i]:
+            j = i
+            while j + 1 < n and flags[j + 1]:
+                j += 1
+            stretches.append((float(ticks[i]), float(ticks[j]), float(dist[i:j + 1].max())))
+            i = j + 1
+        else:
+            i += 1
+    return Rehearsal(ticks, goal, pred, joints, stretches)
