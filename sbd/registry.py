@@ -60,6 +60,7 @@ SERVICES: Registry[type | Chosen] = Registry("service", "sbd.services", {
     "foxglove": "services.dashboard.foxglove_service:FoxgloveBridge",
     "motions": "services.motions.service:MotionsService",
     "touch": "services.motions.touch.service:TouchService",
+    "imitate": "services.kinematics.imitation.service:ImitateService",
     "signs": "services.ui_buttons.signs:SignsService",
 })
 

@@ -9,15 +9,22 @@ elbow, magenta wrist: the simulated demonstrator's, ``body_synthetic``). A body 
 reference points given x to the camera's right, y up), and each point is ``[x, y, 0]`` on it. A marker not seen
 in a frame is left out of that frame's message, never guessed; status ``body_lost`` counts, per part, the frames
 it was missing from. Without ``--body`` this is the colour tracker as it was.
+
+Each body marker is looked for first in a window around where it was in the last frame (``--window`` px a side;
+``track_markers``), then, if not there, in the whole frame: a body's markers move a few pixels a frame, and five
+small windows cost a tenth of five searches of the whole frame (the frame-to-command latency, docs/IMITATION.md
+§6). A window finds the blob nearest the marker's track, where the whole frame would find the largest.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 from common.config import ConfigError, option
-from services.tracker.color import ColorOptions, ColorTracker
-from services.tracker.color_detect import HsvRangeError, parse_color_markers
 from services.tracker.camera import Frame
+from services.tracker.color import ColorOptions, ColorTracker
+from services.tracker.color_detect import HsvRange, HsvRangeError, detect_colors, parse_color_markers
 
 #: the parts of a demonstrator's body that wear a marker (seed 004), the names the correspondence reads
 #: (docs/IMITATION.md §1)
@@ -32,6 +39,8 @@ class BodyColorOptions(ColorOptions):
     body: list[str] = option([], "body parts that wear a marker (seed 004: head,neck,shoulder,elbow,wrist): "
                                  "publishes them in metres on points/<entity> (needs --calibration); a part "
                                  "without --markers takes its default colour", metavar="PART,...")
+    window: int = option(64, "px: the side of the window a body marker is first looked for in, around where it "
+                             "was (0: the whole frame every time)", ge=0)
 
     def validate(self) -> None:
         if self.body:
@@ -54,6 +63,32 @@ class BodyColorOptions(ColorOptions):
         super().validate()
 
 
+def track_markers(image: np.ndarray, ranges: dict[str, HsvRange], last: dict[str, tuple[float, float]],
+                  window: int, min_area: int = 20) -> dict[str, tuple[float, float]]:
+    """Each marker's blob centroid (px), looked for in the ``window``-px square around its ``last`` position
+    first, then in the whole frame; markers found nowhere are left out. A window's blob counts when its centroid
+    is at least a quarter window from the window's edges (a marker up to that radius is then whole in it)."""
+    found: dict[str, tuple[float, float]] = {}
+    h, w = image.shape[:2]
+    half, margin = window // 2, window // 4
+    for name, r in ranges.items():
+        at = last.get(name)
+        if at is None or window <= 0:
+            continue
+        x0, y0 = max(0, int(at[0]) - half), max(0, int(at[1]) - half)
+        x1, y1 = min(w, int(at[0]) + half + 1), min(h, int(at[1]) + half + 1)
+        if x1 - x0 < 3 or y1 - y0 < 3:
+            continue
+        hit = detect_colors(image[y0:y1, x0:x1], {name: r}, min_area).get(name)
+        # a centroid near the window's edge may be of a blob the edge cuts: the whole frame decides then
+        if hit is not None and margin <= hit[0] <= x1 - x0 - 1 - margin and margin <= hit[1] <= y1 - y0 - 1 - margin:
+            found[name] = (hit[0] + x0, hit[1] + y0)
+    rest = {n: r for n, r in ranges.items() if n not in found}
+    if rest:
+        found.update(detect_colors(image, rest, min_area))
+    return found
+
+
 class BodyColorTracker(ColorTracker):
     """Coloured blobs → ``points/<entity>``; with ``--body``, a demonstrator's body markers in metres."""
 
@@ -62,9 +97,25 @@ class BodyColorTracker(ColorTracker):
     def __init__(self, options: BodyColorOptions) -> None:
         super().__init__(options)
         self.body_lost = {p: 0 for p in options.body}
+        self.last: dict[str, tuple[float, float]] = {}
 
     def process(self, frame: Frame) -> bool:
-        published = super().process(frame)
+        if not self.options.body:
+            return super().process(frame)
+        found = track_markers(frame.image, self.ranges, self.last, self.options.window, self.options.min_area)
+        self.last = found
+        self.missing = [n for n in self.ranges if n not in found]
+        published = False
+        if found:
+            assert self.calibration is not None  # --body requires one
+            names = list(found)
+            plane = self.calibration.image_to_floor(np.array([found[n] for n in names], dtype=np.float64))
+            points = {n: [float(p[0]), float(p[1]), 0.0] for n, p in zip(names, plane) if np.all(np.isfinite(p))}
+            for name in points:
+                self.seen[name] += 1
+            if points:
+                self.pub.put({"t": frame.t, "points": points})
+                published = True
         for part in self.missing:
             if part in self.body_lost:
                 self.body_lost[part] += 1

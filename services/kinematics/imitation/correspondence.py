@@ -45,15 +45,19 @@ class CorrespondenceError(ConfigError):
 class CorrespondenceConfig:
     """How a demonstrator's wrist becomes the arm's effector target."""
 
-    origin: tuple[float, ...] = option((0.2, 0.0, 0.16), "m, base frame: where the demonstrator's shoulder lands "
-                                       "(default: the SO-101's drawing plane, docs/IMITATION.md §2)")
-    reach: float = option(0.12, "m: the robot's reach in its drawing plane, what the demonstrator's arm length "
-                                "scales to (default: the SO-101's, docs/IMITATION.md §2)", gt=0)
+    # the SO-101's shoulder-lift axis is 0.117 m above its base; carried forward to x = 0.22 m, the middle of its
+    # comfortable reach (docs/HANDS.md §4's box), the plane it draws in
+    origin: tuple[float, ...] = option((0.22, 0.0, 0.117), "m, base frame: where the demonstrator's shoulder "
+                                       "lands (default: the SO-101's shoulder in its drawing plane)")
+    # our choice: an arm stretched sideways maps 0.2 m from the shoulder, where the SO-101 still reaches in that
+    # plane (the letters a person writes in front of the chest land within ~0.12 m of it; docs/IMITATION.md §2)
+    reach: float = option(0.2, "m: the robot's reach in its drawing plane, what the demonstrator's arm length "
+                               "scales to", gt=0)
     mirror: bool = option(True, "the robot moves as the person's mirror image (seed 004); off: as their double")
     window: int = option(90, "frames the body's proportion (arm over head-neck) is a median of (3 s at 30 fps; "
                              "our choice)", ge=1)
-    head_window: int = option(9, "frames the head-neck length is a median of (0.3 s at 30 fps: quicker than a "
-                                 "step; our choice)", ge=1)
+    head_window: int = option(5, "frames the head-neck length is a median of (our choice: at 30 fps it lags two "
+                                 "frames, 2.5 mm of a letter while a person steps back 60% in a second)", ge=1)
     hold_s: float = option(0.5, "s a length measured in an earlier frame stands in for one not seen now", gt=0)
 
     def __post_init__(self) -> None:

@@ -89,3 +89,15 @@ def rehearse(model: ArmModel, times: Sequence[float], points: Sequence[Sequence[
         else:
             i += 1
     return Rehearsal(ticks, goal, pred, joints, stretches)
+
+
+def path_distance(points: np.ndarray, path: np.ndarray) -> np.ndarray:
+    """Each of ``points``' distance to the polyline ``path`` (both (n, 3), m): how far apart two paths are as
+    shapes, whatever the timing along them (a servo's lag moves a point along its path, not off it)."""
+    p = np.asarray(points, dtype=float)[:, None, :]
+    a, b = np.asarray(path, dtype=float)[:-1][None], np.asarray(path, dtype=float)[1:][None]
+    if a.shape[1] == 0:
+        return np.linalg.norm(p[:, 0] - np.asarray(path, float)[0], axis=1)
+    ab = b - a
+    s = np.clip(((p - a) * ab).sum(-1) / np.maximum((ab * ab).sum(-1), 1e-18), 0.0, 1.0)
+    return np.linalg.norm(p - (a + s[..., None] * ab), axis=-1).min(axis=1)

@@ -1,0 +1,258 @@
+"""``sbd bench imitation [--json] [--people 5] [--letters e,s,a,o,c,z] [--seed 1]``: the simulated demonstrator
+writes letters in the air, each person differently (size, slant, speed, arm length), through the synthetic
+camera → body-marker detection → correspondence → arm model → simulated SO-101, on simulated time; each
+demonstration is learnt (smoothed, matched against the movement library, added or merged), rehearsed on the body
+model, then performed (docs/IMITATION.md §6).
+
+The chain is the services' own code without the bus: the colour tracker's detection (``detect_colors`` and the
+plane calibration), the correspondence (``services/kinematics/imitation``), the arm model as the kinematics
+service runs it (a goal held, one command per 40 Hz tick), the sim-arm device's ``BodySim``, the motions service's
+``smooth`` edit and movement ``Library``. Figures:
+
+- tracking RMSE: the performed path against the learnt demonstration (the program's point in force at each tick),
+  per movement, while the program plays (goal ≤ 5 mm on every reachable one);
+- the library after all demonstrations: movements, and the demonstrations matched to their own letter (the first
+  of a letter added as new, every later one merged into it; goal: one movement per letter, all matched, with the
+  threshold the library chooses itself);
+- rehearsal: the path the body model predicts against the one performed, as paths (each performed point's
+  distance to the predicted polyline: the servos' lag moves the arm along its path, not off it; goal ≤ 2 mm at
+  most, every movement), and the same at equal times;
+- latency from a marker frame to the joint command: the frame's processing (detection, correspondence, one
+  solve; thread CPU time, as ``sbd bench ik`` counts) plus the wait for the kinematics' next 40 Hz tick, on the
+  simulated clock (goal p99 ≤ 30 ms).
+
+``--json`` prints ``{"tracking_rmse_m", "library": {"movements", "matched", "demonstrations"}, "rehearsal_m",
+"latency_ms": {"p50", "p99"}, ...}`` as its last line. FAIL and exit 1 when a goal is not met.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from bodies import load_body
+from common.timing import percentiles_ms
+from services.devices.sim.mujoco_sim import BodySim
+from services.kinematics.arm import ArmModel, ArmProfile
+from services.kinematics.imitation.correspondence import Correspondence, CorrespondenceConfig
+from services.kinematics.imitation.rehearse import RATE_HZ, path_distance, rehearse
+from services.motions.library import Library
+from services.motions.program import apply_edit, parse_program
+from services.tracker import body_synthetic as bs
+from services.tracker.body_markers import DEFAULT_HSV, BodyColorOptions, track_markers
+from services.tracker.color_detect import parse_color_markers
+
+FPS = 30.0
+MAX_RMSE_M, MAX_REHEARSAL_M, MAX_P99_MS = 0.005, 0.002, 30.0
+WINDOW_PX = BodyColorOptions.window  # the tracker's default search window
+LEAD_IN_S = 2.0     # s the arm is given to reach a program's first point before it plays (as sbd bench ik)
+
+
+@dataclass
+class Chain:
+    """The parts of the imitation chain, built once."""
+
+    body: object = field(default_factory=lambda: load_body("so101"))
+    camera: bs.PlaneCamera = field(default_factory=bs.PlaneCamera)
+    config: CorrespondenceConfig = field(default_factory=CorrespondenceConfig)
+
+    def __post_init__(self) -> None:
+        self.calibration = self.camera.calibration()
+        self.ranges = parse_color_markers([f"{k}:{v}" for k, v in DEFAULT_HSV.items()])
+        self.model = ArmModel(ArmProfile(body=self.body))
+        self.last: dict[str, tuple[float, float]] = {}
+
+    def points(self, image: np.ndarray) -> dict[str, list[float]]:
+        """The body-marker tracker's ``points`` of one frame (``BodyColorTracker.process``)."""
+        found = self.last = track_markers(image, self.ranges, self.last, WINDOW_PX)
+        names = list(found)
+        if not names:
+            return {}
+        plane = self.calibration.image_to_floor(np.array([found[n] for n in names]))
+        return {n: [float(p[0]), float(p[1]), 0.0] for n, p in zip(names, plane) if np.all(np.isfinite(p))}
+
+
+def imitate(chain: Chain, demo: bs.Demonstration, seed: int, noise_px: float = 0.7,
+            hidden=None) -> dict:
+    """Live imitation on simulated time: frames at 30 fps through the chain, the simulated arm following the
+    mapped wrist at the kinematics' tick. Returns the mapped demonstration, the arm's path and the latencies."""
+    corr = Correspondence(chain.config)
+    chain.last = {}
+    sim = BodySim(chain.body, touch=False)
+    model, dt = chain.model, 1.0 / RATE_HZ
+    model.reset()
+    goal = None
+    mapped_t, mapped_p, true_p, latency, compute, arm = [], [], [], [], [], []
+    next_tick = 0.0
+    pending: list[tuple[float, float]] = []   # (frame t, its compute s) waiting for a tick's command
+    for t, image, truth in bs.frames(demo, chain.camera, FPS, seed, noise_px, hidden):
+        while next_tick <= t + 1e-12:  # the kinematics' ticks before this frame
+            if goal is not None:
+                c0 = time.thread_time()
+                cmd = model.command(goal, sim.positions(), dt)
+                solve = time.thread_time() - c0
+                sim.command(dict(zip(cmd.name, cmd.position)), dict(zip(cmd.name, cmd.velocity)))
+                # the frames this tick's command answers: those processed by now (a frame whose processing ends
+                # after this tick is answered by the next one)
+                for ft, cs in [f for f in pending if f[0] + f[1] <= next_tick]:
+                    latency.append(next_tick - ft + solve)
+                    compute.append(cs + solve)
+                pending = [f for f in pending if f[0] + f[1] > next_tick]
+                arm.append((next_tick, *sim.effector()))
+            sim.step(dt)
+            next_tick += dt
+        c0 = time.thread_time()
+        m = corr.update(t, chain.points(image))
+        if m is not None:
+            goal = {"kind": "effector", "position": list(m.position)}
+            pending.append((t, time.thread_time() - c0))
+            mapped_t.append(t)
+            mapped_p.append(m.position)
+            true_p.append(corr.map(truth["wrist"] - truth["shoulder"], demo.person.arm_length / demo.depth(t)).position)
+    return {"t": np.array(mapped_t), "points": np.array(mapped_p), "truth": np.array(true_p),
+            "latency_s": latency, "compute_s": compute, "arm": np.array(arm), "counts": dict(corr.counts)}
+
+
+def perform(chain: Chain, t: np.ndarray, points: np.ndarray) -> dict:
+    """Play a learnt path on the simulated arm as the motions service and the kinematics would (each point the
+    goal from its time on, one command a tick), after a lead-in to its first point; and rehearse it first, from
+    the joints the arm is at when it starts."""
+    model, dt = chain.model, 1.0 / RATE_HZ
+    sim = BodySim(chain.body, touch=False)
+    model.reset()
+    first = {"kind": "effector", "position": points[0].tolist()}
+    for _ in range(int(LEAD_IN_S / dt)):
+        cmd = model.command(first, sim.positions(), dt)
+        sim.command(dict(zip(cmd.name, cmd.position)), dict(zip(cmd.name, cmd.velocity)))
+        sim.step(dt)
+    start = sim.positions()
+    plan = rehearse(model, t, points, start)
+    model.reset()
+    performed = []
+    for i, now in enumerate(plan.t):
+        cmd = model.command({"kind": "effector", "position": plan.goal[i].tolist()}, sim.positions(), dt)
+        sim.command(dict(zip(cmd.name, cmd.position)), dict(zip(cmd.name, cmd.velocity)))
+        sim.step(dt)
+        performed.append(sim.effector())
+    performed = np.array(performed)
+    # tick i's command is reached one tick later: compare the arm after tick i with the goal of tick i
+    during = plan.t <= t[-1]
+    err = np.linalg.norm(performed - plan.goal, axis=1)[during]
+    apart = path_distance(performed, plan.predicted)
+    lag = np.linalg.norm(performed - plan.predicted, axis=1)   # at the same tick: the servos' lag included
+    return {"rmse_m": float(np.sqrt(np.mean(err ** 2))), "max_m": float(err.max()),
+            "rehearsal_max_m": float(apart.max()), "rehearsal_rms_m": float(np.sqrt(np.mean(apart ** 2))),
+            "rehearsal_same_tick_max_m": float(lag.max()),
+            "reachable": plan.reachable, "unreachable": plan.summary()["unreachable"],
+            "performed": performed, "predicted": plan.predicted, "goal": plan.goal}
+
+
+def learn(library: Library, name: str, t: np.ndarray, points: np.ndarray) -> tuple[str, str, np.ndarray]:
+    """The motions service's path for a demonstration: a program, its ``smooth`` edit, ``library_add``."""
+    prog = parse_program({"name": name, "kind": "effector", "t": (t - t[0]).tolist(), "points": points.tolist()})
+    smooth = apply_edit(prog, "smooth")
+    action, movement, _ = library.learn(name, smooth.points)
+    return action, movement.name, smooth.points
+
+
+def run_bench(people: int = 5, letters: Sequence[str] = bs.LETTERS, seed: int = 1,
+              noise_px: float = 0.7) -> dict:
+    chain = Chain()
+    library = Library()
+    demos = []
+    for k, variation in enumerate(bs.variations(seed, people)):
+        for j, letter in enumerate(letters):   # each person writes every letter: the library sees them mixed
+            demo = bs.Demonstration(letter, **variation)
+            live = imitate(chain, demo, seed * 1000 + k * 10 + j, noise_px)
+            action, movement, smooth = learn(library, letter, live["t"], live["points"])
+            perf = perform(chain, live["t"] - live["t"][0], smooth)
+            noise = np.linalg.norm(live["points"] - live["truth"], axis=1)
+            smooth_err = np.linalg.norm(smooth - live["truth"], axis=1)
+            demos.append({"letter": letter, "person": k, "action": action, "movement": movement,
+                          "own": movement == letter, "frames": int(len(live["t"])),
+                          "mapped_noise_rms_m": float(np.sqrt(np.mean(noise ** 2))),
+                          "smoothed_rms_m": float(np.sqrt(np.mean(smooth_err ** 2))),
+                          "latency_s": live["latency_s"], "compute_s": live["compute_s"],
+                          **{k2: v for k2, v in perf.items() if k2 not in ("performed", "predicted", "goal")}})
+    reach = [d for d in demos if d["reachable"]]
+    latency = percentiles_ms([s for d in demos for s in d.pop("latency_s")])
+    compute = percentiles_ms([s for d in demos for s in d.pop("compute_s")])
+    return {"tracking_rmse_m": max((d["rmse_m"] for d in reach), default=float("nan")),
+            "library": {"movements": len(library.movements), "matched": sum(d["own"] for d in demos),
+                        "demonstrations": len(demos), "threshold": library.chosen_threshold(),
+                        "names": [m.name for m in library.movements], "counts": [m.count for m in library.movements]},
+            "rehearsal_m": max(d["rehearsal_max_m"] for d in demos),
+            "latency_ms": {"p50": latency["p50_ms"], "p99": latency["p99_ms"]},
+            "compute_ms": {"p50": compute["p50_ms"], "p99": compute["p99_ms"]},
+            "letters": list(letters), "people": people, "reachable": len(reach), "demos": demos,
+            "noise_px": noise_px, "load": round(os.getloadavg()[0], 2), "cores": os.cpu_count()}
+
+
+def goals(r: dict) -> list[tuple[str, bool]]:
+    lib = r["library"]
+    n_letters = len(r["letters"])
+    return [(f"tracking RMSE {r['tracking_rmse_m'] * 1e3:.2f} mm (worst reachable movement) <= "
+             f"{MAX_RMSE_M * 1e3:g} mm", r["tracking_rmse_m"] <= MAX_RMSE_M),
+            (f"library: {lib['movements']} movements == {n_letters}", lib["movements"] == n_letters),
+            (f"library: {lib['matched']}/{lib['demonstrations']} matched to their own letter",
+             lib["matched"] == lib["demonstrations"]),
+            (f"rehearsal: predicted vs performed {r['rehearsal_m'] * 1e3:.2f} mm at most <= "
+             f"{MAX_REHEARSAL_M * 1e3:g} mm", r["rehearsal_m"] <= MAX_REHEARSAL_M),
+            (f"latency frame -> joint command p99 {r['latency_ms']['p99']:.1f} ms <= {MAX_P99_MS:g} ms",
+             r["latency_ms"]["p99"] <= MAX_P99_MS)]
+
+
+def format_report(r: dict) -> str:
+    lib = r["library"]
+    lines = [f"imitation: {r['people']} simulated demonstrators x {len(r['letters'])} letters "
+             f"({' '.join(r['letters'])}), synthetic camera at {FPS:g} fps with {r['noise_px']:g} px marker noise, "
+             f"SO-101 at {RATE_HZ:g} Hz on simulated time (load {r['load']:g} on {r['cores']} cores)"]
+    for d in r["demos"]:
+        lines.append(f"  person {d['person']} {d['letter']:>5s}: {d['action']:6s} -> {d['movement']:5s} "
+                     f"track {d['rmse_m'] * 1e3:5.2f} mm (max {d['max_m'] * 1e3:5.2f})  rehearsal "
+                     f"{d['rehearsal_max_m'] * 1e3:4.2f} mm (same tick {d['rehearsal_same_tick_max_m'] * 1e3:4.2f})  mapped noise {d['mapped_noise_rms_m'] * 1e3:4.2f} -> "
+                     f"smoothed {d['smoothed_rms_m'] * 1e3:4.2f} mm"
+                     f"{'' if d['reachable'] else '  unreachable ' + str(d['unreachable'])}")
+    lines.append(f"  library: {lib['movements']} movements {dict(zip(lib['names'], lib['counts']))}, threshold "
+                 f"{lib['threshold']:.4f} (chosen by the library)")
+    lines.append(f"  latency frame -> command: p50 {r['latency_ms']['p50']:.1f} ms  p99 {r['latency_ms']['p99']:.1f}"
+                 f" ms (the frame's processing alone: p50 {r['compute_ms']['p50']:.1f}  p99 "
+                 f"{r['compute_ms']['p99']:.1f} ms CPU; the rest is the wait for the kinematics' tick)")
+    lines += [f"  goal: {what}: {'ok' if met else 'FAIL'}" for what, met in goals(r)]
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] = ()) -> int:
+    p = argparse.ArgumentParser(prog="sbd bench imitation", description=__doc__.split("\n\n")[0])
+    p.add_argument("--people", type=int, default=5, help="demonstrators, each writing every letter (default 5)")
+    p.add_argument("--letters", default=",".join(bs.LETTERS), help="letters (default e,s,a,o,c,z)")
+    p.add_argument("--seed", type=int, default=1, help="seed of the demonstrators and the noise (default 1)")
+    p.add_argument("--noise-px", type=float, default=0.7, help="marker noise, px (default 0.7)")
+    p.add_argument("--json", action="store_true", help="print the figures as one JSON object, last")
+    a = p.parse_args(list(argv))
+    letters = [s.strip() for s in a.letters.split(",") if s.strip()]
+    unknown = [s for s in letters if s not in bs.STROKES]
+    if unknown or a.people < 1:
+        p.error(f"--letters: unknown {unknown[0]!r}; known: {', '.join(bs.STROKES)}" if unknown
+                else "--people: at least 1")
+    r = run_bench(a.people, letters, a.seed, a.noise_px)
+    failed = [what for what, met in goals(r) if not met]
+    print(format_report(r))
+    if failed:
+        print("sbd bench imitation: FAIL")
+    if a.json:
+        out = {k: v for k, v in r.items() if k != "demos"}
+        out["demos"] = [{k: v for k, v in d.items()} for d in r["demos"]]
+        print(json.dumps({**out, "goals_failed": failed}))
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    import sys
+    raise SystemExit(main(sys.argv[1:]))
