@@ -4,9 +4,11 @@ forward kinematics, without commanding the robot (docs/IMITATION.md §4). Pure: 
 The path is played as the motions service plays a program and the kinematics service follows it: each point is
 the goal from its time on, and every tick (the kinematics' 40 Hz) one command steps toward the goal within the
 body's limits, integrating on the last command, as the kinematics does. The joints commanded are the body
-schema's prediction; their forward kinematics is the predicted path of the tool centre point. A stretch of ticks
-in which the model flags the goal unreachable (not there, and no progress) is reported with its times and how far
-the prediction stays from the goal.
+schema's prediction; their forward kinematics is the predicted path of the tool centre point. Unreachable: a
+stretch of ticks in which the model flags the goal unreachable (not there, and no progress), or, once the arm has
+come onto the path (the lead-in from where it starts is not counted), the prediction is more than ``off_m`` from
+the goal (an unreachable goal the arm still strains toward); each is reported with its times and how far the
+prediction stays from the goal.
 """
 from __future__ import annotations
 
@@ -20,6 +22,7 @@ from services.kinematics.arm import ArmModel
 
 RATE_HZ = 40.0    # the kinematics service's tick (services/kinematics/service.py)
 SETTLE_S = 0.5    # s rehearsed after the last point: the arm's time to reach it (our choice)
+OFF_M = 0.01      # m off the goal that counts as not following (ours: a letter at 10 cm/s lags 3 mm)
 
 
 @dataclass
@@ -31,6 +34,7 @@ class Rehearsal:
     predicted: np.ndarray     # (n, 3) m, the TCP by forward kinematics of each tick's command
     joints: np.ndarray        # (n, joints) rad, each tick's command (wire order)
     unreachable: list[tuple[float, float, float]]  # (t0, t1, largest distance m) of each unreachable stretch
+    lead_in_s: float          # s until the prediction first came within OFF_M of its goal (inf: never)
 
     @property
     def error(self) -> np.ndarray:
@@ -44,12 +48,14 @@ class Rehearsal:
         """The figures a status or a reply carries (no arrays)."""
         err = self.error
         return {"ticks": int(len(self.t)), "duration_s": float(self.t[-1]) if len(self.t) else 0.0,
+                "lead_in_s": round(self.lead_in_s, 3) if math.isfinite(self.lead_in_s) else None,
                 "reachable": self.reachable, "max_error_m": float(err.max()) if len(err) else 0.0,
                 "unreachable": [[round(a, 3), round(b, 3), round(d, 5)] for a, b, d in self.unreachable]}
 
 
 def rehearse(model: ArmModel, times: Sequence[float], points: Sequence[Sequence[float]],
-             start: Sequence[float] | None = None, rate_hz: float = RATE_HZ, settle_s: float = SETTLE_S) -> Rehearsal:
+             start: Sequence[float] | None = None, rate_hz: float = RATE_HZ, settle_s: float = SETTLE_S,
+             off_m: float = OFF_M) -> Rehearsal:
     """Rehearse the effector path ``points`` (m, base frame) at ``times`` (s from 0) from the joints ``start``
     (wire order; default the body's rest pose). The model is reset before and after: its last command is not the
     robot's."""
@@ -77,6 +83,10 @@ def rehearse(model: ArmModel, times: Sequence[float], points: Sequence[Sequence[
             flags[i], dist[i] = model.unreachable, model.distance_m
     finally:
         model.reset()
+    on = np.flatnonzero(dist <= off_m)
+    lead_in = float(ticks[on[0]]) if len(on) else math.inf
+    if len(on):
+        flags |= (dist > off_m) & (ticks >= lead_in)
     stretches = []
     i = 0
     while i < n:
@@ -88,7 +98,7 @@ def rehearse(model: ArmModel, times: Sequence[float], points: Sequence[Sequence[
             i = j + 1
         else:
             i += 1
-    return Rehearsal(ticks, goal, pred, joints, stretches)
+    return Rehearsal(ticks, goal, pred, joints, stretches, lead_in)
 
 
 def path_distance(points: np.ndarray, path: np.ndarray) -> np.ndarray:
