@@ -77,6 +77,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(USAGE)
         return 0
     commands = _commands()
+    if args[0] == "demo" and "--imitate" in args[1:]:   # seed 004's demo (docs/IMITATION.md §6)
+        from common.plugins import load
+
+        commands["demo"] = load("sbd.bench.imitate:demo_main")
     if args[0] not in commands:
         print(f"sbd: unknown command {args[0]!r}\n\n{USAGE}", file=sys.stderr)
         return 2

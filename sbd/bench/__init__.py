@@ -15,6 +15,7 @@ BENCHES = {
     "motions": "sbd.bench.motions:main",
     "ik": "sbd.bench.ik:main",
     "touch": "sbd.bench.touch:main",
+    "imitation": "sbd.bench.imitate:main",
 }
 
 

@@ -41,8 +41,9 @@ from common.timing import percentiles_ms
 from services.devices.sim.mujoco_sim import BodySim
 from services.kinematics.arm import ArmModel, ArmProfile
 from services.kinematics.imitation.correspondence import Correspondence, CorrespondenceConfig
+from services.kinematics.imitation.learning import oversmoothed
 from services.kinematics.imitation.rehearse import RATE_HZ, path_distance, rehearse
-from services.motions.library import Library
+from services.motions.library import Library, features
 from services.motions.program import apply_edit, parse_program
 from services.tracker import body_synthetic as bs
 from services.tracker.body_markers import DEFAULT_HSV, BodyColorOptions, track_markers
@@ -153,12 +154,30 @@ def perform(chain: Chain, t: np.ndarray, points: np.ndarray) -> dict:
             "performed": performed, "predicted": plan.predicted, "goal": plan.goal}
 
 
-def learn(library: Library, name: str, t: np.ndarray, points: np.ndarray) -> tuple[str, str, np.ndarray]:
-    """The motions service's path for a demonstration: a program, its ``smooth`` edit, ``library_add``."""
+def learn(library: Library, name: str, t: np.ndarray, points: np.ndarray) \
+        -> tuple[str, str, np.ndarray, np.ndarray]:
+    """The imitate service's path for a demonstration, with the motions service's functions: a program, its
+    ``smooth`` edit (guarded), ``library_add``. Returns the action, the movement and the program's t and points."""
     prog = parse_program({"name": name, "kind": "effector", "t": (t - t[0]).tolist(), "points": points.tolist()})
     smooth = apply_edit(prog, "smooth")
+    if oversmoothed(prog.points, smooth.points):   # as the imitate service does (learning.py)
+        smooth = apply_edit(apply_edit(prog, "resample"), "smooth")
     action, movement, _ = library.learn(name, smooth.points)
-    return action, movement.name, smooth.points
+    return action, movement.name, smooth.t, smooth.points
+
+
+def separation(paths: dict[str, list[np.ndarray]]) -> dict:
+    """How well the library's grid features tell the letters apart: the largest squared feature distance between
+    two demonstrations of one letter against the smallest between two letters (the threshold must fall between
+    them for every demonstration to match its own letter)."""
+    f = {k: [features(p) for p in v] for k, v in paths.items()}
+    within = [float(((a - b) ** 2).sum()) for v in f.values() for i, a in enumerate(v) for b in v[i + 1:]]
+    names = list(f)
+    between = [(float(((a - b) ** 2).sum()), x, y) for i, x in enumerate(names) for y in names[i + 1:]
+               for a in f[x] for b in f[y]]
+    closest = min(between) if between else (float("nan"), "", "")
+    return {"within_max": max(within, default=float("nan")), "between_min": closest[0],
+            "closest_pair": [closest[1], closest[2]]}
 
 
 def run_bench(people: int = 5, letters: Sequence[str] = bs.LETTERS, seed: int = 1,
@@ -166,18 +185,21 @@ def run_bench(people: int = 5, letters: Sequence[str] = bs.LETTERS, seed: int = 
     chain = Chain()
     library = Library()
     demos = []
+    learnt: dict[str, list[np.ndarray]] = {}
     for k, variation in enumerate(bs.variations(seed, people)):
         for j, letter in enumerate(letters):   # each person writes every letter: the library sees them mixed
             demo = bs.Demonstration(letter, **variation)
             live = imitate(chain, demo, seed * 1000 + k * 10 + j, noise_px)
-            action, movement, smooth = learn(library, letter, live["t"], live["points"])
-            perf = perform(chain, live["t"] - live["t"][0], smooth)
-            noise = np.linalg.norm(live["points"] - live["truth"], axis=1)
-            smooth_err = np.linalg.norm(smooth - live["truth"], axis=1)
+            action, movement, st, smooth = learn(library, letter, live["t"], live["points"])
+            learnt.setdefault(letter, []).append(smooth)
+            perf = perform(chain, st, smooth)
+            noise = path_distance(live["points"], live["truth"])
+            smooth_err = path_distance(smooth, live["truth"])
             demos.append({"letter": letter, "person": k, "action": action, "movement": movement,
                           "own": movement == letter, "frames": int(len(live["t"])),
                           "mapped_noise_rms_m": float(np.sqrt(np.mean(noise ** 2))),
                           "smoothed_rms_m": float(np.sqrt(np.mean(smooth_err ** 2))),
+                          "smoothed_max_m": float(smooth_err.max()),
                           "latency_s": live["latency_s"], "compute_s": live["compute_s"],
                           **{k2: v for k2, v in perf.items() if k2 not in ("performed", "predicted", "goal")}})
     reach = [d for d in demos if d["reachable"]]
@@ -190,7 +212,7 @@ def run_bench(people: int = 5, letters: Sequence[str] = bs.LETTERS, seed: int = 
             "rehearsal_m": max(d["rehearsal_max_m"] for d in demos),
             "latency_ms": {"p50": latency["p50_ms"], "p99": latency["p99_ms"]},
             "compute_ms": {"p50": compute["p50_ms"], "p99": compute["p99_ms"]},
-            "letters": list(letters), "people": people, "reachable": len(reach), "demos": demos,
+            "features": separation(learnt), "letters": list(letters), "people": people, "reachable": len(reach), "demos": demos,
             "noise_px": noise_px, "load": round(os.getloadavg()[0], 2), "cores": os.cpu_count()}
 
 
@@ -216,11 +238,16 @@ def format_report(r: dict) -> str:
     for d in r["demos"]:
         lines.append(f"  person {d['person']} {d['letter']:>5s}: {d['action']:6s} -> {d['movement']:5s} "
                      f"track {d['rmse_m'] * 1e3:5.2f} mm (max {d['max_m'] * 1e3:5.2f})  rehearsal "
-                     f"{d['rehearsal_max_m'] * 1e3:4.2f} mm (same tick {d['rehearsal_same_tick_max_m'] * 1e3:4.2f})  mapped noise {d['mapped_noise_rms_m'] * 1e3:4.2f} -> "
-                     f"smoothed {d['smoothed_rms_m'] * 1e3:4.2f} mm"
+                     f"{d['rehearsal_max_m'] * 1e3:4.2f} mm (same tick {d['rehearsal_same_tick_max_m'] * 1e3:4.2f})  off the true "
+                     f"path: mapped {d['mapped_noise_rms_m'] * 1e3:4.2f}, smoothed {d['smoothed_rms_m'] * 1e3:4.2f} "
+                     f"(max {d['smoothed_max_m'] * 1e3:4.2f}) mm RMS"
                      f"{'' if d['reachable'] else '  unreachable ' + str(d['unreachable'])}")
     lines.append(f"  library: {lib['movements']} movements {dict(zip(lib['names'], lib['counts']))}, threshold "
                  f"{lib['threshold']:.4f} (chosen by the library)")
+    sep = r["features"]
+    lines.append(f"  grid features: within a letter up to {sep['within_max']:.4f}, between letters from "
+                 f"{sep['between_min']:.4f} ({' and '.join(sep['closest_pair'])}): "
+                 + ("separable" if sep["within_max"] < sep["between_min"] else "no threshold separates them"))
     lines.append(f"  latency frame -> command: p50 {r['latency_ms']['p50']:.1f} ms  p99 {r['latency_ms']['p99']:.1f}"
                  f" ms (the frame's processing alone: p50 {r['compute_ms']['p50']:.1f}  p99 "
                  f"{r['compute_ms']['p99']:.1f} ms CPU; the rest is the wait for the kinematics' tick)")
@@ -251,6 +278,72 @@ def main(argv: Sequence[str] = ()) -> int:
         out["demos"] = [{k: v for k, v in d.items()} for d in r["demos"]]
         print(json.dumps({**out, "goals_failed": failed}))
     return 1 if failed else 0
+
+
+DEMO_MOVEMENTS = ("e", "s", "line", "wave")   # seed 004's experiments: letters and paths
+
+
+def plot(path: str, name: str, demonstrated: np.ndarray, performed: np.ndarray, predicted: np.ndarray) -> None:
+    """The robot's drawing plane (y, z as the robot sees it: its left on the left): the demonstration as mapped
+    and learnt, the rehearsal's prediction, and what the arm performed."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(4.5, 4.5))
+    ax.plot(-demonstrated[:, 1] * 100, demonstrated[:, 2] * 100, "k-", lw=2.5, alpha=0.35, label="demonstrated (learnt)")
+    ax.plot(-predicted[:, 1] * 100, predicted[:, 2] * 100, "b:", lw=1.2, label="rehearsed")
+    ax.plot(-performed[:, 1] * 100, performed[:, 2] * 100, "r-", lw=1.0, label="performed (sim-arm)")
+    ax.set_xlabel("-y, cm (robot's right)")
+    ax.set_ylabel("z, cm")
+    ax.set_title(name)
+    ax.set_aspect("equal")
+    ax.legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def demo_main(argv: Sequence[str] = ()) -> int:
+    """``sbd demo --imitate [--headless] [--out DIR] [--seed N]``: one simulated demonstrator writes e and s and
+    draws two paths; each is imitated live, learnt (smoothed, into the library), rehearsed and performed on the
+    simulated arm; ``DIR`` (out/imitate) gets report.json and a picture per movement."""
+    import pathlib
+
+    p = argparse.ArgumentParser(prog="sbd demo --imitate", description=demo_main.__doc__.split("\n\n")[0])
+    p.add_argument("--headless", action="store_true", help="no window (the demo never opens one: accepted)")
+    p.add_argument("--out", default="out/imitate", help="where the report and the pictures go (out/imitate)")
+    p.add_argument("--seed", type=int, default=1, help="the demonstrator and the noise (default 1)")
+    a = p.parse_args([x for x in argv if x != "--imitate"])
+    out = pathlib.Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    chain, library = Chain(), Library()
+    person = bs.variations(a.seed, 1)[0]
+    report = {"movements": [], "seed": a.seed}
+    for j, name in enumerate(DEMO_MOVEMENTS):
+        demo = bs.Demonstration(name, **person)
+        live = imitate(chain, demo, a.seed * 100 + j)
+        action, movement, st, smooth = learn(library, name, live["t"], live["points"])
+        perf = perform(chain, st, smooth)
+        picture = out / f"{name}.png"
+        plot(str(picture), f"{name}: {action} -> {movement}", smooth, perf["performed"], perf["predicted"])
+        live_err = np.linalg.norm(live["arm"][:, 1:] - np.array([live["points"][max(0, np.searchsorted(
+            live["t"], t, side="right") - 1)] for t in live["arm"][:, 0]]), axis=1)
+        on = np.flatnonzero(live_err < 0.005)   # the arm starts at rest: from when it first joined the wrist
+        live_err = live_err[on[0]:] if len(on) else live_err
+        entry = {"name": name, "action": action, "movement": movement, "frames": int(len(live["t"])),
+                 "tracking_rmse_m": perf["rmse_m"], "rehearsal_m": perf["rehearsal_max_m"],
+                 "reachable": perf["reachable"], "unreachable": perf["unreachable"],
+                 "live_imitation_rmse_m": float(np.sqrt(np.mean(live_err ** 2))), "picture": str(picture)}
+        report["movements"].append(entry)
+        print(f"{name:5s} {action:6s} -> {movement:5s}  live {entry['live_imitation_rmse_m'] * 1e3:5.2f} mm  "
+              f"performed {perf['rmse_m'] * 1e3:5.2f} mm  rehearsal {perf['rehearsal_max_m'] * 1e3:4.2f} mm  "
+              f"{picture}")
+    report["library"] = {"movements": [m.name for m in library.movements], "threshold": library.chosen_threshold()}
+    (out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
+    print(f"library: {report['library']['movements']}; report: {out / 'report.json'}")
+    return 0
 
 
 if __name__ == "__main__":

@@ -80,9 +80,9 @@ def test_imitate_targets_each_frame_then_learns_it_and_record_learns_without_mov
     status = wait_for(lambda: (s := wait_status(bus, "imitate", "arm1")) and s["learnt"] and s, 10, "learnt")
     first = status["learnt"][0]
     assert first["action"] == "add" and first["frames"] == len(sent) and first["rehearsal"]["reachable"]
+    assert first["smoothing"] in ("smooth", "resample, smooth")
     program = bus.call(bus.keys.srv("motions", "arm1", "get"), {"name": first["program"]})
-    assert [e["edit"] for e in program["program"]["edits"]][-1] == "smooth" and program["current"] == 2
-    assert len(program["program"]["t"]) == len(sent)
+    assert [e["edit"] for e in program["program"]["edits"]][-1] == "smooth"
     # rehearse the stored program: predicted, without a target sent
     targets.clear()
     reply = bus.call(bus.keys.srv("imitate", "arm1", "rehearse"), {"name": first["program"]}, timeout=10)

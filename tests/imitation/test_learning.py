@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from services.kinematics.imitation.correspondence import Correspondence
+from services.kinematics.imitation.learning import noise_rms, oversmoothed
 from services.kinematics.imitation.rehearse import path_distance
 from services.motions.library import Library
 from services.motions.program import apply_edit, parse_program
@@ -34,6 +35,7 @@ def test_the_spline_keeps_the_shape_and_removes_injected_noise(letter):
     t, truth = mapped(letter)
     noisy = truth + np.random.default_rng(7).normal(0.0, NOISE_M, truth.shape) * [0, 1, 1]
     smooth = smoothed(t, noisy)
+    assert not oversmoothed(noisy, smooth)                          # the guard lets a good smoothing be
     before = np.sqrt(np.mean(np.sum((noisy - truth) ** 2, axis=1)))
     after = np.sqrt(np.mean(np.sum((smooth - truth) ** 2, axis=1)))
     assert after < 0.75 * before                                    # measured: the noise is reduced ...
@@ -47,6 +49,17 @@ def test_the_spline_keeps_an_s():
     t, truth = mapped("s", size=0.17, slant=0.18, duration=2.5)
     noisy = truth + np.random.default_rng(7).normal(0.0, NOISE_M, truth.shape) * [0, 1, 1]
     assert path_distance(smoothed(t, noisy), truth).max() < 3 * NOISE_M
+
+
+def test_the_guard_catches_the_oversmoothed_s_and_resampling_first_recovers_it():
+    t, truth = mapped("s", size=0.17, slant=0.18, duration=2.5)
+    noisy = truth + np.random.default_rng(7).normal(0.0, NOISE_M, truth.shape) * [0, 1, 1]
+    assert np.allclose(noise_rms(noisy)[1:], NOISE_M, rtol=0.25)    # the noise, measured from the path alone
+    prog = parse_program({"name": "demo", "kind": "effector", "t": t.tolist(), "points": noisy.tolist()})
+    assert oversmoothed(noisy, apply_edit(prog, "smooth").points)
+    again = apply_edit(apply_edit(prog, "resample"), "smooth")
+    assert not oversmoothed(apply_edit(prog, "resample").points, again.points)
+    assert path_distance(again.points, truth).max() < 4 * NOISE_M
 
 
 def test_a_letter_drawn_bigger_or_elsewhere_matches_itself():

@@ -7,7 +7,8 @@ a robot arm copies a demonstrator's arm (seed 004; docs/IMITATION.md §3).
   frame's capture time), which the kinematics (``--model arm``) follows;
 - in ``imitate`` and ``record`` the mapped path is recorded; when the mode is left it is learnt through the motions
   service (``srv/motions/<motions>/…``): ``put`` as the effector program ``imitation-<stamp>``, ``edit`` ``smooth``
-  (the cubic smoothing spline), rehearsed on the body model (``rehearse.py``), then ``library_add`` (a repeat of a
+  (the cubic smoothing spline; ``undo``, ``resample``, ``smooth`` when it took the movement with the noise,
+  ``learning.py``), rehearsed on the body model (``rehearse.py``), then ``library_add`` (a repeat of a
   known movement updates it, a new one is added);
 - ``srv/imitate/R/rehearse {name? | t, points}``: a stored program (or the path given) rehearsed without moving
   the robot: the predicted path and its unreachable stretches.
@@ -34,6 +35,7 @@ from services.kinematics.arm import ArmModel
 from services.kinematics.profiles import load_profile
 
 from .correspondence import Correspondence, CorrespondenceConfig
+from .learning import oversmoothed
 from .rehearse import Rehearsal, rehearse
 
 FOLLOW_MODES = ("imitate",)            # the arm follows the demonstrator live (docs/WIRE.md §10)
@@ -193,9 +195,17 @@ class ImitateService(Service):
         self._motions("put", {"name": name, "program": program})
         self._motions("edit", {"name": name, "edit": "smooth"})
         smooth = self._motions("get", {"name": name})["program"]
+        smoothing = "smooth"
+        if oversmoothed(np.array(program["points"]), np.array(smooth["points"])):   # learning.py says why
+            self._motions("undo", {"name": name})
+            self._motions("edit", {"name": name, "edit": "resample"})
+            self._motions("edit", {"name": name, "edit": "smooth"})
+            smooth = self._motions("get", {"name": name})["program"]
+            smoothing = "resample, smooth"
         plan = self._rehearse(np.array(smooth["t"]), np.array(smooth["points"]))
         added = self._motions("library_add", {"name": name})
-        entry = {"program": name, "frames": len(demo), "duration_s": float(t[-1] - t[0]), "action": added["action"],
+        entry = {"program": name, "frames": len(demo), "duration_s": float(t[-1] - t[0]), "smoothing": smoothing,
+                 "action": added["action"],
                  "movement": added["movement"], "count": added["count"], "distance": added["distance"],
                  "threshold": added["threshold"], "movements": added["movements"], "rehearsal": plan.summary()}
         self.learnt = (self.learnt + [entry])[-10:]
