@@ -242,7 +242,8 @@ def format_report(r: dict) -> str:
                      f"path: mapped {d['mapped_noise_rms_m'] * 1e3:4.2f}, smoothed {d['smoothed_rms_m'] * 1e3:4.2f} "
                      f"(max {d['smoothed_max_m'] * 1e3:4.2f}) mm RMS"
                      f"{'' if d['reachable'] else '  unreachable ' + str(d['unreachable'])}")
-    lines.append(f"  library: {lib['movements']} movements {dict(zip(lib['names'], lib['counts']))}, threshold "
+    held = " ".join(f"{n}x{c}" for n, c in zip(lib["names"], lib["counts"]))
+    lines.append(f"  library: {lib['movements']} movements ({held}: name x demonstrations), threshold "
                  f"{lib['threshold']:.4f} (chosen by the library)")
     sep = r["features"]
     lines.append(f"  grid features: within a letter up to {sep['within_max']:.4f}, between letters from "
