@@ -316,13 +316,19 @@ def demo_main(argv: Sequence[str] = ()) -> int:
     p.add_argument("--headless", action="store_true", help="no window (the demo never opens one: accepted)")
     p.add_argument("--out", default="out/imitate", help="where the report and the pictures go (out/imitate)")
     p.add_argument("--seed", type=int, default=1, help="the demonstrator and the noise (default 1)")
+    p.add_argument("--movements", default=",".join(DEMO_MOVEMENTS), help="what is demonstrated (e,s,line,wave)")
     a = p.parse_args([x for x in argv if x != "--imitate"])
+    movements = [m.strip() for m in a.movements.split(",") if m.strip()]
+    unknown = [m for m in movements if m not in bs.STROKES]
+    if unknown or not movements:
+        p.error(f"--movements: unknown {unknown[0]!r}; known: {', '.join(bs.STROKES)}" if unknown
+                else "--movements: none given")
     out = pathlib.Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     chain, library = Chain(), Library()
     person = bs.variations(a.seed, 1)[0]
     report = {"movements": [], "seed": a.seed}
-    for j, name in enumerate(DEMO_MOVEMENTS):
+    for j, name in enumerate(movements):
         demo = bs.Demonstration(name, **person)
         live = imitate(chain, demo, a.seed * 100 + j)
         action, movement, st, smooth = learn(library, name, live["t"], live["points"])

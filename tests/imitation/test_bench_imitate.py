@@ -32,3 +32,12 @@ def test_a_small_run_prints_its_figures_as_json(capsys):
     assert data["library"] == {**data["library"], "movements": 1, "matched": 1, "demonstrations": 1}
     assert data["tracking_rmse_m"] < 0.005 and rc == (1 if data["goals_failed"] else 0)
     assert ("FAIL" in out) == bool(data["goals_failed"])
+
+
+@pytest.mark.slow
+def test_the_demo_writes_its_report_and_a_picture_per_movement(tmp_path, capsys):
+    assert imitate.demo_main(["--imitate", "--headless", "--out", str(tmp_path), "--movements", "line"]) == 0
+    report = json.loads((tmp_path / "report.json").read_text())
+    (line,) = report["movements"]
+    assert line["name"] == "line" and line["action"] == "add" and line["tracking_rmse_m"] < 0.005
+    assert (tmp_path / "line.png").stat().st_size > 1000 and report["library"]["movements"] == ["line"]
