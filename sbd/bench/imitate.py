@@ -115,7 +115,8 @@ def imitate(chain: Chain, demo: bs.Demonstration, seed: int, noise_px: float = 0
             pending.append((t, time.thread_time() - c0))
             mapped_t.append(t)
             mapped_p.append(m.position)
-            true_p.append(corr.map(truth["wrist"] - truth["shoulder"], demo.person.arm_length / demo.depth(t)).position)
+            true_offset = truth["wrist"] - truth["shoulder"]   # the true mapping: the arm as long as it looks
+            true_p.append(corr.map(true_offset, demo.person.arm_length / demo.depth(t)).position)
     return {"t": np.array(mapped_t), "points": np.array(mapped_p), "truth": np.array(true_p),
             "latency_s": latency, "compute_s": compute, "arm": np.array(arm), "counts": dict(corr.counts)}
 
@@ -212,7 +213,8 @@ def run_bench(people: int = 5, letters: Sequence[str] = bs.LETTERS, seed: int = 
             "rehearsal_m": max(d["rehearsal_max_m"] for d in demos),
             "latency_ms": {"p50": latency["p50_ms"], "p99": latency["p99_ms"]},
             "compute_ms": {"p50": compute["p50_ms"], "p99": compute["p99_ms"]},
-            "features": separation(learnt), "letters": list(letters), "people": people, "reachable": len(reach), "demos": demos,
+            "features": separation(learnt), "letters": list(letters), "people": people, "reachable": len(reach),
+            "demos": demos,
             "noise_px": noise_px, "load": round(os.getloadavg()[0], 2), "cores": os.cpu_count()}
 
 
@@ -238,7 +240,8 @@ def format_report(r: dict) -> str:
     for d in r["demos"]:
         lines.append(f"  person {d['person']} {d['letter']:>5s}: {d['action']:6s} -> {d['movement']:5s} "
                      f"track {d['rmse_m'] * 1e3:5.2f} mm (max {d['max_m'] * 1e3:5.2f})  rehearsal "
-                     f"{d['rehearsal_max_m'] * 1e3:4.2f} mm (same tick {d['rehearsal_same_tick_max_m'] * 1e3:4.2f})  off the true "
+                     f"{d['rehearsal_max_m'] * 1e3:4.2f} mm (same tick "
+                     f"{d['rehearsal_same_tick_max_m'] * 1e3:4.2f})  off the true "
                      f"path: mapped {d['mapped_noise_rms_m'] * 1e3:4.2f}, smoothed {d['smoothed_rms_m'] * 1e3:4.2f} "
                      f"(max {d['smoothed_max_m'] * 1e3:4.2f}) mm RMS"
                      f"{'' if d['reachable'] else '  unreachable ' + str(d['unreachable'])}")
@@ -293,7 +296,8 @@ def plot(path: str, name: str, demonstrated: np.ndarray, performed: np.ndarray, 
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(4.5, 4.5))
-    ax.plot(-demonstrated[:, 1] * 100, demonstrated[:, 2] * 100, "k-", lw=2.5, alpha=0.35, label="demonstrated (learnt)")
+    ax.plot(-demonstrated[:, 1] * 100, demonstrated[:, 2] * 100, "k-", lw=2.5, alpha=0.35,
+            label="demonstrated (learnt)")
     ax.plot(-predicted[:, 1] * 100, predicted[:, 2] * 100, "b:", lw=1.2, label="rehearsed")
     ax.plot(-performed[:, 1] * 100, performed[:, 2] * 100, "r-", lw=1.0, label="performed (sim-arm)")
     ax.set_xlabel("-y, cm (robot's right)")

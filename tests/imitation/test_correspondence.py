@@ -44,7 +44,8 @@ def test_the_shoulder_is_the_origin_and_the_stretched_arm_reaches_the_robots_rea
     assert np.allclose(at_shoulder.position, ORIGIN)
     m = c.update(1.0, body(stretched((0.0, 1.0))))        # arm straight up
     assert np.allclose(m.position, np.array(ORIGIN) + [0, 0, REACH], atol=1e-6)
-    assert m.arm_length == pytest.approx(UPPER + FORE, abs=1e-5) and m.scale == pytest.approx(REACH / (UPPER + FORE), abs=1e-5)
+    assert m.arm_length == pytest.approx(UPPER + FORE, abs=1e-5)
+    assert m.scale == pytest.approx(REACH / (UPPER + FORE), abs=1e-5)
     # a bent arm: only the wrist's offset counts, scaled by the same arm length
     wrist = np.array([-0.05, -0.10])
     m = c.update(1.1, body(wrist))
@@ -57,7 +58,8 @@ def test_mirror_by_default_and_the_double_when_off():
     mirror = learnt().update(1.0, right)
     double = learnt(CorrespondenceConfig(origin=ORIGIN, reach=REACH, mirror=False)).update(1.0, right)
     # the robot faces the person: the camera's right is the robot's right (-y); a mirror image goes there too
-    assert mirror.position[1] == pytest.approx(-REACH, abs=1e-5) and double.position[1] == pytest.approx(REACH, abs=1e-5)
+    assert mirror.position[1] == pytest.approx(-REACH, abs=1e-5)
+    assert double.position[1] == pytest.approx(REACH, abs=1e-5)
     assert mirror.position[0] == double.position[0] == ORIGIN[0] and mirror.position[2] == double.position[2]
 
 
@@ -118,11 +120,13 @@ def test_a_new_person_after_reset_is_measured_afresh():
     wrist = np.array([-0.2, 0.0]) + [0.0, (UPPER + FORE) * tall]
     pts = body(wrist, elbow=(-0.2, UPPER * tall))
     m = c.update(5.0, pts)
-    assert m.arm_length == pytest.approx((UPPER + FORE) * tall, abs=1e-5) and m.position[2] == pytest.approx(ORIGIN[2] + REACH, abs=1e-5)
+    assert m.arm_length == pytest.approx((UPPER + FORE) * tall, abs=1e-5)
+    assert m.position[2] == pytest.approx(ORIGIN[2] + REACH, abs=1e-5)
 
 
 @pytest.mark.parametrize("kwargs, field", [({"origin": (0.1, 0.2)}, "'origin'"), ({"reach": 0.0}, "'reach'"),
-                                           ({"window": 0}, "'window'"), ({"origin": (0, float("nan"), 0)}, "'origin'")])
+                                           ({"window": 0}, "'window'"),
+                                           ({"origin": (0, float("nan"), 0)}, "'origin'")])
 def test_bad_settings_name_the_field(kwargs, field):
     with pytest.raises(CorrespondenceError, match=field):
         CorrespondenceConfig(**kwargs)

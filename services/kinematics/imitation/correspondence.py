@@ -146,6 +146,7 @@ class Correspondence:
         """The wrist's ``offset`` from the shoulder (plane m) for an arm of ``arm_length`` → the target."""
         c = self.config
         s = c.reach / arm_length
-        side = -1.0 if c.mirror else 1.0  # plane x is the camera's right, the robot's right (-y) as it faces the person
+        # plane x is the camera's right, which is the robot's right (-y) as it faces the person
+        side = -1.0 if c.mirror else 1.0
         x, y, z = self.origin + np.array([0.0, side * s * offset[0], s * offset[1]])
         return Mapped((float(x), float(y), float(z)), s, arm_length, head_neck)

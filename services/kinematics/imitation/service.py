@@ -230,8 +230,8 @@ class ImitateService(Service):
             p_arr = np.asarray(points, dtype=float).reshape(-1, 3)
         except (TypeError, ValueError):
             raise ValueError("points: expected [[x, y, z], ...] m and t: [s, ...], one time per point") from None
-        if len(t_arr) != len(p_arr) or not len(t_arr) or not (np.all(np.isfinite(t_arr)) and np.all(np.isfinite(p_arr))) \
-                or np.any(np.diff(t_arr) <= 0):
+        finite = bool(np.all(np.isfinite(t_arr)) and np.all(np.isfinite(p_arr)))
+        if len(t_arr) != len(p_arr) or not len(t_arr) or not finite or np.any(np.diff(t_arr) <= 0):
             raise ValueError("t: expected increasing finite times, one per point")
         plan = self._rehearse(t_arr - t_arr[0], p_arr)
         step = max(1, int(math.ceil(len(plan.t) / MAX_REPLY_POINTS)))
