@@ -300,7 +300,7 @@ def plot(path: str, name: str, demonstrated: np.ndarray, performed: np.ndarray, 
             label="demonstrated (learnt)")
     ax.plot(-predicted[:, 1] * 100, predicted[:, 2] * 100, "b:", lw=1.2, label="rehearsed")
     ax.plot(-performed[:, 1] * 100, performed[:, 2] * 100, "r-", lw=1.0, label="performed (sim-arm)")
-    ax.set_xlabel("-y, cm (robot's right)")
+    ax.set_xlabel("-y, cm (seen from behind the robot: its right to the right)")
     ax.set_ylabel("z, cm")
     ax.set_title(name)
     ax.set_aspect("equal")

@@ -41,11 +41,22 @@ def play(points, frames, fps=30.0):
 def start(serve, buses, tmp_path):
     motions = serve(MotionsService(parse(MotionsOptions, ["--robot", "arm1", "--data-dir", str(tmp_path / "m"),
                                                           "--countdown", "0"])))
-    imitate = serve(ImitateService(parse(ImitateOptions, ["--robot", "arm1", "--entity", "demonstrator"])))
+    # --stale 2: a loaded test machine may deliver a frame late; the stale frame is not what this tests
+    imitate = serve(ImitateService(parse(ImitateOptions, ["--robot", "arm1", "--entity", "demonstrator",
+                                                          "--stale", "2"])))
     bus = buses([motions.endpoint, imitate.endpoint])
     wait_status(bus, "motions", "arm1")
     wait_status(bus, "imitate", "arm1")
     return bus, imitate.service
+
+
+def learnt(bus, n):
+    """The imitate service's status once it learnt ``n`` demonstrations (a failed learning fails at once)."""
+    def ask():
+        s = wait_status(bus, "imitate", "arm1")
+        assert s["learn_failed"] == 0 and s["too_short"] == 0, s
+        return s if len(s["learnt"]) >= n else None
+    return wait_for(ask, 45, f"{n} demonstrations learnt")
 
 
 def set_mode(bus, services, mode):
@@ -57,11 +68,11 @@ def set_mode(bus, services, mode):
 
 def test_imitate_targets_each_frame_then_learns_it_and_record_learns_without_moving(serve, buses, tmp_path):
     bus, imitate = start(serve, buses, tmp_path)
-    motions = [s for s in (imitate,)]
+    followers = [imitate]
     targets = Collector()
     bus.subscribe("target", targets, "arm1")
     points = bus.publisher("points", "demonstrator")
-    set_mode(bus, motions, "imitate")
+    set_mode(bus, followers, "imitate")
     expected = Correspondence()
     frames = frames_of("e", duration=0.6)
     stamps = play(points, frames)
@@ -76,8 +87,8 @@ def test_imitate_targets_each_frame_then_learns_it_and_record_learns_without_mov
                       "the old frame counted")
     assert status["targets"] == len(sent) and status["recording"] == len(sent)
     assert status["rejected"].get(bus.keys.points("demonstrator"), 0) == 1
-    set_mode(bus, motions, "idle")
-    status = wait_for(lambda: (s := wait_status(bus, "imitate", "arm1")) and s["learnt"] and s, 10, "learnt")
+    set_mode(bus, followers, "idle")
+    status = learnt(bus, 1)
     first = status["learnt"][0]
     assert first["action"] == "add" and first["frames"] == len(sent) and first["rehearsal"]["reachable"]
     assert first["smoothing"] in ("smooth", "resample, smooth")
@@ -89,12 +100,11 @@ def test_imitate_targets_each_frame_then_learns_it_and_record_learns_without_mov
     assert reply["reachable"] and reply["name"] == first["program"] and len(reply["predicted"]) == len(reply["t"])
     assert reply["max_error_m"] < 0.5 and targets.messages == []
     # record: the same letter learnt again without a target, merged into the movement it repeats
-    set_mode(bus, motions, "record")
+    set_mode(bus, followers, "record")
     play(points, frames_of("e", duration=0.6, size=0.24))
     wait_for(lambda: wait_status(bus, "imitate", "arm1")["recording"] > 20, 5, "recorded")
-    set_mode(bus, motions, "idle")
-    status = wait_for(lambda: (s := wait_status(bus, "imitate", "arm1")) and len(s["learnt"]) == 2 and s, 10,
-                      "learnt twice")
+    set_mode(bus, followers, "idle")
+    status = learnt(bus, 2)
     second = status["learnt"][1]
     assert targets.messages == []
     assert (second["action"], second["movement"], second["count"]) == ("update", first["movement"], 2)
@@ -121,7 +131,7 @@ def test_the_whole_chain_from_a_video_to_the_arm(serve, buses, tmp_path):
     save_calibration(camera.calibration(), tmp_path / "plane.json")
     arm = serve(SimArmService(parse(SimArmOptions, ["--driver", "sim-arm", "--robot", "arm1"])))
     kin = serve(KinematicsService(parse(KinematicsOptions, ["--robot", "arm1", "--model", "arm"])))
-    imitate = serve(ImitateService(parse(ImitateOptions, ["--robot", "arm1", "--no-learn"])))
+    imitate = serve(ImitateService(parse(ImitateOptions, ["--robot", "arm1", "--no-learn", "--stale", "2"])))
     bus = buses([arm.endpoint, kin.endpoint, imitate.endpoint])
     for service in ("device", "kinematics", "imitate"):
         wait_status(bus, service, "arm1")

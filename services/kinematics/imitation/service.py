@@ -40,8 +40,10 @@ from .rehearse import Rehearsal, rehearse
 
 FOLLOW_MODES = ("imitate",)            # the arm follows the demonstrator live (docs/WIRE.md §10)
 LEARN_MODES = ("imitate", "record")    # a demonstration is recorded, and learnt when the mode is left
-MOTIONS_S = 3.0                        # s a call to the motions service may take
-REPLY_S = 10.0                         # s a rehearse query waits for the loop
+# s a call to the motions service may take: learning is not in a hurry, and each edit is a version the store
+# syncs to disk (seconds on a busy disk); a Zenoh timeout comes back as an error reply ("Timeout")
+MOTIONS_S = 10.0
+REPLY_S = 30.0                         # s a rehearse query waits for the loop (behind a learning, perhaps)
 MAX_REPLY_POINTS = 400                 # the predicted path in a reply, thinned to stay under 64 KiB
 
 
