@@ -40,8 +40,8 @@ from .rehearse import Rehearsal, rehearse
 
 FOLLOW_MODES = ("imitate",)            # the arm follows the demonstrator live (docs/WIRE.md §10)
 LEARN_MODES = ("imitate", "record")    # a demonstration is recorded, and learnt when the mode is left
-# s a call to the motions service may take: learning is not in a hurry, and each edit is a version the store
-# syncs to disk (seconds on a busy disk); a Zenoh timeout comes back as an error reply ("Timeout")
+# s a call to the motions service may take: learning is not in a hurry, and the smooth edit's cross-validation
+# took 0.56-4.2 s on a loaded 2-core machine (other edits 2-23 ms); a Zenoh timeout comes back as an error reply
 MOTIONS_S = 10.0
 REPLY_S = 30.0                         # s a rehearse query waits for the loop (behind a learning, perhaps)
 MAX_REPLY_POINTS = 400                 # the predicted path in a reply, thinned to stay under 64 KiB
