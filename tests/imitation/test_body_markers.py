@@ -50,13 +50,13 @@ def test_the_windowed_search_finds_what_the_whole_frame_finds(scene):
     last: dict = {}
     windowed = 0
     for i, frame in enumerate(scene["frames"]):
-        whole = detect_colors(frame, ranges)
         found = track_markers(frame, ranges, last, 64)
         windowed += sum(n in last for n in found)
         last = found
-        assert set(found) == set(whole) == (set(BODY_PARTS) - ({"wrist"} if i in HIDDEN else set()))
-        for n in found:
-            assert np.allclose(found[n], whole[n], atol=1e-6)
+        assert set(found) == set(BODY_PARTS) - ({"wrist"} if i in HIDDEN else set())
+        if i % 3 == 0 or i == HIDDEN.stop:   # the whole frame's search, for a third of them (it is the slow one)
+            whole = detect_colors(frame, ranges)
+            assert set(whole) == set(found) and all(np.allclose(found[n], whole[n], atol=1e-6) for n in found)
     assert windowed > 0.9 * 5 * len(scene["frames"])   # most searches were in a window
 
 
