@@ -16,6 +16,7 @@ BENCHES = {
     "ik": "sbd.bench.ik:main",
     "touch": "sbd.bench.touch:main",
     "speech": "sbd.bench.speech:main",
+    "imitation": "sbd.bench.imitate:main",
 }
 
 
