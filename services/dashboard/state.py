@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import threading
+import zlib
 from collections import deque
 from dataclasses import dataclass
 from typing import Any
@@ -22,6 +23,9 @@ from common.config import check_fields, option
 PROGRAM_FIELDS = ("mode", "program", "version", "playing", "progress", "recording", "starts_in")  # program/<robot>
 RECORDING_MAX = 20_000  # points of a live recording kept (a program's own limit, docs/MOTIONS.md §1)
 RECORDING_SENT = 400    # at most this many of them in each live frame (evenly picked, the newest always); ours
+# Entity colours, told apart by most colour-blind readers (Okabe and Ito's palette, grey and the axes' red and
+# green left out: grey is the page's "not heard yet", red and green are the x and y axes).
+PALETTE = ("#0072b2", "#e69f00", "#cc79a7", "#56b4e9", "#6a3d9a", "#d55e00", "#8c564b", "#1b9e77")
 
 # Fields of a matcher's status reply that the page shows (docs/WIRE.md §8).
 MATCHER_FIELDS = ("robot", "role", "mode", "match", "patch_switches", "datasets", "frames", "seconds",
@@ -37,6 +41,11 @@ class DashboardConfig:
     joints_s: float = option(10.0, gt=0)  # joint plots cover this many seconds (our choice)
     joints_step_s: float = option(0.04, gt=0)  # at most one joint plot point per this many seconds (our choice)
     stale_s: float = option(1.0, gt=0)  # a pose/joints older than this is drawn stale (our choice: trackers run ≥10 Hz)
+    # a stale pose fades out over this many seconds, then leaves the arena until it is heard again (our choice)
+    fade_s: float = option(3.0, gt=0)
+    # each live frame repeats the trail's last this many seconds, so a page that missed frames (a busy machine,
+    # a full SSE queue) still draws the path at the pose rate, not straight lines across the gap (our choice)
+    trail_sent_s: float = option(1.0, gt=0)
     forget_s: float = option(300.0, gt=0)  # an entity silent this long leaves the page (our choice)
     # a matcher silent this long is shown as not answering (our choice: 3 polls)
     matcher_silent_s: float = option(1.5, gt=0)
@@ -125,6 +134,7 @@ class DashboardState:
         self._drag_theta: dict[str, float] = {}
         self._programs: dict[str, tuple[dict, float]] = {}  # robot -> (program/<robot>, now it came)
         self._recordings: dict[str, tuple[str, float, deque]] = {}  # robot -> (name, now it samples from, points)
+        self._colours: dict[str, str] = {}  # entity -> its colour, for the whole session (see ``colour``)
 
     # -- inputs --------------------------------------------------------------------------------------------
     def on_pose(self, entity: str, msg: dict, now: float) -> None:
@@ -133,7 +143,9 @@ class DashboardState:
             track = self._poses.setdefault(entity, _Track())
             track.msg, track.received = msg, now
             track.count += 1
-            if not track.trail or now - track.trail[-1][0] >= self.config.trail_step_s:
+            step = self.config.trail_step_s
+            # one point per step-long slot of the clock: a 40 Hz tracker gives 25 points a second, not 20
+            if not track.trail or math.floor(now / step) > math.floor(track.trail[-1][0] / step):
                 track.trail.append((now, msg["x"], msg["y"]))
             self._trim(track.trail, now - self.config.trail_s)
 
@@ -263,6 +275,22 @@ class DashboardState:
             self._drag_theta.pop(entity, None)
 
     # -- outputs -------------------------------------------------------------------------------------------
+    def colour(self, entity: str) -> str:
+        """The entity's colour for the whole session, whatever the mode and whichever page asks: the palette
+        entry its name hashes to (so ``person`` and ``robot1`` keep theirs from one session to the next), the
+        next free one if another entity of this session already has it."""
+        with self._lock:
+            return self._colour(entity)
+
+    def _colour(self, entity: str) -> str:
+        have = self._colours.get(entity)
+        if have is None:
+            taken = set(self._colours.values())
+            start = zlib.crc32(entity.encode())  # not hash(): that one is salted per process
+            free = [PALETTE[(start + k) % len(PALETTE)] for k in range(len(PALETTE))]
+            have = self._colours[entity] = next((c for c in free if c not in taken), free[0])
+        return have
+
     def robots(self) -> list[str]:
         """The robots that matchers drive (not draggable in play: the robot reacts on its own)."""
         with self._lock:
@@ -306,9 +334,14 @@ class DashboardState:
             if age > c.forget_s:
                 del self._poses[entity]
                 continue
+            if age > c.stale_s + c.fade_s:  # faded out: gone from the arena until it is heard again
+                continue
             m = track.msg
+            recent = [[_r(t, 3), _r(x), _r(y)] for t, x, y in track.trail if t >= now - c.trail_sent_s]
             poses[entity] = {"x": _r(m["x"]), "y": _r(m["y"]), "theta": _r(m["theta"]), "t": m["t"],
-                             "age": _r(age, 3), "stale": age > c.stale_s, "n": track.count}
+                             "age": _r(age, 3), "stale": age > c.stale_s, "n": track.count,
+                             "fade": _r(min(1.0, max(0.0, 1.0 - (age - c.stale_s) / c.fade_s)), 3),
+                             "colour": self._colour(entity), "trail": recent}
         joints = {}
         for entity, jt in list(self._joints.items()):
             age = now - jt.received

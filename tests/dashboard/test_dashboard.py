@@ -262,6 +262,82 @@ def screenshot(page, name):
     page.screenshot(path=str(ARTIFACTS / name))
 
 
+def rgb(hex_colour):
+    return [int(hex_colour[k:k + 2], 16) for k in (1, 3, 5)]
+
+
+# The arena canvas's pixel (r, g, b) at CSS px (x, y), read in the same task as the frame's drawn state.
+PIXEL = """([x, y]) => { const c = document.querySelector('#arena'), k = window.devicePixelRatio || 1;
+  return Array.from(c.getContext('2d').getImageData(Math.round(x * k), Math.round(y * k), 1, 1).data).slice(0, 3); }"""
+
+
+def near(pixel, hex_colour, tol=8):
+    """A pixel of that colour, give or take the canvas's antialiasing."""
+    return all(abs(a - b) <= tol for a, b in zip(pixel, rgb(hex_colour)))
+
+
+def marker_pixel(page, entity):
+    """The colour inside the marker, half a radius behind its centre (the heading line points ahead)."""
+    return page.evaluate("""e => { const d = sbd.drawn.entities[e], th = sbd.poses[e].theta, r = 0.08 * %s;
+      const c = document.querySelector('#arena'), k = window.devicePixelRatio || 1;
+      const x = d.px - r * Math.cos(th), y = d.py + r * Math.sin(th);
+      return Array.from(c.getContext('2d').getImageData(Math.round(x * k), Math.round(y * k), 1, 1).data)
+        .slice(0, 3); }""" % "(sbd.toScreen(1, 0)[0] - sbd.toScreen(0, 0)[0])", entity)
+
+
+def check_the_arena_reads_as_a_map(page):
+    """Colours with a legend, trails at the pose rate, a metre scale and the axes: pixels and the drawn state."""
+    # the trail of the 40 Hz mover: its last seconds at about 25 points a second (the machine may be busy)
+    page.wait_for_function("sbd.trails.cat.length > 1 && sbd.now - sbd.trails.cat[0][0] > 2")
+    trail = page.evaluate("sbd.trails.cat")
+    gaps = [b[0] - a[0] for a, b in zip(trail, trail[1:])]
+    assert max(gaps) < 0.25 and len(trail) / (trail[-1][0] - trail[0][0]) > 15, (max(gaps), len(trail))
+    assert page.evaluate("sbd.drawn.entities.cat.trail") >= len(trail) - 5
+    # the marker is drawn in the colour its legend entry shows
+    cat = page.evaluate("sbd.drawn.entities.cat")
+    legend = page.locator('#legend li[data-entity="cat"]')
+    assert legend.get_attribute("data-colour") == cat["colour"] and legend.get_attribute("data-state") == "live"
+    swatch = legend.locator(".swatch").evaluate("el => getComputedStyle(el).backgroundColor")
+    assert swatch == "rgb({}, {}, {})".format(*rgb(cat["colour"]))
+    assert near(marker_pixel(page, "cat"), cat["colour"])
+    assert page.locator('#legend li[data-entity="person"]').get_attribute("data-state") == "unheard"
+    # the axes, 1 m long in red (x) and green (y); the scale bar 1 m long; the walls labelled in metres
+    drawn = page.evaluate("sbd.drawn")
+    (ox, oy), (xx, xy), (yx, yy) = drawn["axes"]["origin"], drawn["axes"]["x"], drawn["axes"]["y"]
+    metre = page.evaluate("sbd.toScreen(1, 0)[0] - sbd.toScreen(0, 0)[0]")
+    assert (xx - ox, xy - oy) == pytest.approx((metre, 0)) and (yx - ox, yy - oy) == pytest.approx((0, -metre))
+    assert near(page.evaluate(PIXEL, [ox + metre * 0.3, oy]), drawn["axes"]["colours"][0])
+    assert near(page.evaluate(PIXEL, [ox, oy - metre * 0.3]), drawn["axes"]["colours"][1])
+    (sx0, sy0), (sx1, sy1) = drawn["scale"]["from"], drawn["scale"]["to"]
+    assert drawn["scale"]["metres"] == 1 and sx1 - sx0 == pytest.approx(metre) and sy1 == sy0
+    assert max(page.evaluate(PIXEL, [(sx0 + sx1) / 2, sy0])) < 80  # a dark bar
+    assert drawn["ticks"] == [-3, -2, -1, 0, 1, 2, 3]
+
+
+def drag_two_fingers(page, goals, steps=20):
+    """Touches the markers of ``goals`` (entity -> (x, y) m) at once and moves them there together, through
+    Chromium's own touch input (CDP ``Input.dispatchTouchEvent``: one event carries every finger)."""
+    cdp = page.context.new_cdp_session(page)
+    box = page.locator("#arena").bounding_box()
+    starts = {e: page.evaluate("e => sbd.toScreen(sbd.markers()[e].x, sbd.markers()[e].y)", e) for e in goals}
+    ends = {e: page.evaluate("([x, y]) => sbd.toScreen(x, y)", list(goal)) for e, goal in goals.items()}
+
+    def points(k):
+        return [{"x": box["x"] + starts[e][0] + (ends[e][0] - starts[e][0]) * k / steps,
+                 "y": box["y"] + starts[e][1] + (ends[e][1] - starts[e][1]) * k / steps, "id": i}
+                for i, e in enumerate(goals)]
+
+    cdp.send("Input.dispatchTouchEvent", {"type": "touchStart", "touchPoints": points(0)})
+    page.wait_for_function("n => Object.keys(sbd.drags).length === n", arg=len(goals))
+    for k in range(1, steps + 1):  # two hands moving over about half a second
+        cdp.send("Input.dispatchTouchEvent", {"type": "touchMove", "touchPoints": points(k)})
+        time.sleep(0.025)
+    time.sleep(0.2)  # resting, still touching: both keep being published
+    cdp.send("Input.dispatchTouchEvent", {"type": "touchEnd", "touchPoints": []})
+    page.wait_for_function("Object.keys(sbd.drags).length === 0")
+    cdp.detach()
+
+
 def test_the_page_shows_live_poses_teaches_with_buttons_and_drags_markers(spawn, buses, browser, request):
     dash = Dash(spawn, buses)
     ui, _ = spawn.service("ui-buttons", "--device", "box", "--connect", dash.endpoint)
@@ -282,6 +358,7 @@ def test_the_page_shows_live_poses_teaches_with_buttons_and_drags_markers(spawn,
         page.wait_for_function("x0 => Math.abs(sbd.poses.cat.x - x0) > 0.1 && sbd.trails.cat.length > 10", arg=x0)
         page.wait_for_selector('#services li[data-service="ui-buttons/box"][data-alive="true"]')
         screenshot(page, "dashboard-live.png")
+        check_the_arena_reads_as_a_map(page)
 
         # training: a press of the virtual box; ui-buttons changes the mode
         page.click('button[data-button="training"]')
@@ -313,6 +390,22 @@ def test_the_page_shows_live_poses_teaches_with_buttons_and_drags_markers(spawn,
         page.wait_for_function("sbd.poses.person && Math.abs(sbd.poses.person.x - 0.5) < 0.05")
         screenshot(page, "dashboard-drag.png")
 
+        # two fingers at once, as on Puppet Master's tabletop: the person and the robot move together
+        robot = Collector()
+        dash.bus.subscribe("pose", robot, "robot1")
+        person.clear()
+        drag_two_fingers(page, {"person": (-1.5, 1.5), "robot1": (1.5, -1.0)})
+        for got, (gx, gy) in ((person, (-1.5, 1.5)), (robot, (1.5, -1.0))):  # each reaches its finger's end
+            got.wait(where=lambda m: abs(m["x"] - gx) < 0.05 and abs(m["y"] - gy) < 0.05)
+        p_t, r_t = [m["t"] for m in person.messages], [m["t"] for m in robot.messages]
+        overlap = min(p_t[-1], r_t[-1]) - max(p_t[0], r_t[0])
+        assert overlap > 0.3 and sum(max(p_t[0], r_t[0]) <= t for t in r_t) > 10  # dragged together
+        page.wait_for_function("sbd.drawn.entities.robot1 && !sbd.drawn.entities.robot1.unheard "
+                               "&& Math.abs(sbd.poses.robot1.x - 1.5) < 0.05")
+        robot_colour = page.evaluate("sbd.drawn.entities.robot1.colour")
+        assert robot_colour != page.evaluate("sbd.drawn.entities.person.colour")
+        screenshot(page, "dashboard-two-fingers.png")
+
         # hold to reset, approve, undo (the chord), happy
         page.hover('button[data-button="reset"]')
         page.mouse.down()
@@ -325,10 +418,24 @@ def test_the_page_shows_live_poses_teaches_with_buttons_and_drags_markers(spawn,
         page.click('button[data-button="happy"]')
         events.wait(where=lambda m: m.get("action") == "happy")
 
+        # an entity that stops being heard fades out, then leaves the arena and its legend
+        mover.stop()
+        page.wait_for_function("sbd.drawn.entities.cat && sbd.drawn.entities.cat.alpha < 0.9")
+        page.wait_for_selector('#legend li[data-entity="cat"][data-state="fading"]')
+
         # a service that goes away is marked missing
         ui.stop()
         page.wait_for_selector('#services li[data-service="ui-buttons/box"][data-alive="false"]')
         assert "no ui-buttons" in page.inner_text("#buttons-note")
+        page.wait_for_function("!sbd.drawn.entities.cat && !document.querySelector('#legend li[data-entity=cat]')")
+
+        # in play the robot keeps the colour it had in record
+        dash.bus.publisher("mode").put({"t": time.time(), "mode": "play"})
+        dash.bus.publisher("pose", "robot1").put({"t": time.time(), "x": 1.0, "y": 1.0, "theta": 0.0})
+        page.wait_for_function("sbd.mode === 'play' && sbd.drawn.entities.robot1 && "
+                               "Math.abs(sbd.drawn.entities.robot1.x - 1.0) < 0.01")
+        assert page.evaluate("sbd.drawn.entities.robot1.colour") == robot_colour
+        assert near(marker_pixel(page, "robot1"), robot_colour)
 
         # the dashboard restarts on the same port: the page reconnects by itself
         dash.proc.stop()

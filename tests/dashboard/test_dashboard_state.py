@@ -101,3 +101,37 @@ def test_json_cleaning_and_options():
         build(DashboardOptions, {"arena": 0.0})
     with pytest.raises(ValueError, match="trail_s"):
         DashboardConfig(trail_s=0)
+
+
+def test_each_frame_repeats_the_last_second_of_trail_at_the_pose_rate():
+    """A page that missed frames (a full SSE queue) fills the gap from the next frame, not with a straight line."""
+    s = DashboardState(DashboardConfig(trail_step_s=0.04, trail_sent_s=1.0))
+    for k in range(200):  # 5 s at 40 Hz
+        now = 100.0 + k * 0.025
+        s.on_pose("person", pose(now, k * 0.01, 0.0), now)
+    recent = s.live(now, "record")["poses"]["person"]["trail"]
+    times = [t for t, _, _ in recent]
+    assert times[0] >= now - 1.0 and times[-1] == pytest.approx(now, abs=0.04)
+    assert 24 <= len(recent) <= 26 and max(b - a for a, b in zip(times, times[1:])) <= 0.05 + 1e-6
+
+
+def test_a_stale_entity_fades_out_and_leaves_the_arena_until_heard_again():
+    s = DashboardState(DashboardConfig(stale_s=1.0, fade_s=3.0))
+    s.on_pose("teacher", pose(0.0, 1.0, 2.0), 100.0)
+    fades = [s.live(100.0 + age, "play")["poses"]["teacher"]["fade"] for age in (0.5, 1.0, 2.5, 3.9)]
+    assert fades[:2] == [1.0, 1.0] and fades[2] == pytest.approx(0.5) and 0 < fades[3] < 0.05
+    assert "teacher" not in s.live(104.1, "play")["poses"]  # faded out: not drawn "stale" for the session
+    s.on_pose("teacher", pose(0.0, 1.0, 2.0), 200.0)
+    assert s.live(200.0, "play")["poses"]["teacher"]["fade"] == 1.0  # back when heard again
+
+
+def test_colours_are_fixed_per_entity_distinct_and_the_same_for_every_mode_and_session():
+    s = DashboardState()
+    names = ["person", "robot1", "robot2", "teacher1", "teacher2", "cat"]
+    for k, e in enumerate(names):
+        s.on_pose(e, pose(0.0, k, 0.0), 100.0)
+    colours = {e: s.live(100.0, "record")["poses"][e]["colour"] for e in names}
+    assert len(set(colours.values())) == len(names)  # told apart
+    assert {e: s.live(100.5, "play")["poses"][e]["colour"] for e in names} == colours  # record or play alike
+    other = DashboardState()  # another session, the entities heard in another order
+    assert {e: other.colour(e) for e in reversed(names[:2])} == {e: colours[e] for e in names[:2]}

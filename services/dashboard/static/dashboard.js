@@ -9,7 +9,9 @@ const sbd = (window.sbd = {
   trails: {},     // entity -> [[t, x, y], ...] (dashboard clock)
   joints: {},     // entity -> {name: [..], t: [..], position: [[..], ..]}
   seen: {},       // entity -> message count of the last frame (a new count means a new message)
-  drag: null,     // {entity, x, y} while a marker is dragged
+  drags: {},      // pointerId -> {entity, x, y, ...}: the markers being dragged, one per pointer
+  colours: {},    // entity -> its colour for the session (the dashboard's; kept once told)
+  drawn: null,    // what the arena's last frame drew: {entities: {e: {colour, alpha, px, py, trail, ..}}, scale, axes}
   bodies: {},     // robot -> {name, body (GET /api/body/<robot>), trail: [[t, x, y, z]], cam, faces, error}
   targets: {},    // robot -> {position, age, stale}: its effector target (newest live frame)
   touch: {},      // robot -> [sensor, ...] pressed now (touch/<robot> edges)
@@ -69,10 +71,12 @@ function onLive(live) {
   sbd.lastFrame = performance.now();
   setMode(live.mode);
   sbd.poses = live.poses;
+  // each frame repeats the trail's last second at the pose rate: take the points newer than the page's newest
   for (const [e, p] of Object.entries(live.poses)) {
     const trail = (sbd.trails[e] ||= []);
-    if (sbd.seen["pose:" + e] !== p.n) trail.push([live.now, p.x, p.y]);
-    sbd.seen["pose:" + e] = p.n;
+    const newest = trail.length ? trail[trail.length - 1][0] : -Infinity;
+    for (const pt of p.trail || []) if (pt[0] > newest) trail.push(pt);
+    if (p.colour) sbd.colours[e] = p.colour;
   }
   for (const e of Object.keys(sbd.trails)) {
     const trail = sbd.trails[e];
@@ -109,13 +113,16 @@ function setMode(mode) {
 
 // ---- the arena ------------------------------------------------------------------------------------------
 const arena = $("#arena");
-const MARGIN_M = 0.3;
-const PALETTE = ["#1565c0", "#c62828", "#2e7d32", "#6a1b9a", "#ef6c00", "#00838f", "#ad1457", "#4e342e"];
+const MARGIN_M = 0.45;  // room outside the walls for the metre labels
+const UNHEARD = "#9e9e9e";  // a puppet waiting for its first drag; every heard entity has its own colour
+const AXIS_X = "#d32f2f", AXIS_Y = "#388e3c";
 
-const colours = {};  // name -> colour, in the order names first appear (stable for the page's life)
+// The dashboard gives each entity its colour for the session (state.py's `colour`); the page keeps the last one
+// it was told, so a drag before the entity's first live frame is drawn in it too once known.
 function colour(name) {
-  if (!(name in colours)) colours[name] = PALETTE[Object.keys(colours).length % PALETTE.length];
-  return colours[name];
+  const p = sbd.poses[name];
+  if (p && p.colour) sbd.colours[name] = p.colour;
+  return sbd.colours[name] || UNHEARD;
 }
 
 function view() {
@@ -137,26 +144,29 @@ function draggable(e) {
   return !(sbd.mode === "play" && sbd.status && sbd.status.robots.includes(e));
 }
 
-// Where each marker is drawn: its live pose, the drag in progress, or a puppet's waiting spot.
+// Where each marker is drawn: its live pose, the drags in progress, or a puppet's waiting spot.
 function markers() {
   const out = {};
   const puppets = sbd.config ? sbd.config.puppets : [];
   puppets.forEach((e, i) => {
-    out[e] = { x: (i - (puppets.length - 1) / 2) * 1.5, y: 0, theta: 0, unheard: true };
+    out[e] = { x: (i - (puppets.length - 1) / 2) * 1.5, y: 0, theta: 0, unheard: true, fade: 1 };
   });
   for (const [e, p] of Object.entries(sbd.poses)) out[e] = { ...p };
-  if (sbd.drag) {
-    const m = (out[sbd.drag.entity] ||= { theta: 0 });
-    m.x = sbd.drag.x; m.y = sbd.drag.y; m.stale = false; m.unheard = false;
+  for (const d of Object.values(sbd.drags)) {
+    const m = (out[d.entity] ||= { theta: 0 });
+    m.x = d.x; m.y = d.y; m.stale = false; m.unheard = false; m.fade = 1;
   }
   return out;
 }
 sbd.markers = markers;
 
+// The marker under a point that no other pointer holds yet.
 function markerAt(px, py) {
   const v = view();
+  const held = new Set(Object.values(sbd.drags).map((d) => d.entity));
   let best = null, bestD = Math.max(0.3 * v.s, 16);
   for (const [e, m] of Object.entries(markers())) {
+    if (held.has(e)) continue;
     const [sx, sy] = sbd.toScreen(m.x, m.y);
     const d = Math.hypot(px - sx, py - sy);
     if (d < bestD) { best = e; bestD = d; }
@@ -174,8 +184,9 @@ function drawArena() {
   g.setTransform(dpr, 0, 0, dpr, 0, 0);
   g.clearRect(0, 0, v.w, v.h);
   const half = (sbd.config ? sbd.config.arena_m : 6) / 2;
-  // grid, 1 m
-  g.strokeStyle = "#eee"; g.lineWidth = 1; g.beginPath();
+  const drawn = { entities: {}, scale: null, axes: null, ticks: [] };  // what this frame shows, for tests
+  // grid, 1 m, labelled in metres below and left of the walls
+  g.strokeStyle = "#e6e6e6"; g.lineWidth = 1; g.beginPath();
   for (let k = Math.ceil(-half); k <= half; k++) {
     let [a, b] = sbd.toScreen(k, -half), [c, d] = sbd.toScreen(k, half);
     g.moveTo(a, b); g.lineTo(c, d);
@@ -183,38 +194,67 @@ function drawArena() {
     g.moveTo(a, b); g.lineTo(c, d);
   }
   g.stroke();
+  g.fillStyle = "#777"; g.font = "10px system-ui, sans-serif";
+  for (let k = Math.ceil(-half); k <= half; k++) {
+    const [bx, by] = sbd.toScreen(k, -half), [lx, ly] = sbd.toScreen(-half, k);
+    g.textAlign = "center"; g.fillText(String(k), bx, by + 13);
+    g.textAlign = "right"; g.fillText(String(k), lx - 5, ly + 3);
+    drawn.ticks.push(k);
+  }
   // walls
   const [x0, y0] = sbd.toScreen(-half, half);
   g.strokeStyle = "#555"; g.lineWidth = 3; g.strokeRect(x0, y0, 2 * half * v.s, 2 * half * v.s);
-  // origin axes
-  const [ox, oy] = sbd.toScreen(0, 0);
-  g.lineWidth = 1.5;
-  g.strokeStyle = "#e57373"; g.beginPath(); g.moveTo(ox, oy); g.lineTo(ox + 0.4 * v.s, oy); g.stroke();
-  g.strokeStyle = "#81c784"; g.beginPath(); g.moveTo(ox, oy); g.lineTo(ox, oy - 0.4 * v.s); g.stroke();
-  // trails
+  // the x and y axes through the origin, 1 m long with arrow heads
+  const [ox, oy] = sbd.toScreen(0, 0), [xx, xy] = sbd.toScreen(1, 0), [yx, yy] = sbd.toScreen(0, 1);
+  g.lineWidth = 3; g.font = "bold 12px system-ui, sans-serif"; g.textAlign = "center";
+  for (const [col, ex, ey, dx, dy, name] of [[AXIS_X, xx, xy, 1, 0, "x"], [AXIS_Y, yx, yy, 0, -1, "y"]]) {
+    g.strokeStyle = col; g.fillStyle = col;
+    g.beginPath(); g.moveTo(ox, oy); g.lineTo(ex, ey); g.stroke();
+    g.beginPath(); g.moveTo(ex + 7 * dx, ey + 7 * dy);
+    g.lineTo(ex - 4 * dy, ey + 4 * dx); g.lineTo(ex + 4 * dy, ey - 4 * dx); g.closePath(); g.fill();
+    g.fillText(name, ex + 16 * dx + (dy ? 9 : 0), ey + 16 * dy + (dx ? 4 : 0));
+  }
+  drawn.axes = { origin: [ox, oy], x: [xx, xy], y: [yx, yy], colours: [AXIS_X, AXIS_Y] };
+  // a 1 m scale bar in the top-left margin
+  const [sx0, sy0] = sbd.toScreen(-half, half + MARGIN_M * 0.45), sx1 = sx0 + v.s;
+  g.strokeStyle = "#222"; g.fillStyle = "#222"; g.lineWidth = 3;
+  g.beginPath(); g.moveTo(sx0, sy0 - 4); g.lineTo(sx0, sy0); g.lineTo(sx1, sy0); g.lineTo(sx1, sy0 - 4); g.stroke();
+  g.font = "11px system-ui, sans-serif"; g.textAlign = "left"; g.fillText("1 m", sx1 + 6, sy0 + 1);
+  drawn.scale = { metres: 1, from: [sx0, sy0], to: [sx1, sy0] };
+  const shown = markers();
+  // trails, at the pose rate: only of what is on the arena, fading with it
   for (const [e, trail] of Object.entries(sbd.trails)) {
-    if (trail.length < 2) continue;
+    const m = shown[e];
+    if (!m || trail.length < 2) continue;
     g.strokeStyle = colour(e); g.lineWidth = 2;
     for (let k = 1; k < trail.length; k++) {
-      g.globalAlpha = 0.1 + 0.6 * (k / trail.length);
+      g.globalAlpha = (0.1 + 0.6 * (k / trail.length)) * m.fade;
       const [a, b] = sbd.toScreen(trail[k - 1][1], trail[k - 1][2]), [c, d] = sbd.toScreen(trail[k][1], trail[k][2]);
       g.beginPath(); g.moveTo(a, b); g.lineTo(c, d); g.stroke();
     }
     g.globalAlpha = 1;
   }
   // markers
-  for (const [e, m] of Object.entries(markers())) drawMarker(g, v, e, m);
+  for (const [e, m] of Object.entries(shown)) {
+    const [px, py] = drawMarker(g, v, e, m);
+    drawn.entities[e] = { colour: m.unheard ? UNHEARD : colour(e), alpha: m.fade, stale: !!m.stale,
+                          unheard: !!m.unheard, x: m.x, y: m.y, px, py, robot: isRobot(e),
+                          trail: shown[e] && sbd.trails[e] ? sbd.trails[e].length : 0 };
+  }
+  sbd.drawn = drawn;
+  showLegend(drawn.entities);
 }
 
 function drawMarker(g, v, e, m) {
   const [sx, sy] = sbd.toScreen(m.x, m.y);
   const robot = isRobot(e);
   const r = (robot ? 0.17 : 0.12) * v.s;  // a Create is 0.34 m across; a person's footprint is our choice
-  const c = m.stale || m.unheard ? "#9e9e9e" : colour(e);
+  const c = m.unheard ? UNHEARD : colour(e);
   g.save();
+  g.globalAlpha = m.fade;  // a stale entity fades out, then the dashboard stops sending it
   g.translate(sx, sy); g.rotate(-m.theta);
-  g.fillStyle = c + (m.unheard ? "40" : "cc"); g.strokeStyle = c; g.lineWidth = 2;
-  if (m.unheard) g.setLineDash([4, 3]);
+  g.fillStyle = m.unheard ? c + "40" : c; g.strokeStyle = m.stale ? UNHEARD : "#222"; g.lineWidth = 1.5;
+  if (m.unheard) { g.strokeStyle = c; g.setLineDash([4, 3]); }
   g.beginPath();
   if (robot) g.arc(0, 0, r, 0, 2 * Math.PI);
   else { g.moveTo(r * 1.6, 0); g.arc(0, 0, r, 0.6, 2 * Math.PI - 0.6); g.closePath(); }
@@ -223,15 +263,35 @@ function drawMarker(g, v, e, m) {
   g.strokeStyle = "#fff"; g.lineWidth = 2.5;  // heading
   g.beginPath(); g.moveTo(0, 0); g.lineTo(r * (robot ? 1.0 : 1.4), 0); g.stroke();
   g.restore();
+  g.save();
+  g.globalAlpha = m.fade;
   g.fillStyle = "#333"; g.font = "12px system-ui, sans-serif"; g.textAlign = "center";
-  g.fillText(e + (m.unheard ? " (drag me)" : m.stale ? " (stale)" : ""), sx, sy + r + 14);
+  g.fillText(e + (m.unheard ? " (drag me)" : m.stale ? ` (lost ${m.age.toFixed(0)} s)` : ""), sx, sy + r + 14);
+  g.restore();
+  return [sx, sy];
+}
+
+// The legend under the arena: each entity drawn now, in its colour (rebuilt only when it changes).
+let legendKey = "";
+function showLegend(entities) {
+  const rows = Object.entries(entities).sort(([a], [b]) => a.localeCompare(b)).map(([e, d]) => ({
+    e, colour: d.colour, robot: d.robot, state: d.unheard ? "unheard" : d.stale ? "fading" : "live" }));
+  const key = JSON.stringify(rows);
+  if (key === legendKey) return;
+  legendKey = key;
+  $("#legend").innerHTML = rows.map((r) => `<li data-entity="${esc(r.e)}" data-state="${r.state}"
+    data-colour="${r.colour}"><span class="swatch${r.robot ? " robot" : ""}" style="background:${r.colour}"></span>
+    ${esc(r.e)}<span class="dim">${r.robot ? "robot" : ""}${r.state === "live" ? "" : ` · ${r.state === "unheard" ?
+      "not heard yet" : "lost"}`}</span></li>`).join("");
 }
 
 // ---- dragging -------------------------------------------------------------------------------------------
-// The page sends where the marker is; the dashboard publishes it at a steady 40 Hz while the drag lasts, and ends
-// a drag it has not heard of for 0.5 s (so the page repeats itself while the mouse rests).
+// Each pointer (a mouse, each finger on a touch screen, each pen) drags its own marker, so the person and the
+// robot can be moved together as on a tabletop. The page sends where each marker is; the dashboard publishes
+// every dragged marker at a steady 40 Hz while its drag lasts, and ends a drag it has not heard of for 0.5 s
+// (so the page repeats itself while a pointer rests).
 const DRAG_PERIOD_MS = 25, DRAG_KEEPALIVE_MS = 200;
-let dragTimer = null, posting = false, lastSent = { x: NaN, y: NaN, at: 0 };
+let dragTimer = null;
 
 function eventWorld(ev) {
   const r = arena.getBoundingClientRect();
@@ -240,16 +300,15 @@ function eventWorld(ev) {
   return [Math.min(Math.max(x, -half), half), Math.min(Math.max(y, -half), half)];
 }
 
-function sendDrag(end) {
-  const d = sbd.drag;
-  if (!d || (posting && !end)) return;  // one request in flight at a time; the end always goes
-  const moved = d.x !== lastSent.x || d.y !== lastSent.y;
-  if (!end && !moved && performance.now() - lastSent.at < DRAG_KEEPALIVE_MS) return;
-  lastSent = { x: d.x, y: d.y, at: performance.now() };
-  posting = true;
+function sendDrag(d, end) {
+  if (d.posting && !end) return;  // one request in flight per drag; the end always goes
+  const moved = d.x !== d.sent.x || d.y !== d.sent.y;
+  if (!end && !moved && performance.now() - d.sent.at < DRAG_KEEPALIVE_MS) return;
+  d.sent = { x: d.x, y: d.y, at: performance.now() };
+  d.posting = true;
   post("/api/pose", { client: sbd.client, entity: d.entity, x: d.x, y: d.y, end }).then((reply) => {
     if (reply && reply.error) $("#drag-note").textContent = reply.error;
-  }).finally(() => { posting = false; });
+  }).finally(() => { d.posting = false; });
 }
 
 arena.addEventListener("pointerdown", (ev) => {
@@ -263,24 +322,28 @@ arena.addEventListener("pointerdown", (ev) => {
   }
   $("#drag-note").textContent = "";
   const [x, y] = eventWorld(ev);
-  sbd.drag = { entity: e, x, y };
+  const d = (sbd.drags[ev.pointerId] = { entity: e, x, y, posting: false, sent: { x: NaN, y: NaN, at: 0 } });
   arena.setPointerCapture(ev.pointerId);
   arena.classList.add("dragging");
-  sendDrag(false);
-  dragTimer = setInterval(() => sendDrag(false), DRAG_PERIOD_MS);
+  sendDrag(d, false);
+  dragTimer ||= setInterval(() => Object.values(sbd.drags).forEach((dd) => sendDrag(dd, false)), DRAG_PERIOD_MS);
 });
 
 arena.addEventListener("pointermove", (ev) => {
-  if (!sbd.drag) return;
-  [sbd.drag.x, sbd.drag.y] = eventWorld(ev);
+  const d = sbd.drags[ev.pointerId];
+  if (d) [d.x, d.y] = eventWorld(ev);
 });
 
-function endDrag() {
-  if (!sbd.drag) return;
-  clearInterval(dragTimer);
-  sendDrag(true);
-  sbd.drag = null;
-  arena.classList.remove("dragging");
+function endDrag(ev) {
+  const d = sbd.drags[ev.pointerId];
+  if (!d) return;
+  delete sbd.drags[ev.pointerId];
+  sendDrag(d, true);
+  if (!Object.keys(sbd.drags).length) {
+    clearInterval(dragTimer);
+    dragTimer = null;
+    arena.classList.remove("dragging");
+  }
 }
 arena.addEventListener("pointerup", endDrag);
 arena.addEventListener("pointercancel", endDrag);
