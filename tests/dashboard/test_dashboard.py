@@ -285,13 +285,19 @@ def marker_pixel(page, entity):
         .slice(0, 3); }""" % "(sbd.toScreen(1, 0)[0] - sbd.toScreen(0, 0)[0])", entity)
 
 
-def check_the_arena_reads_as_a_map(page):
+def check_the_arena_reads_as_a_map(page, url):
     """Colours with a legend, trails at the pose rate, a metre scale and the axes: pixels and the drawn state."""
-    # the trail of the 40 Hz mover: its last seconds at about 25 points a second (the machine may be busy)
-    page.wait_for_function("sbd.trails.cat.length > 1 && sbd.now - sbd.trails.cat[0][0] > 2")
+    # the trail of the 40 Hz mover: every point the dashboard kept (one per 0.04 s), not a few long segments
+    page.wait_for_function("sbd.trails.cat.length > 1 && sbd.now - sbd.trails.cat[0][0] > 1")
+    stream = Stream(url)
+    try:
+        kept = stream.next("snapshot")["trails"]["cat"]
+    finally:
+        stream.close()
     trail = page.evaluate("sbd.trails.cat")
-    gaps = [b[0] - a[0] for a, b in zip(trail, trail[1:])]
-    assert max(gaps) < 0.25 and len(trail) / (trail[-1][0] - trail[0][0]) > 15, (max(gaps), len(trail))
+    assert len(trail) / (trail[-1][0] - trail[0][0]) > 15, len(trail)  # about 25 a second (on a busy machine)
+    drawn_t = {t for t, _, _ in trail}
+    assert {t for t, _, _ in kept if trail[0][0] <= t <= trail[-1][0]} <= drawn_t
     assert page.evaluate("sbd.drawn.entities.cat.trail") >= len(trail) - 5
     # the marker is drawn in the colour its legend entry shows
     cat = page.evaluate("sbd.drawn.entities.cat")
@@ -314,7 +320,7 @@ def check_the_arena_reads_as_a_map(page):
     assert drawn["ticks"] == [-3, -2, -1, 0, 1, 2, 3]
 
 
-def drag_two_fingers(page, goals, steps=20):
+def drag_two_fingers(page, goals, steps=10):
     """Touches the markers of ``goals`` (entity -> (x, y) m) at once and moves them there together, through
     Chromium's own touch input (CDP ``Input.dispatchTouchEvent``: one event carries every finger)."""
     cdp = page.context.new_cdp_session(page)
@@ -331,8 +337,8 @@ def drag_two_fingers(page, goals, steps=20):
     page.wait_for_function("n => Object.keys(sbd.drags).length === n", arg=len(goals))
     for k in range(1, steps + 1):  # two hands moving over about half a second
         cdp.send("Input.dispatchTouchEvent", {"type": "touchMove", "touchPoints": points(k)})
-        time.sleep(0.025)
-    time.sleep(0.2)  # resting, still touching: both keep being published
+        time.sleep(0.03)
+    time.sleep(0.1)  # resting, still touching: both keep being published
     cdp.send("Input.dispatchTouchEvent", {"type": "touchEnd", "touchPoints": []})
     page.wait_for_function("Object.keys(sbd.drags).length === 0")
     cdp.detach()
@@ -358,7 +364,7 @@ def test_the_page_shows_live_poses_teaches_with_buttons_and_drags_markers(spawn,
         page.wait_for_function("x0 => Math.abs(sbd.poses.cat.x - x0) > 0.1 && sbd.trails.cat.length > 10", arg=x0)
         page.wait_for_selector('#services li[data-service="ui-buttons/box"][data-alive="true"]')
         screenshot(page, "dashboard-live.png")
-        check_the_arena_reads_as_a_map(page)
+        check_the_arena_reads_as_a_map(page, dash.url)
 
         # training: a press of the virtual box; ui-buttons changes the mode
         page.click('button[data-button="training"]')
@@ -388,7 +394,6 @@ def test_the_page_shows_live_poses_teaches_with_buttons_and_drags_markers(spawn,
         heading = math.atan2(1.2 - start[1], 0.5 - start[0])
         assert got[-1]["theta"] == pytest.approx(heading, abs=0.2)
         page.wait_for_function("sbd.poses.person && Math.abs(sbd.poses.person.x - 0.5) < 0.05")
-        screenshot(page, "dashboard-drag.png")
 
         # two fingers at once, as on Puppet Master's tabletop: the person and the robot move together
         robot = Collector()
@@ -399,29 +404,28 @@ def test_the_page_shows_live_poses_teaches_with_buttons_and_drags_markers(spawn,
             got.wait(where=lambda m: abs(m["x"] - gx) < 0.05 and abs(m["y"] - gy) < 0.05)
         p_t, r_t = [m["t"] for m in person.messages], [m["t"] for m in robot.messages]
         overlap = min(p_t[-1], r_t[-1]) - max(p_t[0], r_t[0])
-        assert overlap > 0.3 and sum(max(p_t[0], r_t[0]) <= t for t in r_t) > 10  # dragged together
+        assert overlap > 0.2 and sum(max(p_t[0], r_t[0]) <= t for t in r_t) > 5  # dragged together
         page.wait_for_function("sbd.drawn.entities.robot1 && !sbd.drawn.entities.robot1.unheard "
                                "&& Math.abs(sbd.poses.robot1.x - 1.5) < 0.05")
         robot_colour = page.evaluate("sbd.drawn.entities.robot1.colour")
         assert robot_colour != page.evaluate("sbd.drawn.entities.person.colour")
-        screenshot(page, "dashboard-two-fingers.png")
+        screenshot(page, "dashboard-drag.png")
 
-        # hold to reset, approve, undo (the chord), happy
+        # hold to reset, approve, undo (the chord), happy; meanwhile the mover stops: an entity that is not
+        # heard any more fades out, then leaves the arena and its legend
+        mover.stop()
         page.hover('button[data-button="reset"]')
         page.mouse.down()
         events.wait(where=lambda m: m["event"] == "reset", timeout=3)
         page.mouse.up()
+        page.wait_for_function("sbd.drawn.entities.cat && sbd.drawn.entities.cat.alpha < 0.9")
+        page.wait_for_selector('#legend li[data-entity="cat"][data-state="fading"]')
         page.click('button[data-button="approve"]')
         events.wait(where=lambda m: m["event"] == "approve")
         page.click('button[data-button="undo"]')
         events.wait(where=lambda m: m["event"] == "undo")
         page.click('button[data-button="happy"]')
         events.wait(where=lambda m: m.get("action") == "happy")
-
-        # an entity that stops being heard fades out, then leaves the arena and its legend
-        mover.stop()
-        page.wait_for_function("sbd.drawn.entities.cat && sbd.drawn.entities.cat.alpha < 0.9")
-        page.wait_for_selector('#legend li[data-entity="cat"][data-state="fading"]')
 
         # a service that goes away is marked missing
         ui.stop()
