@@ -116,6 +116,13 @@ const arena = $("#arena");
 const MARGIN_M = 0.45;  // room outside the walls for the metre labels
 const UNHEARD = "#9e9e9e";  // a puppet waiting for its first drag; every heard entity has its own colour
 const AXIS_X = "#d32f2f", AXIS_Y = "#388e3c";
+// The joint plots' lines and the timeline's datasets: colours in the order names first appear on this page.
+const PALETTE = ["#1565c0", "#c62828", "#2e7d32", "#6a1b9a", "#ef6c00", "#00838f", "#ad1457", "#4e342e"];
+const plotColours = {};
+function plotColour(name) {
+  if (!(name in plotColours)) plotColours[name] = PALETTE[Object.keys(plotColours).length % PALETTE.length];
+  return plotColours[name];
+}
 
 // The dashboard gives each entity its colour for the session (state.py's `colour`); the page keeps the last one
 // it was told, so a drag before the entity's first live frame is drawn in it too once known.
@@ -448,7 +455,7 @@ function drawTimeline(st) {
     const age = st.now - s.t;
     if (age > TIMELINE_S) continue;
     const x = r.width * (1 - age / TIMELINE_S), k = Math.max(ids.indexOf(s.matcher), 0);
-    g.fillStyle = colour(String(s.dataset));
+    g.fillStyle = plotColour(String(s.dataset));
     g.fillRect(x - 1.5, k * lane + 2, 3, lane - 4);
   }
 }
