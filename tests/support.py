@@ -155,3 +155,18 @@ def run_device_loop(device: Any, until: float, start: float = 0.0, wall: float =
 
 __all__ = ["wait_for", "ServiceProcess", "Collector", "peer_bus", "put_raw", "wait_status", "free_port",
            "messages", "set_mode", "enter_mode", "run_device_loop"]
+
+
+def read_frames(path: str | Path) -> list:
+    """Every frame of a video file, in order (the trackers' own capture opens it)."""
+    from services.tracker.camera import open_capture
+
+    cap = open_capture(str(path))
+    frames = []
+    while True:
+        ok, image = cap.read()
+        if not ok:
+            break
+        frames.append(image)
+    cap.release()
+    return frames

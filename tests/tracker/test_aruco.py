@@ -15,11 +15,11 @@ from services.tracker.aruco import ArucoOptions
 from services.tracker.aruco_detect import (MarkerSpecError, detect, heading_from_corners, make_detector, marker_pose,
                                            parse_markers, quad_centre)
 from services.tracker.calibrate import calibrate_image, camera_main
-from services.tracker.camera import FrameGrabber, open_capture, read_frame
+from services.tracker.camera import FrameGrabber, read_frame
 from services.tracker.floor import (Calibration, CalibrationError, fit_homography, load_calibration,
                                     save_calibration)
 from services.tracker.tracking import EntityTrack, TrackConfig
-from support import Collector, free_port, wait_for, wait_status
+from support import Collector, free_port, read_frames, wait_for, wait_status
 
 FPS = 30.0
 N = 90
@@ -79,14 +79,7 @@ def scene(tmp_path_factory):
     cal_path = d / "floor.json"
     refs = [f"{i}:{x},{y}" for i, (x, y) in REFS.items()]
     assert camera_main(["--image", str(video), "--reference", *refs, "--out", str(cal_path)]) == 0
-    cap = open_capture(str(video))
-    frames = []
-    while True:
-        ok, image = cap.read()
-        if not ok:
-            break
-        frames.append(image)
-    cap.release()
+    frames = read_frames(video)
     return {"dir": d, "video": video, "calibration": cal_path, "camera": cam, "frames": frames,
             "background": background}
 

@@ -12,12 +12,11 @@ from common.bus import Bus, BusConfig
 from common.config import ConfigError, parse
 from services.tracker import synthetic
 from services.tracker.calibrate import color_main
-from services.tracker.camera import open_capture
 from services.tracker.color import ColorOptions
 from services.tracker.color_detect import (HsvRange, HsvRangeError, detect_colors, parse_color_markers,
                                            parse_hsv_range, sample_range)
 from services.tracker.floor import Calibration
-from support import Collector, free_port, wait_for, wait_status
+from support import Collector, free_port, read_frames, wait_for, wait_status
 
 FPS = 30.0
 N = 60
@@ -63,14 +62,7 @@ def scene(tmp_path_factory):
     background = synthetic.floor_image((640, 480), seed=3)
     video = d / "arm.avi"
     assert synthetic.write_video(video, (render(i, background) for i in range(N)), FPS) == N
-    cap = open_capture(str(video))
-    frames = []
-    while True:
-        ok, image = cap.read()
-        if not ok:
-            break
-        frames.append(image)
-    cap.release()
+    frames = read_frames(video)
     return {"dir": d, "video": video, "frames": frames, "background": background}
 
 

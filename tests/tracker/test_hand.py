@@ -9,11 +9,11 @@ import pytest
 
 from common.config import ConfigError, parse
 from common.workspace import WorkspaceMap
-from services.tracker.camera import Frame, open_capture
+from services.tracker.camera import Frame
 from services.tracker.hand import HandOptions, HandTracker
 from services.tracker.hand_detect import Pinhole
 from services.tracker.hand_synthetic import PATCH_HSV, hand_path, render_hand_video
-from support import Collector, wait_for, wait_status
+from support import Collector, read_frames, wait_for, wait_status
 
 FPS = 30.0
 N = 60
@@ -28,18 +28,6 @@ def closed_at(i: int) -> bool:
 
 def positions(depth_swing: float) -> list[list[float]]:
     return [hand_path(i / FPS, radius=0.12, depth_swing=depth_swing, period=3.0) for i in range(N)]
-
-
-def read_frames(path) -> list:
-    cap = open_capture(str(path))
-    frames = []
-    while True:
-        ok, image = cap.read()
-        if not ok:
-            break
-        frames.append(image)
-    cap.release()
-    return frames
 
 
 @pytest.fixture(scope="module")
