@@ -239,8 +239,10 @@ def grants(service: str, instance: str, argv: Sequence[str] = ()) -> Grants:
     matcher's robot or the motions' simulated robot). Only what the service does (docs/SECURITY.md §3)."""
     if service == OPERATOR:
         return operator_grants()
-    g = Grants(subs=["mode"], serves=[f"srv/{service}/{instance}/*"], tokens=[f"alive/{service}/{instance}"])
     robot = _flag(argv, "--robot") or instance
+    # every service hears the session-wide mode and its robot's own (docs/WIRE.md §10.1)
+    g = Grants(subs=["mode", f"mode/{robot}"], serves=[f"srv/{service}/{instance}/*"],
+               tokens=[f"alive/{service}/{instance}"])
     if service == "tracker":
         g.puts += ["pose/*", "joints/*", "points/*", "pixels/*", "hand/*"]
         g.subs += ["pose/*", "joints/*"]  # a scripted teacher follows its leader; a walker avoids an entity
@@ -253,14 +255,17 @@ def grants(service: str, instance: str, argv: Sequence[str] = ()) -> Grants:
         g.subs += [f"target/{robot}", f"state/{robot}", "pose/*", "joints/*", "points/*"]
     elif service == "matcher":
         g.puts += [f"target/{robot}", f"action/{robot}"]
-        g.subs += ["pose/*", "joints/*", "points/*", "ui/event", f"state/{robot}"]
+        g.subs += ["pose/*", "joints/*", "points/*", "ui/event", f"ui/event/{robot}", f"state/{robot}"]
         # a standby takes over the active one's queryables and token (docs/WIRE.md §5.4)
         g.serves += [f"srv/matcher/{robot}/*"]
         g.tokens += [f"alive/matcher/{robot}"]
         g.queries += [f"srv/matcher/{robot}/*"]
         g.watches = True
     elif service == "ui-buttons":
-        g.puts += ["mode", "ui/event", "ui/command", f"device/{instance}/led"]
+        scoped = _flag(argv, "--robot")  # a box of one robot speaks on that robot's keys only
+        g.puts += [*([f"mode/{scoped}", f"ui/event/{scoped}"] if scoped else ["mode", "ui/event"]), "ui/command",
+                   f"device/{instance}/led"]
+        g.subs += ["mode/*", "ui/command"]
         g.subs += [f"device/{instance}/button"]
         g.queries += ["srv/*/*/status"]
         g.watches = True
@@ -270,10 +275,23 @@ def grants(service: str, instance: str, argv: Sequence[str] = ()) -> Grants:
         g.subs += [*[f"state/{r}" for r in robots], *[f"joints/{r}" for r in robots], "ui/command"]
     elif service == "dashboard":
         # the teaching buttons, drag-to-demonstrate and touch; reads every stream, asks status and datasets
-        g.puts += ["mode", "ui/event", "ui/command", "device/*/button", "pose/*", "touch/*"]
-        g.subs += ["pose/*", "joints/*", "points/*", "target/*", "state/*", "touch/*", "program/*"]
+        g.puts += ["mode", "mode/*", "ui/event", "ui/event/*", "ui/command", "device/*/button", "pose/*", "touch/*"]
+        g.subs += ["mode/*", "pose/*", "joints/*", "points/*", "target/*", "state/*", "touch/*", "program/*"]
         g.queries += ["srv/*/*/status", "srv/matcher/*/datasets", "srv/motions/*/*", "srv/device/*/poke"]
         g.watches = True
+    elif service == "touch":  # shows the picked posture and goes limp for teaching: cmd of its own robot only
+        g.puts += [f"cmd/{robot}"]
+        g.subs += [f"touch/{robot}", f"joints/{robot}", f"state/{robot}", f"target/{robot}", f"program/{robot}"]
+        g.queries += [f"srv/motions/{robot}/*"]
+    elif service == "signs":
+        g.puts += ["ui/command"]
+        g.subs += ["hand/*"]
+    elif service == "imitate":
+        g.puts += [f"target/{robot}"]
+        g.subs += ["points/*", f"joints/{robot}", f"state/{robot}"]
+        g.queries += [f"srv/motions/{robot}/*"]
+    elif service == "foxglove":  # a read-only view of the session
+        g.subs += ["**"]
     return g
 
 
@@ -282,7 +300,7 @@ def operator_grants() -> Grants:
     and motions' operations (``sbd data``, ``sbd programs``, the demo's ``swap``), watch liveliness, say the
     mode and teaching events and press a teaching box's buttons (the demo); ``sbd record`` serves its own
     status. Never ``cmd``, ``target``, ``state`` or a pose: the operator teaches and watches, it does not drive."""
-    return Grants(puts=["mode", "ui/event", "device/*/button"], subs=["**"],
+    return Grants(puts=["mode", "mode/*", "ui/event", "ui/event/*", "device/*/button"], subs=["**"],
                   serves=["srv/record/*/*"], tokens=["alive/record/*"],
                   queries=["srv/*/*/status", "srv/matcher/*/*", "srv/motions/*/*"], watches=True)
 

@@ -109,3 +109,20 @@ def test_the_security_flags_collide_with_no_service_option():
         config.add_arguments(parser.add_argument_group("security"), SecurityOptions)  # argparse: no conflict
         own = {f.name for f in dataclasses.fields(cls.Options)}
         assert not own & SECURITY_FIELDS, (service, name, own & SECURITY_FIELDS)
+
+
+def test_a_box_of_one_robot_may_say_only_that_robots_mode_and_the_new_services_have_rules():
+    box = security.grants("ui-buttons", "box2", ["run", "ui-buttons", "--device", "box2", "--robot", "robot2"])
+    assert "mode/robot2" in box.puts and "ui/event/robot2" in box.puts
+    assert "mode" not in box.puts and "mode/robot1" not in box.puts and "ui/event" not in box.puts
+    session_box = security.grants("ui-buttons", "box", ["run", "ui-buttons", "--device", "box"])
+    assert "mode" in session_box.puts and "mode/robot2" not in session_box.puts
+    matcher = security.grants("matcher", "robot2", ["run", "matcher", "--robot", "robot2"])
+    assert {"mode", "mode/robot2", "ui/event", "ui/event/robot2"} <= set(matcher.subs)
+    assert "ui/event/robot1" not in matcher.subs
+    touch = security.grants("touch", "op3", ["run", "touch", "--robot", "op3"])
+    assert touch.puts == ["cmd/op3"]  # its own robot's posture and limp, nothing else
+    assert security.grants("signs", "me", []).puts == ["ui/command"]
+    assert security.grants("imitate", "arm1", ["run", "imitate", "--robot", "arm1"]).puts == ["target/arm1"]
+    assert security.grants("foxglove", "foxglove", []).puts == []
+    assert not any(p.startswith("cmd/") for p in security.operator_grants().puts)
