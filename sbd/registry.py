@@ -37,7 +37,7 @@ SOURCES: Registry[type] = Registry("--source", "sbd.sources", {
     "sim-puppet": "services.tracker.service:PuppetTracker",
     "replay": "services.tracker.replay:ReplayTracker",
     "aruco": "services.tracker.aruco:ArucoTracker",
-    "color": "services.tracker.color:ColorTracker",
+    "color": "services.tracker.body_markers:BodyColorTracker",  # the colour tracker, with --body (seed 004)
     "hand": "services.tracker.hand:HandTracker",
 })
 DRIVERS: Registry[type] = Registry("--driver", "sbd.drivers", {
@@ -60,6 +60,7 @@ SERVICES: Registry[type | Chosen] = Registry("service", "sbd.services", {
     "foxglove": "services.dashboard.foxglove_service:FoxgloveBridge",
     "motions": "services.motions.service:MotionsService",
     "touch": "services.motions.touch.service:TouchService",
+    "imitate": "services.kinematics.imitation.service:ImitateService",
     "signs": "services.ui_buttons.signs:SignsService",
 })
 
