@@ -17,7 +17,7 @@ from support import Collector, free_port, wait_for
 pytestmark = pytest.mark.slow  # sbd up: a router and six services as processes
 
 SERVICES = {("tracker", "person"), ("tracker", "broom"), ("device", "robot1"), ("matcher", "robot1"),
-            ("kinematics", "robot1"), ("ui-buttons", "box")}
+            ("kinematics", "robot1"), ("ui-buttons", "box"), ("dashboard", "dashboard")}
 
 
 @pytest.fixture
