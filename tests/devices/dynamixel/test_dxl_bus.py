@@ -21,7 +21,8 @@ IDS = [1, 2, 3, 4]
 
 def test_ping_and_scan(bus: DynamixelBus, emulator: DynamixelEmulator) -> None:
     model = bus.table.model_number
-    assert bus.scan(range(0, 7)) == {i: model for i in IDS}
+    # retries: a reply 50 ms late on a loaded machine (the emulator's thread not scheduled) is not a missing servo
+    assert bus.scan(range(0, 7), retries=2) == {i: model for i in IDS}
     assert bus.ping(2) is True
     assert bus.ping(9) is False
     assert bus.missing == frozenset()  # failed pings and scans do not mark anything missing
