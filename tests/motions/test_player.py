@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from services.motions.player import Player, SimClock
+from support import wait_for
 
 
 class Wall:
@@ -57,6 +58,7 @@ class FakeSim:
 
     def __init__(self, clock: SimClock, rate: float) -> None:
         self.clock, self.rate, self.w0 = clock, rate, time.time()
+        self.reports = 0
         self._stop = threading.Event()
         self.report()
         self.thread = threading.Thread(target=self._run, daemon=True)
@@ -68,6 +70,7 @@ class FakeSim:
     def report(self) -> None:
         now = time.time()
         self.clock.observe(np.floor(self.true_time(now) / 0.002) * 0.002, now)
+        self.reports += 1
 
     def _run(self) -> None:
         while not self._stop.wait(0.05):   # the simulator's state stream is the input under test
@@ -82,7 +85,8 @@ def test_a_play_on_simulated_time_keeps_the_simulations_timing():
     clock = SimClock()
     sim = FakeSim(clock, rate=0.5)
     try:
-        time.sleep(0.15)   # a few reports: the rate is known before the play starts (time is what is tested)
+        # a few reports, so the rate is known before the play starts
+        wait_for(lambda: sim.reports >= 4, 5.0, "four reports of the simulator's time")
         sent: list[tuple[float, float]] = []   # (sim time when sent, due sim time)
         times = np.linspace(0.0, 0.4, 21)
         done = threading.Event()
