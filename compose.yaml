@@ -88,7 +88,7 @@ services:
   # it prints (docker compose logs dashboard). `sbd up` serves it on 127.0.0.1:8080 (the ports mapping).
   dashboard:
     <<: *sbd
-    profiles: [sim, hardware]
+    profiles: [sim, hardware, arm]
     ports: ["127.0.0.1:8080:8080"]
     command: sbd run dashboard --http 0.0.0.0:8080 --mode client --connect tcp/router:7447
 
@@ -106,6 +106,10 @@ services:
     profiles: [arm]
     volumes: ["sbd-data:/app/data"]
     command: sbd run motions --robot arm1 --data-dir data/motions --mode client --connect tcp/router:7447
+  arm-ui:
+    <<: *sbd
+    profiles: [arm]
+    command: sbd run ui-buttons --device arm-box --robot arm1 --mode client --connect tcp/router:7447
 
   # -- secure: the simulated graph over mutual TLS, the router enforcing the graph's access control ---------
   # `docker compose --profile secure up`; locally the same is `sbd security init --dir DIR && sbd up --tls DIR`

@@ -166,13 +166,15 @@ def arm_chain(robot: str, body: str = "so101", *, driver: str = "sim-arm", devic
 
 
 ARM = "arm1"  # the robot id of the arm profile
+ARM_BOX = "arm-box"  # its teaching box (or keyboard, or `sbd command … --robot arm1`)
 
 
 def arm_profile() -> list[ServiceSpec]:
-    """Profile ``arm``: a simulated SO-101 with its kinematics and motion programs (docs/MOTIONS.md)."""
+    """Profile ``arm``'s own services: a simulated SO-101 with its kinematics, its motion programs
+    (docs/MOTIONS.md) and the owner of its mode (``mode/arm1``: typed, spoken or pressed commands)."""
     arm, kinematics_ = arm_chain(ARM)
     kinematics_.name = "arm-kinematics"  # compose's names are one namespace: "kinematics" drives the Create
-    return [arm, kinematics_, motions(ARM, data_dir="data/motions")]
+    return [arm, kinematics_, motions(ARM, data_dir="data/motions"), ui_buttons(ARM_BOX, name="arm-ui", robot=ARM)]
 
 
 def hardware_profile() -> list[ServiceSpec]:
@@ -197,9 +199,10 @@ def profile(name: str) -> list[ServiceSpec]:
            device("sim-create", ROBOT),
            kinematics(ROBOT, "create", PERSON)]
     shared = [matcher(ROBOT, PERSON, teacher=TEACHER, features="planar", data_dir="data/robot1"),
-              ui_buttons(BOX),
-              dashboard(DASHBOARD_HTTP, ports=DASHBOARD_PORTS)]
-    own = {"sim": [*sim, *shared], "hardware": [*hardware_profile(), *shared], "arm": arm_profile()}
+              ui_buttons(BOX)]
+    board = dashboard(DASHBOARD_HTTP, ports=DASHBOARD_PORTS)
+    own = {"sim": [*sim, *shared, board], "hardware": [*hardware_profile(), *shared, board],
+           "arm": [board, *arm_profile()]}  # compose.yaml's order
     if name not in own:
         raise ValueError(f"profile: unknown profile {name!r}; known: {', '.join(own)}")
     specs = [router(), *own[name]]

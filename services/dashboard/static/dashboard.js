@@ -520,12 +520,18 @@ function drawPlot(c, h) {
   const span = sbd.config.joints_s, t1 = sbd.now;
   const X = (t) => r.width * (1 - (t1 - t) / span), Y = (p) => r.height - 12 - (r.height - 24) * (p - lo) / (hi - lo);
   g.strokeStyle = "#ddd"; g.beginPath(); g.moveTo(0, Y(0)); g.lineTo(r.width, Y(0)); g.stroke();
+  // Joint names side by side at their measured widths, wrapping before the range label (an arm's are long).
+  g.font = "10px system-ui";
+  let nx = 4, ny = 10;
   h.name.forEach((name, k) => {
     g.strokeStyle = PALETTE[k % PALETTE.length]; g.lineWidth = 1.5; g.globalAlpha = h.stale ? 0.4 : 1;
     g.beginPath();
     h.t.forEach((t, i) => (i ? g.lineTo(X(t), Y(h.position[i][k])) : g.moveTo(X(t), Y(h.position[i][k]))));
     g.stroke();
-    g.fillStyle = g.strokeStyle; g.font = "10px system-ui"; g.fillText(name, 4 + 60 * k, 10);
+    const w = g.measureText(name).width;
+    if (nx > 4 && nx + w > r.width - 64) { nx = 4; ny += 11; }
+    g.fillStyle = g.strokeStyle; g.fillText(name, nx, ny);
+    nx += w + 8;
   });
   g.globalAlpha = 1;
   g.fillStyle = "#999"; g.fillText(`${hi.toFixed(2)} rad`, r.width - 60, 10);
