@@ -16,9 +16,6 @@ from support import REPO, Collector, free_port, wait_for, wait_status
 pytestmark = pytest.mark.slow  # spawns the service and drives a browser
 
 ARTIFACTS = REPO / "out" / "test-artifacts"
-CHROMIUM = os.environ.get("SBD_CHROMIUM", "/usr/bin/chromium")  # Debian's chromium package
-CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-                 "--disable-background-networking", "--disable-component-update", "--disable-sync"]
 
 
 class Dash:
@@ -223,31 +220,7 @@ def test_matchers_timeline_datasets_and_missing_services(dash):
         stream.close()
 
 
-# -- the page, in a real browser ---------------------------------------------------------------------------
-def unavailable(reason):
-    """No browser here: a failure in CI (it must install one), a skip elsewhere."""
-    if os.environ.get("CI"):
-        pytest.fail(f"the dashboard's browser test cannot run: {reason}. .ci/run must install it.", pytrace=False)
-    pytest.skip(reason)
-
-
-@pytest.fixture
-def browser():
-    try:
-        from playwright.sync_api import sync_playwright
-    except ImportError:
-        unavailable("Python Playwright is not installed (pip install playwright; the browser is Debian's "
-                    "chromium, never `playwright install`)")
-    if not os.path.exists(CHROMIUM):
-        unavailable(f"no Chromium at {CHROMIUM} (apt-get install chromium)")
-    with sync_playwright() as pw:
-        b = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-        try:
-            yield b
-        finally:
-            b.close()
-
-
+# -- the page, in a real browser (the `browser` fixture: tests/dashboard/conftest.py) ----------------------------
 def new_page(browser):
     """A 1280×900 page and the list its uncaught errors go to (a test asserts it stays empty)."""
     page = browser.new_page(viewport={"width": 1280, "height": 900})

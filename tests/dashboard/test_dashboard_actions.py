@@ -10,7 +10,7 @@ from common.config import parse
 from services.dashboard.service import DashboardOptions, DashboardService
 from services.dashboard.state import ACTION_FLASH_S, DashboardState
 from support import wait_for, wait_status
-from test_dashboard import browser, new_page, screenshot  # noqa: F401 (browser: the page test's fixture)
+from test_dashboard import new_page, screenshot
 
 
 def test_actions_stay_in_the_live_frames_for_a_moment_numbered_in_order():
@@ -25,7 +25,7 @@ def test_actions_stay_in_the_live_frames_for_a_moment_numbered_in_order():
 
 
 @pytest.mark.slow  # a browser
-def test_the_page_flashes_each_action_sent_to_a_robot(serve, buses, browser):  # noqa: F811
+def test_the_page_flashes_each_action_sent_to_a_robot(serve, buses, browser):
     dash = serve(DashboardService(parse(DashboardOptions, ["--http", "127.0.0.1:0"])))
     bus = buses([dash.endpoint])
     url = wait_status(bus, "dashboard", "dashboard")["http"].rstrip("/") + "/"

@@ -13,7 +13,7 @@ from common.config import ConfigError
 from services.dashboard.service import load_articulated, parse_bodies
 from services.dashboard.state import body_view
 from support import Collector, wait_status
-from test_dashboard import Dash, Stream, browser, new_page, screenshot  # noqa: F401 - browser is a fixture
+from test_dashboard import Dash, Stream, new_page, screenshot
 
 SO101 = ["shoulder_pan", "shoulder_lift", "elbow_flex", "wrist_flex", "wrist_roll", "gripper"]
 BENT = [0.6, -0.8, 0.9, 0.4, 1.0, 0.5]

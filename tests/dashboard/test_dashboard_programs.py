@@ -10,7 +10,7 @@ import pytest
 from common.config import parse
 from services.motions.service import MotionsOptions, MotionsService
 from support import Collector, wait_for, wait_status
-from test_dashboard import Dash, browser, new_page, screenshot  # noqa: F401 - browser is a fixture
+from test_dashboard import Dash, new_page, screenshot
 from test_dashboard_body import BENT, SO101, JointsStream, mujoco_tcp, next_frames
 
 PANEL = '.programs[data-robot="arm1"]'

@@ -11,7 +11,7 @@ from services.dashboard.robots import Box, RobotModes, boxes_from_status
 from services.dashboard.service import DashboardOptions, DashboardService
 from services.ui_buttons.service import UiButtonsOptions, UiButtonsService
 from support import Collector, wait_for, wait_status
-from test_dashboard import Dash, browser, new_page, screenshot  # noqa: F401 (browser: the page test's fixture)
+from test_dashboard import Dash, new_page, screenshot
 
 
 def test_each_robot_s_mode_follows_the_newest_change_of_its_keys():
@@ -80,7 +80,7 @@ def test_the_page_teaches_the_robot_it_chose(lab):
 
 
 @pytest.mark.slow  # a browser
-def test_the_selector_in_a_browser(lab, browser):  # noqa: F811 (the fixture imported above)
+def test_the_selector_in_a_browser(lab, browser):
     dash, bus, url = lab
     robot1 = Collector()
     bus.subscribe("mode", robot1, "robot1")
