@@ -1,6 +1,9 @@
 """The ``sbd`` command: ``sbd run <service>``, ``sbd router``, ``sbd status``, ``sbd up``, ``sbd bench`` …"""
 from __future__ import annotations
 
+import ctypes
+import os
+import signal
 import sys
 from typing import Callable, Sequence
 
@@ -75,8 +78,24 @@ def _commands() -> dict[str, Callable[[list[str]], int]]:
     return table
 
 
+DIE_WITH = "SBD_DIE_WITH"  # set by sbd.procs.start_sbd: the pid of the parent whose death ends this process
+
+
+def die_with_parent() -> None:
+    """End with a SIGTERM (a clean stop) when the process that started us dies, even by SIGKILL (Linux's
+    PR_SET_PDEATHSIG). The variable is consumed, so only the direct parent counts."""
+    parent = os.environ.pop(DIE_WITH, None)
+    if not parent or not sys.platform.startswith("linux"):
+        return
+    PR_SET_PDEATHSIG = 1
+    ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    if os.getppid() != int(parent):  # it died before the tie was made
+        os.kill(os.getpid(), signal.SIGTERM)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
+    die_with_parent()
     if not args or args[0] in ("-h", "--help"):
         print(USAGE)
         return 0

@@ -17,16 +17,18 @@ from pathlib import Path
 from typing import IO, Any, Callable, Iterable
 
 from common import timing
+from sbd.cli import DIE_WITH
 from sbd.compose import localise
 from sbd.graph import ServiceSpec
 
 
 def start_sbd(argv: list[str], out: IO | int | None = subprocess.PIPE) -> subprocess.Popen:
     """``sbd <argv>`` as a child in its own session (a Ctrl-C at the terminal reaches only the parent,
-    which then stops the children in order)."""
+    which then stops the children in order). The child ends by itself if this process dies without stopping
+    it (a SIGKILL, a crash): no graph is left driving a robot with nobody supervising it."""
+    env = dict(os.environ, PYTHONUNBUFFERED="1", **{DIE_WITH: str(os.getpid())})
     return subprocess.Popen([sys.executable, "-m", "sbd", *argv], stdin=subprocess.DEVNULL, stdout=out,
-                            stderr=subprocess.STDOUT, text=True, env=dict(os.environ, PYTHONUNBUFFERED="1"),
-                            start_new_session=True)
+                            stderr=subprocess.STDOUT, text=True, env=env, start_new_session=True)
 
 
 def terminate(procs: list[subprocess.Popen], grace_s: float = 5.0,

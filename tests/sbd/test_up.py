@@ -110,6 +110,33 @@ def test_restart_policy_restarts_a_killed_service_with_backoff(tmp_path):
         up.close()
 
 
+def gone(pid: int) -> bool:
+    """The process has exited (a zombie not yet reaped by whoever inherited it counts as exited)."""
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            return any(line.startswith("State:") and "Z" in line.split()[1] for line in f)
+    except FileNotFoundError:
+        return True
+
+
+def test_a_killed_up_leaves_no_service_running(tmp_path):
+    """SIGKILL gives ``sbd up`` no chance to stop its children: they must end by themselves."""
+    f = write_compose(tmp_path, """
+        robot:
+          command: sbd run device --driver sim-create --robot r1
+    """)
+    up = Up("--file", str(f))
+    try:
+        wait_for(lambda: "r1" in alive_ids(up.router), 30, "r1 alive")
+        pids = [int(l.split("pid ")[1].split(")")[0]) for l in up.lines if "[up] started" in l]
+        assert len(pids) == 2 and not any(gone(p) for p in pids)  # the router and the robot
+        up.proc.kill()
+        up.proc.wait()
+        wait_for(lambda: all(gone(p) for p in pids), 10, "the router and the robot to exit")
+    finally:
+        up.close()
+
+
 def test_dry_run_shows_local_commands():
     out = subprocess.run([sys.executable, "-m", "sbd", "up", "--dry-run", "--port", "7999", "--profile", "sim"],
                          cwd=REPO, capture_output=True, text=True, timeout=30)
