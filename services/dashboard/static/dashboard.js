@@ -416,7 +416,10 @@ const esc = (s) => String(s).replace(/[&<>"]/g, (c) => ({ "&": "&amp;", "<": "&l
 function onStatus(st) {
   sbd.status = st;
   if (st.mode) setMode(st.mode);
+  // Robots taught alone (mode/<robot>) need no session-wide mode: say theirs instead of a warning.
+  const own = Object.entries(st.robot_modes || {});
   $("#mode-note").textContent = st.mode_owned ? "" :
+    st.mode_age === null && own.length ? `each robot has its own mode: ${own.map(([r, m]) => `${r} ${m}`).join(", ")}` :
     st.mode_age === null ? "no mode heard yet (is ui-buttons running?)" :
     `nobody has republished the mode for ${st.mode_age.toFixed(0)} s`;
   renderMatchers(st);
