@@ -17,6 +17,7 @@ BENCHES = {
     "touch": "sbd.bench.touch:main",
     "speech": "sbd.bench.speech:main",
     "imitation": "sbd.bench.imitate:main",
+    "press": "sbd.bench.press:main",
 }
 
 

@@ -139,3 +139,57 @@ def project_landmarks(landmarks: np.ndarray, camera: Pinhole, size: tuple[int, i
         u, v = camera.project(p)
         out[i] = ((u + 0.5) / w, (v + 0.5) / h, -(p[2] - landmarks[0, 2]) * camera.fx / depth0 / w)
     return out
+
+
+# -- a simulated signer ------------------------------------------------------------------------------------
+# Hand messages (``position``, ``closed``, ``landmarks``) of a seeded person performing the signs of
+# docs/HANDS.md §5, each performance a little faster or slower, larger or smaller, elsewhere, with 2 mm of
+# tracking noise: what the sign recogniser's tests and ``sbd bench press`` teach and query.
+SIGNER_FPS = 30.0
+#: moving signs: word → (path in m over s in 0..1, curl over s, closed); our choice of signs
+SIGN_MOVES = {
+    "up": (lambda s: (0, 0.15 * s, 0), lambda s: 0.0, False),
+    "down": (lambda s: (0, -0.15 * s, 0), lambda s: 0.0, False),
+    "right": (lambda s: (0.15 * s, 0, 0), lambda s: 0.0, False),
+    "play": (lambda s: (0.06 * math.cos(2 * math.pi * s), 0.06 * math.sin(2 * math.pi * s), 0), lambda s: 1.0, True),
+    "bigger": (lambda s: (0, 0, 0), lambda s: 1.0 - s, False),
+    "smaller": (lambda s: (0, 0, 0), lambda s: s, False),
+}
+#: held hand shapes: word → the five fingers' curls
+SIGN_SHAPES = {"stop": [0, 0, 0, 0, 0], "record": [1, 0, 1, 1, 1], "undo": [1, 0, 0, 1, 1]}
+
+
+def signer_frames(positions: np.ndarray, curls: np.ndarray, closed: bool, rng: np.random.Generator,
+                  roll: float = 0.0, palm: float = 0.09) -> list[dict]:
+    """Hand messages (less ``t``) of a hand at ``positions`` (n, 3) with finger ``curls`` (n, 5), tracked with
+    2 mm of noise on each landmark."""
+    lm = hand_landmarks_many(positions, curls, palm, roll) + rng.normal(0, 0.002, (len(positions), 21, 3))
+    centres = lm[:, [0, 5, 9, 13, 17]].mean(axis=1)
+    return [{"position": c.tolist(), "closed": bool(closed), "landmarks": m.tolist()} for c, m in zip(centres, lm)]
+
+
+def signed(word: str, rng: np.random.Generator, t0: float = 0.0) -> tuple[list[float], list[dict]]:
+    """(times, frames) of one performance of ``word`` (a key of ``SIGN_MOVES`` or ``SIGN_SHAPES``)."""
+    fps = SIGNER_FPS
+    origin = np.array([0.0, 0.0, -0.6]) + rng.normal(0, 0.04, 3)
+    roll, palm = rng.normal(0, 0.08), rng.uniform(0.08, 0.10)
+    if word in SIGN_SHAPES:
+        n = int(rng.uniform(0.8, 1.2) * fps)
+        curl = np.clip(np.array(SIGN_SHAPES[word]) + rng.normal(0, 0.05, 5), 0, 1)
+        frames = signer_frames(origin + rng.normal(0, 0.003, (n, 3)), np.tile(curl, (n, 1)), False, rng, roll, palm)
+    else:
+        path, curl, closed = SIGN_MOVES[word]
+        n = int(rng.uniform(0.85, 1.15) * fps)  # a 1 s sign, ±15 %
+        size = rng.uniform(0.85, 1.15)
+        s = np.arange(n) / (n - 1)
+        positions = origin + size * np.array([path(v) for v in s])
+        frames = signer_frames(positions, np.array([[curl(v)] * 5 for v in s]), closed, rng, roll, palm)
+    return [t0 + k / fps for k in range(len(frames))], frames
+
+
+def wander(seconds: float, rng: np.random.Generator, t0: float = 0.0) -> tuple[list[float], list[dict]]:
+    """A random movement that is no sign: a smooth random walk of the hand, the fingers curling at random."""
+    n = int(seconds * SIGNER_FPS)
+    pos = np.array([0.0, 0.0, -0.6]) + np.cumsum(rng.normal(0, 0.006, (n, 3)), axis=0)
+    curls = np.clip(0.5 + np.cumsum(rng.normal(0, 0.04, (n, 5)), axis=0), 0, 1)
+    return [t0 + k / SIGNER_FPS for k in range(n)], signer_frames(pos, curls, False, rng)

@@ -4,64 +4,20 @@ signer (hand_synthetic's 21 landmarks; each example a little faster or slower, l
 gives exactly its signs; the per-user file survives a torn write; the service over Zenoh publishes ui/command
 (source sign), reloads signs taught while it runs, and counts and ignores malformed hand messages; `sbd signs
 teach` records examples from the bus."""
-import math
 import threading
 import time
 
 import numpy as np
 import pytest
 
-from services.tracker.hand_synthetic import hand_landmarks_many
+from services.tracker.hand_synthetic import SIGN_MOVES as MOVES, SIGN_SHAPES as SHAPES, SIGNER_FPS
+from services.tracker.hand_synthetic import signed as sign, signer_frames as frames_of, wander
 from services.ui_buttons.signs import (FILE_NAME, MAGIC, Example, SignBook, SignClassifier, SignError,
                                        SignRecogniser, SignsOptions, SignsService, main)
 from common.config import parse
 from support import Collector, put_raw, wait_for, wait_status
 
-FPS = 30.0
-MOVES = {  # word → (path(s) in m over s in 0..1, curl(s), closed)
-    "up": (lambda s: (0, 0.15 * s, 0), lambda s: 0.0, False),
-    "down": (lambda s: (0, -0.15 * s, 0), lambda s: 0.0, False),
-    "right": (lambda s: (0.15 * s, 0, 0), lambda s: 0.0, False),
-    "play": (lambda s: (0.06 * math.cos(2 * math.pi * s), 0.06 * math.sin(2 * math.pi * s), 0), lambda s: 1.0, True),
-    "bigger": (lambda s: (0, 0, 0), lambda s: 1.0 - s, False),
-    "smaller": (lambda s: (0, 0, 0), lambda s: s, False),
-}
-SHAPES = {"stop": [0, 0, 0, 0, 0], "record": [1, 0, 1, 1, 1], "undo": [1, 0, 0, 1, 1]}  # static: curls
-
-
-def frames_of(positions, curls, closed, rng, roll=0.0, palm=0.09):
-    """Hand messages (less ``t``) of a hand at ``positions`` (n, 3) with finger ``curls`` (n, 5), tracked with
-    2 mm of noise on each landmark."""
-    lm = hand_landmarks_many(positions, curls, palm, roll) + rng.normal(0, 0.002, (len(positions), 21, 3))
-    centres = lm[:, [0, 5, 9, 13, 17]].mean(axis=1)
-    return [{"position": c.tolist(), "closed": bool(closed), "landmarks": m.tolist()} for c, m in zip(centres, lm)]
-
-
-
-def sign(word, rng, t0=0.0):
-    """(times, frames) of one performance of ``word`` by the simulated signer."""
-    origin = np.array([0.0, 0.0, -0.6]) + rng.normal(0, 0.04, 3)
-    roll, palm = rng.normal(0, 0.08), rng.uniform(0.08, 0.10)
-    if word in SHAPES:
-        n = int(rng.uniform(0.8, 1.2) * FPS)
-        curl = np.clip(np.array(SHAPES[word]) + rng.normal(0, 0.05, 5), 0, 1)
-        frames = frames_of(origin + rng.normal(0, 0.003, (n, 3)), np.tile(curl, (n, 1)), False, rng, roll, palm)
-    else:
-        path, curl, closed = MOVES[word]
-        n = int(rng.uniform(0.85, 1.15) * FPS)  # a 1 s sign, ±15 %
-        size = rng.uniform(0.85, 1.15)
-        s = np.arange(n) / (n - 1)
-        positions = origin + size * np.array([path(v) for v in s])
-        frames = frames_of(positions, np.array([[curl(v)] * 5 for v in s]), closed, rng, roll, palm)
-    return [t0 + k / FPS for k in range(len(frames))], frames
-
-
-def wander(seconds, rng, t0=0.0):
-    """A random movement that is no sign: a smooth random walk of the hand, the fingers curling at random."""
-    n = int(seconds * FPS)
-    pos = np.array([0.0, 0.0, -0.6]) + np.cumsum(rng.normal(0, 0.006, (n, 3)), axis=0)
-    curls = np.clip(0.5 + np.cumsum(rng.normal(0, 0.04, (n, 5)), axis=0), 0, 1)
-    return [t0 + k / FPS for k in range(n)], frames_of(pos, curls, False, rng)
+FPS = SIGNER_FPS
 
 
 def example(word, rng):
