@@ -27,6 +27,9 @@ MODEL_KINDS = {"create": ("diff_drive", "create"), "joints": ("spine", "spine"),
                "humanoid": ("humanoid", "op3")}
 #: Modes in which a robot follows its targets (imitate: it mirrors a demonstrator live, docs/WIRE.md §10).
 BODY_MODES = ("play", "imitate")
+#: An arm also follows in record: PRESS (seed 003) records the path the effector took while it followed the hand
+#: (docs/HANDS.md §4, docs/MOTIONS.md §5).
+ARM_MODES = (*BODY_MODES, "record")
 
 
 @dataclass
@@ -66,6 +69,7 @@ class KinematicsService(Service):
             raise ConfigError(f"option {flag!r}: {profile.name!r} is a {profile.kind} body, but --model "
                               f"{options.model} drives a {kind}")
         self.model = MODELS.get(kind)(profile)  # the body's kind picks the model
+        self.follow_modes = ARM_MODES if kind == "arm" else BODY_MODES
         self._lock = threading.Lock()
         self._leaders: dict[str, Latest] = {}
         self._commanding = False   # a motion command went out since the last stop
@@ -144,7 +148,7 @@ class KinematicsService(Service):
         """An arm's or humanoid's target: checked now, followed on the ticks."""
         with self._lock:
             self.counts["targets"] += 1
-            if self.mode not in BODY_MODES:
+            if self.mode not in self.follow_modes:
                 self.counts["gated"] += 1
                 return
             try:
@@ -157,7 +161,7 @@ class KinematicsService(Service):
 
     def _follow_goal(self) -> None:
         """One tick's joints command toward the goal (caller holds the lock)."""
-        if self._goal is None or self.mode not in BODY_MODES:
+        if self._goal is None or self.mode not in self.follow_modes:
             return
         own = self.own.fresh(self.options.stale)
         if own is None:
@@ -206,7 +210,7 @@ class KinematicsService(Service):
 
     def on_mode(self, old: str, new: str) -> None:
         body = isinstance(self.model, ServoBodyModel)
-        if old == "play" or (old in BODY_MODES and (not body or new not in BODY_MODES)):
+        if old == "play" or (old in self.follow_modes and (not body or new not in self.follow_modes)):
             with self._lock:
                 self._goal = None  # a new play starts from a new target
                 self._stop_once()
