@@ -85,6 +85,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         from common.plugins import load
 
         commands["demo"] = load("sbd.bench.imitate:demo_main")
+    elif args[0] == "demo" and "--press" in args[1:]:   # seed 003's demo (docs/COMMANDS.md §5)
+        from common.plugins import load
+
+        commands["demo"] = load("sbd.press_demo:main")
     if args[0] not in commands:
         print(f"sbd: unknown command {args[0]!r}\n\n{USAGE}", file=sys.stderr)
         return 2
