@@ -6,7 +6,9 @@ command words (``ui/command``: typed, signed, or spoken with ``--speech``, docs/
 ``TeachingMachine``; its effects become ``mode`` (owned here and republished every second), ``ui/event`` and
 ``device/DEV/led`` messages, and spoken-back confirmations (``--voice``). A ``mode`` published by someone else
 is followed. With ``--robot R`` the box teaches that robot only: it publishes ``mode/R`` and ``ui/event/R`` and
-follows both ``mode/R`` and the session-wide ``mode`` (docs/WIRE.md §10.1).
+follows both ``mode/R`` and the session-wide ``mode`` (docs/WIRE.md §10.1); of ``ui/command`` it takes those for R
+and those for no robot (counting and ignoring those for another robot, ``other_robot_commands``), and what it hears
+is published for R.
 """
 from __future__ import annotations
 
@@ -68,7 +70,7 @@ class UiButtonsService(Service):
         self.keyboard: KeyboardInput | None = None
         self._started = False  # setup published the first mode and lights: effects can be published
         self.counts = {"buttons": 0, "events": 0, "modes": 0, "leds": 0, "commands": 0, "unknown_commands": 0,
-                       "heard": 0, "heard_rejected": 0}
+                       "other_robot_commands": 0, "heard": 0, "heard_rejected": 0}
         self.listener = None  # speech.Listener with --speech
         self.voice = None  # speech.Voice when confirmations are spoken
         self.speech_error: str | None = None
@@ -147,7 +149,8 @@ class UiButtonsService(Service):
             self.log.debug("heard %r: not a command (%s)", heard.text, heard.reason)
             return
         self.log.info("heard %r (confidence %.2f)", heard.text, heard.confidence)
-        self.command_pub.put(heard.command.message(time.time(), "speech", confidence=heard.confidence))
+        self.command_pub.put(heard.command.message(time.time(), "speech", robot=self.robot,
+                                                   confidence=heard.confidence))
 
     def _on_speech_end(self, error: Exception | None) -> None:
         if error is not None:
@@ -157,6 +160,11 @@ class UiButtonsService(Service):
             self.log.info("speech input ended")
 
     def _on_command(self, key: str, msg: dict) -> None:
+        robot = msg.get("robot")
+        if self.robot is not None and robot is not None and robot != self.robot:
+            with self._lock:  # another robot's box (or its motions service) takes it
+                self.counts["other_robot_commands"] += 1
+            return
         with self._lock:
             self.counts["commands"] += 1
             if canonical(msg["command"]) is None:

@@ -44,3 +44,20 @@ def test_a_box_bound_to_one_robot_speaks_on_its_keys_only(serve, buses):
     press(box, "training")
     modes["r1"].wait(where=lambda m: m["mode"] == "play")  # and says so on robot1's key
     assert wait_status(bus, "ui-buttons", "box1")["mode"] == "play"
+
+
+def test_a_box_bound_to_one_robot_ignores_commands_for_another(serve, buses):
+    scoped = serve(UiButtonsService(parse(UiButtonsOptions, ["--device", "box1", "--robot", "robot1",
+                                                             "--home", "imitate", "--voice", "off"])))
+    bus = buses([scoped.endpoint])
+    words = bus.publisher("ui/command")
+    wait_for(lambda: words.matched, 5, "ui-buttons subscribed to ui/command")
+    status = lambda: wait_status(bus, "ui-buttons", "box1")  # noqa: E731
+    words.put({"t": time.time(), "command": "record", "source": "typed", "robot": "robot2"})
+    wait_for(lambda: status()["other_robot_commands"] == 1, 5, "robot2's record counted")
+    assert status()["mode"] == "imitate" and status()["commands"] == 0   # nothing reached the machine
+    words.put({"t": time.time(), "command": "record", "source": "typed", "robot": "robot1"})
+    wait_for(lambda: status()["mode"] == "record", 5, "robot1's own record")
+    words.put({"t": time.time(), "command": "stop", "source": "typed"})   # for no robot: every box takes it
+    wait_for(lambda: status()["mode"] == "imitate", 5, "a session-wide stop")
+    assert status()["commands"] == 2 and status()["other_robot_commands"] == 1
