@@ -309,7 +309,7 @@ def trace(chain: Chain, shape: Callable[[float], np.ndarray], perimeter: float, 
     f, f_axis = rmse(floor_off)
     return {"rmse_m": r, "rmse_axis_m": r_axis, "noise_floor_m": f, "noise_floor_axis_m": f_axis,
             "samples": int(on.sum()), "recorded": len(prog.t), "marker_start_s": t_marker0 - t_record,
-            "latency_s": latency, "path": prog.points, "imitated": np.array(truth_p)}
+            "latency_s": latency}
 
 
 # -- recognition ---------------------------------------------------------------------------------------------
@@ -387,7 +387,6 @@ def run_bench(a: argparse.Namespace) -> dict:
         commands = "typed" + (" (no Festival voice here)" if a.commands == "spoken" else "")
     out: dict = {}
     latency: list[float] = []
-    paths: dict = {}
     with tempfile.TemporaryDirectory(prefix="sbd-press-") as tmp:
         for j, name in enumerate(names):
             shape, perimeter = all_shapes[name]
@@ -396,7 +395,6 @@ def run_bench(a: argparse.Namespace) -> dict:
                 r = trace(chain, shape, perimeter, depth_mode, user, record, stop, a.seed * 100 + j, a.countdown,
                           Path(tmp) / f"{name}-{depth_mode}", a.fps)
                 latency += r.pop("latency_s")
-                paths[(name, mode_key)] = (r.pop("imitated"), r.pop("path"))
                 out[name][mode_key] = {k: (round(v, 6) if isinstance(v, float) else
                                            [round(x, 6) for x in v] if isinstance(v, list) else v)
                                        for k, v in r.items()}
@@ -418,7 +416,6 @@ def run_bench(a: argparse.Namespace) -> dict:
               "speech": speech, "signs": signs, "user": asdict(user),
               "rate_hz": RATE_HZ, "fps": a.fps, "speed_m_s": SPEED_M_S, "seed": a.seed,
               "load": round(os.getloadavg()[0], 2), "cores": os.cpu_count()}
-    result["_paths"] = paths
     return result
 
 
@@ -504,7 +501,6 @@ def main(argv: Sequence[str] = ()) -> int:
     if unknown or not a.shapes.strip(","):
         p.error(f"--shapes: unknown {unknown[0]!r}; known: circle, square, triangle" if unknown else "--shapes: none")
     r = run_bench(a)
-    r.pop("_paths")
     failed = [what for what, met in goals(r) if not met]
     print(format_report(r))
     if failed:
