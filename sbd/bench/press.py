@@ -3,8 +3,8 @@
 A seeded simulated user traces PRESS's three pre-drawn shapes — ``sbd bench ik``'s circle, square and triangle,
 in the arm's y–z plane, centred in the workspace mapping's reachable box (common/workspace.py) — with a closed
 glove in front of a synthetic 640×480 webcam: the hand tracker's marker detection and depth model
-(services/tracker/hand_detect.py) → the workspace mapping → the imitate/record follow rule (the tracker's
-``FOLLOW_MODES``, modes from ui-buttons' ``TeachingMachine``) → the arm model at 40 Hz → the simulated SO-101
+(services/tracker/hand.py's ``marker_message``) → its imitate/record follow rule and the workspace mapping
+(``follow_target``; the modes from ui-buttons' ``TeachingMachine``) → the arm model at 40 Hz → the simulated SO-101
 (``BodySim``) → the motions service's recording (``ProgramStore``: ``state.effector`` at the sim-arm's 10 Hz,
 after the countdown) → the recorded version. Commands are speech audio: "hey record" and "stop" said by a
 Festival voice, white noise mixed in, streamed in 0.1 s blocks (a microphone's) through the real recogniser.
@@ -57,8 +57,8 @@ from services.devices.sim.body_service import STATE_PERIOD_S
 from services.kinematics.arm import ArmModel, ArmProfile
 from services.motions.store import ProgramStore
 from services.tracker.color_detect import parse_hsv_range
-from services.tracker.hand import FOLLOW_MODES, HAND_SIZE
-from services.tracker.hand_detect import DepthModel, MarkerSettings, Pinhole, detect_marker_hand
+from services.tracker.hand import HAND_SIZE, follow_target, marker_message
+from services.tracker.hand_detect import DepthModel, MarkerSettings, Pinhole
 from services.tracker import hand_synthetic as hs
 from services.tracker.synthetic import floor_image
 from services.ui_buttons.machine import MachineConfig, SetMode, TeachingMachine
@@ -290,13 +290,11 @@ def trace(chain: Chain, shape: Callable[[float], np.ndarray], perimeter: float, 
         # the frame, and the tracker on it
         frame = chain.background.copy()
         hs.draw_hand(frame, chain.camera, true, closed=True)
-        c0 = time.thread_time()
-        found = detect_marker_hand(frame, chain.settings)
-        if found is None:
-            continue
-        position = chain.camera.back_project(found.u, found.v, depth.depth(chain.camera, found.size_px))
-        if found.closed and mode in FOLLOW_MODES and all(np.isfinite(position)):
-            goal = {"kind": "effector", "position": ws.to_robot(position)}
+        c0 = time.thread_time()   # the tracker's work on the frame (HandTracker.process)
+        msg = marker_message(frame, t, chain.settings, chain.camera, depth)
+        target = follow_target(msg, mode, ws) if msg is not None and all(np.isfinite(msg["position"])) else None
+        if target is not None:
+            goal = target
             pending.append((t, time.thread_time() - c0))
     if version is None:
         raise RuntimeError(f"the trace did not end (t {t:.1f} s, mode {mode}, marker from {t_marker0:.1f} s)")

@@ -115,6 +115,24 @@ def load_camera_matrix(path: str) -> Pinhole:
     return Pinhole.from_matrix(data["camera_matrix"])
 
 
+def marker_message(image: np.ndarray, t: float, settings: MarkerSettings, camera: Pinhole,
+                   depth: DepthModel) -> dict | None:
+    """The marker backend's ``hand`` message of one BGR frame captured at ``t``, or None without a hand."""
+    found = detect_marker_hand(image, settings)
+    if found is None:
+        return None
+    return {"t": t, "position": camera.back_project(found.u, found.v, depth.depth(camera, found.size_px)),
+            "closed": found.closed}
+
+
+def follow_target(msg: dict, mode: str, workspace: WorkspaceMap | None) -> dict | None:
+    """The ``target`` a ``hand`` message gives in ``mode``: a closed hand in a follow mode, mapped into the robot's
+    workspace; None otherwise (an open hand lets go)."""
+    if not (msg["closed"] and mode in FOLLOW_MODES) or workspace is None:
+        return None
+    return {"t": msg["t"], "kind": "effector", "position": workspace.to_robot(msg["position"])}
+
+
 class HandTracker(CameraTracker):
     """A hand in a webcam's frames → ``hand/<entity>`` (and, with ``--robot``, ``target/<robot>``)."""
 
@@ -173,11 +191,7 @@ class HandTracker(CameraTracker):
         """The ``hand`` message of one frame, or None without a hand."""
         camera = self._camera(frame)
         if self.detect_landmarks is None:
-            found = detect_marker_hand(frame.image, self.settings)
-            if found is None:
-                return None
-            depth = self.depth_model.depth(camera, found.size_px)
-            return {"t": frame.t, "position": camera.back_project(found.u, found.v, depth), "closed": found.closed}
+            return marker_message(frame.image, frame.t, self.settings, camera, self.depth_model)
         from services.tracker.hand_mediapipe import landmarks_closed, landmarks_to_metres
         rgb = cv2.cvtColor(frame.image, cv2.COLOR_BGR2RGB)
         found = self.detect_landmarks(rgb, int(frame.t * 1000))
@@ -200,10 +214,9 @@ class HandTracker(CameraTracker):
         self.counts["hands"] += 1
         self.counts["closed"] += msg["closed"]
         self.last_closed = msg["closed"]
-        if self.target_pub is not None and msg["closed"] and self.mode in FOLLOW_MODES:
-            assert self.workspace is not None
-            self.target_pub.put({"t": msg["t"], "kind": "effector",
-                                 "position": self.workspace.to_robot(msg["position"])})
+        target = follow_target(msg, self.mode, self.workspace) if self.target_pub is not None else None
+        if target is not None:
+            self.target_pub.put(target)
             self.counts["targets"] += 1
         return True
 
