@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import threading
 import time
 from dataclasses import dataclass
@@ -377,7 +378,11 @@ def main(argv: Sequence[str] = ()) -> int:
     render_hand_video(video, Pinhole.from_fov(size, FOV_DEG), positions.tolist(), closed, FPS, size=size)
     # the picture's matplotlib loads meanwhile: the flow mostly waits on the real-time services
     threading.Thread(target=lambda: __import__("matplotlib.pyplot"), daemon=True).start()
-    speaker = Speaker(a.commands, a.voice, Path(a.cache), a.seed)
+    try:
+        speaker = Speaker(a.commands, a.voice, Path(a.cache), a.seed)
+    except RuntimeError as exc:
+        print(f"sbd demo --press: {exc}", file=sys.stderr)
+        return 2
     session = f"press-{int(time.time() * 1000) % 10 ** 8}"
     g = InProcessGraph(session)
     watch, flow = None, None
