@@ -1,8 +1,8 @@
-"""``sbd bench imitation [--json] [--people 5] [--letters e,s,a,o,c,z] [--seed 1]``: the simulated demonstrator
-writes letters in the air, each person differently (size, slant, speed, arm length), through the synthetic
-camera → body-marker detection → correspondence → arm model → simulated SO-101, on simulated time; each
-demonstration is learnt (smoothed, matched against the movement library, added or merged), rehearsed on the body
-model, then performed (docs/IMITATION.md §6).
+"""``sbd bench imitation [--json] [--people 5] [--letters e,s,a,o,c,z] [--seed 1] [--features strokes|grid]``: the
+simulated demonstrator writes letters in the air, each person differently (size, slant, speed, arm length),
+through the synthetic camera → body-marker detection → correspondence → arm model → simulated SO-101, on simulated
+time; each demonstration is learnt (smoothed, matched against the movement library, added or merged), rehearsed
+on the body model, then performed (docs/IMITATION.md §6).
 
 The chain is the services' own code without the bus: the colour tracker's detection (``detect_colors`` and the
 plane calibration), the correspondence (``services/kinematics/imitation``), the arm model as the kinematics
@@ -42,7 +42,7 @@ from services.kinematics.arm import ArmModel, ArmProfile
 from services.kinematics.imitation.correspondence import Correspondence, CorrespondenceConfig
 from services.kinematics.imitation.learning import oversmoothed
 from services.kinematics.imitation.rehearse import RATE_HZ, path_distance, rehearse
-from services.motions.library import Library, features
+from services.motions.library import DEFAULT_FEATURES, FEATURES, Library
 from services.motions.program import apply_edit, parse_program
 from services.tracker import body_synthetic as bs
 from services.tracker.body_markers import DEFAULT_HSV, BodyColorOptions, track_markers
@@ -166,24 +166,28 @@ def learn(library: Library, name: str, t: np.ndarray, points: np.ndarray) \
     return action, movement.name, smooth.t, smooth.points
 
 
-def separation(paths: dict[str, list[np.ndarray]]) -> dict:
-    """How well the library's grid features tell the letters apart: the largest squared feature distance between
-    two demonstrations of one letter against the smallest between two letters (the threshold must fall between
+def separation(paths: dict[str, list[np.ndarray]], kind: str = DEFAULT_FEATURES) -> dict:
+    """How well the library's features tell the letters apart: the largest feature distance between two
+    demonstrations of one letter against the smallest between two letters (the threshold must fall between
     them for every demonstration to match its own letter)."""
-    f = {k: [features(p) for p in v] for k, v in paths.items()}
-    within = [float(((a - b) ** 2).sum()) for v in f.values() for i, a in enumerate(v) for b in v[i + 1:]]
+    feats = FEATURES.get(kind)
+    f = {k: [feats.of(p) for p in v] for k, v in paths.items()}
+
+    def d(a: np.ndarray, b: np.ndarray) -> float:
+        return float(feats.distances(a[None, :], b)[0])
+
+    within = [d(a, b) for v in f.values() for i, a in enumerate(v) for b in v[i + 1:]]
     names = list(f)
-    between = [(float(((a - b) ** 2).sum()), x, y) for i, x in enumerate(names) for y in names[i + 1:]
-               for a in f[x] for b in f[y]]
+    between = [(d(a, b), x, y) for i, x in enumerate(names) for y in names[i + 1:] for a in f[x] for b in f[y]]
     closest = min(between) if between else (float("nan"), "", "")
     return {"within_max": max(within, default=float("nan")), "between_min": closest[0],
             "closest_pair": [closest[1], closest[2]]}
 
 
 def run_bench(people: int = 5, letters: Sequence[str] = bs.LETTERS, seed: int = 1,
-              noise_px: float = 0.7) -> dict:
+              noise_px: float = 0.7, features: str = DEFAULT_FEATURES) -> dict:
     chain = Chain()
-    library = Library()
+    library = Library(features=features)
     demos = []
     learnt: dict[str, list[np.ndarray]] = {}
     for k, variation in enumerate(bs.variations(seed, people)):
@@ -208,11 +212,13 @@ def run_bench(people: int = 5, letters: Sequence[str] = bs.LETTERS, seed: int = 
     return {"tracking_rmse_m": max((d["rmse_m"] for d in reach), default=float("nan")),
             "library": {"movements": len(library.movements), "matched": sum(d["own"] for d in demos),
                         "demonstrations": len(demos), "threshold": library.chosen_threshold(),
+                        "features": features,
                         "names": [m.name for m in library.movements], "counts": [m.count for m in library.movements]},
             "rehearsal_m": max(d["rehearsal_max_m"] for d in demos),
             "latency_ms": {"p50": latency["p50_ms"], "p99": latency["p99_ms"]},
             "compute_ms": {"p50": compute["p50_ms"], "p99": compute["p99_ms"]},
-            "features": separation(learnt), "letters": list(letters), "people": people, "reachable": len(reach),
+            "features": separation(learnt, features), "letters": list(letters), "people": people,
+            "reachable": len(reach),
             "demos": demos,
             "noise_px": noise_px, "load": round(os.getloadavg()[0], 2), "cores": os.cpu_count()}
 
@@ -248,8 +254,8 @@ def format_report(r: dict) -> str:
     lines.append(f"  library: {lib['movements']} movements ({held}: name x demonstrations), threshold "
                  f"{lib['threshold']:.4f} (chosen by the library)")
     sep = r["features"]
-    lines.append(f"  grid features: within a letter up to {sep['within_max']:.4f}, between letters from "
-                 f"{sep['between_min']:.4f} ({' and '.join(sep['closest_pair'])}): "
+    lines.append(f"  {lib['features']} features: within a letter up to {sep['within_max']:.4f}, between letters "
+                 f"from {sep['between_min']:.4f} ({' and '.join(sep['closest_pair'])}): "
                  + ("separable" if sep["within_max"] < sep["between_min"] else "no threshold separates them"))
     lines.append(f"  latency frame -> command: p50 {r['latency_ms']['p50']:.1f} ms  p99 {r['latency_ms']['p99']:.1f}"
                  f" ms (the frame's processing alone: p50 {r['compute_ms']['p50']:.1f}  p99 "
@@ -264,6 +270,8 @@ def main(argv: Sequence[str] = ()) -> int:
     p.add_argument("--letters", default=",".join(bs.LETTERS), help="letters (default e,s,a,o,c,z)")
     p.add_argument("--seed", type=int, default=1, help="seed of the demonstrators and the noise (default 1)")
     p.add_argument("--noise-px", type=float, default=0.7, help="marker noise, px (default 0.7)")
+    p.add_argument("--features", choices=FEATURES, default=DEFAULT_FEATURES,
+                   help=f"the movement library's features (default {DEFAULT_FEATURES}; grid: the seed's)")
     p.add_argument("--json", action="store_true", help="print the figures as one JSON object, last")
     a = p.parse_args(list(argv))
     letters = [s.strip() for s in a.letters.split(",") if s.strip()]
@@ -271,7 +279,7 @@ def main(argv: Sequence[str] = ()) -> int:
     if unknown or a.people < 1:
         p.error(f"--letters: unknown {unknown[0]!r}; known: {', '.join(bs.STROKES)}" if unknown
                 else "--people: at least 1")
-    r = run_bench(a.people, letters, a.seed, a.noise_px)
+    r = run_bench(a.people, letters, a.seed, a.noise_px, a.features)
     failed = [what for what, met in goals(r) if not met]
     print(format_report(r))
     if failed:

@@ -1,12 +1,11 @@
 """The movement library of seed 004 — pure (docs/MOTIONS.md §7).
 
-A movement's features: its path, resampled by arc length, drawn into an N×M grid of the frontal plane (the base
-frame's y, z: a person faces the robot) at a common scale (centred on its box, the longer side filling the
-grid), each cell holding its share of the path's points. A new movement is compared with every stored one by
-the squared feature distance; when the best is under the threshold, that movement is updated by interpolation
-(both resampled to a common length and averaged, weighted by how many it already holds), otherwise the new
-one is added. The threshold, unless set, is half the median leave-one-out nearest-neighbour distance of the
-library: closer than the stored movements are to one another is "the same movement".
+A movement's features (``features.py``, chosen by name: ``strokes`` by default, the seed's ``grid``) are
+compared with every stored movement's; when the nearest is within the threshold, that movement is updated by
+interpolation (both resampled by arc length to a common length and averaged, weighted by how many it already
+holds), otherwise the new one is added. The threshold, unless set, follows from the library itself: a share of
+the median nearest-neighbour distance between its movements (closer to a movement than the stored movements are
+to one another is "the same movement"), the features' default under three movements.
 """
 from __future__ import annotations
 
@@ -14,33 +13,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-GRID = (8, 8)            # cells (seed 004 draws the path into a grid; the size is ours)
-LENGTH = 64              # points every movement is resampled to; ours
-PLANE = (1, 2)           # base-frame axes drawn: y (left), z (up)
-DEFAULT_THRESHOLD = 0.05  # squared feature distance when the library is too small for leave-one-out; ours
+from .features import DEFAULT_FEATURES, FEATURES, LENGTH, PLANE, Features, GridFeatures, resample_path
+
+__all__ = ["DEFAULT_FEATURES", "FEATURES", "LENGTH", "PLANE", "Library", "Match", "Movement", "features",
+           "resample_path"]
+
+_GRID = GridFeatures()
 
 
-def resample_path(points: np.ndarray, n: int = LENGTH) -> np.ndarray:
-    """``n`` points evenly spaced along the path (by arc length; a path that does not move repeats its start)."""
-    pts = np.asarray(points, dtype=np.float64)
-    seg = np.linalg.norm(np.diff(pts, axis=0), axis=1) if len(pts) > 1 else np.zeros(0)
-    s = np.concatenate([[0.0], np.cumsum(seg)])
-    if s[-1] <= 0:
-        return np.repeat(pts[:1], n, axis=0)
-    q = np.linspace(0.0, s[-1], n)
-    return np.column_stack([np.interp(q, s, pts[:, j]) for j in range(pts.shape[1])])
-
-
-def features(points: np.ndarray, grid: tuple[int, int] = GRID) -> np.ndarray:
-    """The grid features of a path: (N·M,) shares summing to 1."""
-    p = resample_path(points)[:, PLANE]
-    lo, hi = p.min(axis=0), p.max(axis=0)
-    scale = max(float((hi - lo).max()), 1e-9)
-    u = (p - (lo + hi) / 2.0) / scale + 0.5          # the longer side spans 0..1, centred
-    cells = np.minimum((u * np.array(grid)).astype(int), np.array(grid) - 1).clip(0)
-    hist = np.zeros(grid)
-    np.add.at(hist, (cells[:, 0], cells[:, 1]), 1.0)
-    return (hist / len(p)).ravel()
+def features(points: np.ndarray) -> np.ndarray:
+    """The seed's grid features of a path: (64,) shares summing to 1 (``FEATURES.get("grid").of``)."""
+    return _GRID.of(points)
 
 
 @dataclass
@@ -65,12 +48,15 @@ class Match:
 class Library:
     movements: list[Movement] = field(default_factory=list)
     threshold: float | None = None          # None: from the library's spread
-    _features: np.ndarray = field(default_factory=lambda: np.zeros((0, GRID[0] * GRID[1])))
+    features: str = DEFAULT_FEATURES        # a name in FEATURES
+    _kind: Features = field(init=False, repr=False)
+    _features: np.ndarray = field(init=False, repr=False)
     _loo: float | None = None               # the leave-one-out threshold, recomputed after a change
 
     def __post_init__(self) -> None:
-        self._features = np.array([features(m.points) for m in self.movements]).reshape(
-            len(self.movements), GRID[0] * GRID[1])
+        self._kind = FEATURES.get(self.features)
+        self._features = np.array([self._kind.of(m.points) for m in self.movements]).reshape(
+            len(self.movements), self._kind.size)
 
     def chosen_threshold(self) -> float:
         if self.threshold is not None:
@@ -80,17 +66,21 @@ class Library:
         return self._loo
 
     def _leave_one_out(self) -> float:
+        kind = self._kind
         if len(self.movements) < 3:
-            return DEFAULT_THRESHOLD
+            return kind.default_threshold
         f = self._features
-        d = (f * f).sum(1)[:, None] + (f * f).sum(1)[None, :] - 2.0 * f @ f.T
-        np.fill_diagonal(d, np.inf)
-        return 0.5 * float(np.median(d.min(axis=1)))
+        nearest = [float(np.delete(kind.distances(f, f[i]), i).min()) for i in range(len(f))]
+        return kind.spread_share * float(np.median(nearest))
+
+    def distances(self, points: np.ndarray) -> np.ndarray:
+        """The distance of ``points`` from each stored movement, in library order."""
+        return self._kind.distances(self._features, self._kind.of(points))
 
     def match(self, points: np.ndarray) -> Match:
         if not self.movements:
             return Match(None, None, self.chosen_threshold())
-        d = ((self._features - features(points)) ** 2).sum(axis=1)
+        d = self.distances(points)
         k = int(np.argmin(d))
         return Match(k, float(d[k]), self.chosen_threshold())
 
@@ -102,11 +92,11 @@ class Library:
             old = self.movements[m.index]
             old.points = (old.count * old.points + new) / (old.count + 1)
             old.count += 1
-            self._features[m.index] = features(old.points)
+            self._features[m.index] = self._kind.of(old.points)
             self._loo = None
             return "update", old, m
         mv = Movement(name, new, 1)
         self.movements.append(mv)
-        self._features = np.vstack([self._features, features(new)[None, :]])
+        self._features = np.vstack([self._features, self._kind.of(new)[None, :]])
         self._loo = None
         return "add", mv, m
