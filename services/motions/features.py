@@ -108,11 +108,15 @@ class StrokeFeatures:
         a = stored.reshape(len(stored), self.n, 2)
         b = f.reshape(self.n, 2)
         side, up = b[:, 0], b[:, 1]
-        # the shear k minimising |a_side - (b_side + k b_up)|², per stored movement, in closed form
+        # the shear k minimising |a_side - (b_side + k b_up)|², per stored movement, in closed form; the sheared
+        # path is scaled back to a unit radius (a shear stretches it)
         k = ((a[:, :, 0] - side) @ up) / max(float(up @ up), 1e-12)
         k = np.clip(k, -self.max_shear, self.max_shear)
-        d_side = a[:, :, 0] - side - k[:, None] * up
-        d_up = a[:, :, 1] - up
+        sheared_side = side + k[:, None] * up                     # (m, n); centred still: up has zero mean
+        radius = np.sqrt(((sheared_side ** 2).sum(axis=1) + float(up @ up)) / self.n)
+        scale = 1.0 / np.maximum(radius, 1e-12)
+        d_side = a[:, :, 0] - sheared_side * scale[:, None]
+        d_up = a[:, :, 1] - up[None, :] * scale[:, None]
         return ((d_side ** 2).sum(axis=1) + (d_up ** 2).sum(axis=1)) / self.n
 
 

@@ -1,14 +1,15 @@
 """Learning an imitated movement (seed 004; docs/IMITATION.md §4) with the motions service's own pieces: the
 ``smooth`` edit (a cubic smoothing spline over time) keeps a demonstration's shape and removes injected noise
-(measured), the library's grid features match a letter drawn 1.5 times bigger with itself, and a movement at the
-threshold updates its match while one beyond it is added."""
+(measured), the library's features (the default strokes and the seed's grid) match a letter drawn 1.5 times bigger
+with itself, the default ones a slanted letter too, and a movement at the threshold updates its match while one
+beyond it is added."""
 import numpy as np
 import pytest
 
 from services.kinematics.imitation.correspondence import Correspondence
 from services.kinematics.imitation.learning import noise_rms, oversmoothed
 from services.kinematics.imitation.rehearse import path_distance
-from services.motions.library import Library
+from services.motions.library import FEATURES, Library
 from services.motions.program import apply_edit, parse_program
 from services.tracker import body_synthetic as bs
 
@@ -62,8 +63,9 @@ def test_the_guard_catches_the_oversmoothed_s_and_resampling_first_recovers_it()
     assert path_distance(again.points, truth).max() < 4 * NOISE_M
 
 
-def test_a_letter_drawn_bigger_or_elsewhere_matches_itself():
-    library = Library(threshold=0.005)   # fixed: this is about the features, not the threshold
+@pytest.mark.parametrize("kind", FEATURES.names())
+def test_a_letter_drawn_bigger_or_elsewhere_matches_itself(kind):
+    library = Library(threshold=0.005, features=kind)   # fixed: this is about the features, not the threshold
     for letter in bs.LETTERS:
         library.learn(letter, mapped(letter)[1])
     assert [m.name for m in library.movements] == list(bs.LETTERS)
@@ -71,6 +73,30 @@ def test_a_letter_drawn_bigger_or_elsewhere_matches_itself():
         t, pts = mapped(letter, size=0.30, centre=(0.12, -0.05))    # 1.5 times bigger, lower and nearer the side
         m = library.match(pts)
         assert library.movements[m.index].name == letter and m.distance < 0.003
+
+
+def test_the_default_features_match_a_slanted_letter_with_itself_and_the_grid_does_not():
+    library = Library()             # the default features, the threshold the library chooses
+    grid = Library(threshold=0.005, features="grid")
+    for letter in bs.LETTERS:
+        for lib in (library, grid):
+            lib.learn(letter, mapped(letter)[1])
+    assert len(library.movements) == len(grid.movements) == len(bs.LETTERS)
+    slanted = {lib.features: [] for lib in (library, grid)}   # each slanted letter's distance to itself
+    for k, letter in enumerate(bs.LETTERS):
+        for slant in (-0.2, 0.2):   # the bench's person-to-person slant at its extremes
+            pts = mapped(letter, slant=slant)[1]
+            m = library.match(pts)
+            assert library.movements[m.index].name == letter and m.same
+            for lib in (library, grid):
+                slanted[lib.features].append(lib.distances(pts)[k])
+
+    def closest_pair(lib):
+        return min(np.delete(lib.distances(mv.points), i).min() for i, mv in enumerate(lib.movements))
+
+    # no threshold separates a slanted letter from another letter in the grid; the strokes leave a factor of 10
+    assert max(slanted["grid"]) > closest_pair(grid)
+    assert max(slanted["strokes"]) < 0.1 * closest_pair(library)
 
 
 def test_at_the_threshold_a_movement_updates_its_match_beyond_it_is_added():

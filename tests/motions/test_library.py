@@ -3,7 +3,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from services.motions.library import Library, features, resample_path
+from common.plugins import UnknownName
+from services.motions.features import MAX_SHEAR
+from services.motions.library import DEFAULT_FEATURES, FEATURES, Library, features, resample_path
 from services.motions.store import ProgramStore
 
 
@@ -56,3 +58,48 @@ def test_leave_one_out_threshold_and_a_set_one():
     assert 0 < loo < lib.match(line()).threshold + 1
     assert lib.match(circle()).distance < loo
     assert Library(lib.movements, threshold=1e-12).match(circle(noise=0.01)).same is False
+
+
+def shear(p, k):
+    """``p`` slanted: its sideways axis (y) moved by ``k`` times its height above the middle (z)."""
+    out = p.copy()
+    out[:, 1] += k * (p[:, 2] - p[:, 2].mean())
+    return out
+
+
+def test_features_are_chosen_by_name():
+    assert {"grid", "strokes"} <= set(FEATURES.names()) and DEFAULT_FEATURES in FEATURES
+    assert Library().features == DEFAULT_FEATURES
+    assert Library(features="grid").distances(circle()).shape == (0,)
+    with pytest.raises(UnknownName, match="grid"):
+        Library(features="nope")
+
+
+def test_stroke_features_keep_the_order_and_forgive_a_slant_within_bounds():
+    strokes = FEATURES.get("strokes")
+    f = strokes.of(circle())
+    assert f.shape == (strokes.size,)
+    assert strokes.distances(f[None], strokes.of(circle(r=0.3)))[0] < 1e-9     # a common scale
+    s = np.linspace(-0.1, 0.1, 100)
+    diagonal = np.column_stack([np.full(100, 0.3), 0.3 * s, 0.3 + s])
+    upright = line(vertical=True)
+    lib = Library(features="strokes")
+    # a slant is removed (up to MAX_SHEAR); beyond it, the rest counts
+    assert lib._kind.distances(strokes.of(upright)[None], strokes.of(diagonal))[0] < 1e-9
+    too_far = np.column_stack([np.full(100, 0.3), (MAX_SHEAR + 0.5) * s, 0.3 + s])
+    assert lib._kind.distances(strokes.of(upright)[None], strokes.of(too_far))[0] > 0.05
+    # the same points in the other order are another movement; the grid cannot tell them apart
+    reverse = circle()[::-1]
+    assert strokes.distances(f[None], strokes.of(reverse))[0] > 0.5
+    grid = FEATURES.get("grid")
+    assert grid.distances(grid.of(circle())[None], grid.of(reverse))[0] < 1e-9
+
+
+def test_a_slanted_repeat_updates_its_movement_with_the_stroke_features():
+    lib = Library()
+    for name, p in (("c", circle()), ("h", line()), ("v", line(vertical=True))):
+        lib.learn(name, p)
+    action, mv, m = lib.learn("again", shear(circle(noise=0.002, seed=3), 0.35))
+    assert (action, mv.name, mv.count) == ("update", "c", 2) and m.distance < m.threshold
+    assert lib.learn("s", np.column_stack([np.full(100, 0.3), 0.08 * np.sin(np.linspace(0, 3 * np.pi, 100)),
+                                           np.linspace(0.2, 0.4, 100)]))[0] == "add"
