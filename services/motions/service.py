@@ -29,7 +29,7 @@ import numpy as np
 from common.config import CommonOptions, option
 from common.service import Service
 
-from .library import Library
+from .library import DEFAULT_FEATURES, FEATURES, Library
 from .player import REALTIME_PRIORITY, Player, PlayResult, SimClock, schedule
 from .program import DIRECTIONS, EDITS, ProgramError, apply_edit, max_points
 from .store import ProgramStore, Recording
@@ -59,6 +59,8 @@ class MotionsOptions(CommonOptions):
     speed: float = option(1.0, "default play speed (a play's `speed` replaces it)", gt=0)
     library_threshold: float | None = option(None, "movement library: squared feature distance under which a "
                                              "movement updates its match (default: leave-one-out)", gt=0)
+    library_features: str = option(DEFAULT_FEATURES, "movement library: its features (docs/MOTIONS.md §7)",
+                                   choices=FEATURES)
     realtime: int = option(REALTIME_PRIORITY, "SCHED_FIFO priority of the player thread while it plays, where the "
                            "system allows it (0: the normal scheduler)", ge=0, le=99)
     clock: str = option("sim", "what a play on the simulated twin is timed by: its simulated time (state.sim_time; "
@@ -102,7 +104,7 @@ class MotionsService(Service):
             movements, report = self.store.load_library()
             for problem in report.problems:
                 self.log.warning("library: %s", problem)
-            self.library = Library(movements, self.options.library_threshold)
+            self.library = Library(movements, self.options.library_threshold, self.options.library_features)
         self.pub_program = self.publisher("program", o.robot)
         self.pub_targets = {o.robot: self.publisher("target", o.robot)}
         robots = [o.robot]
