@@ -5,13 +5,12 @@ The path is played as the motions service plays a program and the kinematics ser
 the goal from its time on, and every tick (the kinematics' 40 Hz) one command steps toward the goal within the
 body's limits, integrating on the last command, as the kinematics does. The body schema then performs each
 command as the robot's servos will (``ServoModel``: the motion profile that ramps a joint's goal within its
-speed and acceleration, docs/DEVICES.md §6.1, and the position servo's lag, both from the body file), and the
-joints it predicts are read back into the next tick's command as the robot's would be; their forward kinematics
-is the predicted path of the tool centre point. Unreachable: a
-stretch of ticks in which the model flags the goal unreachable (not there, and no progress), or, once the arm has
-come onto the path (the lead-in from where it starts is not counted), the prediction is more than ``off_m`` from
-the goal (an unreachable goal the arm still strains toward); each is reported with its times and how far the
-prediction stays from the goal.
+speed and acceleration, docs/DEVICES.md §6.1, and the position servo's lag; speeds and gains from the body
+file), and the joints it predicts are read back into the next tick's command as the robot's would be; their
+forward kinematics is the predicted path of the tool centre point. Unreachable: a stretch of ticks in which the
+model flags the goal unreachable (not there, and no progress), or, once the arm has come onto the path (the
+lead-in from where it starts is not counted), the command is more than ``off_m`` from the goal (an unreachable
+goal the arm still strains toward); each is reported with its times and how far the command stays from it.
 """
 from __future__ import annotations
 
