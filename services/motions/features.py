@@ -45,7 +45,8 @@ class Features(Protocol):
         """The features of a path ((n, 3), m): (size,)."""
 
     def distances(self, stored: np.ndarray, f: np.ndarray) -> np.ndarray:
-        """(m,) distances of the features ``f`` from each row of ``stored`` ((m, size))."""
+        """The distances of the features ``f`` ((size,), or (q, size): several at once) from each row of
+        ``stored`` ((m, size)): (m,), or (q, m)."""
 
 
 class GridFeatures:
@@ -71,7 +72,10 @@ class GridFeatures:
         return (hist / len(p)).ravel()
 
     def distances(self, stored: np.ndarray, f: np.ndarray) -> np.ndarray:
-        return ((stored - f) ** 2).sum(axis=1)
+        if f.ndim == 1:
+            return ((stored - f) ** 2).sum(axis=1)
+        d = (f * f).sum(axis=1)[:, None] + (stored * stored).sum(axis=1)[None, :] - 2.0 * f @ stored.T
+        return np.maximum(d, 0.0)
 
 
 #: the largest slant removed before comparing two paths: a shear of the sideways axis by up to 0.5 times the
@@ -81,14 +85,15 @@ MAX_SHEAR = 0.5
 
 class StrokeFeatures:
     """The path in stroke order: ``n`` points by arc length in the frontal plane, centred on their mean and
-    scaled to a unit RMS radius, flattened (sideways, up; point by point). Distance: the mean squared distance
-    between corresponding points once the new path is sheared (its sideways axis by ``k`` times its height, ``k``
-    the least-squares fit clipped to ``±max_shear``) onto the stored one — a slant, which a writer changes
-    freely, is not a different movement; a rotation, a mirror image or the strokes taken in another order are.
+    scaled to a unit RMS radius (the sideways coordinates, then the upward ones). Distance: the mean squared
+    distance between corresponding points once the new path is sheared (its sideways axis by ``k`` times its
+    height, ``k`` the least-squares fit clipped to ``±max_shear``) onto the stored one and scaled back to a unit
+    radius — a slant, which a writer changes freely, is not a different movement; a rotation, a mirror image or
+    the strokes taken in another order are.
 
     Threshold (measured on ``sbd bench imitation``, docs/IMITATION.md §4): an eighth of the median
     nearest-neighbour distance between the stored movements; 0.1 under three (the points a third of the
-    letter's radius apart, RMS). Repeats of a letter came within 0.04 of that median, new letters from 0.42."""
+    letter's radius apart, RMS). Repeats of a letter came within 0.041 of that median, new letters from 0.43."""
 
     default_threshold = 0.1
     spread_share = 0.125
@@ -102,22 +107,26 @@ class StrokeFeatures:
         p = resample_path(points, self.n)[:, PLANE]
         p = p - p.mean(axis=0)
         radius = float(np.sqrt((p ** 2).sum(axis=1).mean()))
-        return (p / max(radius, 1e-12)).ravel()
+        return (p / max(radius, 1e-12)).T.ravel()
 
     def distances(self, stored: np.ndarray, f: np.ndarray) -> np.ndarray:
-        a = stored.reshape(len(stored), self.n, 2)
-        b = f.reshape(self.n, 2)
-        side, up = b[:, 0], b[:, 1]
-        # the shear k minimising |a_side - (b_side + k b_up)|², per stored movement, in closed form; the sheared
-        # path is scaled back to a unit radius (a shear stretches it)
-        k = ((a[:, :, 0] - side) @ up) / max(float(up @ up), 1e-12)
-        k = np.clip(k, -self.max_shear, self.max_shear)
-        sheared_side = side + k[:, None] * up                     # (m, n); centred still: up has zero mean
-        radius = np.sqrt(((sheared_side ** 2).sum(axis=1) + float(up @ up)) / self.n)
-        scale = 1.0 / np.maximum(radius, 1e-12)
-        d_side = a[:, :, 0] - sheared_side * scale[:, None]
-        d_up = a[:, :, 1] - up[None, :] * scale[:, None]
-        return ((d_side ** 2).sum(axis=1) + (d_up ** 2).sum(axis=1)) / self.n
+        n = self.n
+        many = f.reshape(-1, self.size)                          # (q, size)
+        side, up = many[:, :n], many[:, n:]
+        a_side, a_up = stored[:, :n], stored[:, n:]
+        # |a - s (side + k up, up)|² expanded into products of the stored rows with the new paths (matrix
+        # products: a library of 1 000 in well under a millisecond). k: the least-squares shear onto each row,
+        # clipped; s: the sheared path's scale back to a unit radius.
+        uu = (up * up).sum(axis=1)[:, None]
+        su = (side * up).sum(axis=1)[:, None]
+        ss = (side * side).sum(axis=1)[:, None]
+        a_s, a_u, a_up_up = side @ a_side.T, up @ a_side.T, up @ a_up.T        # (q, m)
+        k = np.clip((a_u - su) / np.maximum(uu, 1e-12), -self.max_shear, self.max_shear)
+        sheared = ss + 2.0 * k * su + k * k * uu + uu          # |(side + k up, up)|²
+        scale = np.sqrt(n / np.maximum(sheared, 1e-24))
+        rows = (stored * stored).sum(axis=1)[None, :]
+        d = np.maximum(rows + scale * scale * sheared - 2.0 * scale * (a_s + k * a_u + a_up_up), 0.0) / n
+        return d[0] if f.ndim == 1 else d
 
 
 FEATURES: Registry[Features] = Registry("movement features", "sbd.movement_features",

@@ -69,9 +69,9 @@ class Library:
         kind = self._kind
         if len(self.movements) < 3:
             return kind.default_threshold
-        f = self._features
-        nearest = [float(np.delete(kind.distances(f, f[i]), i).min()) for i in range(len(f))]
-        return kind.spread_share * float(np.median(nearest))
+        d = kind.distances(self._features, self._features)   # [i, j]: movement i's distance from j
+        np.fill_diagonal(d, np.inf)
+        return kind.spread_share * float(np.median(d.min(axis=1)))
 
     def distances(self, points: np.ndarray) -> np.ndarray:
         """The distance of ``points`` from each stored movement, in library order."""

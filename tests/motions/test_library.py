@@ -103,3 +103,22 @@ def test_a_slanted_repeat_updates_its_movement_with_the_stroke_features():
     assert (action, mv.name, mv.count) == ("update", "c", 2) and m.distance < m.threshold
     assert lib.learn("s", np.column_stack([np.full(100, 0.3), 0.08 * np.sin(np.linspace(0, 3 * np.pi, 100)),
                                            np.linspace(0.2, 0.4, 100)]))[0] == "add"
+
+
+def test_stroke_distance_is_the_sheared_rescaled_point_distance():
+    # the expanded form the library computes against the definition, on random paths
+    strokes = FEATURES.get("strokes")
+    rng = np.random.default_rng(5)
+    paths = [np.cumsum(rng.normal(0, 0.01, (50, 3)), axis=0) for _ in range(6)]
+    stored = np.array([strokes.of(p) for p in paths[1:]])
+    b = strokes.of(paths[0]).reshape(2, -1)                  # sideways, up
+    want = []
+    for a in stored.reshape(len(stored), 2, -1):
+        k = np.clip((a[0] - b[0]) @ b[1] / (b[1] @ b[1]), -MAX_SHEAR, MAX_SHEAR)
+        sheared = np.array([b[0] + k * b[1], b[1]])
+        sheared /= np.sqrt((sheared ** 2).sum() / sheared.shape[1])
+        want.append(((a - sheared) ** 2).sum() / sheared.shape[1])
+    assert np.allclose(strokes.distances(stored, strokes.of(paths[0])), want)
+    for kind in (strokes, FEATURES.get("grid")):     # several at once: each row as if alone
+        f = np.array([kind.of(p) for p in paths])
+        assert np.allclose(kind.distances(f, f)[2], kind.distances(f, f[2]))
