@@ -20,10 +20,8 @@ import numpy as np
 
 from bodies.articulated import FACES, ArticulatedBody
 from bodies.mjcf import build_model
+from bodies.servo import ACCEL_TIME_S, profile_step
 
-# s from rest to a joint's max_speed (our choice: long against the stiffest servo's oscillation (about 40 ms), so
-# that the SO-101's lightly damped servo follows its ramp without overshooting the speed limit)
-ACCEL_TIME_S = 0.2
 TOUCH_THRESHOLD_N = 0.05  # N of normal force on a face before it reads pressed (our choice: above solver noise)
 
 
@@ -71,7 +69,6 @@ class BodySim:
         if not accel_time > 0:
             raise ValueError(f"accel_time: must be > 0, got {accel_time!r}")
         self._accel = self.max_speed / accel_time    # rad/s², the ramps' acceleration
-        self._two_accel = 2.0 * self._accel
         self._u = np.zeros(len(self.names))          # rad/s, the ramps' speed now
         self._ramping = False
         self._kp = m.actuator_gainprm[self._aid, 0].copy()
@@ -125,20 +122,10 @@ class BodySim:
             mujoco.mj_step(m, d, nstep=n - k)
 
     def _ramp(self, dt: float) -> None:
-        """Move each actuator's goal one timestep toward the commanded goal: a speed profile that accelerates
-        at ``_accel``, cruises at the joint's speed limit and decelerates to stop on the goal (a servo's
-        profile; a step in the goal's speed would make the servo overshoot that speed). Runs every timestep
-        of a motion: few numpy calls, on a view of ``data.ctrl`` where the actuators are in joint order."""
+        """Move each actuator's goal one timestep toward the commanded goal by the servos' motion profile
+        (``bodies.servo``), on a view of ``data.ctrl`` where the actuators are in joint order."""
         ctrl = self._ctrl if self._ctrl is not None else self.data.ctrl[self._aid]
-        gap = self.goal - ctrl
-        want = np.copysign(np.minimum(self._speed, np.sqrt(self._two_accel * np.abs(gap))), gap)
-        step = self._accel * dt
-        u = self._u + np.minimum(np.maximum(want - self._u, -step), step)
-        new = ctrl + u * dt
-        arrived = (self.goal - new) * gap <= 0.0   # crossed or on the goal
-        if arrived.any():
-            new[arrived] = self.goal[arrived]
-            u[arrived] = 0.0
+        new, u = profile_step(self.goal, ctrl, self._u, self._speed, self._accel, dt)
         self._u = u
         self._ramping = bool(u.any())
         if self._ctrl is not None:

@@ -21,12 +21,12 @@ from typing import Sequence
 import numpy as np
 
 from bodies import ArticulatedBody
+from bodies.servo import ACCEL_TIME_S, profile_step
 from services.kinematics.arm import ArmModel
 
 RATE_HZ = 40.0    # the kinematics service's tick (services/kinematics/service.py)
 SETTLE_S = 0.5    # s rehearsed after the last point: the arm's time to reach it (our choice)
 OFF_M = 0.01      # m off the goal that counts as not following (ours: a letter at 10 cm/s lags 3 mm)
-ACCEL_TIME_S = 0.2  # s for a servo's profile to reach a joint's speed limit from rest (docs/DEVICES.md §6.1)
 
 
 class ServoModel:
@@ -76,14 +76,7 @@ class ServoModel:
         n = int(self._carry / ts + 1e-9)
         self._carry -= n * ts
         for _ in range(n):
-            gap = self.goal - self.ramp
-            want = np.copysign(np.minimum(self.speed, np.sqrt(2.0 * self.accel * np.abs(gap))), gap)
-            self.u += np.clip(want - self.u, -self.accel * ts, self.accel * ts)
-            ramp = self.ramp + self.u * ts
-            arrived = (self.goal - ramp) * gap <= 0.0
-            ramp[arrived] = self.goal[arrived]
-            self.u[arrived] = 0.0
-            self.ramp = ramp
+            self.ramp, self.u = profile_step(self.goal, self.ramp, self.u, self.speed, self.accel, ts)
             self.q += (self.ramp - self.q) * self._follow
         return self.q
 
