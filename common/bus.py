@@ -169,17 +169,21 @@ def open_session(cfg: BusConfig, wait_s: float = 30.0) -> zenoh.Session:
 class Publisher:
     """Publishes validated MessagePack maps on one key with its channel's QoS."""
 
+    put: Callable[[dict], None]  # validate, pack and publish one map (``MessageError`` naming a bad field)
+
     def __init__(self, session: zenoh.Session, channel: str, key: str) -> None:
         self.channel = channel
         self.key = key
         self.rate = RateMeter()
         self._pub = session.declare_publisher(key, encoding=ENCODING, **QOS.get(channel, {}))
-        # bound once: put runs per message, often on a Zenoh thread where every lookup counts
-        self._put, self._encode, self._mark = self._pub.put, messages.encoder(channel), self.rate.mark
+        # put runs per message, often on a Zenoh thread where every lookup counts: a closure with everything
+        # bound once, set on the instance (no method lookup, no attribute loads), validate-and-pack in one frame
+        zput, encode, mark = self._pub.put, messages.encoder(channel), self.rate.mark
 
-    def put(self, msg: dict) -> None:
-        self._put(self._encode(msg))
-        self._mark()
+        def put(msg: dict) -> None:
+            zput(encode(msg))
+            mark()
+        self.put = put
 
     @property
     def matched(self) -> bool:
@@ -251,13 +255,27 @@ class Bus:
             except Exception as exc:  # never raise into Zenoh's thread
                 reject(key if exact else str(sample.key_expr), f"undecodable: {exc!r}")
                 return
-            sample_key = key if exact else str(sample.key_expr)
+            sample_key = str(sample.key_expr)
             try:
                 callback(sample_key, msg)
             except Exception as exc:
                 error(f"handler for {sample_key}", exc)
 
-        sub = self.session.declare_subscriber(key, on_sample)
+        def on_exact_sample(sample: zenoh.Sample) -> None:  # the same for one key: no key per message
+            try:
+                msg = decode(sample.payload.to_bytes())
+            except message_error as exc:
+                reject(key, str(exc))
+                return
+            except Exception as exc:
+                reject(key, f"undecodable: {exc!r}")
+                return
+            try:
+                callback(key, msg)
+            except Exception as exc:
+                error(f"handler for {key}", exc)
+
+        sub = self.session.declare_subscriber(key, on_exact_sample if exact else on_sample)
         self._entities.append(sub)
         return sub
 
