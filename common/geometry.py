@@ -19,7 +19,7 @@ SMALL_TURN = 1e-9
 
 def wrap_angle(a: np.ndarray | float) -> np.ndarray | float:
     """Wrap an angle (or an array of angles) in radians to (-pi, pi]."""
-    if np.ndim(a) == 0:
+    if type(a) is float or np.ndim(a) == 0:  # a float first: np.ndim costs more than the wrapping
         w = math.pi - math.fmod(math.pi - float(a), 2.0 * math.pi)
         if w <= -math.pi:
             w += 2.0 * math.pi

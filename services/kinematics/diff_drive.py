@@ -220,6 +220,12 @@ class PlanarTarget:
     dt: float  # s the delta took
 
     @classmethod
+    def of_message(cls, msg: dict) -> PlanarTarget:
+        """A ``target/<robot>`` map that its schema validated (``common.messages``: ``rel`` and ``delta`` three
+        finite floats, ``dt`` a finite float > 0), taken without checking it again (once per command)."""
+        return cls(rel=tuple(msg["rel"]), delta=tuple(msg["delta"]), dt=msg["dt"])  # type: ignore[arg-type]
+
+    @classmethod
     def coerce(cls, target: Any) -> PlanarTarget:
         """Accept a `PlanarTarget`, a decoded message mapping, or any object with ``rel``/``delta``/``dt``."""
         if isinstance(target, PlanarTarget):

@@ -19,7 +19,7 @@ from common.bus import Latest
 from common.config import CommonOptions, ConfigError, option
 from common.service import Service
 from services.kinematics.arm import ArmTargetError, ServoBodyModel
-from services.kinematics.diff_drive import DiffDriveModel
+from services.kinematics.diff_drive import DiffDriveModel, PlanarTarget
 from services.kinematics.profiles import MODELS, load_profile
 
 #: The public ``--model`` names: the body kind each drives and the body it defaults to.
@@ -121,7 +121,8 @@ class KinematicsService(Service):
                 self._stop_once()
                 return
             if wanted == "planar":
-                v, omega = self.model.command(target, (own["x"], own["y"], own["theta"]),
+                # the schema validated the target already: the model need not check it again
+                v, omega = self.model.command(PlanarTarget.of_message(target), (own["x"], own["y"], own["theta"]),
                                               (leader["x"], leader["y"], leader["theta"]), self._last_target)
                 cmd = {"t": time.time(), "kind": "drive", "v": v, "omega": omega}
             else:

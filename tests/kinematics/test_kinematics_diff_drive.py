@@ -351,3 +351,14 @@ def test_pursuit_reference_settles_one_metre_from_a_still_leader():
         body.command(v, omega, k * dt)
     x, y, _ = body.pose
     assert math.hypot(x - leader[0], y - leader[1]) == pytest.approx(1.0, abs=0.06)
+
+
+def test_a_validated_target_message_is_taken_as_coerce_takes_it():
+    from common import messages
+    msg = messages.decode("target", messages.encode("target", {
+        "t": 1.0, "kind": "planar", "leader": "p", "rel": [0.4, -0.8, 1], "delta": [0.01, 0.002, 0.03], "dt": 0.025,
+        "dataset": "d", "frame": 3}))
+    assert PlanarTarget.of_message(msg) == PlanarTarget.coerce(msg)
+    model, other = DiffDriveModel(DiffDriveProfile()), DiffDriveModel(DiffDriveProfile())
+    assert model.command(PlanarTarget.of_message(msg), (0.1, 0.2, 0.3), (1.0, 0.5, 2.0), 1.0) == \
+        other.command(msg, (0.1, 0.2, 0.3), (1.0, 0.5, 2.0), 1.0)
