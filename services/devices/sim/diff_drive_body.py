@@ -205,8 +205,11 @@ class DiffDriveBody:
             nz = self._rng.standard_normal(2)
             meas_l *= 1.0 + c.odom_noise * float(nz[0])
             meas_r *= 1.0 + c.odom_noise * float(nz[1])
-        self._odom = _advance(self._odom, meas_l, meas_r, c.wheel_base)  # wheels slip against a wall too
         new = _advance(self._pose, true_l, true_r, c.wheel_base)
+        if meas_l == true_l and meas_r == true_r and self._odom == self._pose:
+            self._odom = new  # exact odometry from where the body is: the same arc, computed once
+        else:
+            self._odom = _advance(self._odom, meas_l, meas_r, c.wheel_base)  # wheels slip against a wall too
         if c.arena is not None and not self._inside(new[0], new[1]):
             self._pose = (self._pose[0], self._pose[1], new[2])
             self.bump = True
