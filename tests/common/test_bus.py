@@ -69,6 +69,25 @@ def test_bad_payloads_are_counted_per_key_and_never_reach_the_handler(pair):
     assert [k for _, k, _ in got.items] == ["sbd/t/pose/ok"]
 
 
+def test_an_exact_key_counts_its_bad_payloads_and_a_publisher_refuses_an_invalid_map(pair):
+    a, b = pair
+    got = Collector()
+    b.subscribe("pose", got, "robot1")  # one key: the subscription without a key per message
+    pub = a.publisher("pose", "robot1")
+    wait_for(lambda: pub.matched)
+    a.session.put("sbd/t/pose/robot1", b"\xff\x00garbage")
+    a.session.put("sbd/t/pose/robot1", msgpack.packb({"t": 1.0, "x": 1.0, "y": 0.0}))
+    bad = {"t": 1.0, "x": float("nan"), "y": 0.0, "theta": 0.0}
+    with pytest.raises(messages.MessageError) as info:
+        pub.put(bad)
+    assert info.value.field == "x" and pub.rate.count == 0  # refused unsent, not counted as published
+    pub.put({"t": 1, "x": 2, "y": 0.5, "theta": 0.0})  # ints: valid, sent as floats
+    (msg,) = got.wait(1)
+    assert msg == {"t": 1.0, "x": 2.0, "y": 0.5, "theta": 0.0} and type(msg["x"]) is float
+    wait_for(lambda: b.counters()["rejected"].get("sbd/t/pose/robot1") == 2, what="2 rejections")
+    assert pub.rate.count == 1 and [k for _, k, _ in got.items] == ["sbd/t/pose/robot1"]
+
+
 def test_a_failing_handler_is_counted_not_raised(pair):
     a, b = pair
     calls = []
