@@ -97,6 +97,28 @@ def memory_mb(pid: int) -> dict[str, float]:
     return out
 
 
+def thread_switches(pid: int) -> tuple[int, int, int] | None:
+    """``(threads, voluntary, involuntary)``: a process's threads and their context switches since they
+    started, summed over its threads (``/proc/<pid>/task/*/status``); None when it is gone. A voluntary switch is
+    a thread going to sleep (each wake-up ends one); an involuntary one is a thread preempted."""
+    try:
+        tids = os.listdir(f"/proc/{pid}/task")
+    except OSError:
+        return None
+    voluntary = involuntary = 0
+    for tid in tids:
+        try:
+            with open(f"/proc/{pid}/task/{tid}/status") as f:
+                for line in f:
+                    if line.startswith("voluntary_ctxt_switches:"):
+                        voluntary += int(line.split()[1])
+                    elif line.startswith("nonvoluntary_ctxt_switches:"):
+                        involuntary += int(line.split()[1])
+        except OSError:  # the thread ended meanwhile
+            continue
+    return len(tids), voluntary, involuntary
+
+
 def machine_jiffies() -> tuple[int, int]:
     """(busy, total) jiffies of all cores since boot (/proc/stat)."""
     with open("/proc/stat") as f:
@@ -124,20 +146,27 @@ class CpuMeter:
     def start(self) -> None:
         self._t0 = time.monotonic()
         self._cpu0 = {n: cpu_seconds(p) for n, p in self.pids.items()}
+        self._sw0 = {n: thread_switches(p) for n, p in self.pids.items()}
         self._m0 = machine_jiffies()
         self._psi0 = cpu_pressure_us()
         self._load0 = os.getloadavg()
 
     def stop(self) -> dict:
-        """``{procs: {name: {cpu_pct, rss_mb, hwm_mb}}, machine: {...}}``; cpu_pct is % of one core."""
+        """``{procs: {name: {cpu_pct, rss_mb, hwm_mb, threads, wakeups_per_s, preempted_per_s}}, machine:
+        {...}}``; cpu_pct is % of one core; wakeups and preemptions are context switches of all its threads."""
         wall = time.monotonic() - self._t0
         m1 = machine_jiffies()
         procs = {}
+        nan = float("nan")
         for name, pid in self.pids.items():
             c0, c1 = self._cpu0.get(name), cpu_seconds(pid)
+            s0, s1 = self._sw0.get(name), thread_switches(pid)
             mem = memory_mb(pid)
-            cpu = round(100.0 * (c1 - c0) / wall, 2) if c0 is not None and c1 is not None else float("nan")
-            procs[name] = {"cpu_pct": cpu, "rss_mb": mem["rss"], "hwm_mb": mem["hwm"]}
+            cpu = round(100.0 * (c1 - c0) / wall, 2) if c0 is not None and c1 is not None else nan
+            procs[name] = {"cpu_pct": cpu, "rss_mb": mem["rss"], "hwm_mb": mem["hwm"],
+                           "threads": s1[0] if s1 else nan,
+                           "wakeups_per_s": round((s1[1] - s0[1]) / wall, 1) if s0 and s1 else nan,
+                           "preempted_per_s": round((s1[2] - s0[2]) / wall, 1) if s0 and s1 else nan}
         busy, total = m1[0] - self._m0[0], m1[1] - self._m0[1]
         cores = os.cpu_count() or 1
         busy_pct = round(100.0 * cores * busy / total, 1) if total > 0 else float("nan")

@@ -12,9 +12,10 @@ synthetic demonstrations pre-written into its own data directory, kinematics ``r
   2000 ticks); pose → command latency p50/p99 (``time.time() − cause_t`` of ``cmd/robotK`` on the bench's own
   client session), and of first answers alone (``repeats``: commands answering a pose already answered, by a
   matcher tick no new pose woke); ``answered %``: the walker's poses (its status ``steps``) that got a command;
-- per process: CPU % of one core over the run (``/proc/<pid>/stat`` utime + stime) and memory
-  (``/proc/<pid>/status`` VmRSS, VmHWM), summed up by service kind; the machine's busy time beside it (the
-  machine is shared: what the others used is part of the figure).
+- per process: CPU % of one core over the run (``/proc/<pid>/stat`` utime + stime), memory
+  (``/proc/<pid>/status`` VmRSS, VmHWM), threads, and their wake-ups and preemptions per second (voluntary and
+  involuntary context switches, ``/proc/<pid>/task/*/status``), summed up by service kind; the machine's busy
+  time beside it (the machine is shared: what the others used is part of the figure).
 
 The goal (ours): a lab's 10 pairs on one 2-core machine with under 0.1 % missed ticks and latency p99 under 10 ms
 (under half a 25 ms tick), both for the worst pair. ``--find-max`` runs a fresh graph of ``--pairs`` pairs,
@@ -133,13 +134,17 @@ def summarise(n: int, seconds: float, per_pair: list[dict], load: dict, frames: 
         cpu = [p["cpu_pct"] for p in procs if math.isfinite(p["cpu_pct"])]
         rss = [p["rss_mb"] for p in procs if math.isfinite(p["rss_mb"])]
         hwm = [p["hwm_mb"] for p in procs if math.isfinite(p["hwm_mb"])]
+        figures = {k: [p[k] for p in procs if math.isfinite(p.get(k, float("nan")))]
+                   for k in ("threads", "wakeups_per_s", "preempted_per_s")}
         services[kind] = {
             "n": len(procs),
             "cpu_pct": {"mean": _round(sum(cpu) / len(cpu)) if cpu else float("nan"),
                         "max": _round(max(cpu)) if cpu else float("nan"), "total": _round(sum(cpu))},
             "rss_mb": {"mean": _round(sum(rss) / len(rss)) if rss else float("nan"),
                        "max": _round(max(rss)) if rss else float("nan"), "total": _round(sum(rss))},
-            "hwm_mb": {"max": _round(max(hwm)) if hwm else float("nan")}}
+            "hwm_mb": {"max": _round(max(hwm)) if hwm else float("nan")},
+            # where the CPU goes besides the work: threads, wake-ups (each a context switch) and preemptions
+            **{k: {"mean": _round(sum(v) / len(v)) if v else float("nan")} for k, v in figures.items()}}
     worst_missed = max((p["missed_pct"] for p in per_pair), default=float("nan"))
     worst_p99 = max((p["latency"]["p99_ms"] for p in per_pair), default=float("nan"))
     holds = (all(math.isfinite(p["missed_pct"]) and p["missed_pct"] < GOAL_MISSED_PCT for p in per_pair)
@@ -214,12 +219,14 @@ def report(result: dict) -> str:
     lines.append("  (repeats: commands answering a pose already answered, by a tick no pose woke; 1st: the first "
                  "answer to each pose only; answered: poses of the walker that got a command)")
     lines.append(f"  {'service':<12}{'n':>4}{'CPU % mean':>12}{'max':>8}{'total':>8}{'RSS MB mean':>13}{'max':>8}"
-                 f"{'total':>8}")
+                 f"{'total':>8}{'threads':>9}{'wakeups/s':>11}{'preempted/s':>13}")
+    nan = {"mean": float("nan")}
     for kind, s in result["services"].items():
         c, r = s["cpu_pct"], s["rss_mb"]
         lines.append(f"  {kind:<12}{s['n']:>4}{c['mean']:>12.1f}{c['max']:>8.1f}{c['total']:>8.1f}{r['mean']:>13.1f}"
-                     f"{r['max']:>8.1f}{r['total']:>8.1f}")
-    lines.append("  (CPU % of one core over the run)")
+                     f"{r['max']:>8.1f}{r['total']:>8.1f}{s.get('threads', nan)['mean']:>9.0f}"
+                     f"{s.get('wakeups_per_s', nan)['mean']:>11.0f}{s.get('preempted_per_s', nan)['mean']:>13.0f}")
+    lines.append("  (CPU % of one core over the run; threads, wake-ups and preemptions per process, mean)")
     lines.append("  " + machine_line(result["machine"]))
     w, g = result["worst"], result["goal"]
     lines.append(f"{n} pairs: worst pair missed {w['missed_pct']:.3f}% (goal < {g['missed_pct_below']}%), worst "

@@ -65,6 +65,7 @@ def test_scale_reports_every_pair_and_every_service_kind():
         assert s["n"] == (2 if kind not in ("router", "bench") else 1)
         assert positive(s["cpu_pct"]["mean"]) and s["cpu_pct"]["max"] < 200, kind
         assert positive(s["rss_mb"]["mean"]), kind
+        assert s["threads"]["mean"] >= 1 and positive(s["wakeups_per_s"]["mean"]), kind  # a 40 Hz loop wakes
     m = result["machine"]
     assert m["cores"] == os.cpu_count() and positive(m["busy_pct"]) and positive(m["ours_pct"])
     assert isinstance(result["pass"], bool)
@@ -100,3 +101,5 @@ def test_training_data_and_process_figures(tmp_path):
     sum(range(2_000_000))
     figures = meter.stop()
     assert positive(figures["procs"]["me"]["cpu_pct"]) and positive(figures["machine"]["busy_pct"])
+    me = figures["procs"]["me"]
+    assert me["threads"] >= 1 and me["wakeups_per_s"] >= 0 and me["preempted_per_s"] >= 0
