@@ -244,7 +244,8 @@ class Schema:
         tests = [_inline(c, f"v{i}", env) for i, c in enumerate(self.required.values())]
         optional = [(f, _inline(c, f"msg[{f!r}]", env)) for f, c in self.optional.items()]
         # encode: pack a normal map as it is, any other as a validated copy (the caller's map never changes)
-        env.update(pack=_packer.pack, check=self._check, too_big=_too_big, MAX=MAX_PAYLOAD)  # type: ignore[attr-defined]
+        check = self._check  # type: ignore[attr-defined]
+        env.update(pack=_packer.pack, check=check, too_big=_too_big, MAX=MAX_PAYLOAD)
         copy = ["    data = pack(check(dict(msg)))", "    if len(data) > MAX:", "        too_big(data)",
                 "    return data"]
         if None in tests or any(t is None for _, t in optional) or self.same_length or self.rules:

@@ -1,5 +1,7 @@
 """``sbd bench bus``: round-trip latency of a 64-byte message between two processes through the common layer
-(encode + validate + decode on both sides), beside raw zenoh-python measured in the same run.
+(encode + validate + decode on both sides), beside raw zenoh-python measured in the same run, and beside raw
+zenoh-python with MessagePack alone (packed and unpacked on both sides, nothing validated): what the encoding
+itself costs, the floor under the common layer's figure.
 
 The echo runs in a child process; the two paths are measured in interleaved blocks so that machine noise
 hits both alike. Goal (``goals``; the bench prints FAIL and exits 1 when it is not met): the common layer's
@@ -18,6 +20,7 @@ import sys
 import threading
 import time
 
+import msgpack
 import numpy as np
 
 from common import messages
@@ -25,6 +28,7 @@ from common.bus import QOS, Bus, BusConfig
 from sbd.procs import free_port
 
 RAW_PING, RAW_PONG = "bench/raw/ping", "bench/raw/pong"
+MP_PING, MP_PONG = "bench/msgpack/ping", "bench/msgpack/pong"
 SESSION = "bench"
 GOAL_RATIO = 1.1  # the common layer's p50 over raw zenoh-python's
 TLS_GOAL_RATIO = 1.2  # mutual TLS + access control's p50 over plain TCP's, both through a router (our goal)
@@ -45,6 +49,8 @@ def echo(endpoint: str) -> int:
     try:
         raw_pong = bus.session.declare_publisher(RAW_PONG, **QOS["pose"])  # the same QoS as the layer's
         bus.session.declare_subscriber(RAW_PING, lambda s: raw_pong.put(s.payload.to_bytes()))
+        mp_pong = bus.session.declare_publisher(MP_PONG, **QOS["pose"])
+        bus.session.declare_subscriber(MP_PING, lambda s: mp_pong.put(messages.pack(_unpack(s.payload.to_bytes()))))
         pong = bus.publisher("pose", "bench-pong")
         bus.subscribe("pose", lambda key, msg: pong.put(msg), "bench-ping")
         print("ready", flush=True)
@@ -152,6 +158,8 @@ def measure(n: int, block: int = 200) -> dict:
         got = threading.Event()
         raw_pub = bus.session.declare_publisher(RAW_PING, **QOS["pose"])
         bus.session.declare_subscriber(RAW_PONG, lambda s: (s.payload.to_bytes(), got.set()))
+        mp_pub = bus.session.declare_publisher(MP_PING, **QOS["pose"])
+        bus.session.declare_subscriber(MP_PONG, lambda s: (_unpack(s.payload.to_bytes()), got.set()))
         pub = bus.publisher("pose", "bench-ping")
         bus.subscribe("pose", lambda key, msg: got.set(), "bench-pong")
         msg = payload()
@@ -167,25 +175,34 @@ def measure(n: int, block: int = 200) -> dict:
 
         send_raw = lambda: raw_pub.put(raw_bytes)  # noqa: E731
         send_common = lambda: pub.put(msg)  # noqa: E731
+        send_mp = lambda: mp_pub.put(messages.pack(msg))  # noqa: E731
         # warm up both paths (connections, routes) before measuring
         deadline = time.monotonic() + 10
         while not pub.matched and time.monotonic() < deadline:
             time.sleep(0.01)
         for _ in range(200):
             once(send_raw)
+            once(send_mp)
             once(send_common)
-        raw, common = [], []
+        raw, mp, common = [], [], []
         while len(raw) < n:
             raw += [once(send_raw) for _ in range(block)]
+            mp += [once(send_mp) for _ in range(block)]
             common += [once(send_common) for _ in range(block)]
     finally:
         child.stdin.close()
         child.wait(10)
         bus.close()
 
-    result = {"common": _stats(common), "raw": _stats(raw)}
+    result = {"common": _stats(common), "raw": _stats(raw), "msgpack": _stats(mp)}
     result["ratio_p50"] = round(result["common"]["p50_us"] / result["raw"]["p50_us"], 3)
+    result["msgpack_ratio_p50"] = round(result["msgpack"]["p50_us"] / result["raw"]["p50_us"], 3)
     return result
+
+
+def _unpack(data: bytes) -> object:
+    """MessagePack as the common layer reads it, without its size limit or validation."""
+    return msgpack.unpackb(data, raw=False, strict_map_key=False)
 
 
 def goals(result: dict) -> list[tuple[str, bool]]:
@@ -215,7 +232,7 @@ def main(argv: list[str]) -> int:
     result = measure(args.round_trips)
     return report(result, goals(result), args.json, "sbd bench bus",
                   f"bus round trip, 64-byte message, two processes, peer to peer, {result['common']['n']} round "
-                  "trips each", [("raw zenoh", "raw"), ("common layer", "common")])
+                  "trips each", [("raw zenoh", "raw"), ("raw zenoh + msgpack", "msgpack"), ("common layer", "common")])
 
 
 def report(result: dict, met: list[tuple[str, bool]], as_json: bool, name: str, title: str,
