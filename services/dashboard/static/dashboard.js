@@ -416,7 +416,10 @@ const esc = (s) => String(s).replace(/[&<>"]/g, (c) => ({ "&": "&amp;", "<": "&l
 function onStatus(st) {
   sbd.status = st;
   if (st.mode) setMode(st.mode);
+  // Robots taught alone (mode/<robot>) need no session-wide mode: say theirs instead of a warning.
+  const own = Object.entries(st.robot_modes || {});
   $("#mode-note").textContent = st.mode_owned ? "" :
+    st.mode_age === null && own.length ? `each robot has its own mode: ${own.map(([r, m]) => `${r} ${m}`).join(", ")}` :
     st.mode_age === null ? "no mode heard yet (is ui-buttons running?)" :
     `nobody has republished the mode for ${st.mode_age.toFixed(0)} s`;
   renderMatchers(st);
@@ -520,12 +523,18 @@ function drawPlot(c, h) {
   const span = sbd.config.joints_s, t1 = sbd.now;
   const X = (t) => r.width * (1 - (t1 - t) / span), Y = (p) => r.height - 12 - (r.height - 24) * (p - lo) / (hi - lo);
   g.strokeStyle = "#ddd"; g.beginPath(); g.moveTo(0, Y(0)); g.lineTo(r.width, Y(0)); g.stroke();
+  // Joint names side by side at their measured widths, wrapping before the range label (an arm's are long).
+  g.font = "10px system-ui";
+  let nx = 4, ny = 10;
   h.name.forEach((name, k) => {
     g.strokeStyle = PALETTE[k % PALETTE.length]; g.lineWidth = 1.5; g.globalAlpha = h.stale ? 0.4 : 1;
     g.beginPath();
     h.t.forEach((t, i) => (i ? g.lineTo(X(t), Y(h.position[i][k])) : g.moveTo(X(t), Y(h.position[i][k]))));
     g.stroke();
-    g.fillStyle = g.strokeStyle; g.font = "10px system-ui"; g.fillText(name, 4 + 60 * k, 10);
+    const w = g.measureText(name).width;
+    if (nx > 4 && nx + w > r.width - 64) { nx = 4; ny += 11; }
+    g.fillStyle = g.strokeStyle; g.fillText(name, nx, ny);
+    nx += w + 8;
   });
   g.globalAlpha = 1;
   g.fillStyle = "#999"; g.fillText(`${hi.toFixed(2)} rad`, r.width - 60, 10);
