@@ -247,35 +247,21 @@ class Bus:
         decode, message_error, reject, error = messages.decoder(channel), messages.MessageError, self.reject, self.error
 
         def on_sample(sample: zenoh.Sample) -> None:
+            sample_key = key if exact else str(sample.key_expr)
             try:
                 msg = decode(sample.payload.to_bytes())
             except message_error as exc:
-                reject(key if exact else str(sample.key_expr), str(exc))
+                reject(sample_key, str(exc))
                 return
             except Exception as exc:  # never raise into Zenoh's thread
-                reject(key if exact else str(sample.key_expr), f"undecodable: {exc!r}")
+                reject(sample_key, f"undecodable: {exc!r}")
                 return
-            sample_key = str(sample.key_expr)
             try:
                 callback(sample_key, msg)
             except Exception as exc:
                 error(f"handler for {sample_key}", exc)
 
-        def on_exact_sample(sample: zenoh.Sample) -> None:  # the same for one key: no key per message
-            try:
-                msg = decode(sample.payload.to_bytes())
-            except message_error as exc:
-                reject(key, str(exc))
-                return
-            except Exception as exc:
-                reject(key, f"undecodable: {exc!r}")
-                return
-            try:
-                callback(key, msg)
-            except Exception as exc:
-                error(f"handler for {key}", exc)
-
-        sub = self.session.declare_subscriber(key, on_exact_sample if exact else on_sample)
+        sub = self.session.declare_subscriber(key, on_sample)
         self._entities.append(sub)
         return sub
 
