@@ -85,6 +85,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         from common.plugins import load
 
         commands["demo"] = load("sbd.bench.imitate:demo_main")
+    if args[0] == "demo" and "--touch" in args[1:]:   # seed 002's demo (docs/TOUCH.md §8)
+        from common.plugins import load
+
+        commands["demo"] = load("sbd.bench.touch_demo:main")
     if args[0] not in commands:
         print(f"sbd: unknown command {args[0]!r}\n\n{USAGE}", file=sys.stderr)
         return 2

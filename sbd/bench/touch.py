@@ -11,12 +11,15 @@ OP3 (MuJoCo, the trunk on a stand as the seed's rubber band) toward a hidden tar
 - ``primitive``: one touch names a limb's motion primitive (the sole: fold or extend the leg; the forearm:
   swing the arm; the upper arm: raise it; the head: nod or turn).
 
-Each pass the motion is played in the simulator and its actual evolution recorded; for each keyframe the user
-picks the limb furthest from the target and gives the gesture that explains most of its error (pressed for a
-time proportional to the change meant, with a little noise), or, when no gesture of theirs fits, sets the worst
-joint with a slider. The interpreter's answer is kept when it is close to what was meant; otherwise the user
-teaches the meaning (the limb moved by hand: one interaction, a new example). The slider user sets joints one
-at a time with the same perception noise. Every touch, teaching and slider set is one interaction.
+Each pass the motion is played in the simulator and its actual evolution recorded. The users see the links, not
+the joint angles (``Eye``: where each link's box is and how it is turned): for each keyframe the user takes the
+action that makes the robot look most like the target — the gesture of theirs that helps most (pressed for a time
+proportional to the change meant along it, with a little noise) or, when a single slider would help more, that
+slider, dragged until it looks right. The interpreter's answer is kept when it looks close to what was meant;
+otherwise the user teaches the meaning (the limb moved by hand: one interaction, a new example; ``--carry``
+keeps them in the user's store for the next motion). The slider user drags the slider that helps most until it
+looks right, one at a time. Every touch, teaching and slider set is one interaction. ``--perceive joints`` is the first model
+(every user sees each joint's error itself: the slider user sets the worst joint to its target in one drag).
 
 Figures: interactions to bring every keyframe within 0.05 rad of the target (touch, per user kind, against the
 slider user); seed 002's Table 1 on the examples taught (train JUMP / WALK / COMBINED, test on each; mean
@@ -32,7 +35,9 @@ import time
 from dataclasses import dataclass, field
 from typing import Callable
 
+import mujoco
 import numpy as np
+from scipy.optimize import minimize_scalar
 
 from bodies import load_body
 from services.devices.sim.mujoco_sim import BodySim
@@ -46,10 +51,12 @@ RATE = 1.0            # rad per second of press: how the users turn an intended 
 PERCEIVE = 0.10       # relative error of a user's judgement of a change (slider and touch alike; ours)
 PRESS_NOISE = 0.05    # relative error of a press time (ours)
 ACCEPT = 0.35         # a reading within this fraction of what was meant is kept (ours)
-FIT = 0.6             # a gesture is used when it explains this cosine of the limb's error (ours)
+FIT = 0.6             # --perceive joints: a gesture is used when it explains this cosine of the limb's error (ours)
+SEEN_M = 0.1          # m: a link this far off looks as wrong as one turned by a radian (about a limb segment; ours)
 MAX_PASSES = 40
-TEACHINGS = ("limb", "direction")   # what a teaching shows: the whole limb posed by hand, or only the gesture's
-                                    # direction (the first model of this bench); docs/TOUCH.md §7
+TEACHINGS = ("direction", "limb")   # what a teaching shows: the change the touch meant (its gesture's direction,
+                                    # the default), or the whole limb posed where it should be; docs/TOUCH.md §7
+PERCEPTIONS = ("links", "joints")   # what the users see (Eye), or the joints' errors (the first model)
 GOALS = {"ratio": 0.5, "query_p99_ms": 1.0}
 KINDS = ("fixed", "elastic", "primitive")
 MOTIONS = ("jump", "walk")
@@ -105,6 +112,86 @@ def targets(names: tuple[str, ...], rng: np.random.Generator) -> dict[str, tuple
         p = p + np.where(p != 0, rng.normal(0, 0.04, p.shape), 0.0)
         out[name] = (t, p)
     return out
+
+
+# -- what the users see -------------------------------------------------------------------------------------
+class Eye:
+    """What a person sees of a posture: where the links' boxes are and how they are turned (the trunk on its
+    stand). A person judges a change by where the links go, not by joint angles: the value of a slider is found by dragging it
+    until the limb looks right, and the joints of a chain (hip, knee, ankle) all move the links below them, so
+    setting them one at a time takes rounds (docs/TOUCH.md §7, "the users' models")."""
+
+    def __init__(self, body) -> None:
+        sim = BodySim(body, fixed_base=True, touch=False)
+        m = self.model = sim.model
+        self.data = mujoco.MjData(m)
+        self.qadr = np.array([m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)]
+                              for n in body.names], int)
+        self.lower = np.array([j.lower for j in body.joints])
+        self.upper = np.array([j.upper for j in body.joints])
+        self.geoms = np.array([g for g in range(m.ngeom) if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX], int)
+        self.jid = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in body.names], int)
+        below = lambda b, top: b == top or (b > 0 and below(int(m.body_parentid[b]), top))   # noqa: E731
+        # the boxes each joint moves: those of the bodies at and below the joint's body
+        self.moved = np.array([[below(int(m.geom_bodyid[g]), int(m.jnt_bodyid[j])) for g in self.geoms]
+                               for j in self.jid], float)
+        self.evaluations = 0
+
+    def image(self, q: np.ndarray) -> np.ndarray:
+        """How every link's box looks for the joints ``q``: its centre (/ SEEN_M) and its axes (flat)."""
+        self.data.qpos[self.qadr] = q
+        mujoco.mj_kinematics(self.model, self.data)
+        self.evaluations += 1
+        # a link's place (in units of SEEN_M: that far off looks as wrong as a link turned by 1 rad) and its
+        # orientation (its axes: a link turned by θ looks θ off, whatever its size)
+        return np.concatenate([self.data.geom_xpos[self.geoms].ravel() / SEEN_M,
+                               self.data.geom_xmat[self.geoms].ravel()])
+
+    def look(self, q: np.ndarray, goal: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """One look at ``q`` against the image ``goal``: the error seen ``e``, how each joint moves it ``J`` (d image
+        / d q), and for every joint alone the turn (rad, within its limits) that makes ``q`` look closest to
+        ``goal`` and how much closer it looks then (the drop of |e|²) — a slider dragged until it looks right.
+        Every link a joint moves turns about the joint's axis, so along one joint |e|² is ``A + B cos a +
+        C sin a``: exact, from this one pass of the kinematics."""
+        image = self.image(q)
+        d, n = self.data, len(q)
+        pos = d.geom_xpos[self.geoms]                                   # (G, 3)
+        cols = d.geom_xmat[self.geoms].reshape(-1, 3, 3).transpose(0, 2, 1)   # (G, axis, xyz): the box's axes
+        gpos = goal[:pos.size].reshape(-1, 3) * SEEN_M
+        gcols = goal[pos.size:].reshape(-1, 3, 3).transpose(0, 2, 1)
+        axis, anchor, moved = d.xaxis[self.jid], d.xanchor[self.jid], self.moved   # (n, 3), (n, 3), (n, G)
+        r, gr = pos[None] - anchor[:, None], gpos[None] - anchor[:, None]    # places turn about the anchor
+        dpos = np.cross(axis[:, None], r) * moved[..., None]                  # (n, G, 3)
+        dcols = np.cross(axis[:, None, None], cols[None]) * moved[..., None, None]   # (n, G, axis, 3)
+        J = np.concatenate([dpos.reshape(n, -1) / SEEN_M, dcols.transpose(0, 1, 3, 2).reshape(n, -1)], axis=1).T
+        perp_r = r - np.einsum("ngk,nk->ng", r, axis)[..., None] * axis[:, None]
+        perp_c = cols[None] - np.einsum("gak,nk->nga", cols, axis)[..., None] * axis[:, None, None]
+        s1 = (np.einsum("ng,ngk->n", moved, gr * perp_r) / SEEN_M ** 2
+              + np.einsum("ng,ngak->n", moved, gcols[None] * perp_c))
+        s2 = np.einsum("ngk->n", gr * dpos) / SEEN_M ** 2 + np.einsum("ngak->n", gcols[None] * dcols)
+        rise = lambda a: 2 * (s1 * (1 - np.cos(a)) - s2 * np.sin(a))   # noqa: E731  |e|²(a) − |e|²(0)
+        lo, hi = self.lower - q, self.upper - q
+        turns = np.arctan2(s2, s1)
+        # one minimum on the circle: outside the limits the better limit is the best within them
+        turns = np.where((turns >= lo) & (turns <= hi), turns, np.where(rise(lo) < rise(hi), lo, hi))
+        drops = -rise(turns)
+        return image - goal, J, turns, drops
+
+    def best_along(self, q: np.ndarray, u: np.ndarray, goal: np.ndarray) -> float:
+        """How far along ``u`` (rad) ``q`` looks closest to the image ``goal``: a slider dragged (or a change
+        along a gesture judged) while watching — a coarse sweep, then refined; within the joints' limits."""
+        moving = np.abs(u) > 0
+        lo = np.max(np.where(u[moving] > 0, (self.lower - q)[moving] / u[moving], (self.upper - q)[moving] / u[moving]))
+        hi = np.min(np.where(u[moving] > 0, (self.upper - q)[moving] / u[moving], (self.lower - q)[moving] / u[moving]))
+        lo, hi = max(lo, -2.5), min(hi, 2.5)
+        if not lo < hi:   # already past a limit along u (a reading may overshoot one): no room to judge in
+            return 0.0
+        cost = lambda a: float(np.sum((self.image(q + a * u) - goal) ** 2))   # noqa: E731
+        grid = np.linspace(lo, hi, max(3, int((hi - lo) / 0.1) + 1))
+        a0 = grid[int(np.argmin([cost(a) for a in grid]))]
+        r = minimize_scalar(cost, bounds=(max(lo, a0 - 0.1), min(hi, a0 + 0.1)), method="bounded",
+                            options={"xatol": 1e-3})
+        return float(r.x)
 
 
 # -- the users ---------------------------------------------------------------------------------------------
@@ -165,16 +252,65 @@ class User:
                     Gesture(f"head_tilt/{'front' if face == 'back' else 'right'}", -u, "head")]
         return out
 
-    def choose(self, error: np.ndarray, posture: np.ndarray) -> tuple[Gesture, float] | None:
-        """The gesture that explains most of the error of its limb, and the change it means (rad along it)."""
+    def choose(self, error: np.ndarray, posture: np.ndarray, view: "View | None" = None) \
+            -> tuple[Gesture, float] | None:
+        """The gesture that explains most of the error of its limb, and the change it means (rad along it).
+        ``view`` None: the user sees the joints' error itself (the first model); else what the links show."""
         best = None
+        if view is None:
+            for g in self.gestures(posture):
+                c = float(error @ g.direction)
+                limb = np.linalg.norm(error[[self.index[j] for j in LIMBS[g.limb]]])
+                fits = c > TOL if self.kind == "fixed" else (c > TOL and c >= FIT * limb)
+                if fits and (best is None or c > best[1]):
+                    best = (g, c)
+            return best
         for g in self.gestures(posture):
-            c = float(error @ g.direction)
-            limb = np.linalg.norm(error[[self.index[j] for j in LIMBS[g.limb]]])
-            fits = c > TOL if self.kind == "fixed" else (c > TOL and c >= FIT * limb)
-            if fits and (best is None or c > best[1]):
-                best = (g, c)
-        return best
+            ju = view.J @ g.direction
+            norm = float(np.linalg.norm(ju))
+            if norm < 1e-9:
+                continue
+            along = -float(ju @ view.e) / norm ** 2           # rad along the gesture, linearised
+            gain = (along * norm) ** 2                        # how much closer it would look (drop of |e|²)
+            if along > TOL / 2 and (best is None or gain > best[1]):
+                best = (g, gain)
+        # the action that helps most: a slider only when it would help more than any touch of theirs (a fixed
+        # map's touches are its sliders)
+        if best is None or (self.kind != "fixed" and best[1] < view.slider_gain()):
+            return None
+        c = view.eye.best_along(view.q, best[0].direction, view.goal)
+        return (best[0], c) if c > 0 else None
+
+
+@dataclass
+class View:
+    """One look at a keyframe: the posture ``q``, the target's image ``goal``, the error seen ``e`` and how each
+    joint would move it ``J``."""
+
+    eye: Eye
+    q: np.ndarray
+    goal: np.ndarray
+    e: np.ndarray = field(init=False)
+    J: np.ndarray = field(init=False)
+    turns: np.ndarray = field(init=False)
+    drops: np.ndarray = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.e, self.J, self.turns, self.drops = self.eye.look(self.q, self.goal)
+
+    def slider(self) -> tuple[int, float]:
+        """The slider that helps most (the user knows which: generous) and where, dragged, it looks right."""
+        j = int(np.argmax(self.drops))
+        return j, float(self.turns[j])
+
+    def slider_gain(self) -> float:
+        """How much closer the best slider would look, linearised as a gesture's gain is (a like comparison)."""
+        norms = np.linalg.norm(self.J, axis=0)
+        return float(np.max(np.where(norms > 1e-9, (self.J.T @ self.e) / np.maximum(norms, 1e-9), 0.0) ** 2))
+
+    def distance(self, a: np.ndarray, b: np.ndarray) -> float:
+        """How far apart the postures ``q + a`` and ``q + b`` look (m)."""
+        return float(np.linalg.norm(self.eye.image(self.q + a) - self.eye.image(self.q + b)))
 
 
 # -- a development session -----------------------------------------------------------------------------------
@@ -188,6 +324,7 @@ class Session:
     passes: int = 0
     reached: bool = False
     examples: list[Example] = field(default_factory=list)
+    keys: np.ndarray | None = None   # the keyframes developed
 
 
 def play(sim_factory: Callable[[], BodySim], names: tuple[str, ...], t: np.ndarray, keys: np.ndarray,
@@ -211,14 +348,20 @@ def play(sim_factory: Callable[[], BodySim], names: tuple[str, ...], t: np.ndarr
 
 def develop(kind: str | None, motion: tuple[np.ndarray, np.ndarray], names: tuple[str, ...], sim_factory,
             rng: np.random.Generator, beta: str = "normalised", examples: list[Example] | None = None,
-            teach: str = "limb") -> Session:
-    """One user (``kind``; None: the slider user) developing one motion from the neutral posture."""
+            teach: str = "direction", eye: Eye | None = None, sense: Callable[[dict], dict] | None = None,
+            log: list[dict] | None = None, taught: Callable[[Example], None] | None = None) -> Session:
+    """One user (``kind``; None: the slider user) developing one motion from the neutral posture, the
+    interpreter starting with ``examples`` (the user's store). ``eye`` None: the users see the joints' errors
+    themselves (the first model of this bench); else they see the links (``Eye``). ``sense``: the press the user
+    means → the pattern the robot measured (the demo's touches on the simulated robot); ``log`` gets one entry per
+    interaction; ``taught`` is called with each new example (the demo's store)."""
     t, target = motion
     keys = np.zeros_like(target)
     s = Session()
     user = User(kind, names) if kind else None
     it = Interpreter(names, beta=beta)
     it.extend(examples or [])
+    goals = [eye.image(p) for p in target] if eye else None
     while s.passes < MAX_PASSES:
         if np.all(np.abs(keys - target) <= TOL):
             s.reached = True
@@ -231,25 +374,39 @@ def develop(kind: str | None, motion: tuple[np.ndarray, np.ndarray], names: tupl
                 if np.all(np.abs(err) <= TOL):
                     break
                 ctx = evo.at(float(t[k])) if evo else None
-                choice = user.choose(err, ctx.joints) if user else None
-                if choice is None:   # a slider: the worst joint, set as the user judges it
-                    j = int(np.argmax(np.abs(err)))
-                    keys[k, j] += err[j] * (1 + rng.normal(0, PERCEIVE))
+                view = View(eye, keys[k].copy(), goals[k]) if eye else None
+                choice = user.choose(err, ctx.joints, view) if user else None
+                if choice is None:   # a slider: the worst joint (the one that helps most), set as the user judges it
+                    j, step = view.slider() if view else (int(np.argmax(np.abs(err))), 0.0)
+                    keys[k, j] += (step if view else err[j]) * (1 + rng.normal(0, PERCEIVE))
+                    if log is not None:
+                        log.append({"pass": s.passes, "t": float(t[k]), "action": "slider", "joint": names[j],
+                                    "to": float(keys[k, j])})
                     s.sliders += 1
                     s.interactions += 1
                     continue
                 g, c = choice
                 meant = c * (1 + rng.normal(0, PERCEIVE)) * g.direction
                 press = {g.sensor: max(0.02, np.linalg.norm(meant) / RATE * (1 + rng.normal(0, PRESS_NOISE)))}
-                got = it.query(press, ctx).modification
+                press = sense(press) if sense else press
+                reading = it.query(press, ctx)
+                got = reading.modification
                 s.touches += 1
                 s.interactions += 1
-                if got.any() and np.linalg.norm(got - meant) <= ACCEPT * np.linalg.norm(meant):
+                off, size = (view.distance(got, meant), view.distance(meant, 0 * meant)) if view else \
+                    (np.linalg.norm(got - meant), np.linalg.norm(meant))
+                kept = bool(got.any() and off <= ACCEPT * size)
+                if log is not None:
+                    log.append({"pass": s.passes, "t": float(t[k]), "action": "touch", "touch": press,
+                                "meant": _changes(names, meant), "interpreted": _changes(names, got),
+                                "known": reading.known, "examples_used": int(reading.used.size), "kept": kept})
+                if kept:
                     keys[k] += got
                     s.kept += 1
                     continue
-                # the limp limb moved by hand goes where the user wants it: every joint of the limb at once, as
-                # judged (one interaction; seed 002's teaching poses the limb, it does not show one direction)
+                # teaching (one interaction, one example): the limp limb moved by hand shows what the touch meant
+                # (``direction``, seed 002's "the posture modification they intended by the applied touch"), or
+                # is posed where the whole limb should be (``limb``), each joint as judged
                 limb = np.zeros(len(names), bool)
                 limb[[user.index[j] for j in LIMBS[g.limb]]] = True
                 shown = np.where(limb, err * (1 + rng.normal(0, PERCEIVE, len(names))), 0.0) if teach == "limb" \
@@ -257,11 +414,22 @@ def develop(kind: str | None, motion: tuple[np.ndarray, np.ndarray], names: tupl
                 ex = Example(press, ctx, shown)
                 it.add(ex)
                 s.examples.append(ex)
+                if taught:
+                    taught(ex)
+                if log is not None:
+                    log.append({"pass": s.passes, "t": float(t[k]), "action": "teach", "touch": press,
+                                "shown": _changes(names, shown)})
                 keys[k] += shown
                 s.teachings += 1
                 s.interactions += 1
         keys = np.clip(keys, -2.5, 2.5)
+    s.keys = keys
     return s
+
+
+def _changes(names: tuple[str, ...], m: np.ndarray, floor: float = 1e-3) -> dict[str, float]:
+    """A modification as ``{joint: rad}``, the joints it moves."""
+    return {n: round(float(v), 4) for n, v in zip(names, m) if abs(v) > floor}
 
 
 # -- figures -----------------------------------------------------------------------------------------------
@@ -305,17 +473,31 @@ def query_time(names: tuple[str, ...], sensors: list[str], rng: np.random.Genera
             "wall_p50": float(np.percentile(w, 50)), "wall_p99": float(np.percentile(w, 99)), "examples": n}
 
 
-def run(quick: bool = False, seed: int = 2, teach: str = "limb") -> dict:
+def _sessions(kind: str, motions: dict, names: tuple[str, ...], factory, rng: np.random.Generator, carry: bool,
+              **kw) -> dict[str, Session]:
+    """A user develops JUMP, then WALK; ``carry``: with the examples taught so far (the user's store, §5)."""
+    out: dict[str, Session] = {}
+    taught: list[Example] = []
+    for m in MOTIONS:
+        out[m] = develop(kind, motions[m], names, factory, rng, examples=taught if carry else None, **kw)
+        taught = taught + out[m].examples
+    return out
+
+
+def run(quick: bool = False, seed: int = 2, teach: str = "direction", perceive: str = "links",
+        carry: bool = False) -> dict:
     body = load_body("op3")
     names = tuple(body.names)
     rng = np.random.default_rng(seed)
     motions = targets(names, rng)
     factory = lambda: BodySim(body, fixed_base=True, touch=False)   # noqa: E731
-    slider = {m: develop(None, motions[m], names, factory, rng) for m in MOTIONS}
-    out: dict = {"table1": [], "interactions": {}, "by_user": {}, "literal": {}, "teach": teach}
+    eye = Eye(body) if perceive == "links" else None
+    slider = {m: develop(None, motions[m], names, factory, rng, eye=eye) for m in MOTIONS}
+    out: dict = {"table1": [], "interactions": {}, "by_user": {}, "literal": {}, "teach": teach,
+                 "perceive": perceive, "carry": carry}
     total_touch = 0
     for kind in KINDS:
-        sessions = {m: develop(kind, motions[m], names, factory, rng, teach=teach) for m in MOTIONS}
+        sessions = _sessions(kind, motions, names, factory, rng, carry, teach=teach, eye=eye)
         total_touch += sum(x.interactions for x in sessions.values())
         out["by_user"][kind] = {m: {k: getattr(x, k) for k in ("interactions", "touches", "kept", "teachings",
                                                                "sliders", "passes", "reached")}
@@ -323,7 +505,7 @@ def run(quick: bool = False, seed: int = 2, teach: str = "limb") -> dict:
         for row in table1(sessions["jump"].examples, sessions["walk"].examples, names):
             out["table1"].append({"user": kind, **row})
         if not quick:
-            lit = {m: develop(kind, motions[m], names, factory, rng, beta="literal", teach=teach) for m in MOTIONS}
+            lit = _sessions(kind, motions, names, factory, rng, carry, beta="literal", teach=teach, eye=eye)
             out["literal"][kind] = {
                 "interactions": sum(x.interactions for x in lit.values()),
                 "unseen_knn": [r["knn"] for r in table1(sessions["jump"].examples, sessions["walk"].examples,
@@ -340,11 +522,17 @@ def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="sbd bench touch", description=__doc__)
     parser.add_argument("--json", action="store_true", help="print the figures as one JSON line last")
     parser.add_argument("--quick", action="store_true", help="leave out the literal-β runs (a test's budget)")
-    parser.add_argument("--teach", choices=TEACHINGS, default="limb",
-                        help="what a teaching shows: the whole limb posed by hand (default), or only the gesture's "
-                             "direction")
+    parser.add_argument("--teach", choices=TEACHINGS, default="direction",
+                        help="what a teaching shows: the change the touch meant (default), or the whole limb posed "
+                             "where it should be")
+    parser.add_argument("--perceive", choices=PERCEPTIONS, default="links",
+                        help="what the simulated users see: the links (default), or the joints' errors themselves "
+                             "(the first model)")
+    parser.add_argument("--carry", action="store_true",
+                        help="WALK starts with the examples JUMP taught (the user's store); the default starts every "
+                             "motion afresh, so that Table 1's datasets are independent")
     args = parser.parse_args(argv)
-    out = run(quick=args.quick, teach=args.teach)
+    out = run(quick=args.quick, teach=args.teach, perceive=args.perceive, carry=args.carry)
     failed = False
     print(f"{'user':10} {'train':9} {'test':9} {'ridge':>9} {'knn':>9}")
     for r in out["table1"]:

@@ -18,7 +18,7 @@ def test_bench_touch_quick(capsys) -> None:
     assert {r["user"] for r in rows} == set(touch.KINDS) and len(rows) == 27
     assert all({"user", "train", "test", "ridge", "knn"} <= set(r) for r in rows)
     unseen = [r for r in rows if r["unseen"]]
-    assert len(unseen) == 6 and out["teach"] == "limb"
+    assert len(unseen) == 6 and out["teach"] == "direction" and out["perceive"] == "links"
     assert out["query_ms"]["p99"] <= 1.0
     assert all(x["reached"] for kind in out["by_user"].values() for x in kind.values())
     # the exit code says whether every goal held (docs/TOUCH.md §7 reports which do not)

@@ -75,11 +75,12 @@ class Device:
 
 
 class Cycle:
-    def __init__(self, serve, buses, tmp_path, user: str = "ann") -> None:
+    def __init__(self, serve, buses, tmp_path, user: str = "ann", extra: tuple[str, ...] = ()) -> None:
         self.motions = MotionsService(parse(MotionsOptions, ["--robot", "op3", "--record", "joints",
                                                              "--data-dir", str(tmp_path / "motions")]))
         self.touch = TouchService(parse(TouchOptions, ["--robot", "op3", "--user", user, "--close-after", "0.2",
-                                                       "--data-dir", str(tmp_path / "touch"), "--settle", "0.2"]))
+                                                       "--data-dir", str(tmp_path / "touch"), "--settle", "0.2",
+                                                       *extra]))
         self.bus = buses([serve(self.motions).endpoint, serve(self.touch).endpoint])
         wait_status(self.bus, "motions", "op3")
         wait_status(self.bus, "touch", "op3")
@@ -186,5 +187,34 @@ def test_touches_without_a_pick_and_other_users_examples_change_nothing(serve, b
         s = c.touched("j1/back", 0.3, 2)
         assert s["last"]["known"] is False and s["examples"] == 0
         assert c.call("motions", "get")["current"] == 1
+    finally:
+        c.device.close()
+
+
+def test_the_box_teach_button_toggles_teaching(serve, buses, tmp_path):
+    c = Cycle(serve, buses, tmp_path, extra=("--box", "box"))
+    try:
+        button = c.bus.publisher("device/button", "box")
+        wait_for(lambda: button.matched, 10, "the touch service subscribed to the box")
+
+        def press(name: str, n: int) -> dict:
+            button.put({"t": time.time(), "button": name, "pressed": True})
+            button.put({"t": time.time(), "button": name, "pressed": False})   # a release toggles nothing
+            return wait_for(lambda: (s := c.status())["counts"]["button"] >= n and s, 5, f"button press {n}")
+
+        s = press("training", 1)   # nothing picked: refused, said why
+        assert s["teaching"] is False and "no instant picked" in s["last_button"]["error"]
+        c.call("motions", "put", {"program": {"name": "crouch", "kind": "keyframes", "t": [0.0, 0.4],
+                                              "names": NAMES, "points": [[0.0, 0.0, 0.0], [0.2, 0.5, 0.0]]}})
+        c.play()
+        c.call("touch", "pick", {"t": 0.4})
+        c.touched("j1/back", 0.3, 1)
+        s = press("training", 2)
+        assert s["teaching"] and s["last_button"]["touch"] == {"j1/back": pytest.approx(0.3)}
+        button.put({"t": time.time(), "button": "approve", "pressed": True})   # another button: not this one's
+        s = wait_for(lambda: (s := c.status())["counts"]["other_buttons"] == 1 and s, 5, "approve heard")
+        assert s["teaching"] and s["counts"]["button"] == 2
+        s = press("training", 3)
+        assert s["teaching"] is False and s["counts"]["button"] == 3 and s["last_button"]["teaching"] is False
     finally:
         c.device.close()

@@ -26,6 +26,7 @@ from typing import Callable
 
 import numpy as np
 
+from common.buttons import BUTTONS, TRAINING
 from common.config import CommonOptions, option
 from common.service import Service
 
@@ -62,6 +63,9 @@ class TouchOptions(CommonOptions):
                              gt=0)
     still_tol: float = option(STILL_TOL, "rad: teaching, joints that changed less over --settle are still", gt=0)
     settle: float = option(SETTLE_S, "s: teaching, the limp robot still this long ends the move", gt=0)
+    box: str | None = option(None, "the teaching box whose --teach-button toggles teaching (device/<box>/button)",
+                             id=True)
+    teach_button: str = option(TRAINING, "the box's button that toggles teaching", choices=BUTTONS)
 
 
 @dataclass
@@ -110,8 +114,10 @@ class TouchService(Service):
                                                                                   # sent once)
         self._next_show = 0.0
         self.last: dict | None = None
+        self.last_button: dict | None = None
         self.counts = {"patterns": 0, "interpreted": 0, "unknown": 0, "applied": 0, "unpicked": 0,
-                       "while_playing": 0, "teachings": 0, "sliders": 0, "picks": 0}
+                       "while_playing": 0, "teachings": 0, "sliders": 0, "picks": 0, "button": 0,
+                       "other_buttons": 0}
 
     def default_id(self) -> str:
         return self.options.robot
@@ -127,6 +133,26 @@ class TouchService(Service):
         self.bus.subscribe("program", self._on_program, r)
         for op, handler in (("pick", self.op_pick), ("teach", self.op_teach), ("slider", self.op_slider)):
             self.bus.queryable(self.bus.keys.srv(self.name, self.id, op), self._on_loop(handler))
+        if self.options.box:
+            self.bus.subscribe("device/button", self._on_button, self.options.box)
+
+    def _on_button(self, key: str, msg: dict) -> None:
+        """The box's teach button, pressed: teaching toggles as ``teach {}`` does (on the loop's thread; its
+        reply, or why not, goes to status ``last_button``)."""
+        if msg["button"] != self.options.teach_button:
+            self.counts["other_buttons"] += 1   # the box's other buttons are ui-buttons' (docs/TOUCH.md §6)
+        elif msg["pressed"]:
+            self._requests.put((self._button_teach, {}, Future()))
+            self.wake.set()
+
+    def _button_teach(self, request: dict) -> dict:
+        self.counts["button"] += 1
+        try:
+            self.last_button = {"t": time.time(), **self.op_teach(request)}
+        except (TouchError, ProgramError, RuntimeError) as exc:   # nothing picked yet, the motions service gone
+            self.last_button = {"t": time.time(), "error": str(exc)}
+            self.log.warning("teach button: %s", exc)
+        return self.last_button
 
     def _on_loop(self, handler: Callable[[dict], dict]) -> Callable[[dict], dict]:
         """A queryable whose work runs on the loop's thread (it calls the motions service, which must not be
@@ -454,7 +480,7 @@ class TouchService(Service):
                                                 "keyframe": p.keyframe},
                 "examples": len(self.interpreter) if self.interpreter is not None else None,
                 "pending": self.pending.durations if self.pending is not None else None,
-                "last": self.last, "counts": dict(self.counts),
+                "last": self.last, "last_button": self.last_button, "counts": dict(self.counts),
                 "patterns": vars(self.builder.counts).copy()}
 
 
