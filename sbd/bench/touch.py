@@ -18,8 +18,9 @@ proportional to the change meant along it, with a little noise) or, when a singl
 slider, dragged until it looks right. The interpreter's answer is kept when it looks close to what was meant;
 otherwise the user teaches the meaning (the limb moved by hand: one interaction, a new example; ``--carry``
 keeps them in the user's store for the next motion). The slider user drags the slider that helps most until it
-looks right, one at a time. Every touch, teaching and slider set is one interaction. ``--perceive joints`` is the first model
-(every user sees each joint's error itself: the slider user sets the worst joint to its target in one drag).
+looks right, one at a time. Every touch, teaching and slider set is one interaction. ``--perceive joints`` is the
+first model (every user sees each joint's error itself: the slider user sets the worst joint to its target in one
+drag).
 
 Figures: interactions to bring every keyframe within 0.05 rad of the target (touch, per user kind, against the
 slider user); seed 002's Table 1 on the examples taught (train JUMP / WALK / COMBINED, test on each; mean
@@ -117,9 +118,9 @@ def targets(names: tuple[str, ...], rng: np.random.Generator) -> dict[str, tuple
 # -- what the users see -------------------------------------------------------------------------------------
 class Eye:
     """What a person sees of a posture: where the links' boxes are and how they are turned (the trunk on its
-    stand). A person judges a change by where the links go, not by joint angles: the value of a slider is found by dragging it
-    until the limb looks right, and the joints of a chain (hip, knee, ankle) all move the links below them, so
-    setting them one at a time takes rounds (docs/TOUCH.md §7, "the users' models")."""
+    stand). A person judges a change by where the links go, not by joint angles: the value of a slider is found by
+    dragging it until the limb looks right, and the joints of a chain (hip, knee, ankle) all move the links below
+    them, so setting them one at a time takes rounds (docs/TOUCH.md §7.1)."""
 
     def __init__(self, body) -> None:
         sim = BodySim(body, fixed_base=True, touch=False)
