@@ -136,13 +136,11 @@ class Eye:
         # the boxes each joint moves: those of the bodies at and below the joint's body
         self.moved = np.array([[below(int(m.geom_bodyid[g]), int(m.jnt_bodyid[j])) for g in self.geoms]
                                for j in self.jid], float)
-        self.evaluations = 0
 
     def image(self, q: np.ndarray) -> np.ndarray:
         """How every link's box looks for the joints ``q``: its centre (/ SEEN_M) and its axes (flat)."""
         self.data.qpos[self.qadr] = q
         mujoco.mj_kinematics(self.model, self.data)
-        self.evaluations += 1
         # a link's place (in units of SEEN_M: that far off looks as wrong as a link turned by 1 rad) and its
         # orientation (its axes: a link turned by θ looks θ off, whatever its size)
         return np.concatenate([self.data.geom_xpos[self.geoms].ravel() / SEEN_M,
@@ -188,9 +186,10 @@ class Eye:
         if not lo < hi:   # already past a limit along u (a reading may overshoot one): no room to judge in
             return 0.0
         cost = lambda a: float(np.sum((self.image(q + a * u) - goal) ** 2))   # noqa: E731
-        grid = np.linspace(lo, hi, max(3, int((hi - lo) / 0.1) + 1))
+        grid = np.linspace(lo, hi, max(3, int((hi - lo) / 0.25) + 1))
         a0 = grid[int(np.argmin([cost(a) for a in grid]))]
-        r = minimize_scalar(cost, bounds=(max(lo, a0 - 0.1), min(hi, a0 + 0.1)), method="bounded",
+        step = grid[1] - grid[0]
+        r = minimize_scalar(cost, bounds=(max(lo, a0 - step), min(hi, a0 + step)), method="bounded",
                             options={"xatol": 1e-3})
         return float(r.x)
 
@@ -214,9 +213,22 @@ class User:
     def __init__(self, kind: str, names: tuple[str, ...]) -> None:
         self.kind, self.names = kind, names
         self.index = {n: k for k, n in enumerate(names)}
+        self._cache: dict[tuple, tuple[list[Gesture], np.ndarray]] = {}
 
-    def gestures(self, posture: np.ndarray) -> list[Gesture]:
-        n, q = self.names, self.index
+    def gestures(self, posture: np.ndarray) -> tuple[list[Gesture], np.ndarray]:
+        """The user's gestures in this posture and their directions stacked (one row each); what decides an
+        elastic user's meanings (which leg swings, which elbow is bent) keys a cache."""
+        q = self.index
+        key = () if self.kind != "elastic" else tuple(
+            (m * posture[q[f"{s}_knee"]] > -m * posture[q[f"{o}_knee"]] + 0.2, abs(posture[q[f"{s}_el"]]) > 0.3)
+            for s, o, m in (("l", "r", 1.0), ("r", "l", -1.0)))
+        if key not in self._cache:
+            out = self._gestures(dict(zip("lr", key)))
+            self._cache[key] = (out, np.array([g.direction for g in out]))
+        return self._cache[key]
+
+    def _gestures(self, state: dict[str, tuple[bool, bool]]) -> list[Gesture]:
+        n = self.names
         out: list[Gesture] = []
         limb_of = {j: limb for limb, js in LIMBS.items() for j in js}
         if self.kind == "fixed":
@@ -229,12 +241,10 @@ class User:
             leg, arm = f"{s}_leg", f"{s}_arm"
             fold = {f"{s}_hip_pitch": -m, f"{s}_knee": 2 * m, f"{s}_ank_pitch": m}
             if self.kind == "elastic":
-                other = "r" if s == "l" else "l"
-                swinging = m * posture[q[f"{s}_knee"]] > -1.0 * posture[q[f"{other}_knee"]] * m + 0.2
+                swinging, bent = state[s]   # the leg bent more than the other swings; the elbow bent > 0.3 rad
                 shin = {f"{s}_knee": m} if swinging else fold           # a free shin bends the knee only
                 thigh = {f"{s}_hip_pitch": -m} if swinging else {f"{s}_hip_pitch": -m, f"{s}_ank_pitch": -m}
                 side = {f"{s}_hip_roll": 1.0} if swinging else {f"{s}_hip_roll": 1.0, f"{s}_ank_roll": -1.0}
-                bent = abs(posture[q[f"{s}_el"]]) > 0.3
                 forearm = {f"{s}_el": m} if bent else {f"{s}_sho_pitch": m}
                 table = [(f"{s}_knee", shin, leg), (f"{s}_hip_pitch", thigh, leg), (f"{s}_hip_roll", side, leg),
                          (f"{s}_el", forearm, arm), (f"{s}_sho_roll", {f"{s}_sho_roll": 1.0}, arm)]
@@ -258,29 +268,26 @@ class User:
         """The gesture that explains most of the error of its limb, and the change it means (rad along it).
         ``view`` None: the user sees the joints' error itself (the first model); else what the links show."""
         best = None
+        gestures, directions = self.gestures(posture)
         if view is None:
-            for g in self.gestures(posture):
+            for g in gestures:
                 c = float(error @ g.direction)
                 limb = np.linalg.norm(error[[self.index[j] for j in LIMBS[g.limb]]])
                 fits = c > TOL if self.kind == "fixed" else (c > TOL and c >= FIT * limb)
                 if fits and (best is None or c > best[1]):
                     best = (g, c)
             return best
-        for g in self.gestures(posture):
-            ju = view.J @ g.direction
-            norm = float(np.linalg.norm(ju))
-            if norm < 1e-9:
-                continue
-            along = -float(ju @ view.e) / norm ** 2           # rad along the gesture, linearised
-            gain = (along * norm) ** 2                        # how much closer it would look (drop of |e|²)
-            if along > TOL / 2 and (best is None or gain > best[1]):
-                best = (g, gain)
+        ju = view.J @ directions.T                              # how each gesture would move what is seen
+        norm = np.linalg.norm(ju, axis=0)
+        along = -(view.e @ ju) / np.maximum(norm, 1e-9) ** 2   # rad along each gesture, linearised
+        gain = np.where((norm > 1e-9) & (along > TOL / 2), (along * norm) ** 2, -1.0)   # drop of |e|²
+        k = int(np.argmax(gain))
         # the action that helps most: a slider only when it would help more than any touch of theirs (a fixed
         # map's touches are its sliders)
-        if best is None or (self.kind != "fixed" and best[1] < view.slider_gain()):
+        if gain[k] < 0 or (self.kind != "fixed" and gain[k] < view.slider_gain()):
             return None
-        c = view.eye.best_along(view.q, best[0].direction, view.goal)
-        return (best[0], c) if c > 0 else None
+        c = view.eye.best_along(view.q, gestures[k].direction, view.goal)
+        return (gestures[k], c) if c > 0 else None
 
 
 @dataclass

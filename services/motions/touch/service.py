@@ -12,7 +12,8 @@ touch programming of a keyframe motion (seed 002, docs/TOUCH.md §6).
   the robot is posed where it was before and goes limp (``cmd`` ``limp``; ``limp`` false or a list of joints
   to leave the others held); the next move of the limp robot, read back from ``joints/R``, or the next
   ``srv/touch/R/slider {name, position}`` is the intended change: an example of the user's (stored at once)
-  and the keyframe's new value. Outside teaching a slider sets the keyframe's joints (no example).
+  and the keyframe's new value. Outside teaching a slider sets the keyframe's joints (no example);
+- ``--box BOX``: a press of the box's ``--teach-button`` (``device/BOX/button``) toggles teaching as ``teach {}``.
 """
 from __future__ import annotations
 
