@@ -277,14 +277,19 @@ class User:
                 if fits and (best is None or c > best[1]):
                     best = (g, c)
             return best
+        if self.kind == "fixed":   # its touches are its sliders: the joint a slider user would set, as far
+            j = int(np.argmax(view.drops))
+            turn = float(view.turns[j])
+            if abs(turn) <= TOL / 2:   # a fine adjustment: the slider
+                return None
+            return next(g for g in gestures if g.direction[j] * turn > 0), abs(turn)
         ju = view.J @ directions.T                              # how each gesture would move what is seen
         norm = np.linalg.norm(ju, axis=0)
         along = -(view.e @ ju) / np.maximum(norm, 1e-9) ** 2   # rad along each gesture, linearised
         gain = np.where((norm > 1e-9) & (along > TOL / 2), (along * norm) ** 2, -1.0)   # drop of |e|²
         k = int(np.argmax(gain))
-        # the action that helps most: a slider only when it would help more than any touch of theirs (a fixed
-        # map's touches are its sliders)
-        if gain[k] < 0 or (self.kind != "fixed" and gain[k] < view.slider_gain()):
+        # the action that helps most: a slider only when it would help more than any touch of theirs
+        if gain[k] < 0 or gain[k] < view.slider_gain():
             return None
         c = view.eye.best_along(view.q, gestures[k].direction, view.goal)
         return (gestures[k], c) if c > 0 else None

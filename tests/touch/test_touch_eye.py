@@ -1,0 +1,45 @@
+"""The bench's simulated eye (docs/TOUCH.md §7.1): what a user sees of the OP3, how each joint moves it, and where a
+slider dragged alone looks best — exact, checked against finite differences and a sweep."""
+from __future__ import annotations
+
+import numpy as np
+
+from bodies import load_body
+from sbd.bench.touch import TOL, Eye, User, View, _fold, _posture
+
+
+def test_the_eye_s_jacobian_and_best_turns_are_exact() -> None:
+    body = load_body("op3")
+    eye = Eye(body)
+    rng = np.random.default_rng(3)
+    q = np.clip(rng.normal(0, 0.3, len(body.names)), eye.lower, eye.upper)
+    goal = eye.image(q + rng.normal(0, 0.4, q.size))
+    e, J, turns, drops = eye.look(q, goal)
+    assert np.allclose(e, eye.image(q) - goal)
+    h = 1e-6
+    numeric = np.array([(eye.image(q + h * np.eye(q.size)[j]) - eye.image(q)) / h for j in range(q.size)]).T
+    assert np.abs(J - numeric).max() < 1e-4
+    for j in (3, 11, 13):   # a shoulder, a hip, a knee: the best turn alone is the sweep's, within the limits
+        sweep = np.linspace(eye.lower[j] - q[j], eye.upper[j] - q[j], 801)
+        seen = [np.sum((eye.image(q + a * np.eye(q.size)[j]) - goal) ** 2) for a in sweep]
+        assert abs(sweep[int(np.argmin(seen))] - turns[j]) < 6e-3
+        assert abs(drops[j] - (np.sum(e ** 2) - min(seen))) < 1e-3
+
+
+def test_a_folded_leg_takes_a_slider_user_rounds_and_a_fold_gesture_one_move() -> None:
+    body = load_body("op3")
+    names = tuple(body.names)
+    eye = Eye(body)
+    target = _posture(names, _fold(0.6))
+    goal = eye.image(target)
+    q, drags = np.zeros(len(names)), 0
+    while np.any(np.abs(q - target) > TOL) and drags < 100:   # the slider user, without judgement noise
+        j, turn = View(eye, q.copy(), goal).slider()
+        q[j] += turn
+        drags += 1
+    assert not np.any(np.abs(q - target) > TOL) and drags > 6   # 6 joints move; hip, knee, ankle take rounds
+    fold = next(g for g in User("primitive", names).gestures(np.zeros(len(names)))[0]
+                if g.sensor == "l_ank_roll/back")
+    left = _posture(names, _fold(0.6), {})   # the left leg folded, the right straight
+    along = eye.best_along(np.zeros(len(names)), fold.direction, eye.image(left))
+    assert np.allclose(along * fold.direction, left, atol=0.01)   # one touch's meaning: the whole left fold
