@@ -41,6 +41,7 @@ import numpy as np
 from scipy.optimize import minimize_scalar
 
 from bodies import load_body
+from bodies.articulated import ArticulatedBody
 from services.devices.sim.mujoco_sim import BodySim
 from services.motions.player import schedule
 from services.motions.program import parse_program
@@ -122,7 +123,7 @@ class Eye:
     dragging it until the limb looks right, and the joints of a chain (hip, knee, ankle) all move the links below
     them, so setting them one at a time takes rounds (docs/TOUCH.md §7.1)."""
 
-    def __init__(self, body) -> None:
+    def __init__(self, body: ArticulatedBody) -> None:
         sim = BodySim(body, fixed_base=True, touch=False)
         m = self.model = sim.model
         self.data = mujoco.MjData(m)
@@ -265,8 +266,9 @@ class User:
 
     def choose(self, error: np.ndarray, posture: np.ndarray, view: "View | None" = None) \
             -> tuple[Gesture, float] | None:
-        """The gesture that explains most of the error of its limb, and the change it means (rad along it).
-        ``view`` None: the user sees the joints' error itself (the first model); else what the links show."""
+        """The gesture to press and the change it means (rad along it), or None for a slider. ``view`` None (the
+        first model): the gesture explaining most of a limb's joint error; else the gesture that would make the
+        robot look most like the target, unless one slider would help more."""
         best = None
         gestures, directions = self.gestures(posture)
         if view is None:
@@ -322,7 +324,7 @@ class View:
         return float(np.max(np.where(norms > 1e-9, (self.J.T @ self.e) / np.maximum(norms, 1e-9), 0.0) ** 2))
 
     def distance(self, a: np.ndarray, b: np.ndarray) -> float:
-        """How far apart the postures ``q + a`` and ``q + b`` look (m)."""
+        """How far apart the postures ``q + a`` and ``q + b`` look (the eye's units: SEEN_M, radians)."""
         return float(np.linalg.norm(self.eye.image(self.q + a) - self.eye.image(self.q + b)))
 
 

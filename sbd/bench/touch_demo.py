@@ -20,9 +20,9 @@ from typing import Sequence
 import numpy as np
 
 from bodies import load_body
+from bodies.articulated import ArticulatedBody
 from services.devices.sim.mujoco_sim import BodySim
 from services.motions.touch.examples import ExampleStore
-from services.motions.touch.interpreter import Example
 from services.motions.touch.patterns import PatternBuilder
 
 from .touch import Eye, _fold, _posture, develop
@@ -47,7 +47,7 @@ class Pokes:
     """Presses on the simulated robot's faces, measured as the touch service measures them: the sensor's edges
     (read every ``STEP_S`` of simulated time) into a ``PatternBuilder``, the pattern once it closes."""
 
-    def __init__(self, body) -> None:
+    def __init__(self, body: ArticulatedBody) -> None:
         self.sim = BodySim(body, fixed_base=True, touch=True)
         self.builder = PatternBuilder(close_after_s=CLOSE_AFTER_S, ignore=IGNORE)
         self._held = {s for s, on in self.sim.touches().items() if on}
