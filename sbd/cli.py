@@ -20,6 +20,7 @@ commands:
   status                    live services and their status
   up                        run the graph of compose.yaml as local processes
   demo                      the whole graph in simulation: teach a style, play it, report
+                            (--imitate, --press, --touch: the arm and humanoid seeds' demos)
   data ls|show|export|...   the matcher's datasets
   programs ls|export|...    motion programs (JSON or CSV, between labs)
   record --out FILE         record every message of a session (MCAP)
@@ -28,6 +29,13 @@ commands:
   command WORDS [--robot R] type a command: record, 'hey bigger 2', stop (docs/COMMANDS.md)
   bench <name>              benchmarks: bus, matcher, blend, ...
 """
+
+
+DEMOS = {  # `sbd demo --FLAG`: the demo of another seed
+    "--imitate": "sbd.bench.imitate:demo_main",    # seed 004 (docs/IMITATION.md §6)
+    "--press": "sbd.press_demo:main",              # seed 003 (docs/COMMANDS.md §5)
+    "--touch": "sbd.bench.touch_demo:main",        # seed 002 (docs/TOUCH.md §8)
+}
 
 
 def cmd_run(argv: list[str]) -> int:
@@ -100,14 +108,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(USAGE)
         return 0
     commands = _commands()
-    if args[0] == "demo" and "--imitate" in args[1:]:   # seed 004's demo (docs/IMITATION.md §6)
-        from common.plugins import load
+    if args[0] == "demo":  # the seeds' other demos, each a flag of `sbd demo`
+        variant = next((DEMOS[a] for a in args[1:] if a in DEMOS), None)
+        if variant:
+            from common.plugins import load
 
-        commands["demo"] = load("sbd.bench.imitate:demo_main")
-    elif args[0] == "demo" and "--press" in args[1:]:   # seed 003's demo (docs/COMMANDS.md §5)
-        from common.plugins import load
-
-        commands["demo"] = load("sbd.press_demo:main")
+            commands["demo"] = load(variant)
     if args[0] not in commands:
         print(f"sbd: unknown command {args[0]!r}\n\n{USAGE}", file=sys.stderr)
         return 2
