@@ -147,6 +147,7 @@ _ABS_SLACK = 1e-12  # and by more than this × L·(max ||x||^2 + max ||q||^2): t
 
 
 _F32_INF = np.float32(np.inf)
+_NO_SCALE = np.zeros(0)  # best_frame's "no scale"
 _F32_SAFE = 1e15  # features below this in magnitude keep the float32 bounds' squared sums far inside its range
 
 
@@ -291,35 +292,26 @@ class _Blocks:
         self.lo32 = _f32_down(self.lo)
         self.hi32 = _f32_up(self.hi)
         self.shrink32 = 1.0 - 2.0 * (f + 2) * 2.0 ** -24
-        self._a32 = np.empty((f, nb), dtype=np.float32)
-        self._b32 = np.empty((f, nb), dtype=np.float32)
-        self._a = np.empty((f, nb))
-        self._b = np.empty((f, nb))
+        from . import kernels  # numba: imported (and compiled, once per machine) only for a pruned search
+        self._kernels = kernels
+        self._boxes32 = np.ascontiguousarray(self.lo32.T), np.ascontiguousarray(self.hi32.T)  # nb × F, for the loop
+        self._boxes64 = np.ascontiguousarray(self.lo.T), np.ascontiguousarray(self.hi.T)
+        self._g = np.empty(nb)
         self._scale: np.ndarray | None = None
         self._scale_minmax = (np.ones(nb), 1.0)
 
-    def terms(self, q: np.ndarray) -> np.ndarray:
+    def terms(self, q: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """``h_k(q)``: at most the least squared distance from ``q`` to the boxes of blocks ``k - span .. k``
-        (computed in float32, rounded down: see ``lo32``)."""
-        f32 = self.f32 and float(np.abs(q).max(initial=0.0)) < _F32_SAFE
-        if f32:
-            a, b = self._a32, self._b32
+        (computed in float32, rounded down: see ``lo32``), into ``out`` (nb) when given."""
+        out = np.empty(self.nb) if out is None else out
+        if self.f32 and float(np.abs(q).max(initial=0.0)) < _F32_SAFE:
             q32 = q.astype(np.float32)  # one step to each side: at least and at most q
-            np.subtract(self.lo32, np.nextafter(q32, _F32_INF)[:, None], out=a)
-            np.subtract(np.nextafter(q32, -_F32_INF)[:, None], self.hi32, out=b)
+            (lo, hi), up, down = self._boxes32, np.nextafter(q32, _F32_INF), np.nextafter(q32, -_F32_INF)
+            shrink = self.shrink32
         else:
-            a, b = self._a, self._b
-            np.subtract(self.lo, q[:, None], out=a)
-            np.subtract(q[:, None], self.hi, out=b)
-        np.maximum(a, b, out=a)
-        np.maximum(a, 0.0, out=a)
-        g = np.einsum("ij,ij->j", a, a)
-        h = g.astype(np.float64)
-        for j in range(1, min(self.span, self.nb - 1) + 1):
-            np.minimum(h[j:], g[:-j], out=h[j:])
-        if f32:
-            h *= self.shrink32
-        return h
+            (lo, hi), up, down, shrink = self._boxes64, q, q, 1.0
+        self._kernels.block_terms(lo, hi, up, down, min(self.span, self.nb - 1), shrink, self._g, out)
+        return out
 
     def scale_minmax(self, scale: np.ndarray) -> tuple[np.ndarray, float]:
         """Per-block minimum and overall maximum of ``scale``; cached for a read-only array (reinforcement
@@ -365,7 +357,8 @@ class PrunedCosts(Costs):
         self._tick = tick
         self.index = search.index
         self._Q: np.ndarray | None = None
-        self.evaluated = 0  # blocks evaluated exactly by the last ``best`` (the rest were pruned)
+        self.evaluated = 0  # blocks opened by the last ``best`` (the rest were pruned)
+        self.summed = 0     # frames of those whose sum went to the end (the rest stopped past the best)
 
     def _live(self) -> tuple[np.ndarray, float]:
         if self._search._tick != self._tick:
@@ -401,7 +394,7 @@ class PrunedCosts(Costs):
 
     def best(self, scale: np.ndarray | None = None, exclude: Sequence[tuple[int, int]] = (),
              skip_last: bool = False, limit: float = math.inf) -> tuple[int | None, float]:
-        Q, qq = self._live()
+        Q, _ = self._live()
         L = Q.shape[0]
         if L == 0 or self.index.n == 0:
             return None, math.inf
@@ -411,60 +404,15 @@ class PrunedCosts(Costs):
         if scale is not None:
             smin, smax = bl.scale_minmax(scale)
             bound = bound * smin
+            scale = np.ascontiguousarray(scale, dtype=np.float64)
         los, his = _ranges(exclude)
         slack = _ABS_SLACK * L * (bl.xx_max + self._qq_max) * smax
-        found_v, found_i = math.inf, -1
-        B = bl.B
-        frame_offsets = bl.offsets[:B]
-
-        self.evaluated = 0
-
-        def evaluate(ks: np.ndarray) -> None:
-            nonlocal found_v, found_i
-            self.evaluated += ks.shape[0]
-            D = bl.evaluate(ks, Q, qq, masked=skip_last)  # a full window: dataset starts, last frames masked
-            idx = ks[:, None] * B + frame_offsets
-            if L < bl.W:
-                bad = bl.posp[idx] < L - 1
-                if skip_last:
-                    bad |= bl.lastp[idx]
-                D[bad] = np.inf
-            if los.shape[0] > 1:
-                D[his[np.searchsorted(los, idx, side="right") - 1] > idx] = np.inf
-            if scale is not None:
-                D *= np.take(scale, idx, mode="clip")
-            v = float(D.min())
-            if not math.isfinite(v):
-                return
-            i = int(idx[D == v].min())
-            if v < found_v or (v == found_v and i < found_i):
-                found_v, found_i = v, i
-
-        nb = bl.nb
-        done = None
-        if not math.isfinite(limit):  # no bound to start from: the blocks with the smallest bounds first
-            k0 = min(8, nb)
-            first = np.argpartition(bound, k0 - 1)[:k0] if nb > k0 else np.arange(nb)
-            evaluate(first)
-            done = first
-        cut = min(limit, found_v) * (1.0 + _REL_SLACK) + slack
-        cand = np.flatnonzero(bound <= cut) if math.isfinite(cut) else np.arange(nb)
-        if done is not None and cand.size:
-            cand = cand[~np.isin(cand, done)]
-        cand = cand[np.argsort(bound[cand], kind="stable")]
-        at, size = 0, 8
-        while at < cand.shape[0]:
-            cut = min(limit, found_v) * (1.0 + _REL_SLACK) + slack
-            ks = cand[at:at + size]
-            ks = ks[bound[ks] <= cut]  # sorted: once the first is above the best, so is every later one
-            if ks.shape[0] == 0:
-                break
-            evaluate(ks)
-            at += size
-            size *= 2
-        if found_i < 0:
-            return None, math.inf
-        return found_i, found_v
+        counts = np.zeros(2, dtype=np.int64)
+        i, v = bl._kernels.best_frame(bound, bl.Xp, Q, bl.W, bl.B, self.index.n, bl.posp, bl.lastp, skip_last,
+                                      _NO_SCALE if scale is None else scale, los[1:], his[1:], float(limit),
+                                      _REL_SLACK, slack, counts)
+        self.evaluated, self.summed = int(counts[0]), int(counts[1])
+        return (int(i), float(v)) if i >= 0 and math.isfinite(v) else (None, math.inf)
 
 
 class WindowedSearch:
@@ -610,10 +558,8 @@ class WindowedSearch:
         slot = self._head
         self._push_live(q)
         self._tick += 1
-        self._ring[slot] = self._pruned.terms(q)
-        g = slot // self._group
-        np.sum(self._ring[g * self._group:(g + 1) * self._group], axis=0, out=self._gsum[g])
-        np.sum(self._gsum, axis=0, out=self._lb)
+        self._pruned.terms(q, out=self._ring[slot])
+        self._pruned._kernels.ring_sum(self._ring, slot, self._group, self._gsum, self._lb)
         return PrunedCosts(self, self._tick)
 
     def _sum_ring(self) -> None:
