@@ -56,10 +56,40 @@ def ring_sum(ring: np.ndarray, slot: int, group: int, gsum: np.ndarray, lb: np.n
         lb[k] = s
 
 
+@njit(cache=True, nogil=True)
+def live_terms(q: np.ndarray, lo32: np.ndarray, hi32: np.ndarray, lo64: np.ndarray, hi64: np.ndarray, f32: bool,
+               safe: float, span: int, shrink32: float, g: np.ndarray, out: np.ndarray) -> None:
+    """``block_terms`` of the live frame ``q`` (float64): against the float32 boxes, ``q`` rounded one step to
+    each side, where the data and ``q`` are below ``safe`` in magnitude; else against the float64 boxes."""
+    f = q.shape[0]
+    for j in range(f):
+        if abs(q[j]) >= safe:
+            f32 = False
+    if f32:
+        up = np.empty(f, dtype=np.float32)
+        down = np.empty(f, dtype=np.float32)
+        for j in range(f):
+            y = np.float32(q[j])  # one step to each side: at least and at most q
+            up[j] = np.nextafter(y, np.float32(np.inf))
+            down[j] = np.nextafter(y, np.float32(-np.inf))
+        block_terms(lo32, hi32, up, down, span, shrink32, g, out)
+    else:
+        block_terms(lo64, hi64, q, q, span, 1.0, g, out)
+
+
+@njit(cache=True, nogil=True)
+def bound_step(q: np.ndarray, lo32: np.ndarray, hi32: np.ndarray, lo64: np.ndarray, hi64: np.ndarray, f32: bool,
+               safe: float, span: int, shrink32: float, g: np.ndarray, ring: np.ndarray, slot: int, group: int,
+               gsum: np.ndarray, lb: np.ndarray) -> None:
+    """One tick of the block bounds: ``live_terms`` of the new live frame into its ring slot, then ``ring_sum``."""
+    live_terms(q, lo32, hi32, lo64, hi64, f32, safe, span, shrink32, g, ring[slot])
+    ring_sum(ring, slot, group, gsum, lb)
+
+
 # the sums of squares may be reordered (vectorised): every term is at least 0, so any order stays within
 # n·2^-53 relative of the exact sum, far inside the slack a pruning decision keeps (search._REL_SLACK)
 @njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
-def _frame_cost(xp: np.ndarray, q: np.ndarray, row0: int, stop: float) -> float:
+def frame_cost(xp: np.ndarray, q: np.ndarray, row0: int, stop: float) -> float:
     """``sum_l ||q_l - xp[row0 + l]||^2``, or any value above ``stop`` once the partial sum passes it (the
     terms are never negative, so the full sum would pass it too)."""
     L, f = q.shape
@@ -77,66 +107,132 @@ def _frame_cost(xp: np.ndarray, q: np.ndarray, row0: int, stop: float) -> float:
 
 
 @njit(cache=True, nogil=True)
-def best_frame(bound: np.ndarray, xp: np.ndarray, q: np.ndarray, W: int, B: int, n: int, posp: np.ndarray,
-               lastp: np.ndarray, skip_last: bool, scale: np.ndarray, los: np.ndarray, his: np.ndarray,
-               limit: float, rel: float, slack: float, counts: np.ndarray) -> tuple[int, float]:
+def best_frame(lb: np.ndarray, block_scale: np.ndarray, xp: np.ndarray, q: np.ndarray, W: int, B: int, n: int,
+               posp: np.ndarray, lastp: np.ndarray, skip_last: bool, scale: np.ndarray, scale_max: float,
+               los: np.ndarray, his: np.ndarray, limit: float, rel: float, abs_slack: float, xx_max: float,
+               sub_lo: np.ndarray, sub_hi: np.ndarray, b: int, sub_scale: np.ndarray,
+               counts: np.ndarray) -> tuple[int, float]:
     """The frame with the least ``D(i)·scale(i)`` (``scale`` empty: 1) outside the sorted, merged ``[los, his)``
     ranges (and dataset last frames with ``skip_last``), lowest frame on a tie; (-1, inf) when none is finite
     or, with a finite ``limit``, none is at most ``limit``. ``bound``: per block, at most every ``D·scale`` in
-    it. Blocks are opened in the order of their bound until the next bound exceeds the best found by more than
-    rounding could (``rel``, ``slack``); a frame's sum stops as soon as it passes that. ``counts``: blocks
-    opened, frames summed to the end (the rest stopped early)."""
-    nb = bound.shape[0]
-    L = q.shape[0]
-    row_shift = W - L  # frame i's window: xp rows i + W - L .. i + W - 1
-    has_scale = scale.shape[0] > 0
-    found_v, found_i = np.inf, -1
+    it: ``lb`` times the least scale in the block (``block_scale``). Blocks are opened in the order of their
+    bound until the next bound exceeds the best found by more than rounding could (``rel``, and
+    ``abs_slack·L·(xx_max + max ||q||^2)·scale_max``: the rounding of a sum); in an opened block, each sub-block of ``b`` frames (boxes ``sub_lo``,
+    ``sub_hi``; ``sub_scale`` the least scale in each) gets its own, tighter bound (``_sub_bounds``) and is
+    skipped past the best; a frame's sum stops as soon as it passes the best. ``counts``: blocks opened,
+    sub-blocks searched, frames summed to the end."""
+    nb = lb.shape[0]
+    L, f = q.shape
+    bound = lb.copy()
+    if scale.shape[0] > 0:
+        for k in range(nb):
+            bound[k] *= block_scale[k]
+    qq_max = 0.0
+    for l in range(L):
+        s = 0.0
+        for j in range(f):
+            s += q[l, j] * q[l, j]
+        qq_max = max(qq_max, s)
+    slack = abs_slack * L * (xx_max + qq_max) * scale_max
+    m = B // b
+    sf = (L - 2 + b) // b if L > 1 else 0  # sub-blocks a window reaches back: ceil((L-1)/b)
+    g = np.empty((L, m + sf))
+    sub = np.empty(m)
+    state = np.empty(2)  # the best value found, and its frame
+    state[0], state[1] = np.inf, -1.0
     cut = limit * (1.0 + rel) + slack
-    if not np.isfinite(cut):  # nothing to start from: the block of the least bound first, in full
+    if not np.isfinite(cut):  # nothing to start from: the block of the least bound first
         k0 = int(np.argmin(bound))
-        found_i, found_v = _open_block(k0, xp, q, B, n, row_shift, L, posp, lastp, skip_last, scale, has_scale,
-                                       los, his, np.inf, rel, slack, found_i, found_v, counts)
-        cut = found_v * (1.0 + rel) + slack
-    m = 0
+        _open_block(k0, xp, q, W, B, n, posp, lastp, skip_last, scale, los, his, np.inf, rel, slack,
+                    sub_lo, sub_hi, b, sub_scale, g, sub, state, counts)
+        cut = state[0] * (1.0 + rel) + slack
+    c = 0
     cand = np.empty(nb, dtype=np.int64)
     for k in range(nb):
         if bound[k] <= cut:
-            cand[m] = k
-            m += 1
-    cand = cand[:m]
+            cand[c] = k
+            c += 1
+    cand = cand[:c]
     order = np.argsort(bound[cand], kind="mergesort")
-    for t in range(m):
+    for t in range(c):
         k = cand[order[t]]
-        cut = min(limit, found_v) * (1.0 + rel) + slack
-        if bound[k] > cut:
+        if bound[k] > min(limit, state[0]) * (1.0 + rel) + slack:
             break  # sorted: every later bound is above it too
-        found_i, found_v = _open_block(k, xp, q, B, n, row_shift, L, posp, lastp, skip_last, scale, has_scale,
-                                       los, his, limit, rel, slack, found_i, found_v, counts)
-    return found_i, found_v
+        _open_block(k, xp, q, W, B, n, posp, lastp, skip_last, scale, los, his, limit, rel, slack,
+                    sub_lo, sub_hi, b, sub_scale, g, sub, state, counts)
+    return int(state[1]), state[0]
+
+
+@njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
+def _sub_bounds(k: int, q: np.ndarray, sub_lo: np.ndarray, sub_hi: np.ndarray, b: int, m: int, sf: int,
+                g: np.ndarray, out: np.ndarray) -> None:
+    """``out[jj]``: at most every cost in sub-block ``k·m + jj``: per lag ``w`` the squared distance from its
+    live frame to the nearer of the (one or two) sub-block boxes holding the frames ``i - w`` of that sub-block,
+    summed over the lags (boxes before the first frame hold no window: left out). ``g``: L × (m + sf) scratch."""
+    L, f = q.shape
+    base = k * m - sf  # the sub-block of g's column 0
+    for l in range(L):
+        for u in range(m + sf):
+            j = base + u
+            if j < 0:
+                g[l, u] = np.inf
+                continue
+            s = 0.0
+            for e in range(f):
+                d = max(max(sub_lo[j, e] - q[l, e], q[l, e] - sub_hi[j, e]), 0.0)
+                s += d * d
+            g[l, u] = s
+    for jj in range(m):
+        acc = 0.0
+        for l in range(L):
+            w = L - 1 - l
+            u0 = sf + jj - (w + b - 1) // b
+            u1 = sf + jj - w // b
+            v = g[l, u0] if g[l, u0] < g[l, u1] else g[l, u1]
+            if v < np.inf:  # both before the first frame: no window of this sub-block reaches there
+                acc += v
+        out[jj] = acc
 
 
 @njit(cache=True, nogil=True)
-def _open_block(k: int, xp: np.ndarray, q: np.ndarray, B: int, n: int, row_shift: int, L: int, posp: np.ndarray,
-                lastp: np.ndarray, skip_last: bool, scale: np.ndarray, has_scale: bool, los: np.ndarray,
-                his: np.ndarray, limit: float, rel: float, slack: float, found_i: int, found_v: float,
-                counts: np.ndarray) -> tuple[int, float]:
+def _open_block(k: int, xp: np.ndarray, q: np.ndarray, W: int, B: int, n: int, posp: np.ndarray,
+                lastp: np.ndarray, skip_last: bool, scale: np.ndarray, los: np.ndarray, his: np.ndarray,
+                limit: float, rel: float, slack: float, sub_lo: np.ndarray, sub_hi: np.ndarray, b: int,
+                sub_scale: np.ndarray, g: np.ndarray, sub: np.ndarray, state: np.ndarray,
+                counts: np.ndarray) -> None:
+    """Search block ``k``: its sub-blocks in the order of their bound, each frame's sum stopping past the best
+    (``state``: the best value and frame so far, updated)."""
     counts[0] += 1
-    r = 0
-    for i in range(k * B, min(n, (k + 1) * B)):
-        if posp[i] < L - 1 or (skip_last and lastp[i]):
-            continue
-        while r < los.shape[0] and his[r] <= i:
-            r += 1
-        if r < los.shape[0] and los[r] <= i:
-            continue  # excluded
-        s = scale[i] if has_scale else 1.0
-        cut = min(limit, found_v) * (1.0 + rel) + slack
-        stop = cut / s
-        c = _frame_cost(xp, q, i + row_shift, stop)
-        if c > stop:
-            continue  # above the cut: cannot beat the best found, nor is it needed below the limit
+    L = q.shape[0]
+    m = B // b
+    sf = g.shape[1] - m
+    has_scale = scale.shape[0] > 0
+    row_shift = W - L  # frame i's window: xp rows i + W - L .. i + W - 1
+    _sub_bounds(k, q, sub_lo, sub_hi, b, m, sf, g, sub)
+    if has_scale:
+        for jj in range(m):
+            sub[jj] *= sub_scale[k * m + jj]
+    order = np.argsort(sub)
+    for t in range(m):
+        jj = order[t]
+        if sub[jj] > min(limit, state[0]) * (1.0 + rel) + slack:
+            break  # sorted
         counts[1] += 1
-        v = c * s
-        if v < found_v or (v == found_v and i < found_i):
-            found_v, found_i = v, i
-    return found_i, found_v
+        r = 0
+        first = (k * m + jj) * b
+        for i in range(first, min(n, first + b)):
+            if posp[i] < L - 1 or (skip_last and lastp[i]):
+                continue
+            while r < los.shape[0] and his[r] <= i:
+                r += 1
+            if r < los.shape[0] and los[r] <= i:
+                continue  # excluded
+            s = scale[i] if has_scale else 1.0
+            stop = (min(limit, state[0]) * (1.0 + rel) + slack) / s
+            c = frame_cost(xp, q, i + row_shift, stop)
+            if c > stop:
+                continue  # above the cut: cannot beat the best found, nor is it needed below the limit
+            counts[2] += 1
+            v = c * s
+            if v < state[0] or (v == state[0] and i < state[1]):
+                state[0], state[1] = v, i

@@ -75,6 +75,9 @@ class SearchConfig:
     # at 288 000 both about 9 ms (docs/ALGORITHMS.md §1.3)
     pruned_from: int = option(100_000, ge=0)
     block: int = option(128, ge=1)  # B, frames per block of the pruned search (bench matcher); ours
+    # b, frames per sub-block of the pruned search's second bound: the largest divisor of B at most this (0:
+    # none finer than B); ours, after bench matcher (docs/ALGORITHMS.md §1.3)
+    fine: int = option(16, ge=0)
 
     def check(self) -> None:
         check_fields(self, SearchError, "{}")
@@ -255,7 +258,7 @@ class _Blocks:
     """The training frames for the pruned search: blocks of ``B`` consecutive frames and their boxes, the
     frames padded in front by ``W-1`` rows (so a block's window rows are one slice), and per-frame flags."""
 
-    def __init__(self, X: np.ndarray, index: DataIndex, W: int, B: int) -> None:
+    def __init__(self, X: np.ndarray, index: DataIndex, W: int, B: int, fine: int = 0) -> None:
         n, f = X.shape
         self.n, self.F, self.W, self.B = n, f, W, B
         nb = max(1, -(-n // B))
@@ -297,31 +300,35 @@ class _Blocks:
         self._boxes32 = np.ascontiguousarray(self.lo32.T), np.ascontiguousarray(self.hi32.T)  # nb × F, for the loop
         self._boxes64 = np.ascontiguousarray(self.lo.T), np.ascontiguousarray(self.hi.T)
         self._g = np.empty(nb)
+        self.bound_args = (*self._boxes32, *self._boxes64, self.f32, _F32_SAFE, min(self.span, nb - 1),
+                           self.shrink32)
+        # the second bound, per sub-block of b frames (b divides B, m of them a block): their own boxes
+        self.b = max(d for d in range(1, B + 1) if B % d == 0 and d <= fine) if 0 < fine < B else B
+        self.m = B // self.b
+        sub = Xe.reshape(nb * self.m, self.b, f)
+        self.sub_lo, self.sub_hi = sub.min(axis=1), sub.max(axis=1)
         self._scale: np.ndarray | None = None
-        self._scale_minmax = (np.ones(nb), 1.0)
+        self._scale_minmax = (np.ones(nb), np.ones(nb * self.m), 1.0)
 
     def terms(self, q: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """``h_k(q)``: at most the least squared distance from ``q`` to the boxes of blocks ``k - span .. k``
         (computed in float32, rounded down: see ``lo32``), into ``out`` (nb) when given."""
         out = np.empty(self.nb) if out is None else out
-        if self.f32 and float(np.abs(q).max(initial=0.0)) < _F32_SAFE:
-            q32 = q.astype(np.float32)  # one step to each side: at least and at most q
-            (lo, hi), up, down = self._boxes32, np.nextafter(q32, _F32_INF), np.nextafter(q32, -_F32_INF)
-            shrink = self.shrink32
-        else:
-            (lo, hi), up, down, shrink = self._boxes64, q, q, 1.0
-        self._kernels.block_terms(lo, hi, up, down, min(self.span, self.nb - 1), shrink, self._g, out)
+        self._kernels.live_terms(q, *self.bound_args, self._g, out)
         return out
 
-    def scale_minmax(self, scale: np.ndarray) -> tuple[np.ndarray, float]:
-        """Per-block minimum and overall maximum of ``scale``; cached for a read-only array (reinforcement
-        weights are replaced, not changed in place, so the same read-only array means the same values)."""
+    def scale_minmax(self, scale: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+        """Per-block and per-sub-block minimum and overall maximum of ``scale``; cached for a read-only array
+        (reinforcement weights are replaced, not changed in place, so the same read-only array means the same
+        values)."""
         if scale is self._scale and not scale.flags.writeable:
             return self._scale_minmax
         scale = np.asarray(scale, dtype=np.float64)
         if scale.shape != (self.n,):
             raise SearchError(f"scale: expected {self.n} factors, got shape {scale.shape}")
-        got = (np.minimum.reduceat(scale, self.block_starts), float(scale.max()))
+        sub = np.ones(self.nb * self.m)  # past the last frame: no frame to scale
+        sub[:-(-self.n // self.b)] = np.minimum.reduceat(scale, np.arange(0, self.n, self.b))
+        got = (np.minimum.reduceat(scale, self.block_starts), sub, float(scale.max()))
         if not scale.flags.writeable:
             self._scale, self._scale_minmax = scale, got
         return got
@@ -356,32 +363,30 @@ class PrunedCosts(Costs):
         self._search = search
         self._tick = tick
         self.index = search.index
-        self._Q: np.ndarray | None = None
+        self._counts = np.zeros(3, dtype=np.int64)
         self.evaluated = 0  # blocks opened by the last ``best`` (the rest were pruned)
+        self.searched = 0   # sub-blocks of those searched (the rest bounded out)
         self.summed = 0     # frames of those whose sum went to the end (the rest stopped past the best)
 
-    def _live(self) -> tuple[np.ndarray, float]:
+    def _live(self) -> np.ndarray:
+        """This tick's live window (L×F, oldest first; a view into the search's doubled ring)."""
         if self._search._tick != self._tick:
             raise SearchError("costs: stale (a later step replaced them)")
-        if self._Q is None:
-            self._Q = self._search.live_window()
-            rows = np.einsum("ij,ij->i", self._Q, self._Q)
-            self._qq, self._qq_max = float(rows.sum()), float(rows.max(initial=0.0))
-        return self._Q, self._qq
+        return self._search._live_rows()
 
     def at(self, i: int) -> float:
-        Q, _ = self._live()
+        Q = self._live()
         L = Q.shape[0]
         if not 0 <= i < self.index.n:
             raise SearchError(f"frame: {i} outside 0..{self.index.n - 1}")
         if L == 0 or self.index.pos[i] < L - 1:
             return math.inf
         bl = self._search._pruned
-        d = bl.Xp[i - L + bl.W:i + bl.W] - Q
-        return float(np.einsum("ij,ij->", d, d))
+        return float(bl._kernels.frame_cost(bl.Xp, Q, i + bl.W - L, math.inf))
 
     def vector(self) -> np.ndarray:
-        Q, qq = self._live()
+        Q = self._live()
+        qq = float(np.einsum("ij,ij->", Q, Q))
         n, L = self.index.n, Q.shape[0]
         if L == 0 or n == 0:
             out = np.full(n, np.inf)
@@ -394,24 +399,23 @@ class PrunedCosts(Costs):
 
     def best(self, scale: np.ndarray | None = None, exclude: Sequence[tuple[int, int]] = (),
              skip_last: bool = False, limit: float = math.inf) -> tuple[int | None, float]:
-        Q, _ = self._live()
-        L = Q.shape[0]
-        if L == 0 or self.index.n == 0:
+        Q = self._live()
+        if Q.shape[0] == 0 or self.index.n == 0:
             return None, math.inf
         bl = self._search._pruned
-        bound = self._search._lb
-        smax = 1.0
         if scale is not None:
-            smin, smax = bl.scale_minmax(scale)
-            bound = bound * smin
+            smin, sub_min, smax = bl.scale_minmax(scale)
             scale = np.ascontiguousarray(scale, dtype=np.float64)
+        else:
+            smin, sub_min, smax, scale = _NO_SCALE, _NO_SCALE, 1.0, _NO_SCALE
         los, his = _ranges(exclude)
-        slack = _ABS_SLACK * L * (bl.xx_max + self._qq_max) * smax
-        counts = np.zeros(2, dtype=np.int64)
-        i, v = bl._kernels.best_frame(bound, bl.Xp, Q, bl.W, bl.B, self.index.n, bl.posp, bl.lastp, skip_last,
-                                      _NO_SCALE if scale is None else scale, los[1:], his[1:], float(limit),
-                                      _REL_SLACK, slack, counts)
-        self.evaluated, self.summed = int(counts[0]), int(counts[1])
+        counts = self._counts
+        counts[:] = 0
+        i, v = bl._kernels.best_frame(self._search._lb, smin, bl.Xp, Q, bl.W, bl.B, self.index.n, bl.posp,
+                                      bl.lastp, skip_last, scale, smax, los[1:], his[1:], float(limit),
+                                      _REL_SLACK, _ABS_SLACK, bl.xx_max, bl.sub_lo, bl.sub_hi, bl.b, sub_min,
+                                      counts)
+        self.evaluated, self.searched, self.summed = int(counts[0]), int(counts[1]), int(counts[2])
         return (int(i), float(v)) if i >= 0 and math.isfinite(v) else (None, math.inf)
 
 
@@ -441,7 +445,7 @@ class WindowedSearch:
             ("pruned" if n >= max(1, cfg.pruned_from) else "incremental")
         self._pruned: _Blocks | None = None
         if self.method == "pruned":
-            self._pruned = _Blocks(X, index, self.W, cfg.block)
+            self._pruned = _Blocks(X, index, self.W, cfg.block, cfg.fine)
             self._ring = np.zeros((self.W, self._pruned.nb))  # h_k of each live frame, by its live ring slot
             # LB_k is the ring summed afresh each tick (a bound must not drift), by groups of g slots: the group
             # of the new slot, then the group sums (W/g + g rows instead of W)
@@ -495,6 +499,7 @@ class WindowedSearch:
         """Forget the live window (start of play, a long gap in live data)."""
         f = self.n_features
         self._live = np.zeros((self.W, f))
+        self._live2 = np.zeros((2 * self.W, f))
         self._n_live = 0             # live frames seen, saturating at W
         self._head = 0               # ring slot the next live frame goes to
         self._D[:] = 0.0
@@ -524,6 +529,11 @@ class WindowedSearch:
         idx = (self._head - L + np.arange(L)) % self.W
         return self._live[idx].copy()
 
+    def _live_rows(self) -> np.ndarray:
+        """The live window as a view (L×F, oldest first), valid until the next live frame."""
+        end = self._head + self.W
+        return self._live2[end - self._n_live:end]
+
     @property
     def n_live(self) -> int:
         return self._n_live
@@ -537,6 +547,8 @@ class WindowedSearch:
         """Store ``q``; returns the frame that fell out of a full window (or None)."""
         old = self._live[self._head].copy() if self._n_live == self.W else None
         self._live[self._head] = q
+        self._live2[self._head] = q  # twice: the last L frames are always one slice (_live_rows)
+        self._live2[self._head + self.W] = q
         self._head = (self._head + 1) % self.W
         self._n_live = min(self._n_live + 1, self.W)
         return old
@@ -558,8 +570,8 @@ class WindowedSearch:
         slot = self._head
         self._push_live(q)
         self._tick += 1
-        self._pruned.terms(q, out=self._ring[slot])
-        self._pruned._kernels.ring_sum(self._ring, slot, self._group, self._gsum, self._lb)
+        bl = self._pruned
+        bl._kernels.bound_step(q, *bl.bound_args, bl._g, self._ring, slot, self._group, self._gsum, self._lb)
         return PrunedCosts(self, self._tick)
 
     def _sum_ring(self) -> None:
