@@ -14,26 +14,22 @@ from numba import njit
 def block_terms(lo: np.ndarray, hi: np.ndarray, q_up: np.ndarray, q_down: np.ndarray, span: int, shrink: float,
                 g: np.ndarray, out: np.ndarray) -> None:
     """``out[k]``: the least squared distance from the live frame to the boxes of blocks ``k - span .. k``
-    (``lo``, ``hi``: nb×F, in float32 or float64), times ``shrink``. ``q_up``/``q_down``: the live frame rounded
+    (``lo``, ``hi``: F×nb, in float32 or float64), times ``shrink``. ``q_up``/``q_down``: the live frame rounded
     up and down to the boxes' type, so that each difference is at most the exact one but for its own rounding
     (``shrink`` takes that off); ``g``: scratch (nb, float64)."""
-    nb, f = lo.shape
-    for k in range(nb):
-        s = 0.0
-        for j in range(f):
-            a = lo[k, j] - q_up[j]  # in the boxes' type; the square and the sum in float64 (exact for float32)
-            b = q_down[j] - hi[k, j]
-            d = np.float64(a if a > b else b)
-            if d > 0.0:
-                s += d * d
-        g[k] = s
+    f, nb = lo.shape
+    g[:] = 0.0
+    for j in range(f):  # feature by feature: the loop over the blocks is one vector loop
+        up, down = q_up[j], q_down[j]
+        for k in range(nb):
+            a = lo[j, k] - up  # in the boxes' type; the square and the sum in float64 (exact for float32)
+            c = down - hi[j, k]
+            d = np.float64(max(max(a, c), 0.0))
+            g[k] += d * d
     for k in range(nb):
         h = g[k]
-        for j in range(1, span + 1):
-            if k - j < 0:
-                break
-            if g[k - j] < h:
-                h = g[k - j]
+        for j in range(1, min(span, k) + 1):
+            h = min(h, g[k - j])
         out[k] = h * shrink
 
 
@@ -43,17 +39,15 @@ def ring_sum(ring: np.ndarray, slot: int, group: int, gsum: np.ndarray, lb: np.n
     sums added (a bound must not drift, so nothing is subtracted)."""
     w, nb = ring.shape
     g = slot // group
-    lo, hi = g * group, min(w, (g + 1) * group)
-    for k in range(nb):
-        s = 0.0
-        for r in range(lo, hi):
-            s += ring[r, k]
-        gsum[g, k] = s
-    for k in range(nb):
-        s = 0.0
-        for r in range(gsum.shape[0]):
-            s += gsum[r, k]
-        lb[k] = s
+    row = gsum[g]
+    row[:] = 0.0
+    for r in range(g * group, min(w, (g + 1) * group)):
+        for k in range(nb):
+            row[k] += ring[r, k]
+    lb[:] = 0.0
+    for r in range(gsum.shape[0]):
+        for k in range(nb):
+            lb[k] += gsum[r, k]
 
 
 @njit(cache=True, nogil=True)
@@ -200,14 +194,16 @@ def _open_block(k: int, xp: np.ndarray, q: np.ndarray, W: int, B: int, n: int, p
                 limit: float, rel: float, slack: float, sub_lo: np.ndarray, sub_hi: np.ndarray, b: int,
                 sub_scale: np.ndarray, g: np.ndarray, sub: np.ndarray, state: np.ndarray,
                 counts: np.ndarray) -> None:
-    """Search block ``k``: its sub-blocks in the order of their bound, each frame's sum stopping past the best
-    (``state``: the best value and frame so far, updated)."""
+    """Search block ``k``: its sub-blocks in the order of their bound, the frames of each summed side by side
+    until none can beat the best (``state``: the best value and frame so far, updated)."""
     counts[0] += 1
     L = q.shape[0]
     m = B // b
     sf = g.shape[1] - m
     has_scale = scale.shape[0] > 0
     row_shift = W - L  # frame i's window: xp rows i + W - L .. i + W - 1
+    acc = np.empty(b)
+    sc = np.empty(b)
     _sub_bounds(k, q, sub_lo, sub_hi, b, m, sf, g, sub)
     if has_scale:
         for jj in range(m):
@@ -218,21 +214,52 @@ def _open_block(k: int, xp: np.ndarray, q: np.ndarray, W: int, B: int, n: int, p
         if sub[jj] > min(limit, state[0]) * (1.0 + rel) + slack:
             break  # sorted
         counts[1] += 1
-        r = 0
         first = (k * m + jj) * b
-        for i in range(first, min(n, first + b)):
-            if posp[i] < L - 1 or (skip_last and lastp[i]):
-                continue
+        cnt = min(n, first + b) - first
+        cut = min(limit, state[0]) * (1.0 + rel) + slack
+        ok = 0
+        r = 0  # the first excluded range not wholly before the frame
+        for ii in range(cnt):  # the frames that may be chosen, and each one's scale (-1: not to be chosen)
+            i = first + ii
             while r < los.shape[0] and his[r] <= i:
                 r += 1
-            if r < los.shape[0] and los[r] <= i:
-                continue  # excluded
-            s = scale[i] if has_scale else 1.0
-            stop = (min(limit, state[0]) * (1.0 + rel) + slack) / s
-            c = frame_cost(xp, q, i + row_shift, stop)
-            if c > stop:
-                continue  # above the cut: cannot beat the best found, nor is it needed below the limit
-            counts[2] += 1
-            v = c * s
-            if v < state[0] or (v == state[0] and i < state[1]):
-                state[0], state[1] = v, i
+            good = posp[i] >= L - 1 and not (skip_last and lastp[i]) and not (r < los.shape[0] and los[r] <= i)
+            sc[ii] = (scale[i] if has_scale else 1.0) if good else -1.0
+            ok += good
+        if ok == 0 or not _sub_sums(xp, q, first + row_shift, cnt, sc, cut, acc):
+            continue
+        for ii in range(cnt):
+            if sc[ii] >= 0.0:
+                counts[2] += 1
+                v = acc[ii] * sc[ii]
+                i = first + ii
+                if v < state[0] or (v == state[0] and i < state[1]):
+                    state[0], state[1] = v, i
+
+
+@njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
+def _sub_sums(xp: np.ndarray, q: np.ndarray, row0: int, cnt: int, sc: np.ndarray, cut: float,
+              acc: np.ndarray) -> bool:
+    """The window sums of ``cnt`` consecutive frames (the first's window at xp rows ``row0 ..``) into ``acc``,
+    all frames side by side, lag by lag (newest first); False, and the sums left unfinished, once every frame's
+    partial sum times its scale ``sc`` (-1: a frame not to be chosen, left out) is past ``cut`` (looked at every 8
+    lags: then none of them can be chosen)."""
+    L, f = q.shape
+    acc[:cnt] = 0.0
+    for t in range(L):
+        l = L - 1 - t
+        r0 = row0 + l
+        for ii in range(cnt):
+            s = 0.0
+            for e in range(f):
+                d = xp[r0 + ii, e] - q[l, e]
+                s += d * d
+            acc[ii] += s
+        if t % 8 == 7 and t < L - 1:
+            low = np.inf
+            for ii in range(cnt):
+                if sc[ii] >= 0.0:
+                    low = min(low, acc[ii] * sc[ii])
+            if low > cut:
+                return False
+    return True

@@ -297,8 +297,7 @@ class _Blocks:
         self.shrink32 = 1.0 - 2.0 * (f + 2) * 2.0 ** -24
         from . import kernels  # numba: imported (and compiled, once per machine) only for a pruned search
         self._kernels = kernels
-        self._boxes32 = np.ascontiguousarray(self.lo32.T), np.ascontiguousarray(self.hi32.T)  # nb × F, for the loop
-        self._boxes64 = np.ascontiguousarray(self.lo.T), np.ascontiguousarray(self.hi.T)
+        self._boxes32, self._boxes64 = (self.lo32, self.hi32), (self.lo, self.hi)
         self._g = np.empty(nb)
         self.bound_args = (*self._boxes32, *self._boxes64, self.f32, _F32_SAFE, min(self.span, nb - 1),
                            self.shrink32)
