@@ -39,10 +39,12 @@ frames with their bounding box per feature. A window ending in block ``k`` only 
 ``k - s .. k`` (``s = ceil((W-1)/B)``), so ``||q - x||^2 >= h_k(q) = min over those boxes of dist(q, box)^2`` for
 every term, and ``LB_k = sum of h_k over the live window`` bounds every cost in the block from below (a sliding
 sum: one ``O(N/B·F)`` pass per tick for the newest live frame, in float32 with every rounding taken
-towards a smaller bound). Selection asks ``Costs.best`` for its one answer; blocks are evaluated exactly in
-rounds (one batched product per round, float64) in the order of their bound until the bound of the next
-exceeds the best found, so a tick touches a few blocks instead of all frames; nothing drifts (every value is
-computed afresh), and a block is only skipped when its bound exceeds the best by more than rounding could.
+towards a smaller bound). Selection asks ``Costs.best`` for its one answer; blocks are opened in the order of
+their bound until the bound of the next exceeds the best found; in an opened block each sub-block of ``b``
+frames gets a tighter bound (per lag, the nearer of the sub-block boxes holding the frames it meets), and its
+frames are summed exactly, side by side, until none can beat the best. A tick touches a few sub-blocks instead
+of all frames; nothing drifts (every value is computed afresh), and a block is only skipped when its bound
+exceeds the best by more than rounding could. The loops are compiled (``kernels.py``).
 """
 from __future__ import annotations
 

@@ -235,6 +235,10 @@ def test_pruned_equals_naive_property(lengths, W, F, B, ticks, seed, walk):
             assert got[0] == want[0]
             if want[0] is not None:
                 assert got[1] == pytest.approx(want[1], rel=1e-9, abs=1e-9)
+                # a limit at or above the best changes nothing; below it, nothing at or below it is found
+                assert costs.best(*args, limit=want[1] * 1.01 + 1e-12)[0] == want[0]
+                low = costs.best(*args, limit=want[1] * 0.5 - 1e-9)
+                assert low[0] is None or low[1] > want[1] * 0.5 - 1e-9
 
 
 def test_pruning_skips_far_blocks_but_not_the_one_holding_the_best():
@@ -320,3 +324,37 @@ def test_block_bounds_never_exceed_a_cost_term(n, W, B, F, magnitude, seed):
         for k in range(blocks.nb):  # frames k·B - (W-1) .. k·B + B - 1
             touched = d[max(0, k * B - (W - 1)):min(n, (k + 1) * B)]
             assert h[k] <= touched.min() * (1 + 1e-12), (k, h[k], touched.min())  # float64 rounding only
+
+
+@settings(max_examples=40, deadline=None)
+@given(n=st.integers(1, 300), W=st.integers(1, 12), B=st.integers(1, 40), fine=st.integers(1, 20),
+       F=st.integers(1, 4), L=st.integers(1, 12), seed=st.integers(0, 10_000))
+def test_sub_block_bounds_never_exceed_a_cost(n, W, B, fine, F, L, seed):
+    """The second bound (per sub-block, per lag the nearer of the sub-block boxes that lag meets) is at most
+    every cost of a window ending in the sub-block, for short windows too, also for live frames copied from
+    the data (a bound on the edge); and far from the data it is nearly the cost itself."""
+    from services.matcher import kernels
+    from services.matcher.search import _Blocks
+    L = min(L, W)
+    rng = np.random.default_rng(seed)
+    X = np.cumsum(rng.standard_normal((n, F)) * 0.1, axis=0)  # a walk: tight boxes
+    index = DataIndex(["a"], [n])
+    blocks = _Blocks(X, index, W, B, fine)
+    assert B % blocks.b == 0 and blocks.b <= max(1, min(fine, B))
+    start = int(rng.integers(0, n))
+    Q = np.array([X[(start + l) % n] for l in range(L)]) + rng.standard_normal((L, F)) * rng.choice([0.0, 0.05])
+    ref = naive_costs(X, index, Q)
+    sf = -(-(L - 1) // blocks.b)
+    g = np.empty((L, blocks.m + sf))
+    out = np.empty(blocks.m)
+    far = Q + 100.0  # far from every box: the bound is nearly the cost itself
+    ref_far = naive_costs(X, index, far)
+    for k in range(blocks.nb):
+        for live, want, tight in ((Q, ref, 0.0), (far, ref_far, 0.9)):
+            kernels._sub_bounds(k, live, blocks.sub_lo, blocks.sub_hi, blocks.b, blocks.m, sf, g, out)
+            for jj in range(blocks.m):
+                lo = (k * blocks.m + jj) * blocks.b
+                costs = want[lo:min(n, lo + blocks.b)]
+                costs = costs[np.isfinite(costs)]
+                if costs.size:
+                    assert tight * costs.min() <= out[jj] <= costs.min() * (1 + 1e-12) + 1e-12, (k, jj)
