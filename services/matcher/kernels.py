@@ -11,26 +11,21 @@ from numba import njit
 
 
 @njit(cache=True, nogil=True)
-def block_terms(lo: np.ndarray, hi: np.ndarray, q_up: np.ndarray, q_down: np.ndarray, span: int, shrink: float,
-                g: np.ndarray, out: np.ndarray) -> None:
-    """``out[k]``: the least squared distance from the live frame to the boxes of blocks ``k - span .. k``
-    (``lo``, ``hi``: F×nb, in float32 or float64), times ``shrink``. ``q_up``/``q_down``: the live frame rounded
-    up and down to the boxes' type, so that each difference is at most the exact one but for its own rounding
-    (``shrink`` takes that off); ``g``: scratch (nb, float64)."""
+def block_terms(lo: np.ndarray, hi: np.ndarray, span: int, q: np.ndarray, g: np.ndarray, out: np.ndarray) -> None:
+    """``out[k]``: the least squared distance from the live frame ``q`` to the boxes of blocks ``k - span .. k``
+    (``lo``, ``hi``: F×nb); ``g``: scratch (nb)."""
     f, nb = lo.shape
     g[:] = 0.0
     for j in range(f):  # feature by feature: the loop over the blocks is one vector loop
-        up, down = q_up[j], q_down[j]
+        x = q[j]
         for k in range(nb):
-            a = lo[j, k] - up  # in the boxes' type; the square and the sum in float64 (exact for float32)
-            c = down - hi[j, k]
-            d = np.float64(max(max(a, c), 0.0))
+            d = max(max(lo[j, k] - x, x - hi[j, k]), 0.0)
             g[k] += d * d
     for k in range(nb):
         h = g[k]
         for j in range(1, min(span, k) + 1):
             h = min(h, g[k - j])
-        out[k] = h * shrink
+        out[k] = h
 
 
 @njit(cache=True, nogil=True)
@@ -51,32 +46,10 @@ def ring_sum(ring: np.ndarray, slot: int, group: int, gsum: np.ndarray, lb: np.n
 
 
 @njit(cache=True, nogil=True)
-def live_terms(q: np.ndarray, lo32: np.ndarray, hi32: np.ndarray, lo64: np.ndarray, hi64: np.ndarray, f32: bool,
-               safe: float, span: int, shrink32: float, g: np.ndarray, out: np.ndarray) -> None:
-    """``block_terms`` of the live frame ``q`` (float64): against the float32 boxes, ``q`` rounded one step to
-    each side, where the data and ``q`` are below ``safe`` in magnitude; else against the float64 boxes."""
-    f = q.shape[0]
-    for j in range(f):
-        if abs(q[j]) >= safe:
-            f32 = False
-    if f32:
-        up = np.empty(f, dtype=np.float32)
-        down = np.empty(f, dtype=np.float32)
-        for j in range(f):
-            y = np.float32(q[j])  # one step to each side: at least and at most q
-            up[j] = np.nextafter(y, np.float32(np.inf))
-            down[j] = np.nextafter(y, np.float32(-np.inf))
-        block_terms(lo32, hi32, up, down, span, shrink32, g, out)
-    else:
-        block_terms(lo64, hi64, q, q, span, 1.0, g, out)
-
-
-@njit(cache=True, nogil=True)
-def bound_step(q: np.ndarray, lo32: np.ndarray, hi32: np.ndarray, lo64: np.ndarray, hi64: np.ndarray, f32: bool,
-               safe: float, span: int, shrink32: float, g: np.ndarray, ring: np.ndarray, slot: int, group: int,
-               gsum: np.ndarray, lb: np.ndarray) -> None:
-    """One tick of the block bounds: ``live_terms`` of the new live frame into its ring slot, then ``ring_sum``."""
-    live_terms(q, lo32, hi32, lo64, hi64, f32, safe, span, shrink32, g, ring[slot])
+def bound_step(lo: np.ndarray, hi: np.ndarray, span: int, q: np.ndarray, g: np.ndarray, ring: np.ndarray,
+               slot: int, group: int, gsum: np.ndarray, lb: np.ndarray) -> None:
+    """One tick of the block bounds: ``block_terms`` of the new live frame into its ring slot, then ``ring_sum``."""
+    block_terms(lo, hi, span, q, g, ring[slot])
     ring_sum(ring, slot, group, gsum, lb)
 
 
@@ -146,15 +119,38 @@ def best_frame(lb: np.ndarray, block_scale: np.ndarray, xp: np.ndarray, q: np.nd
         if bound[k] <= cut:
             cand[c] = k
             c += 1
-    cand = cand[:c]
-    order = np.argsort(bound[cand], kind="mergesort")
+    _heap_sort(bound, cand, c)
     for t in range(c):
-        k = cand[order[t]]
+        k = cand[t]
         if bound[k] > min(limit, state[0]) * (1.0 + rel) + slack:
             break  # sorted: every later bound is above it too
         _open_block(k, xp, q, W, B, n, posp, lastp, skip_last, scale, los, his, limit, rel, slack,
                     sub_lo, sub_hi, b, sub_scale, g, sub, state, counts)
     return int(state[1]), state[0]
+
+
+@njit(cache=True, nogil=True)
+def _heap_sort(key: np.ndarray, idx: np.ndarray, c: int) -> None:
+    """Sort ``idx[:c]`` by ``key[idx]``, ascending (a heap sort: plain loops, quick to compile)."""
+    for start in range(c // 2 - 1, -1, -1):
+        _sift(key, idx, start, c)
+    for end in range(c - 1, 0, -1):
+        idx[0], idx[end] = idx[end], idx[0]
+        _sift(key, idx, 0, end)
+
+
+@njit(cache=True, nogil=True)
+def _sift(key: np.ndarray, idx: np.ndarray, root: int, end: int) -> None:
+    while True:
+        child = 2 * root + 1
+        if child >= end:
+            return
+        if child + 1 < end and key[idx[child + 1]] > key[idx[child]]:
+            child += 1
+        if key[idx[root]] >= key[idx[child]]:
+            return
+        idx[root], idx[child] = idx[child], idx[root]
+        root = child
 
 
 @njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
@@ -208,7 +204,8 @@ def _open_block(k: int, xp: np.ndarray, q: np.ndarray, W: int, B: int, n: int, p
     if has_scale:
         for jj in range(m):
             sub[jj] *= sub_scale[k * m + jj]
-    order = np.argsort(sub)
+    order = np.arange(m)
+    _heap_sort(sub, order, m)
     for t in range(m):
         jj = order[t]
         if sub[jj] > min(limit, state[0]) * (1.0 + rel) + slack:

@@ -38,8 +38,7 @@ values, which at hours of training is longer than a tick. The frames are cut int
 frames with their bounding box per feature. A window ending in block ``k`` only touches frames of blocks
 ``k - s .. k`` (``s = ceil((W-1)/B)``), so ``||q - x||^2 >= h_k(q) = min over those boxes of dist(q, box)^2`` for
 every term, and ``LB_k = sum of h_k over the live window`` bounds every cost in the block from below (a sliding
-sum: one ``O(N/B·F)`` pass per tick for the newest live frame, in float32 with every rounding taken
-towards a smaller bound). Selection asks ``Costs.best`` for its one answer; blocks are opened in the order of
+sum: one ``O(N/B·F)`` pass per tick for the newest live frame). Selection asks ``Costs.best`` for its one answer; blocks are opened in the order of
 their bound until the bound of the next exceeds the best found; in an opened block each sub-block of ``b``
 frames gets a tighter bound (per lag, the nearer of the sub-block boxes holding the frames it meets), and its
 frames are summed exactly, side by side, until none can beat the best. A tick touches a few sub-blocks instead
@@ -151,21 +150,7 @@ _REL_SLACK = 1e-9  # a block is skipped only when its bound exceeds the best by 
 _ABS_SLACK = 1e-12  # and by more than this × L·(max ||x||^2 + max ||q||^2): the rounding of a product; ours
 
 
-_F32_INF = np.float32(np.inf)
 _NO_SCALE = np.zeros(0)  # best_frame's "no scale"
-_F32_SAFE = 1e15  # features below this in magnitude keep the float32 bounds' squared sums far inside its range
-
-
-def _f32_down(x: np.ndarray) -> np.ndarray:
-    """``x`` in float32, each value rounded down (at most ``x``)."""
-    y = x.astype(np.float32)
-    return np.where(y > x, np.nextafter(y, -_F32_INF), y)
-
-
-def _f32_up(x: np.ndarray) -> np.ndarray:
-    """``x`` in float32, each value rounded up (at least ``x``)."""
-    y = x.astype(np.float32)
-    return np.where(y < x, np.nextafter(y, _F32_INF), y)
 
 
 def _ranges(exclude: Sequence[tuple[int, int]]) -> tuple[np.ndarray, np.ndarray]:
@@ -289,20 +274,10 @@ class _Blocks:
         self.xxw_valid = np.where(self.posp < W - 1, np.inf, self.xxw[:ext])
         self.xxw_last = np.where(self.lastp, np.inf, self.xxw_valid)
         self.offsets = np.arange(B + W, dtype=np.int64)
-        # the bounds in float32 (half the memory traffic of the per-tick pass): boxes rounded outwards, the live
-        # frame rounded to both sides, so every float32 difference is at most the exact one; the rounding of
-        # the differences, squares and their sum (relative, at most (1 + 2^-24)^(F+2)) is taken off by shrink32.
-        # Values past float32's range (not normalised data) keep float64.
-        self.f32 = bool(np.abs(Xe).max(initial=0.0) < _F32_SAFE)
-        self.lo32 = _f32_down(self.lo)
-        self.hi32 = _f32_up(self.hi)
-        self.shrink32 = 1.0 - 2.0 * (f + 2) * 2.0 ** -24
         from . import kernels  # numba: imported (and compiled, once per machine) only for a pruned search
         self._kernels = kernels
-        self._boxes32, self._boxes64 = (self.lo32, self.hi32), (self.lo, self.hi)
         self._g = np.empty(nb)
-        self.bound_args = (*self._boxes32, *self._boxes64, self.f32, _F32_SAFE, min(self.span, nb - 1),
-                           self.shrink32)
+        self.bound_args = (self.lo, self.hi, min(self.span, nb - 1))
         # the second bound, per sub-block of b frames (b divides B, m of them a block): their own boxes
         self.b = max(d for d in range(1, B + 1) if B % d == 0 and d <= fine) if 0 < fine < B else B
         self.m = B // self.b
@@ -313,9 +288,9 @@ class _Blocks:
 
     def terms(self, q: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """``h_k(q)``: at most the least squared distance from ``q`` to the boxes of blocks ``k - span .. k``
-        (computed in float32, rounded down: see ``lo32``), into ``out`` (nb) when given."""
+        (float64: the rounding of a sum of F squares is far inside _REL_SLACK), into ``out`` (nb) when given."""
         out = np.empty(self.nb) if out is None else out
-        self._kernels.live_terms(q, *self.bound_args, self._g, out)
+        self._kernels.block_terms(*self.bound_args, q, self._g, out)
         return out
 
     def scale_minmax(self, scale: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
@@ -491,6 +466,13 @@ class WindowedSearch:
         if live is None:
             live = self.live_window()
         self._set_arrays(np.ascontiguousarray(X), index)
+        if self._pruned is not None and index.n:
+            # one tick of every compiled loop now, not in the first tick of play: on a new machine that
+            # compiles them (seconds, then cached on disk), later it loads them
+            self.reset_live()
+            costs = self.step(X[0], 0.0)
+            costs.best(np.ones(index.n), [(0, 1)], True, 1.0)
+            costs.at(index.n - 1)
         if live.ndim == 2 and live.shape[1:] == (X.shape[1],):
             self.set_live(live, now)
         else:
@@ -572,7 +554,7 @@ class WindowedSearch:
         self._push_live(q)
         self._tick += 1
         bl = self._pruned
-        bl._kernels.bound_step(q, *bl.bound_args, bl._g, self._ring, slot, self._group, self._gsum, self._lb)
+        bl._kernels.bound_step(*bl.bound_args, q, bl._g, self._ring, slot, self._group, self._gsum, self._lb)
         return PrunedCosts(self, self._tick)
 
     def _sum_ring(self) -> None:

@@ -309,14 +309,13 @@ def test_block_evaluation_equals_naive(lengths, W, B, L, seed):
 @given(n=st.integers(1, 300), W=st.integers(1, 12), B=st.integers(1, 40), F=st.integers(1, 5),
        magnitude=st.sampled_from([1e-30, 1.0, 1e6, 1e20]), seed=st.integers(0, 10_000))
 def test_block_bounds_never_exceed_a_cost_term(n, W, B, F, magnitude, seed):
-    """The per-tick bound ``h_k(q)`` (float32 where the values allow, float64 past that) is at most
-    ``||q - x||^2`` for every frame a window ending in block ``k`` touches, also for a live frame on a box's
-    edge or copied from a frame (where rounding up would show), and at magnitudes float32 cannot hold."""
+    """The per-tick bound ``h_k(q)`` is at most ``||q - x||^2`` for every frame a window ending in block ``k``
+    touches, also for a live frame on a box's edge or copied from a frame (where rounding up would show), and at
+    any magnitude."""
     from services.matcher.search import _Blocks
     rng = np.random.default_rng(seed)
     X = (1.0 + np.cumsum(rng.standard_normal((n, F)) * 1e-3, axis=0)) * magnitude  # tight boxes: rounding shows
     blocks = _Blocks(X, DataIndex(["a"], [n]), W, B)
-    assert blocks.f32 == (magnitude < 1e15)
     for q in (X[int(rng.integers(n))], blocks.lo[:, int(rng.integers(blocks.nb))],
               X[int(rng.integers(n))] * (1 + 1e-7), rng.standard_normal(F) * magnitude):
         h = blocks.terms(q)
