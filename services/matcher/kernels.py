@@ -84,10 +84,11 @@ def best_frame(lb: np.ndarray, block_scale: np.ndarray, xp: np.ndarray, q: np.nd
     or, with a finite ``limit``, none is at most ``limit``. ``bound``: per block, at most every ``D·scale`` in
     it: ``lb`` times the least scale in the block (``block_scale``). Blocks are opened in the order of their
     bound until the next bound exceeds the best found by more than rounding could (``rel``, and
-    ``abs_slack·L·(xx_max + max ||q||^2)·scale_max``: the rounding of a sum); in an opened block, each sub-block of ``b`` frames (boxes ``sub_lo``,
-    ``sub_hi``; ``sub_scale`` the least scale in each) gets its own, tighter bound (``_sub_bounds``) and is
-    skipped past the best; a frame's sum stops as soon as it passes the best. ``counts``: blocks opened,
-    sub-blocks searched, frames summed to the end."""
+    ``abs_slack·L·(xx_max + max ||q||^2)·scale_max``: the rounding of a sum). In an opened block, each
+    sub-block of ``b`` frames (boxes ``sub_lo``, ``sub_hi``; ``sub_scale`` the least scale in each) gets its
+    own, tighter bound (``_sub_bounds``) and is skipped past the best; its frames are summed side by side and
+    given up together once none can beat the best (``_sub_sums``). ``counts``: blocks opened, sub-blocks
+    searched, frames summed to the end."""
     nb = lb.shape[0]
     L, f = q.shape
     bound = lb.copy()

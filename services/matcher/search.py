@@ -38,12 +38,13 @@ values, which at hours of training is longer than a tick. The frames are cut int
 frames with their bounding box per feature. A window ending in block ``k`` only touches frames of blocks
 ``k - s .. k`` (``s = ceil((W-1)/B)``), so ``||q - x||^2 >= h_k(q) = min over those boxes of dist(q, box)^2`` for
 every term, and ``LB_k = sum of h_k over the live window`` bounds every cost in the block from below (a sliding
-sum: one ``O(N/B·F)`` pass per tick for the newest live frame). Selection asks ``Costs.best`` for its one answer; blocks are opened in the order of
-their bound until the bound of the next exceeds the best found; in an opened block each sub-block of ``b``
-frames gets a tighter bound (per lag, the nearer of the sub-block boxes holding the frames it meets), and its
-frames are summed exactly, side by side, until none can beat the best. A tick touches a few sub-blocks instead
-of all frames; nothing drifts (every value is computed afresh), and a block is only skipped when its bound
-exceeds the best by more than rounding could. The loops are compiled (``kernels.py``).
+sum: one ``O(N/B·F)`` pass per tick for the newest live frame). Selection asks ``Costs.best`` for its one
+answer; blocks are opened in the order of their bound until the bound of the next exceeds the best found; in
+an opened block each sub-block of ``b`` frames gets a tighter bound (per lag, the nearer of the sub-block
+boxes holding the frames it meets), and its frames are summed exactly, side by side, until none can beat the
+best. A tick touches a few sub-blocks instead of all frames; nothing drifts (every value is computed afresh),
+and a block is only skipped when its bound exceeds the best by more than rounding could. The loops are compiled
+(``kernels.py``).
 """
 from __future__ import annotations
 
@@ -559,8 +560,7 @@ class WindowedSearch:
 
     def _sum_ring(self) -> None:
         for g in range(self._gsum.shape[0]):
-            np.sum(self._ring[g * self._group:(g + 1) * self._group], axis=0, out=self._gsum[g])
-        np.sum(self._gsum, axis=0, out=self._lb)
+            self._pruned._kernels.ring_sum(self._ring, g * self._group, self._group, self._gsum, self._lb)
 
     def update(self, q: np.ndarray, now: float) -> np.ndarray:
         """Slide the live window by one tick with the normalised live frame ``q``; returns the cost vector
