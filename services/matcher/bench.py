@@ -64,7 +64,8 @@ def run_bench(minutes: float = 60.0, features: int = 8, rate: float = 40.0, tick
               seed: int = 0, window: int | None = None, naive_ticks: int = 40, datasets: int = 8,
               recompute_s: float = 5.0) -> dict:
     """Measure; returns ``{frames, features, window, datasets, rate, incremental: {p50_ms, p99_ms, ticks},
-    naive: {...}, naive_expanded: {...}, ratio_p50, ratio_p50_expanded, max_rel_error, refreshes, dtype}``."""
+    incremental_cpu: {p50_ms, p99_ms}, naive: {...}, naive_expanded: {...}, ratio_p50, ratio_p50_expanded,
+    max_rel_error, refreshes, dtype}``."""
     rng = np.random.default_rng(seed)
     W = window if window is not None else max(1, int(round(rate)))
     N = int(round(minutes * 60 * rate))
@@ -84,17 +85,18 @@ def run_bench(minutes: float = 60.0, features: int = 8, rate: float = 40.0, tick
     live = X[np.clip(src, 0, N - 1)] + rng.standard_normal((total, features)) * 0.05
 
     dt = 1.0 / rate
-    times = []
+    times, cpu_times = [], []
     for k in range(total):
         now = k * dt
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         costs = search.step(live[k], now)
         i = selector.choose(now, costs, reinforcement.inv_weights)
         if i is not None:
             reinforcement.note_used(now, i)
-        t1 = time.perf_counter()
+        t1, c1 = time.perf_counter(), time.thread_time()
         if k >= W:  # the first W ticks (growing window) are warm-up
             times.append(t1 - t0)
+            cpu_times.append(c1 - c0)
 
     # naive, on the same data: the last naive_ticks windows of the same live input
     naive_sel = PatchSelector(SelectionConfig(region_frames=W))
@@ -132,6 +134,8 @@ def run_bench(minutes: float = 60.0, features: int = 8, rate: float = 40.0, tick
         same_choice += before.choose(k * dt, c_naive, check_rein.inv_weights) == i
         errs.append(float(np.max(np.abs(c_inc[fin] - c_naive[fin]) / np.maximum(np.abs(c_naive[fin]), 1e-300))))
     inc = {**percentiles_ms(times), "ticks": len(times)}
+    # the same ticks in CPU time: what a tick costs without the waits for a CPU of a busy machine
+    inc_cpu = percentiles_ms(cpu_times)
     nai = {**percentiles_ms(naive_times), "ticks": len(naive_times)}
     exp = {**percentiles_ms(expanded_times), "ticks": len(expanded_times)}
 
@@ -139,7 +143,7 @@ def run_bench(minutes: float = 60.0, features: int = 8, rate: float = 40.0, tick
         return round(base["p50_ms"] / inc["p50_ms"], 1) if inc["p50_ms"] > 0 else float("inf")
 
     return {"frames": N, "features": features, "window": W, "datasets": len(index.names), "rate": rate,
-            "incremental": inc, "naive": nai, "naive_expanded": exp,
+            "incremental": inc, "incremental_cpu": inc_cpu, "naive": nai, "naive_expanded": exp,
             "ratio_p50": ratio(nai), "ratio_p50_expanded": ratio(exp),
             "max_rel_error": max(errs) if errs else float("nan"), "same_best": same_best,
             "same_choice": same_choice, "refreshes": search.refreshes, "dtype": "float64",
@@ -170,6 +174,8 @@ def format_report(result: dict) -> str:
         + (f" (blocks of {r['block']})" if r.get("method") == "pruned" else ""),
         f"  incremental + dancer selection: p50 {inc['p50_ms']:.3f} ms  p99 {inc['p99_ms']:.3f} ms  "
         f"({inc['ticks']} ticks, {r['refreshes']} exact refreshes)",
+        *([f"    in CPU time: p50 {r['incremental_cpu']['p50_ms']:.3f} ms  p99 {r['incremental_cpu']['p99_ms']:.3f} ms"]
+          if "incremental_cpu" in r else []),
         f"  naive windowed search + selection: p50 {nai['p50_ms']:.3f} ms  p99 {nai['p99_ms']:.3f} ms  "
         f"({nai['ticks']} ticks only: it is slow)",
         f"  naive, expanded (one BLAS product per window term): p50 {r['naive_expanded']['p50_ms']:.3f} ms  "

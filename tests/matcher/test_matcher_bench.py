@@ -13,6 +13,7 @@ def test_bench_reports_both_searches_on_the_same_data(capsys):
     for key in ("incremental", "naive"):
         assert result[key]["p50_ms"] > 0 and result[key]["p99_ms"] >= result[key]["p50_ms"]
     assert result["incremental"]["ticks"] == 300 and result["naive"]["ticks"] == 5
+    assert 0 < result["incremental_cpu"]["p50_ms"] <= result["incremental_cpu"]["p99_ms"]
     assert result["max_rel_error"] < 1e-6  # the incremental costs are the naive ones
     assert result["ratio_p50"] > 1.0
     text = format_report(result)
