@@ -38,11 +38,13 @@ values, which at hours of training is longer than a tick. The frames are cut int
 frames with their bounding box per feature. A window ending in block ``k`` only touches frames of blocks
 ``k - s .. k`` (``s = ceil((W-1)/B)``), so ``||q - x||^2 >= h_k(q) = min over those boxes of dist(q, box)^2`` for
 every term, and ``LB_k = sum of h_k over the live window`` bounds every cost in the block from below (a sliding
-sum: one ``O(N/B·F)`` pass per tick for the newest live frame, in float32 with every rounding taken
-towards a smaller bound). Selection asks ``Costs.best`` for its one answer; blocks are evaluated exactly in
-rounds (one batched product per round, float64) in the order of their bound until the bound of the next
-exceeds the best found, so a tick touches a few blocks instead of all frames; nothing drifts (every value is
-computed afresh), and a block is only skipped when its bound exceeds the best by more than rounding could.
+sum: one ``O(N/B·F)`` pass per tick for the newest live frame). Selection asks ``Costs.best`` for its one
+answer; blocks are opened in the order of their bound until the bound of the next exceeds the best found; in
+an opened block each sub-block of ``b`` frames gets a tighter bound (per lag, the nearer of the sub-block
+boxes holding the frames it meets), and its frames are summed exactly, side by side, until none can beat the
+best. A tick touches a few sub-blocks instead of all frames; nothing drifts (every value is computed afresh),
+and a block is only skipped when its bound exceeds the best by more than rounding could. The loops are compiled
+(``kernels.py``).
 """
 from __future__ import annotations
 
@@ -75,6 +77,9 @@ class SearchConfig:
     # at 288 000 both about 9 ms (docs/ALGORITHMS.md §1.3)
     pruned_from: int = option(100_000, ge=0)
     block: int = option(128, ge=1)  # B, frames per block of the pruned search (bench matcher); ours
+    # b, frames per sub-block of the pruned search's second bound: the largest divisor of B at most this (0:
+    # none finer than B); ours, after bench matcher (docs/ALGORITHMS.md §1.3)
+    fine: int = option(16, ge=0)
 
     def check(self) -> None:
         check_fields(self, SearchError, "{}")
@@ -146,20 +151,7 @@ _REL_SLACK = 1e-9  # a block is skipped only when its bound exceeds the best by 
 _ABS_SLACK = 1e-12  # and by more than this × L·(max ||x||^2 + max ||q||^2): the rounding of a product; ours
 
 
-_F32_INF = np.float32(np.inf)
-_F32_SAFE = 1e15  # features below this in magnitude keep the float32 bounds' squared sums far inside its range
-
-
-def _f32_down(x: np.ndarray) -> np.ndarray:
-    """``x`` in float32, each value rounded down (at most ``x``)."""
-    y = x.astype(np.float32)
-    return np.where(y > x, np.nextafter(y, -_F32_INF), y)
-
-
-def _f32_up(x: np.ndarray) -> np.ndarray:
-    """``x`` in float32, each value rounded up (at least ``x``)."""
-    y = x.astype(np.float32)
-    return np.where(y < x, np.nextafter(y, _F32_INF), y)
+_NO_SCALE = np.zeros(0)  # best_frame's "no scale"
 
 
 def _ranges(exclude: Sequence[tuple[int, int]]) -> tuple[np.ndarray, np.ndarray]:
@@ -254,7 +246,7 @@ class _Blocks:
     """The training frames for the pruned search: blocks of ``B`` consecutive frames and their boxes, the
     frames padded in front by ``W-1`` rows (so a block's window rows are one slice), and per-frame flags."""
 
-    def __init__(self, X: np.ndarray, index: DataIndex, W: int, B: int) -> None:
+    def __init__(self, X: np.ndarray, index: DataIndex, W: int, B: int, fine: int = 0) -> None:
         n, f = X.shape
         self.n, self.F, self.W, self.B = n, f, W, B
         nb = max(1, -(-n // B))
@@ -283,53 +275,37 @@ class _Blocks:
         self.xxw_valid = np.where(self.posp < W - 1, np.inf, self.xxw[:ext])
         self.xxw_last = np.where(self.lastp, np.inf, self.xxw_valid)
         self.offsets = np.arange(B + W, dtype=np.int64)
-        # the bounds in float32 (half the memory traffic of the per-tick pass): boxes rounded outwards, the live
-        # frame rounded to both sides, so every float32 difference is at most the exact one; the rounding of
-        # the differences, squares and their sum (relative, at most (1 + 2^-24)^(F+2)) is taken off by shrink32.
-        # Values past float32's range (not normalised data) keep float64.
-        self.f32 = bool(np.abs(Xe).max(initial=0.0) < _F32_SAFE)
-        self.lo32 = _f32_down(self.lo)
-        self.hi32 = _f32_up(self.hi)
-        self.shrink32 = 1.0 - 2.0 * (f + 2) * 2.0 ** -24
-        self._a32 = np.empty((f, nb), dtype=np.float32)
-        self._b32 = np.empty((f, nb), dtype=np.float32)
-        self._a = np.empty((f, nb))
-        self._b = np.empty((f, nb))
+        from . import kernels  # numba: imported (and compiled, once per machine) only for a pruned search
+        self._kernels = kernels
+        self._g = np.empty(nb)
+        self.bound_args = (self.lo, self.hi, min(self.span, nb - 1))
+        # the second bound, per sub-block of b frames (b divides B, m of them a block): their own boxes
+        self.b = max(d for d in range(1, B + 1) if B % d == 0 and d <= fine) if 0 < fine < B else B
+        self.m = B // self.b
+        sub = Xe.reshape(nb * self.m, self.b, f)
+        self.sub_lo, self.sub_hi = sub.min(axis=1), sub.max(axis=1)
         self._scale: np.ndarray | None = None
-        self._scale_minmax = (np.ones(nb), 1.0)
+        self._scale_minmax = (np.ones(nb), np.ones(nb * self.m), 1.0)
 
-    def terms(self, q: np.ndarray) -> np.ndarray:
+    def terms(self, q: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """``h_k(q)``: at most the least squared distance from ``q`` to the boxes of blocks ``k - span .. k``
-        (computed in float32, rounded down: see ``lo32``)."""
-        f32 = self.f32 and float(np.abs(q).max(initial=0.0)) < _F32_SAFE
-        if f32:
-            a, b = self._a32, self._b32
-            q32 = q.astype(np.float32)  # one step to each side: at least and at most q
-            np.subtract(self.lo32, np.nextafter(q32, _F32_INF)[:, None], out=a)
-            np.subtract(np.nextafter(q32, -_F32_INF)[:, None], self.hi32, out=b)
-        else:
-            a, b = self._a, self._b
-            np.subtract(self.lo, q[:, None], out=a)
-            np.subtract(q[:, None], self.hi, out=b)
-        np.maximum(a, b, out=a)
-        np.maximum(a, 0.0, out=a)
-        g = np.einsum("ij,ij->j", a, a)
-        h = g.astype(np.float64)
-        for j in range(1, min(self.span, self.nb - 1) + 1):
-            np.minimum(h[j:], g[:-j], out=h[j:])
-        if f32:
-            h *= self.shrink32
-        return h
+        (float64: the rounding of a sum of F squares is far inside _REL_SLACK), into ``out`` (nb) when given."""
+        out = np.empty(self.nb) if out is None else out
+        self._kernels.block_terms(*self.bound_args, q, self._g, out)
+        return out
 
-    def scale_minmax(self, scale: np.ndarray) -> tuple[np.ndarray, float]:
-        """Per-block minimum and overall maximum of ``scale``; cached for a read-only array (reinforcement
-        weights are replaced, not changed in place, so the same read-only array means the same values)."""
+    def scale_minmax(self, scale: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+        """Per-block and per-sub-block minimum and overall maximum of ``scale``; cached for a read-only array
+        (reinforcement weights are replaced, not changed in place, so the same read-only array means the same
+        values)."""
         if scale is self._scale and not scale.flags.writeable:
             return self._scale_minmax
         scale = np.asarray(scale, dtype=np.float64)
         if scale.shape != (self.n,):
             raise SearchError(f"scale: expected {self.n} factors, got shape {scale.shape}")
-        got = (np.minimum.reduceat(scale, self.block_starts), float(scale.max()))
+        sub = np.ones(self.nb * self.m)  # past the last frame: no frame to scale
+        sub[:-(-self.n // self.b)] = np.minimum.reduceat(scale, np.arange(0, self.n, self.b))
+        got = (np.minimum.reduceat(scale, self.block_starts), sub, float(scale.max()))
         if not scale.flags.writeable:
             self._scale, self._scale_minmax = scale, got
         return got
@@ -364,31 +340,30 @@ class PrunedCosts(Costs):
         self._search = search
         self._tick = tick
         self.index = search.index
-        self._Q: np.ndarray | None = None
-        self.evaluated = 0  # blocks evaluated exactly by the last ``best`` (the rest were pruned)
+        self._counts = np.zeros(3, dtype=np.int64)
+        self.evaluated = 0  # blocks opened by the last ``best`` (the rest were pruned)
+        self.searched = 0   # sub-blocks of those searched (the rest bounded out)
+        self.summed = 0     # frames of those whose sum went to the end (the rest stopped past the best)
 
-    def _live(self) -> tuple[np.ndarray, float]:
+    def _live(self) -> np.ndarray:
+        """This tick's live window (L×F, oldest first; a view into the search's doubled ring)."""
         if self._search._tick != self._tick:
             raise SearchError("costs: stale (a later step replaced them)")
-        if self._Q is None:
-            self._Q = self._search.live_window()
-            rows = np.einsum("ij,ij->i", self._Q, self._Q)
-            self._qq, self._qq_max = float(rows.sum()), float(rows.max(initial=0.0))
-        return self._Q, self._qq
+        return self._search._live_rows()
 
     def at(self, i: int) -> float:
-        Q, _ = self._live()
+        Q = self._live()
         L = Q.shape[0]
         if not 0 <= i < self.index.n:
             raise SearchError(f"frame: {i} outside 0..{self.index.n - 1}")
         if L == 0 or self.index.pos[i] < L - 1:
             return math.inf
         bl = self._search._pruned
-        d = bl.Xp[i - L + bl.W:i + bl.W] - Q
-        return float(np.einsum("ij,ij->", d, d))
+        return float(bl._kernels.frame_cost(bl.Xp, Q, i + bl.W - L, math.inf))
 
     def vector(self) -> np.ndarray:
-        Q, qq = self._live()
+        Q = self._live()
+        qq = float(np.einsum("ij,ij->", Q, Q))
         n, L = self.index.n, Q.shape[0]
         if L == 0 or n == 0:
             out = np.full(n, np.inf)
@@ -401,70 +376,24 @@ class PrunedCosts(Costs):
 
     def best(self, scale: np.ndarray | None = None, exclude: Sequence[tuple[int, int]] = (),
              skip_last: bool = False, limit: float = math.inf) -> tuple[int | None, float]:
-        Q, qq = self._live()
-        L = Q.shape[0]
-        if L == 0 or self.index.n == 0:
+        Q = self._live()
+        if Q.shape[0] == 0 or self.index.n == 0:
             return None, math.inf
         bl = self._search._pruned
-        bound = self._search._lb
-        smax = 1.0
         if scale is not None:
-            smin, smax = bl.scale_minmax(scale)
-            bound = bound * smin
+            smin, sub_min, smax = bl.scale_minmax(scale)
+            scale = np.ascontiguousarray(scale, dtype=np.float64)
+        else:
+            smin, sub_min, smax, scale = _NO_SCALE, _NO_SCALE, 1.0, _NO_SCALE
         los, his = _ranges(exclude)
-        slack = _ABS_SLACK * L * (bl.xx_max + self._qq_max) * smax
-        found_v, found_i = math.inf, -1
-        B = bl.B
-        frame_offsets = bl.offsets[:B]
-
-        self.evaluated = 0
-
-        def evaluate(ks: np.ndarray) -> None:
-            nonlocal found_v, found_i
-            self.evaluated += ks.shape[0]
-            D = bl.evaluate(ks, Q, qq, masked=skip_last)  # a full window: dataset starts, last frames masked
-            idx = ks[:, None] * B + frame_offsets
-            if L < bl.W:
-                bad = bl.posp[idx] < L - 1
-                if skip_last:
-                    bad |= bl.lastp[idx]
-                D[bad] = np.inf
-            if los.shape[0] > 1:
-                D[his[np.searchsorted(los, idx, side="right") - 1] > idx] = np.inf
-            if scale is not None:
-                D *= np.take(scale, idx, mode="clip")
-            v = float(D.min())
-            if not math.isfinite(v):
-                return
-            i = int(idx[D == v].min())
-            if v < found_v or (v == found_v and i < found_i):
-                found_v, found_i = v, i
-
-        nb = bl.nb
-        done = None
-        if not math.isfinite(limit):  # no bound to start from: the blocks with the smallest bounds first
-            k0 = min(8, nb)
-            first = np.argpartition(bound, k0 - 1)[:k0] if nb > k0 else np.arange(nb)
-            evaluate(first)
-            done = first
-        cut = min(limit, found_v) * (1.0 + _REL_SLACK) + slack
-        cand = np.flatnonzero(bound <= cut) if math.isfinite(cut) else np.arange(nb)
-        if done is not None and cand.size:
-            cand = cand[~np.isin(cand, done)]
-        cand = cand[np.argsort(bound[cand], kind="stable")]
-        at, size = 0, 8
-        while at < cand.shape[0]:
-            cut = min(limit, found_v) * (1.0 + _REL_SLACK) + slack
-            ks = cand[at:at + size]
-            ks = ks[bound[ks] <= cut]  # sorted: once the first is above the best, so is every later one
-            if ks.shape[0] == 0:
-                break
-            evaluate(ks)
-            at += size
-            size *= 2
-        if found_i < 0:
-            return None, math.inf
-        return found_i, found_v
+        counts = self._counts
+        counts[:] = 0
+        i, v = bl._kernels.best_frame(self._search._lb, smin, bl.Xp, Q, bl.W, bl.B, self.index.n, bl.posp,
+                                      bl.lastp, skip_last, scale, smax, los[1:], his[1:], float(limit),
+                                      _REL_SLACK, _ABS_SLACK, bl.xx_max, bl.sub_lo, bl.sub_hi, bl.b, sub_min,
+                                      counts)
+        self.evaluated, self.searched, self.summed = int(counts[0]), int(counts[1]), int(counts[2])
+        return (int(i), float(v)) if i >= 0 and math.isfinite(v) else (None, math.inf)
 
 
 class WindowedSearch:
@@ -493,7 +422,7 @@ class WindowedSearch:
             ("pruned" if n >= max(1, cfg.pruned_from) else "incremental")
         self._pruned: _Blocks | None = None
         if self.method == "pruned":
-            self._pruned = _Blocks(X, index, self.W, cfg.block)
+            self._pruned = _Blocks(X, index, self.W, cfg.block, cfg.fine)
             self._ring = np.zeros((self.W, self._pruned.nb))  # h_k of each live frame, by its live ring slot
             # LB_k is the ring summed afresh each tick (a bound must not drift), by groups of g slots: the group
             # of the new slot, then the group sums (W/g + g rows instead of W)
@@ -538,6 +467,13 @@ class WindowedSearch:
         if live is None:
             live = self.live_window()
         self._set_arrays(np.ascontiguousarray(X), index)
+        if self._pruned is not None and index.n:
+            # one tick of every compiled loop now, not in the first tick of play: on a new machine that
+            # compiles them (seconds, then cached on disk), later it loads them
+            self.reset_live()
+            costs = self.step(X[0], 0.0)
+            costs.best(np.ones(index.n), [(0, 1)], True, 1.0)
+            costs.at(index.n - 1)
         if live.ndim == 2 and live.shape[1:] == (X.shape[1],):
             self.set_live(live, now)
         else:
@@ -547,6 +483,7 @@ class WindowedSearch:
         """Forget the live window (start of play, a long gap in live data)."""
         f = self.n_features
         self._live = np.zeros((self.W, f))
+        self._live2 = np.zeros((2 * self.W, f))
         self._n_live = 0             # live frames seen, saturating at W
         self._head = 0               # ring slot the next live frame goes to
         self._D[:] = 0.0
@@ -576,6 +513,11 @@ class WindowedSearch:
         idx = (self._head - L + np.arange(L)) % self.W
         return self._live[idx].copy()
 
+    def _live_rows(self) -> np.ndarray:
+        """The live window as a view (L×F, oldest first), valid until the next live frame."""
+        end = self._head + self.W
+        return self._live2[end - self._n_live:end]
+
     @property
     def n_live(self) -> int:
         return self._n_live
@@ -589,6 +531,8 @@ class WindowedSearch:
         """Store ``q``; returns the frame that fell out of a full window (or None)."""
         old = self._live[self._head].copy() if self._n_live == self.W else None
         self._live[self._head] = q
+        self._live2[self._head] = q  # twice: the last L frames are always one slice (_live_rows)
+        self._live2[self._head + self.W] = q
         self._head = (self._head + 1) % self.W
         self._n_live = min(self._n_live + 1, self.W)
         return old
@@ -610,16 +554,13 @@ class WindowedSearch:
         slot = self._head
         self._push_live(q)
         self._tick += 1
-        self._ring[slot] = self._pruned.terms(q)
-        g = slot // self._group
-        np.sum(self._ring[g * self._group:(g + 1) * self._group], axis=0, out=self._gsum[g])
-        np.sum(self._gsum, axis=0, out=self._lb)
+        bl = self._pruned
+        bl._kernels.bound_step(*bl.bound_args, q, bl._g, self._ring, slot, self._group, self._gsum, self._lb)
         return PrunedCosts(self, self._tick)
 
     def _sum_ring(self) -> None:
         for g in range(self._gsum.shape[0]):
-            np.sum(self._ring[g * self._group:(g + 1) * self._group], axis=0, out=self._gsum[g])
-        np.sum(self._gsum, axis=0, out=self._lb)
+            self._pruned._kernels.ring_sum(self._ring, g * self._group, self._group, self._gsum, self._lb)
 
     def update(self, q: np.ndarray, now: float) -> np.ndarray:
         """Slide the live window by one tick with the normalised live frame ``q``; returns the cost vector
