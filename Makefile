@@ -13,6 +13,7 @@ $(BIN)/python:
 $(STAMP): $(BIN)/python pyproject.toml
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[test]'
+	$(BIN)/python -c "from services.matcher.search import warm_compiled; warm_compiled()"  # numba's loops, cached
 	touch $(STAMP)
 
 install: $(STAMP)

@@ -719,3 +719,12 @@ def naive_costs(X: np.ndarray, index: DataIndex, live: np.ndarray, window: int |
         acc[L - 1 + lo:L - 1 + lo + diff.shape[0]] = np.einsum("ijk,ijk->i", diff, diff)
     acc[index.pos < L - 1] = np.inf
     return acc
+
+
+def warm_compiled() -> None:
+    """Compile (or load from numba's cache) the pruned search's loops now: ``make install`` and the image run
+    it, so the first hour-long training set does not stall a matcher for the ~20 s a compile takes here."""
+    rng = np.random.default_rng(0)
+    index = DataIndex(["warm"], [300])
+    search = WindowedSearch(SearchConfig(window=4, method="pruned", block=16))
+    search.set_data(np.cumsum(rng.standard_normal((index.n, 3)), axis=0), index)  # runs every loop once
