@@ -101,8 +101,10 @@ def test_imitate_targets_each_frame_then_learns_it_and_record_learns_without_mov
     assert reply["max_error_m"] < 0.5 and targets.messages == []
     # record: the same letter learnt again without a target, merged into the movement it repeats
     set_mode(bus, followers, "record")
-    play(points, frames_of("e", duration=0.6, size=0.24))
-    wait_for(lambda: wait_status(bus, "imitate", "arm1")["recording"] > 20, 5, "recorded")
+    again = play(points, frames_of("e", duration=0.6, size=0.24))
+    # every frame in before the recording ends (a loaded machine delivers the last ones late: a cut path is a
+    # different movement)
+    wait_for(lambda: wait_status(bus, "imitate", "arm1")["recording"] == len(again), 5, "every frame recorded")
     set_mode(bus, followers, "idle")
     status = learnt(bus, 2)
     second = status["learnt"][1]
