@@ -29,6 +29,7 @@ from common.geometry import wrap_angle
 from common.config import check_fields, option
 from common.plugins import Registry, UnknownName
 
+from .confidence import Relation, TrainingData, blend_goals, self_match_costs, toward_typical, typical_relation
 from .search import DataIndex
 from .selection import PatchSelector, SelectionConfig
 
@@ -56,6 +57,13 @@ class MatcherAlgorithm:
         """The datasets changed (new global frame numbering); forget per-play state."""
         self.index = index
         self.reset()
+
+    training: TrainingData | None = None
+
+    def set_training(self, training: TrainingData | None) -> None:
+        """The training data behind the frame numbers of ``set_data`` (features, planar goals), for algorithms
+        that read more than the costs; None: not known. Call it after ``set_data``."""
+        self.training = training
 
     def reset(self) -> None:
         """A new play session starts (or the live window was lost)."""
@@ -129,31 +137,123 @@ class CrossfadeOutput:
 @dataclass
 class DancerConfig:
     selection: SelectionConfig = field(default_factory=SelectionConfig)  # sticky + blacklist + weights (001)
+    # Planar goals when the match is poor (docs/ALGORITHMS.md §4.3; ours, all off by default). They need the
+    # training data (``set_training``); without it the goal is the matched frame's, as with them off.
+    confidence: bool = False  # blend a poorly matched goal toward the style's typical relation to the person
+    confidence_from: float = option(3.0, gt=0)  # cost / self-match scale where the blend starts
+    confidence_full: float = option(30.0, gt=0)  # ... where the goal is the typical relation (log-linear between)
+    confidence_quantile: float = option(0.5, ge=0, le=1)  # the scale: this quantile of the leave-one-out costs
+    top_k: int = option(1, ge=1)  # blend the goals of the k best distinct matches (1: the chosen frame's alone)
+    top_k_ratio: float = option(1.5, ge=1)  # a match joins the blend at a cost up to this × the best one's
 
 
 @ALGORITHMS.register("dancer")
 class Dancer(MatcherAlgorithm):
-    """Puppet Dancer (seed 001): sticky patches, blacklist, reinforcement weights; output unfiltered."""
+    """Puppet Dancer (seed 001): sticky patches, blacklist, reinforcement weights; output unfiltered. Options
+    ``confidence`` and ``top_k`` change a planar goal (``rel``) when the match is poor; the texture (``delta``)
+    stays the chosen frame's."""
 
     Config = DancerConfig
 
     def __init__(self, config: DancerConfig | None = None, rng: np.random.Generator | int | None = None) -> None:
         super().__init__(config, rng)
+        check_fields(self.config, AlgorithmError, "algorithm option {!r}")
+        if self.config.confidence_full <= self.config.confidence_from:
+            raise AlgorithmError("algorithm option 'confidence_full': must be above confidence_from")
         self.selector = PatchSelector(self.config.selection)
+        self._typical: Relation | None = None
+        self._scale: float | None = None
+        self._goal: list[float] | None = None
+        self._alpha = 0.0
 
     def set_data(self, index: DataIndex) -> None:
         self.index = index
         self.selector.set_data(index)
+        if self.training is not None and self.training.index is not index:
+            self.set_training(None)  # another numbering: that training data is stale
         self.reset()
+
+    def set_training(self, training: TrainingData | None) -> None:
+        super().set_training(training)
+        cfg = self.config
+        self._typical = self._scale = None
+        if training is None or training.rel is None or training.index.n == 0:
+            return
+        if cfg.confidence or cfg.top_k > 1:
+            self._typical = typical_relation(training.rel)
+        if cfg.confidence:
+            # a neighbourhood of two windows: frames that close share the situation, not just overlap
+            own = self_match_costs(training, 2 * training.window)
+            if own.size:
+                self._scale = max(float(np.quantile(own, cfg.confidence_quantile)), 1e-12)
 
     def reset(self) -> None:
         self.selector.reset()
+        self._goal = None
 
     def choose(self, now: float, costs: np.ndarray, inv_weights: np.ndarray) -> int | None:
-        return self.selector.choose(now, costs, inv_weights)
+        i = self.selector.choose(now, costs, inv_weights)
+        self._goal = None
+        if i is not None and self._typical is not None:
+            self._goal = self._poor_match_goal(i, costs, inv_weights)
+        return i
+
+    def _poor_match_goal(self, i: int, costs: Any, inv_weights: np.ndarray) -> list[float] | None:
+        """The goal for frame ``i`` under ``confidence``/``top_k``, or None where it stays frame ``i``'s."""
+        cfg, rel = self.config, self.training.rel
+        goal = None
+        if cfg.top_k > 1:
+            goal = self._top_k_goal(i, np.asarray(costs), inv_weights)
+        self._alpha = 0.0
+        if cfg.confidence and self._scale is not None:
+            cost = costs.at(i) if hasattr(costs, "at") else float(np.asarray(costs)[i])
+            if math.isfinite(cost):
+                r = max(cost, 0.0) / self._scale
+                self._alpha = min(1.0, max(0.0, math.log(max(r, 1e-300) / cfg.confidence_from) /
+                                           math.log(cfg.confidence_full / cfg.confidence_from)))
+            if self._alpha > 0:
+                goal = toward_typical(goal if goal is not None else rel[i], self._typical, self._alpha)
+        return goal
+
+    def _top_k_goal(self, i: int, v: np.ndarray, inv_weights: np.ndarray) -> list[float] | None:
+        """The goal of ``i`` blended with up to ``top_k - 1`` other matches (each outside the regions of those
+        before it) whose effective cost is within ``top_k_ratio`` of the best, weights 1 / cost; None when no
+        other is that close (the chosen frame, a continuation, stays in even when sticky patches kept it)."""
+        cfg = self.config
+        eff = v * inv_weights if cfg.selection.use_weights and inv_weights is not None else np.array(v, dtype=float)
+        picked, vals = [i], [float(eff[i])]
+        region = self.selector.region
+        lo, hi = region(i)
+        eff[lo:hi] = np.inf
+        ref = vals[0]
+        for _ in range(cfg.top_k - 1):
+            j = int(np.argmin(eff))
+            c = float(eff[j])
+            ref = min(ref, c)
+            if not math.isfinite(c) or c > cfg.top_k_ratio * ref:
+                break
+            picked.append(j)
+            vals.append(c)
+            lo, hi = region(j)
+            eff[lo:hi] = np.inf
+        if len(picked) == 1:
+            return None
+        return blend_goals(self.training.rel[picked], 1.0 / (np.array(vals) + 1e-12))
+
+    def output(self, now: float, values: np.ndarray, angles: np.ndarray, jumped: bool) -> np.ndarray:
+        if self._goal is None or values.shape[0] != 6:
+            return values
+        out = np.array(values, dtype=np.float64)
+        out[:3] = self._goal
+        return out
 
     def status(self) -> dict:
-        return {"algorithm": self.name, "blacklist_entries": len(self.selector._black)}
+        out = {"algorithm": self.name, "blacklist_entries": len(self.selector._black)}
+        cfg = self.config
+        if cfg.confidence or cfg.top_k > 1:
+            out["poor_match"] = {"training": self._typical is not None, "scale": self._scale,
+                                 "alpha": round(self._alpha, 4)}
+        return out
 
 
 def _master_selection() -> SelectionConfig:
