@@ -26,11 +26,12 @@ import math
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Mapping
 
 import numpy as np
 
+from common import actions as acts
 from common import fidelity
 from services.devices.sim.diff_drive_body import DiffDriveBody, DiffDriveBodyConfig
 from services.kinematics.diff_drive import DiffDriveModel
@@ -39,7 +40,7 @@ from services.kinematics.profiles import BLENDS, DiffDriveProfile, ProfileError,
 from services.kinematics.pursuit import Pursuit
 from services.matcher.confidence import TrainingData, from_engine
 from services.matcher.engine import MatcherConfig, MatcherEngine
-from services.tracker.sim_demonstrator import Demonstrator
+from services.tracker.sim_demonstrator import STYLE_CUES, Demonstrator
 from services.tracker.sim_walker import WALKERS, WalkerConfig, make_walker, walker_config
 
 STYLES = ("polite", "stalker", "happy", "burglar")
@@ -49,34 +50,42 @@ ROBOT_START = (0.0, -1.5, 0.0)  # where the demo's simulated Create starts (sbd 
 PLAY_SEED_OFFSET = 1000         # the demo's unseen walk: seed + 1000
 GOAL_WALKS = 0.95               # share of single walks dancer must win (76 of 80); ours
 GOAL_SEEDS = 0.90               # share of seeds with all four styles closest to their own demonstration (18 of 20)
+ACTION_TOL_S = 1.0              # a generated action within this of the situation's recurrence is a hit (sbd demo's)
 
 
 @dataclass
 class Walk:
     leader: np.ndarray    # (N, 3) poses
     follower: np.ndarray  # (N, 3) poses
+    actions: list = field(default_factory=list)  # (tick, action): pressed (record) or sent to the robot (play)
 
 
 def record(style: str, seed: int, seconds: float, walker_cfg: WalkerConfig | None = None) -> Walk:
     """The scripted teacher acting out ``style`` beside the walker of ``seed`` (``walker_cfg``: its parameter
-    set, default ``WALKERS["default"]``)."""
+    set, default ``WALKERS["default"]``), pressing its style's actions at their situations (``STYLE_CUES``, as
+    the demo's teacher does)."""
     walker = make_walker(None, walker_cfg, seed=seed)
     teacher = Demonstrator(style, seed=seed)
+    cues = acts.CueDetector(STYLE_CUES[style])
     dt = 1.0 / RATE
-    lead, fol = [], []
-    for _ in range(int(round(seconds * RATE))):
+    lead, fol, pressed = [], [], []
+    for k in range(int(round(seconds * RATE))):
         lp = walker.step(dt)
         lead.append(lp)
         fol.append(teacher.step(dt, lp))
-    return Walk(np.asarray(lead, float), np.asarray(fol, float))
+        pressed += [(k, a) for a in cues.step((k + 1) * dt, lp[0], lp[1])]
+    return Walk(np.asarray(lead, float), np.asarray(fol, float), pressed)
 
 
 def train(walk: Walk, options: Mapping[str, Any] | None = None) -> MatcherEngine:
     """A matcher (no store) that has recorded ``walk``."""
     engine = MatcherEngine(MatcherConfig(features="planar", rate=RATE, **dict(options or {})))
     engine.start_recording(0.0)
+    pressed: dict[int, list[str]] = {}
+    for k, a in walk.actions:
+        pressed.setdefault(k, []).append(a)
     for k, (lp, fp) in enumerate(zip(walk.leader, walk.follower)):
-        engine.record_tick((k + 1) / RATE, tuple(lp), tuple(fp))
+        engine.record_tick((k + 1) / RATE, tuple(lp), tuple(fp), pressed.get(k, ()))
     engine.commit_recording()
     return engine
 
@@ -101,7 +110,7 @@ def play(engine: MatcherEngine | None, seed: int, seconds: float, algorithm: str
     dt = 1.0 / RATE
     t0 = 1000.0  # play starts well after the recording, as in the demo
     body.step(t0)
-    lead, fol = [], []
+    lead, fol, sent = [], [], []
     for k in range(int(round(seconds * RATE))):
         now = t0 + k * dt
         lp, rp = walker.step(dt), body.pose
@@ -111,10 +120,12 @@ def play(engine: MatcherEngine | None, seed: int, seconds: float, algorithm: str
             body.command(*pursuit.command(rp, lp, dt), now)
         elif (target := engine.play_tick(now, lp, rp)) is not None:
             body.command(*model.command(target, rp, lp, now), now)
+        if engine is not None:
+            sent += [(k, a) for a in engine.pop_actions()]
         body.step(now + dt)
     if engine is not None:
         engine.stop_play()
-    return Walk(np.asarray(lead, float), np.asarray(fol, float))
+    return Walk(np.asarray(lead, float), np.asarray(fol, float), sent)
 
 
 def signature(walk: Walk) -> fidelity.Signature:
@@ -123,6 +134,14 @@ def signature(walk: Walk) -> fidelity.Signature:
 
 def score(demo: Walk, gen: Walk) -> float:
     return fidelity.fidelity(signature(demo), signature(gen), mirror=True)
+
+
+def action_score(style: str, gen: Walk) -> dict:
+    """``common.actions.score`` of the actions a generation sent against where the style's situations occur on
+    its walk (its cues run on that person), within ``ACTION_TOL_S``: what ``sbd demo`` reports."""
+    t = (np.arange(len(gen.leader)) + 1) / RATE
+    expected = acts.cue_events(t, gen.leader[:, :2], STYLE_CUES[style])
+    return acts.score([(t[k], a) for k, a in gen.actions], expected, ACTION_TOL_S)
 
 
 def run_style(style: str, seed: int, record_s: float, play_s: float, options: Mapping[str, Any] | None = None,
@@ -186,17 +205,18 @@ def run_seed(settings: Settings, seed: int) -> dict[str, Any]:
     """Every style of one seed: fidelity per algorithm, and (with several styles) how many generations are
     closest to their own demonstration."""
     cfg = walker_config(settings.walker)
-    scores, demos, gens = {}, {}, {}
+    scores, demos, gens, actions = {}, {}, {}, {}
     for style in settings.styles:
         scores[style], demo, gen = run_style(style, seed, settings.record_s, settings.play_s, settings.options,
                                              profile=settings.profile, wheel_error=settings.wheel_error,
                                              walker_cfg=cfg)
         demos[style], gens[style] = signature(demo), signature(gen)
+        actions[style] = action_score(style, gen)
     own = None
     if len(settings.styles) > 1:
         conf = fidelity.confusion(gens, demos)
         own = sum(min(conf[g], key=conf[g].get) == g for g in settings.styles)
-    return {"seed": seed, "scores": scores, "own": own}
+    return {"seed": seed, "scores": scores, "own": own, "actions": actions}
 
 
 def _won(scores: Mapping[str, float]) -> bool:
@@ -226,7 +246,16 @@ def run_bench(settings: Settings, seeds: list[int], jobs: int = 1, progress: Any
             "seeds_4of4": sum(o == len(STYLES) for o in own) if all_styles else None,
             "mean": {s: {a: round(float(np.mean(v)), 4) for a, v in fid[s].items()} for s in settings.styles},
             "fidelity": {s: {a: [round(x, 4) for x in v] for a, v in fid[s].items()} for s in settings.styles},
-            "confusion_own": own if len(settings.styles) > 1 else None}
+            "confusion_own": own if len(settings.styles) > 1 else None,
+            "actions": _actions_total([r["actions"][s] for r in rows for s in settings.styles])}
+
+
+def _actions_total(walks: list[dict]) -> dict:
+    """dancer's action scores over many walks: hits, generated and expected summed; precision and recall of
+    the sums (None where nothing was generated or expected)."""
+    hits, gen, exp = (sum(w[k] for w in walks) for k in ("hits", "generated", "expected"))
+    return {"hits": hits, "generated": gen, "expected": exp, "precision": round(hits / gen, 4) if gen else None,
+            "recall": round(hits / exp, 4) if exp else None}
 
 
 def goals(result: Mapping[str, Any]) -> list[tuple[str, bool]]:
@@ -304,6 +333,9 @@ def main(argv: list[str]) -> int:
         print(f"  {style:<13}" + "".join(f"{row[a]:>16.3f}" for a in ALGORITHMS) + ("  dancer best" if _won(row) else ""))
     if result["confusion_own"] is not None:
         print(f"  confusion: {result['confusion_own']} of {len(styles)} per seed")
+    a = result["actions"]
+    print(f"  dancer's actions (±{ACTION_TOL_S:g} s of the situation): {a['hits']} hits of {a['generated']} sent, "
+          f"{a['expected']} due; precision {a['precision']}, recall {a['recall']}")
     checked = goals(result)
     for what, met in checked:
         print(f"  goal: {what}: {'ok' if met else 'FAIL'}")

@@ -6,8 +6,9 @@ import math
 
 import pytest
 
-from sbd.bench.style import goals, main, parse_seeds, play, record, run_style, score
+import numpy as np
 
+from sbd.bench.style import RATE, Walk, action_score, goals, main, parse_seeds, play, record, run_style, score
 
 
 def last_json(capsys) -> dict:
@@ -31,6 +32,8 @@ def test_the_bench_prints_its_table_goals_and_reproducible_figures(capsys):
     assert all(math.isfinite(v) and v > 0 for v in mean.values())
     # happy circles and wiggles: the matcher's generation is far closer to it than following at 1 m
     assert mean["dancer"] < mean["pursuit"] and mean["dancer"] < mean["random-patches"]
+    acts = first["actions"]  # dancer's discrete actions, scored as sbd demo scores them
+    assert acts["hits"] <= min(acts["generated"], acts["expected"]) and "dancer's actions" in text
     assert main(argv) == 0  # same seeds, same figures: nothing depends on wall time
     assert last_json(capsys) == first
 
@@ -96,3 +99,14 @@ def test_a_profile_file_is_used_and_a_bad_one_is_named(tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:
         main(["--profile", str(bad)])
     assert exc.value.code == 2 and "look_gain" in capsys.readouterr().err
+
+
+def test_actions_are_scored_against_the_situations_of_the_walk():
+    # the person stands 3 s, walks 3 s at 1 m/s, stands 3 s: burglar says "sad" when the person stops
+    speed = np.concatenate([np.zeros(120), np.ones(120), np.zeros(120)])
+    x = np.cumsum(speed) / RATE
+    leader = np.stack([x, np.zeros_like(x), np.zeros_like(x)], axis=1)
+    on_time = action_score("burglar", Walk(leader, leader, [(260, "sad")]))
+    assert on_time == {"precision": 1.0, "recall": 1.0, "hits": 1, "generated": 1, "expected": 1}
+    late = action_score("burglar", Walk(leader, leader, [(340, "sad"), (260, "happy")]))
+    assert late["hits"] == 0 and late["precision"] == 0.0 and late["recall"] == 0.0

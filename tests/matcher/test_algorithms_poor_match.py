@@ -9,8 +9,8 @@ import pytest
 from matcher_synth import RATE, follower_style, leader_walk, planar_demo
 from services.matcher import algorithms
 from services.matcher.algorithms import AlgorithmError
-from services.matcher.confidence import (Relation, TrainingData, blend_goals, from_engine, planar_rel, self_match_costs,
-                                         toward_typical, typical_relation, window_costs)
+from services.matcher.confidence import (Relation, TrainingData, blend_goals, from_engine, planar_rel,
+                                         self_match_costs, toward_typical, typical_relation, window_costs)
 from services.matcher.engine import MatcherConfig, MatcherEngine
 from services.matcher.search import DataIndex
 
