@@ -29,7 +29,7 @@ from common.geometry import wrap_angle
 from common.config import check_fields, option
 from common.plugins import Registry, UnknownName
 
-from .confidence import Relation, TrainingData, blend_goals, self_match_costs, toward_typical, typical_relation
+from .confidence import PARTS, Relation, TrainingData, blend_goals, self_match_costs, toward_typical, typical_relation
 from .search import DataIndex
 from .selection import PatchSelector, SelectionConfig
 
@@ -143,6 +143,7 @@ class DancerConfig:
     confidence_from: float = option(3.0, gt=0)  # cost / self-match scale where the blend starts
     confidence_full: float = option(30.0, gt=0)  # ... where the goal is the typical relation (log-linear between)
     confidence_quantile: float = option(0.5, ge=0, le=1)  # the scale: this quantile of the leave-one-out costs
+    confidence_parts: str = option("relation", choices=PARTS)  # moved: distance, bearing and look, or one of them
     top_k: int = option(1, ge=1)  # blend the goals of the k best distinct matches (1: the chosen frame's alone)
     top_k_ratio: float = option(1.5, ge=1)  # a match joins the blend at a cost up to this × the best one's
 
@@ -212,7 +213,8 @@ class Dancer(MatcherAlgorithm):
                 self._alpha = min(1.0, max(0.0, math.log(max(r, 1e-300) / cfg.confidence_from) /
                                            math.log(cfg.confidence_full / cfg.confidence_from)))
             if self._alpha > 0:
-                goal = toward_typical(goal if goal is not None else rel[i], self._typical, self._alpha)
+                goal = toward_typical(goal if goal is not None else rel[i], self._typical, self._alpha,
+                                      cfg.confidence_parts)
         return goal
 
     def _top_k_goal(self, i: int, v: np.ndarray, inv_weights: np.ndarray) -> list[float] | None:

@@ -141,14 +141,20 @@ def _from_polar(d: float, b: float, look: float) -> list[float]:
     return [x, y, float(wrap_angle(math.atan2(-y, -x) - look))]
 
 
-def toward_typical(rel: Sequence[float], typical: Relation, alpha: float) -> list[float]:
-    """``rel`` moved the share ``alpha`` (0..1) of the way toward ``typical`` in distance, bearing and look,
-    each angle keeping its side (its sign)."""
+PARTS = ("relation", "distance", "look")  # what ``toward_typical`` moves: all three, or one
+
+
+def toward_typical(rel: Sequence[float], typical: Relation, alpha: float, parts: str = "relation") -> list[float]:
+    """``rel`` moved the share ``alpha`` (0..1) of the way toward ``typical`` in distance, bearing and look
+    (``parts`` "relation"; "distance" or "look": that one alone), each angle keeping its side (its sign)."""
     d, b, look = (float(v) for v in _polar(np.asarray(rel, dtype=np.float64)))
-    d2 = d + alpha * (typical.distance - d)
-    b2 = b + alpha * float(wrap_angle(math.copysign(typical.bearing, b) - b))
-    l2 = look + alpha * float(wrap_angle(math.copysign(typical.look, look) - look))
-    return _from_polar(d2, b2, l2)
+    if parts in ("relation", "distance"):
+        d = d + alpha * (typical.distance - d)
+    if parts == "relation":
+        b = b + alpha * float(wrap_angle(math.copysign(typical.bearing, b) - b))
+    if parts in ("relation", "look"):
+        look = look + alpha * float(wrap_angle(math.copysign(typical.look, look) - look))
+    return _from_polar(d, b, look)
 
 
 def blend_goals(rels: np.ndarray, weights: np.ndarray) -> list[float]:

@@ -80,6 +80,11 @@ def test_toward_typical_keeps_the_side_and_reaches_the_relation():
     d, b, look = polar(toward_typical(rel, typical, 1.0))
     assert (d, b, look) == pytest.approx((2.0, -2.5, 0.2 * np.sign(polar(rel)[2])))
     d_half = polar(toward_typical(rel, typical, 0.5))[0]
+    look_only = polar(toward_typical(rel, typical, 1.0, "look"))
+    dist_only = polar(toward_typical(rel, typical, 1.0, "distance"))
+    assert look_only[:2] == pytest.approx(polar(rel)[:2])
+    assert look_only[2] == pytest.approx(0.2 * np.sign(polar(rel)[2]))
+    assert dist_only[0] == pytest.approx(2.0) and dist_only[1:] == pytest.approx(polar(rel)[1:])
     assert d_half == pytest.approx((math.hypot(0.5, -0.6) + 2.0) / 2)
     rels = planar_rel(leader_walk(300), follower_style(leader_walk(300)))
     t = typical_relation(rels)
