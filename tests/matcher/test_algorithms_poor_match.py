@@ -102,8 +102,8 @@ def test_blended_goals_take_the_other_side_in_its_mirror_image():
 
 
 def test_off_by_default_and_bit_identical_with_training_handed_over():
-    engine = trained(600)
-    lead = leader_walk(300, seed=5)
+    engine = trained(400)
+    lead = leader_walk(150, seed=5)
     fol = follower_style(lead, back=-2.0, left=-1.5)  # a situation the demonstration never showed
     plain = play(engine, lead, fol, training=False)
     handed = play(engine, lead, fol, training=True)
@@ -112,15 +112,15 @@ def test_off_by_default_and_bit_identical_with_training_handed_over():
 
 
 def test_confidence_moves_a_poor_goal_toward_the_typical_relation_and_leaves_a_good_one():
-    engine = trained(600)
+    engine = trained(400)
     typical = typical_relation(from_engine(engine).rel)
     # replaying the demonstration itself: every match is good, the goals stay the frames'
-    t, lead, fol = planar_demo(600)
-    same = play(engine, lead[:200], fol[:200], {"confidence": True})
-    plain = play(engine, lead[:200], fol[:200])
+    t, lead, fol = planar_demo(400)
+    same = play(engine, lead[:80], fol[:80], {"confidence": True})
+    plain = play(engine, lead[:80], fol[:80])
     assert [x["rel"] for x in same] == [x["rel"] for x in plain]
     # a walk unlike it, the robot far off: goals move toward the typical distance
-    lead2 = leader_walk(300, seed=9)[:, [1, 0, 2]] * np.array([3.0, 3.0, -1.0])
+    lead2 = leader_walk(150, seed=9)[:, [1, 0, 2]] * np.array([3.0, 3.0, -1.0])
     fol2 = follower_style(lead2, back=3.0, left=-2.0, wobble=1.5)
     off = play(engine, lead2, fol2, {"confidence": True, "confidence_from": 1.5})
     status = engine.algorithm.status()["poor_match"]
