@@ -9,6 +9,9 @@ close to, not equal to, the demo's; ``sbd demo --compare`` stays the reference.
 
 Baseline: the pursuit reference (follow at 1 m), scored on the same unseen walks.
 
+Actions: the teacher presses its style's actions at their situations (``STYLE_CUES``) while demonstrating, and
+dancer's are scored on the play walk as ``sbd demo`` scores them (``action_score``; ``actions`` in the JSON).
+
 Goals (``goals``; printed as ``goal: ... ok|FAIL`` lines, exit 1 when one is not met): ``dancer`` beats both
 references on at least 95% of the single walks (76 of 80 for seeds 11-30), and, with every style, all four
 generations are closest to their own demonstration on at least 90% of the seeds (18 of 20). Seeds 1-10 are the
