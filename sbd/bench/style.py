@@ -41,7 +41,6 @@ from services.kinematics.diff_drive import DiffDriveModel
 from sbd.bench.blend import BenchConfig, bench_profile
 from services.kinematics.profiles import BLENDS, DiffDriveProfile, ProfileError, load_diff_drive_profile
 from services.kinematics.pursuit import Pursuit
-from services.matcher.confidence import TrainingData, from_engine
 from services.matcher.engine import MatcherConfig, MatcherEngine
 from services.tracker.sim_demonstrator import STYLE_CUES, Demonstrator
 from services.tracker.sim_walker import WALKERS, WalkerConfig, make_walker, walker_config
@@ -95,11 +94,9 @@ def train(walk: Walk, options: Mapping[str, Any] | None = None) -> MatcherEngine
 
 def play(engine: MatcherEngine | None, seed: int, seconds: float, algorithm: str = "dancer",
          algorithm_options: Mapping[str, Any] | None = None, profile: DiffDriveProfile | None = None,
-         wheel_error: float = 0.0, walker_cfg: WalkerConfig | None = None,
-         training: TrainingData | None = None) -> Walk:
+         wheel_error: float = 0.0, walker_cfg: WalkerConfig | None = None) -> Walk:
     """The robot reacting to the walker of ``seed`` (``engine`` None: the pursuit reference). ``wheel_error``:
-    relative std of each wheel's fixed speed error and of its per-step noise (0: exact, like the demo's body).
-    ``training``: handed to the algorithm (``set_training``), for the options that read the training data."""
+    relative std of each wheel's fixed speed error and of its per-step noise (0: exact, like the demo's body)."""
     walker = make_walker(None, walker_cfg, seed=seed)
     profile = profile or load_diff_drive_profile("create")
     body = DiffDriveBody(DiffDriveBodyConfig(initial_pose=ROBOT_START, wheel_scale_std=wheel_error,
@@ -107,8 +104,6 @@ def play(engine: MatcherEngine | None, seed: int, seconds: float, algorithm: str
     model, pursuit = DiffDriveModel(profile), Pursuit(profile)
     if engine is not None:
         engine.swap(algorithm, algorithm_options)
-        if training is not None:
-            engine.algorithm.set_training(training)
         engine.start_play(0.0)
     dt = 1.0 / RATE
     t0 = 1000.0  # play starts well after the recording, as in the demo
@@ -155,12 +150,11 @@ def run_style(style: str, seed: int, record_s: float, play_s: float, options: Ma
     demo = record(style, seed, record_s, walker_cfg)
     demo_sig = signature(demo)
     engine = train(demo, options)
-    training = from_engine(engine)
     scores, dancer = {}, None
     for name in algorithms:
         own = (options or {}).get("algorithm_options") if name == "dancer" else None
         gen = play(None if name == "pursuit" else engine, seed + PLAY_SEED_OFFSET, play_s, name, own, profile,
-                   wheel_error, walker_cfg, training)
+                   wheel_error, walker_cfg)
         scores[name] = fidelity.fidelity(demo_sig, signature(gen), mirror=True)
         if name == "dancer":
             dancer = gen

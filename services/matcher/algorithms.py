@@ -60,6 +60,11 @@ class MatcherAlgorithm:
 
     training: TrainingData | None = None
 
+    @property
+    def wants_training(self) -> bool:
+        """Whether ``set_training`` should be given the training data (the engine builds it only then)."""
+        return False
+
     def set_training(self, training: TrainingData | None) -> None:
         """The training data behind the frame numbers of ``set_data`` (features, planar goals), for algorithms
         that read more than the costs; None: not known. Call it after ``set_data``."""
@@ -173,6 +178,10 @@ class Dancer(MatcherAlgorithm):
         if self.training is not None and self.training.index is not index:
             self.set_training(None)  # another numbering: that training data is stale
         self.reset()
+
+    @property
+    def wants_training(self) -> bool:
+        return bool(self.config.confidence or self.config.top_k > 1)
 
     def set_training(self, training: TrainingData | None) -> None:
         super().set_training(training)

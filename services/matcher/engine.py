@@ -205,7 +205,7 @@ class MatcherEngine:
             self._raw_live = deque(maxlen=self.W)
         self.search.set_data(X, self.index, live=live)
         self.reinforcement.set_data(self.index, {d.name: d.weights for d in dss if d.weights is not None})
-        self.algorithm.set_data(self.index)
+        self._hand_data(self.algorithm)
         self._prev = None
         ex = getattr(self, "_extractor", None)  # kept across data changes: its velocities stay continuous
         if ex is None or (cfg.features == "joints" and self.leader_names is not None and
@@ -453,10 +453,19 @@ class MatcherEngine:
         return names
 
     # -- algorithms -------------------------------------------------------------------------------------------
+    def _hand_data(self, algorithm: algorithms.MatcherAlgorithm) -> None:
+        """The new frame numbering, and the training data itself to an algorithm whose options read it (built
+        only then: it is a copy of every feature)."""
+        algorithm.set_data(self.index)
+        if algorithm.wants_training:
+            from .confidence import from_engine
+
+            algorithm.set_training(from_engine(self))
+
     def swap(self, name: str, options: Mapping[str, Any] | None = None) -> None:
         """Change algorithm between two ticks; datasets, live window, costs and weights are kept."""
         new = algorithms.create(name, options, self.config.seed)
-        new.set_data(self.index)
+        self._hand_data(new)
         self.algorithm = new
         self.config.algorithm = name
         self.config.algorithm_options = dict(options or {})

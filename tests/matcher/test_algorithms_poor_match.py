@@ -111,6 +111,17 @@ def test_off_by_default_and_bit_identical_with_training_handed_over():
     assert "poor_match" not in engine.algorithm.status()
 
 
+def test_the_engine_hands_the_training_data_over_only_to_options_that_read_it():
+    engine = trained(400)
+    engine.swap("dancer", {"confidence": True})
+    assert engine.algorithm.training is not None and engine.algorithm.training.X.shape[0] == engine.index.n
+    assert engine.algorithm.status()["poor_match"]["training"] is True
+    engine.swap("dancer", {"top_k": 3})
+    assert engine.algorithm.training is not None
+    engine.swap("dancer")
+    assert getattr(engine.algorithm, "training", None) is None   # off: no copy of every feature is made
+
+
 def test_confidence_moves_a_poor_goal_toward_the_typical_relation_and_leaves_a_good_one():
     engine = trained(400)
     typical = typical_relation(from_engine(engine).rel)
