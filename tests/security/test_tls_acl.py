@@ -142,7 +142,9 @@ def test_only_the_kinematics_puts_cmd_and_only_the_device_receives_it(lab):
     kinematics.session.put(kinematics.keys.cmd("robot1"), encode({"t": 4.0, "kind": "stop"}))
     at_device.wait(2, where=lambda m: m["t"] in (3.0, 4.0))
     assert sorted(m["t"] for m in at_device.messages) == [3.0, 4.0]
-    # the tracker's subscription to cmd/* is denied: it holds only its own forgeries, delivered locally
+    # the tracker's subscription to cmd/* is denied: it holds only its own forgeries, delivered locally (on
+    # Zenoh's thread: awaited, a loaded machine delivers them after the device's)
+    at_tracker.wait(2)
     assert sorted(m["t"] for m in at_tracker.messages) == [1.0, 2.0]
 
 
