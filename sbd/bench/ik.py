@@ -39,6 +39,17 @@ MAX_RMSE_M, MAX_P99_MS, MIN_RTF = 0.002, 0.5, 5.0
 REFERENCE_TOL_M = 1e-9
 
 
+def drive_arm(model: ArmModel, sim: BodySim, goal: dict, dt: float) -> float:
+    """One kinematics tick: the arm model's command toward ``goal`` from the simulated arm's joints, obeyed as the
+    sim-arm obeys ``cmd`` joints. Returns the solve's CPU seconds (``time.thread_time``: a loaded machine's waits
+    for a core left out)."""
+    c0 = time.thread_time()
+    cmd = model.command(goal, sim.positions(), dt)
+    solve = time.thread_time() - c0
+    sim.command(dict(zip(cmd.name, cmd.position)), dict(zip(cmd.name, cmd.velocity)))
+    return solve
+
+
 def _polygon(corners: np.ndarray) -> Callable[[float], np.ndarray]:
     """A closed polygon through ``corners`` (k × 2), by arc length s in 0..1."""
     edges = np.roll(corners, -1, axis=0) - corners

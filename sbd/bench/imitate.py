@@ -40,6 +40,7 @@ from common.timing import percentiles_ms
 from services.devices.sim.mujoco_sim import BodySim
 from services.kinematics.arm import ArmModel, ArmProfile
 from services.kinematics.imitation.correspondence import Correspondence, CorrespondenceConfig
+from sbd.bench.ik import drive_arm
 from services.kinematics.imitation.learning import oversmoothed
 from services.kinematics.imitation.rehearse import RATE_HZ, path_distance, rehearse
 from services.motions.library import DEFAULT_FEATURES, FEATURES, Library
@@ -94,10 +95,7 @@ def imitate(chain: Chain, demo: bs.Demonstration, seed: int, noise_px: float = 0
     for t, image, truth in bs.frames(demo, chain.camera, FPS, seed, noise_px, hidden):
         while next_tick <= t + 1e-12:  # the kinematics' ticks before this frame
             if goal is not None:
-                c0 = time.thread_time()
-                cmd = model.command(goal, sim.positions(), dt)
-                solve = time.thread_time() - c0
-                sim.command(dict(zip(cmd.name, cmd.position)), dict(zip(cmd.name, cmd.velocity)))
+                solve = drive_arm(model, sim, goal, dt)
                 # the frames this tick's command answers: those processed by now (a frame whose processing ends
                 # after this tick is answered by the next one)
                 for ft, cs in [f for f in pending if f[0] + f[1] <= next_tick]:

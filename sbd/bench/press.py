@@ -62,7 +62,7 @@ from services.tracker.hand_detect import DepthModel, MarkerSettings, Pinhole
 from services.tracker import hand_synthetic as hs
 from services.tracker.synthetic import floor_image
 from services.ui_buttons.machine import MachineConfig, SetMode, TeachingMachine
-from sbd.bench.ik import RATE_HZ, SPEED_M_S, _arm_at_start, shapes
+from sbd.bench.ik import RATE_HZ, SPEED_M_S, _arm_at_start, drive_arm, shapes
 
 FPS = 30.0
 SIZE = (640, 480)
@@ -239,10 +239,7 @@ def trace(chain: Chain, shape: Callable[[float], np.ndarray], perimeter: float, 
         t = k * dt_frame
         while next_tick <= t + 1e-9:                      # the kinematics' (and the arm's) ticks before this frame
             if goal is not None:
-                c0 = time.thread_time()
-                cmd = model.command(goal, sim.positions(), dt_tick)
-                solve = time.thread_time() - c0
-                sim.command(dict(zip(cmd.name, cmd.position)), dict(zip(cmd.name, cmd.velocity)))
+                solve = drive_arm(model, sim, goal, dt_tick)
                 for ft, cs in [f for f in pending if f[0] + f[1] <= next_tick]:
                     latency.append(next_tick - ft + solve)
                 pending = [f for f in pending if f[0] + f[1] > next_tick]
