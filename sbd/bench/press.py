@@ -356,7 +356,7 @@ def speech_recognition(a: argparse.Namespace) -> dict | None:
     voices = tuple(a.speech_voices.split(","))
     speeds = tuple(float(s) for s in a.speech_speeds.split(","))
     words = set(a.speech_words.split(",")) if a.speech_words else None
-    sentences = sb.NON_COMMANDS[:a.speech_sentences]
+    sentences = sb.HELD_OUT_SENTENCES[:a.speech_sentences]  # held out (sbd.bench.speech.SPLITS), as speed 1 is
     r = sb.run(Path(a.cache), SNR_DB, a.seed, SpeechConfig(), words, sentences, voices, speeds)
     return {k: r[k] for k in ("accuracy", "phrases", "right", "false_commands", "false_per_min",
                               "non_command_minutes", "per_voice", "wrong", "false", "recognise_s")} \
@@ -482,7 +482,7 @@ def parser(prog: str = "sbd bench press") -> argparse.ArgumentParser:
                                                        "`sbd bench speech --json` output instead of running them")
     p.add_argument("--speech-voices", default="slt,kal", help="voices of the speech figures (slt,kal)")
     p.add_argument("--speech-speeds", default="1.0", help="speeds of the speech figures (1.0; sbd bench speech: "
-                                                          "0.8,1,1.25)")
+                                                          "0.9,1,1.1)")
     p.add_argument("--speech-words", default="", help="only these command words (default: all 25)")
     p.add_argument("--speech-sentences", type=int, default=20, help="how many of the 20 non-command sentences")
     p.add_argument("--fps", type=float, default=FPS, help="the webcam's frame rate (default 30)")

@@ -1,13 +1,16 @@
-"""``sbd bench speech [--json] [--snr 20] [--cache DIR]``: spoken-command recognition against its goals
-(docs/COMMANDS.md §4).
+"""``sbd bench speech [--json] [--split test|tune] [--snr 20] [--cache DIR]``: spoken-command recognition
+against its goals (docs/COMMANDS.md §4).
 
 Every phrase of the vocabulary (25: "hey record" … "stop") is said by Debian's two Festival voices (``slt``, an
-HTS voice, and ``kal``, a diphone voice) at three speeds (0.8, 1, 1.25), white noise mixed in at ``--snr`` dB,
-and streamed through the real recogniser (endpointer, grammar, rejection): accuracy is the share heard as
-exactly their own command. Non-command speech (sentences, some with vocabulary words and "hey" in them) by the
-same voices and speeds gives the false commands per minute of speech. Goals: accuracy ≥ 95 %, ≤ 0.5 false
-commands per minute; a missed goal prints FAIL and exits 1. Needs Festival and the two voices (apt:
-festival festvox-us-slt-hts festvox-kallpc16k); the WAVs are cached in ``--cache``.
+HTS voice, and ``kal``, a diphone voice), white noise mixed in at ``--snr`` dB, and streamed through the real
+recogniser (endpointer, grammar, rejection): accuracy is the share heard as exactly their own command.
+Non-command speech (sentences, some with vocabulary words and "hey" in them) by the same voices and speeds gives
+the false commands per minute of speech. Two splits (``SPLITS``), so that the figures reported are not measured
+on what the recogniser's thresholds were chosen on: ``tune`` (speeds 0.8 and 1.25, noise seed 1, the sentences
+``NON_COMMANDS``) is where they were chosen; ``test`` (the default: speeds 0.9, 1 and 1.1, noise seed 2, the
+other sentences ``HELD_OUT_SENTENCES``) is held out. Goals: accuracy ≥ 95 %, ≤ 0.5 false commands per minute;
+a missed goal prints FAIL and exits 1. Needs Festival and the two voices (apt: festival festvox-us-slt-hts
+festvox-kallpc16k); the WAVs are cached in ``--cache``.
 """
 from __future__ import annotations
 
@@ -25,7 +28,6 @@ from services.ui_buttons.words import phrases
 
 GOALS = {"accuracy": 0.95, "false_per_min": 0.5}
 VOICES = ("slt", "kal")
-SPEEDS = (0.8, 1.0, 1.25)
 #: Speech that is not a command: everyday sentences, vocabulary words without the wake word, "hey" without a
 #: command word after it. None says "stop" alone: a bare stop is a command by design (PRESS).
 NON_COMMANDS = (
@@ -38,9 +40,27 @@ NON_COMMANDS = (
     "let me edit that document later", "good morning everybody", "the meeting starts at ten o clock",
     "hey what time is it", "could you pass the salt please", "she read the book in one day",
 )
+#: Held-out non-command speech, of the same kinds, never looked at while the thresholds were chosen.
+HELD_OUT_SENTENCES = (
+    "I will record the lecture tomorrow morning", "the children play football after school",
+    "we need to move the table upstairs", "please wait for me by the shop", "hey can you help me with this",
+    "hey that looks great", "the picture is smaller than I thought", "go up the stairs and turn right",
+    "the next train leaves at noon", "he wants to save some money", "the box is bigger than the door",
+    "turn the music down a little", "she came back from her holiday", "hey are you coming tonight",
+    "the cat likes to roll in the grass", "could you undo this knot for me", "my old computer is slower",
+    "we read the previous chapter together", "hey look at this", "the pitch was wet after the rain",
+)
+#: Where the thresholds were chosen (``tune``) and what is reported (``test``, held out): speeds, the noise's
+#: seed and the non-command sentences. The 25 command phrases and the two voices are the same in both (they are
+#: the vocabulary and all the voices there are).
+SPLITS = {
+    "tune": {"speeds": (0.8, 1.25), "seed": 1, "sentences": NON_COMMANDS},
+    "test": {"speeds": (0.9, 1.0, 1.1), "seed": 2, "sentences": HELD_OUT_SENTENCES},
+}
 
 
-def corpus(cache: Path, voices=VOICES, speeds=SPEEDS, words=None, sentences=NON_COMMANDS):
+def corpus(cache: Path, voices=VOICES, speeds=SPLITS["test"]["speeds"], words=None,
+           sentences=HELD_OUT_SENTENCES):
     """``(positives, negatives)``: ``[(path, voice, speed, word)]`` and ``[(path, voice, speed, text)]``."""
     pos_items = [(text, v, s, word) for v in voices for s in speeds for text, word in phrases()
                  if words is None or word in words or text.split()[-1] in words]
@@ -55,8 +75,8 @@ def heard_in(rec: Recogniser, pcm: np.ndarray):
     return list(rec.stream(pcm[i:i + 4096] for i in range(0, len(pcm), 4096)))
 
 
-def run(cache: Path, snr: float, seed: int, config: SpeechConfig, words=None, sentences=NON_COMMANDS,
-        voices=VOICES, speeds=SPEEDS) -> dict:
+def run(cache: Path, snr: float, seed: int, config: SpeechConfig, words=None, sentences=HELD_OUT_SENTENCES,
+        voices=VOICES, speeds=SPLITS["test"]["speeds"]) -> dict:
     t0 = time.monotonic()
     pos, neg = corpus(cache, voices, speeds, words, sentences)
     t_synth = time.monotonic() - t0
@@ -98,7 +118,9 @@ def main(argv: list[str]) -> int:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--snr", type=float, default=20.0, help="dB of speech over the white noise (default 20)")
-    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--split", choices=tuple(SPLITS), default="test",
+                        help="test (default: held out) or tune (where the thresholds were chosen)")
+    parser.add_argument("--seed", type=int, help="the noise's seed (default: the split's)")
     parser.add_argument("--cache", default="out/speech-cache", help="where the synthesised WAVs are kept")
     parser.add_argument("--min-llr", type=float, default=SpeechConfig().min_llr)
     parser.add_argument("--min-cover", type=float, default=SpeechConfig().min_cover)
@@ -108,7 +130,10 @@ def main(argv: list[str]) -> int:
         print("sbd bench speech: needs festival, festvox-us-slt-hts and festvox-kallpc16k (apt)", file=sys.stderr)
         return 2
     config = SpeechConfig(min_llr=args.min_llr, min_cover=args.min_cover, max_phone_ratio=args.max_phone_ratio)
-    r = run(Path(args.cache), args.snr, args.seed, config)
+    split = SPLITS[args.split]
+    seed = split["seed"] if args.seed is None else args.seed
+    r = run(Path(args.cache), args.snr, seed, config, sentences=split["sentences"], speeds=split["speeds"])
+    r |= {"split": args.split, "seed": seed, "speeds": list(split["speeds"])}
     failed = [k for k, goal in GOALS.items() if (r[k] < goal if k == "accuracy" else r[k] > goal)]
     if args.json:
         print(json.dumps({**r, "goals": GOALS, "failed": failed}))

@@ -375,6 +375,7 @@ class SignRecogniser:
         self.quiet_until = -math.inf
         self.last_look = -math.inf
         self.fired_static: str | None = None  # the static sign that fired and is maybe still held
+        self.last_frame: float | None = None  # the time of the latest frame (in a refractory time or not)
         self.counts = {"frames": 0, "looks": 0, "commands": 0, "no_sign": 0}
         self.last: Match | None = None
 
@@ -383,14 +384,16 @@ class SignRecogniser:
         taught while a sign is being made do not lose it)."""
         new = SignRecogniser(classifier, self.config)
         new.frames, new.quiet_until, new.fired_static = deque(self.frames), self.quiet_until, self.fired_static
-        new.last_look, new.counts = self.last_look, dict(self.counts)
+        new.last_look, new.counts, new.last_frame = self.last_look, dict(self.counts), self.last_frame
         return new
 
     def add(self, t: float, frame: dict) -> None:
+        last, self.last_frame = self.last_frame, t  # every frame, also those of the refractory time
+        if last is not None and (t <= last or t - last > self.config.stale):
+            self.frames.clear()  # time went back or the hand was lost: a new window
+            self.fired_static = None  # a hand that was lost has left the shape that fired: it may fire again
         if t < self.quiet_until:  # the rest of a sign that fired is no new sign: the window starts after it
             return
-        if self.frames and (t <= self.frames[-1][0] or t - self.frames[-1][0] > self.config.stale):
-            self.frames.clear()  # time went back or the hand was lost: a new window
         shape = shape_features(frame["landmarks"]) if "landmarks" in frame else None
         self.frames.append((t, np.asarray(frame["position"], dtype=np.float64),
                             CLOSED_WEIGHT if frame["closed"] else 0.0, shape))

@@ -56,11 +56,12 @@ class SpeechConfig:
     # grammar path vs free phones, per frame of the command's words, in thousands of the decoder's log units;
     # commands -9 … -50, sentences forced into a phrase mostly below -45 (sbd bench speech, docs/COMMANDS.md §4)
     min_llr: float = option(-46.0, lt=0)
-    min_cover: float = option(0.6, ge=0)  # the command's words / the utterance's speech frames (measured, §4)
+    min_cover: float = option(0.7, ge=0)  # the command's words / the utterance's speech frames (the tune split, §4)
     max_phone_ratio: float = option(2.05, gt=0)  # phones the free loop finds over the phrase / its own (§4)
     max_utterance_s: float = option(3.0, gt=0)  # longer speech is not a command (ours: a command is ~1 s)
     pad_s: float = option(0.25, ge=0)  # audio kept around each utterance the endpointer found (ours)
-    vad_mode: int = option(2, ge=0, le=3)  # the endpointer's aggressiveness, 0-3 (ours)
+    vad_mode: int = option(1, ge=0, le=3)  # the endpointer's aggressiveness, 0-3: 2 missed 2 in 100 fast short
+    #                                        phrases in noise, 1 none (the tune split, docs/COMMANDS.md §4)
     vad_window_s: float = option(0.3, gt=0)  # the endpointer's decision window (PocketSphinx's default)
     confidence_scale: float = option(4.0, gt=0)  # llr distance that takes the confidence from 0.5 to ~0.73 (ours)
 
@@ -147,7 +148,8 @@ class Recogniser:
         found = sum(1 for w, a, b, _ in phone_segs if w != _PHONE_SILENCE and not w.startswith(_FILLERS)
                     and a <= last and b >= first)
         phone_ratio = found / max(1, sum(self._phones.get(w[0], 1) for w in words))
-        confidence = 1.0 / (1.0 + math.exp(-(llr - c.min_llr) / c.confidence_scale))
+        # clamped: a decoder score of 'no path' makes llr huge and negative (math.exp would overflow)
+        confidence = 1.0 / (1.0 + math.exp(min(50.0, -(llr - c.min_llr) / c.confidence_scale)))
         seen = (llr, cover, confidence, phone_ratio)
         if llr < c.min_llr:
             return self._reject(text, start_s, end_s, f"unlike the phrase (llr {llr:.1f} < {c.min_llr:g})", *seen)

@@ -92,6 +92,20 @@ def test_a_held_shape_fires_once_until_it_is_left():
     assert heard == ["stop", "up", "stop"]
 
 
+def test_the_same_shape_fires_again_after_the_hand_was_lost():
+    rng = np.random.default_rng(12)
+    rec = SignRecogniser(SignClassifier(taught(rng)))
+    heard, t = [], 0.0
+    for _ in range(3):  # "stop", the hand out of view for 2 s, "stop" again: each is a command
+        ex = example("stop", rng)
+        for ti, f in zip(ex.t, ex.frames):
+            rec.add(t + ti, f)
+            if (m := rec.step(t + ti)) is not None:
+                heard.append(m.word)
+        t += ex.t[-1] + 2.0
+    assert heard == ["stop"] * 3, rec.counts
+
+
 def test_the_file_is_per_user_and_survives_a_torn_write(tmp_path):
     rng = np.random.default_rng(5)
     ana, bob = SignBook(tmp_path / "ana"), SignBook(tmp_path / "bob")
