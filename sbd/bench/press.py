@@ -22,10 +22,11 @@ stopped. Figures:
   (the rest of the utterance, the endpointer's decision, the decoding's CPU time; a phrase heard wrong is said
   again);
 - recognition: speech (``sbd bench speech``'s corpus run through ``sbd.bench.speech.run``: by default its 25
-  phrases and 20 sentences by both voices at speed 1, a third of that bench; ``--speech-from FILE`` takes a
-  saved ``sbd bench speech --json`` instead) and signs (the simulated signer of hand_synthetic: 3 taught
-  examples per word, 6 held out per word; random movement streamed through the live recogniser for the false
-  signs); ``false_per_min`` is the two sources' sum: both listen at once;
+  phrases and its 20 held-out sentences by both voices at speed 1, part of its held-out ``test`` split;
+  ``--speech-from FILE`` takes a saved ``sbd bench speech --json`` instead) and signs (the simulated signer of
+  hand_synthetic: 3 taught examples per word, 6 held out per word streamed through the live recogniser; random
+  movement streamed through it for the false signs); ``false_per_min`` is the two sources' sum: both listen at
+  once;
 - hand→effector latency: from a frame's capture to the kinematics' tick whose command carries its target (the
   frame's processing — detection, mapping — and the solve as thread CPU time, plus the wait for the 40 Hz
   tick on the simulated clock), as ``sbd bench imitation`` counts it.
@@ -313,9 +314,10 @@ def trace(chain: Chain, shape: Callable[[float], np.ndarray], perimeter: float, 
 # -- recognition ---------------------------------------------------------------------------------------------
 
 def sign_recognition(seed: int, per_word: int = 3, held_out: int = 6, noise_min: float = 2.0) -> dict:
-    """The sign recogniser on the simulated signer: held-out examples right (of every taught word), and the
-    signs the live recogniser finds in ``noise_min`` minutes of random movement (10 s stretches, the hand lost
-    0.5 s between, so each starts afresh)."""
+    """The sign recogniser on the simulated signer: held-out examples (of every taught word) right through the live
+    recogniser (``accuracy``; the nearest-neighbour classifier alone: ``classifier_accuracy``), and the signs the
+    live recogniser finds in ``noise_min`` minutes of random movement (10 s stretches, the hand lost 0.5 s
+    between, so each starts afresh)."""
     from services.ui_buttons.signs import Example, SignClassifier, SignRecogniser
 
     rng = np.random.default_rng(seed)
@@ -328,6 +330,19 @@ def sign_recognition(seed: int, per_word: int = 3, held_out: int = 6, noise_min:
     classifier = SignClassifier([example(w) for w in words for _ in range(per_word)])
     held = [(w, classifier.classify_example(example(w)).word) for w in words for _ in range(held_out)]
     rec = SignRecogniser(classifier)
+    # the held-out signs again, made live: each streamed through the recogniser (its hold, windows and refractory
+    # time), the hand out of view for 2 s between; right if it gives exactly its word
+    live, t = [], 0.0
+    for w in words:
+        for _ in range(held_out):
+            ex, got = example(w), []
+            for ti, f in zip(ex.t, ex.frames):
+                rec.add(t + ti, f)
+                if (m := rec.step(t + ti)) is not None:
+                    got.append(m.word)
+            live.append((w, got))
+            t += ex.t[-1] + 2.0
+    rec = SignRecogniser(classifier)
     false, t = [], 0.0
     while t < noise_min * 60.0:
         for ti, f in zip(*hs.wander(min(10.0, noise_min * 60.0 - t), rng, t)):
@@ -335,8 +350,11 @@ def sign_recognition(seed: int, per_word: int = 3, held_out: int = 6, noise_min:
             if (m := rec.step(ti)) is not None:
                 false.append(m.word)
         t += 10.5
-    return {"accuracy": sum(w == got for w, got in held) / len(held), "held_out": len(held),
-            "right": sum(w == got for w, got in held), "wrong": [[w, g] for w, g in held if w != g],
+    live_right = sum(got == [w] for w, got in live)
+    return {"accuracy": live_right / len(live), "held_out": len(live), "right": live_right,
+            "wrong": [[w, got] for w, got in live if got != [w]],
+            "classifier_accuracy": sum(w == got for w, got in held) / len(held),
+            "classifier_wrong": [[w, g] for w, g in held if w != g],
             "false_commands": len(false), "false": false, "noise_minutes": noise_min,
             "false_per_min": len(false) / noise_min, "taught_per_word": per_word, "words": words}
 
@@ -459,8 +477,8 @@ def format_report(r: dict) -> str:
     else:
         lines.append(f"  speech: {s['right']}/{s['phrases']} = {s['accuracy'] * 100:.1f} % heard right, "
                      f"{s['false_commands']} false in {s['non_command_minutes']:.2f} min = {s['false_per_min']:.2f}"
-                     f" / min ({s['source']}; thresholds chosen on this corpus: in-sample)")
-    lines.append(f"  signs: {g['right']}/{g['held_out']} = {g['accuracy'] * 100:.1f} % held-out examples right "
+                     f" / min ({s['source']}; thresholds chosen on sbd bench speech's tune split)")
+    lines.append(f"  signs: {g['right']}/{g['held_out']} = {g['accuracy'] * 100:.1f} % held-out signs right live "
                  f"({g['taught_per_word']} taught per word), {g['false_commands']} false in {g['noise_minutes']:g} "
                  f"min of random movement = {g['false_per_min']:.2f} / min")
     lines.append(f"  latency hand -> effector command: p50 {r['latency_ms']['p50']:.1f} ms  p99 "

@@ -343,7 +343,10 @@ class RecogniserConfig:
     every: float = 0.1         # s between two looks at the window (our choice)
     refractory: float = 1.0    # s after a command before the next (our choice)
     stale: float = 0.3         # s without a hand: the window starts again
-    hold: float = 0.4          # s a static shape is held to count (our choice)
+    # s a static shape is held to count: on the simulated signer (seeds 10-13, sbd bench press's sign figures,
+    # docs/COMMANDS.md §5) 0.4 s took 9 shapes of 16 min of random movement for a sign, 0.6 s 4, 0.8 s 1, while the
+    # live recogniser still got 212 of 216 held-out signs (its shapes are held 0.8-1.2 s)
+    hold: float = 0.8
     still: float = 0.02        # m: a held shape moves less than this from its mean (else it is a moving sign)
     span_step: float = 1.15    # windows tried: spans from 0.8 × the shortest example to 1.25 × the longest,
     #                            each this factor longer than the last (our choice)

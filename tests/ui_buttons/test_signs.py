@@ -96,13 +96,15 @@ def test_the_same_shape_fires_again_after_the_hand_was_lost():
     rng = np.random.default_rng(12)
     rec = SignRecogniser(SignClassifier(taught(rng)))
     heard, t = [], 0.0
-    for _ in range(3):  # "stop", the hand out of view for 2 s, "stop" again: each is a command
-        ex = example("stop", rng)
-        for ti, f in zip(ex.t, ex.frames):
-            rec.add(t + ti, f)
-            if (m := rec.step(t + ti)) is not None:
+    n = int(1.0 * FPS)
+    for _ in range(3):  # "stop" held 1 s, the hand out of view for 2 s, "stop" again: each is a command
+        held = frames_of(np.array([0, 0, -0.6]) + rng.normal(0, 0.003, (n, 3)), np.tile(SHAPES["stop"], (n, 1)),
+                         False, rng)
+        for k, f in enumerate(held):
+            rec.add(t + k / FPS, f)
+            if (m := rec.step(t + k / FPS)) is not None:
                 heard.append(m.word)
-        t += ex.t[-1] + 2.0
+        t += n / FPS + 2.0
     assert heard == ["stop"] * 3, rec.counts
 
 
