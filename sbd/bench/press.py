@@ -331,17 +331,19 @@ def sign_recognition(seed: int, per_word: int = 3, held_out: int = 6, noise_min:
     held = [(w, classifier.classify_example(example(w)).word) for w in words for _ in range(held_out)]
     rec = SignRecogniser(classifier)
     # the held-out signs again, made live: each streamed through the recogniser (its hold, windows and refractory
-    # time), the hand out of view for 2 s between; right if it gives exactly its word
+    # time), the hand resting where the sign ended for 0.3 s (the recogniser looks every 0.1 s: a sign's last
+    # frame need not be a look), then out of view for 2 s; right if it gives exactly its word
     live, t = [], 0.0
     for w in words:
         for _ in range(held_out):
             ex, got = example(w), []
-            for ti, f in zip(ex.t, ex.frames):
+            rest = [ex.t[-1] + k / hs.SIGNER_FPS for k in range(1, int(0.3 * hs.SIGNER_FPS) + 1)]
+            for ti, f in [*zip(ex.t, ex.frames), *((r, ex.frames[-1]) for r in rest)]:
                 rec.add(t + ti, f)
                 if (m := rec.step(t + ti)) is not None:
                     got.append(m.word)
             live.append((w, got))
-            t += ex.t[-1] + 2.0
+            t += rest[-1] + 2.0
     rec = SignRecogniser(classifier)
     false, t = [], 0.0
     while t < noise_min * 60.0:
