@@ -15,7 +15,8 @@ by a free phone loop, and the command is kept only if
 - the utterance is short (≤ ``max_utterance_s``): a command is a second or so.
 
 Utterances are cut by PocketSphinx's voice-activity endpointer. Audio is 16 kHz mono 16-bit. The thresholds were
-measured on Festival's voices with noise mixed in (``sbd bench speech``; docs/COMMANDS.md §4).
+chosen on Festival's voices with noise mixed in, on ``sbd bench speech --split tune``, and are reported on its
+held-out ``test`` split (docs/COMMANDS.md §4).
 
 Also here: :class:`Voice` says confirmations back through Festival or espeak-ng where one is installed (never an
 error when none is), and :func:`synthesise` / :func:`mix_noise` make test and bench audio with Festival.

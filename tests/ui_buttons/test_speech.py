@@ -69,3 +69,11 @@ def test_ui_buttons_speech_from_a_wav(audio, tmp_path, serve) -> None:
              10, "the sentence rejected, back to imitate")
     assert served.service.counts["unknown_commands"] == 0
     assert len(read_wav(wav)) / RATE > 3
+
+
+def test_the_bench_reports_on_a_split_held_out_from_the_tuning() -> None:
+    from sbd.bench.speech import SPLITS
+
+    tune, test = SPLITS["tune"], SPLITS["test"]
+    assert not set(tune["speeds"]) & set(test["speeds"]) and tune["seed"] != test["seed"]
+    assert not set(tune["sentences"]) & set(test["sentences"]) and len(test["sentences"]) >= 20
