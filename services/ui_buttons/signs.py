@@ -343,7 +343,10 @@ class RecogniserConfig:
     every: float = 0.1         # s between two looks at the window (our choice)
     refractory: float = 1.0    # s after a command before the next (our choice)
     stale: float = 0.3         # s without a hand: the window starts again
-    hold: float = 0.4          # s a static shape is held to count (our choice)
+    # s a static shape is held to count: on the simulated signer (seeds 10-13, sbd bench press's sign figures,
+    # docs/COMMANDS.md §5) 0.4 s took 9 shapes of 16 min of random movement for a sign, 0.6 s 4, 0.8 s 1, while the
+    # live recogniser still got 212 of 216 held-out signs (its shapes are held 0.8-1.2 s)
+    hold: float = 0.8
     still: float = 0.02        # m: a held shape moves less than this from its mean (else it is a moving sign)
     span_step: float = 1.15    # windows tried: spans from 0.8 × the shortest example to 1.25 × the longest,
     #                            each this factor longer than the last (our choice)
@@ -375,6 +378,7 @@ class SignRecogniser:
         self.quiet_until = -math.inf
         self.last_look = -math.inf
         self.fired_static: str | None = None  # the static sign that fired and is maybe still held
+        self.last_frame: float | None = None  # the time of the latest frame (in a refractory time or not)
         self.counts = {"frames": 0, "looks": 0, "commands": 0, "no_sign": 0}
         self.last: Match | None = None
 
@@ -383,14 +387,16 @@ class SignRecogniser:
         taught while a sign is being made do not lose it)."""
         new = SignRecogniser(classifier, self.config)
         new.frames, new.quiet_until, new.fired_static = deque(self.frames), self.quiet_until, self.fired_static
-        new.last_look, new.counts = self.last_look, dict(self.counts)
+        new.last_look, new.counts, new.last_frame = self.last_look, dict(self.counts), self.last_frame
         return new
 
     def add(self, t: float, frame: dict) -> None:
+        last, self.last_frame = self.last_frame, t  # every frame, also those of the refractory time
+        if last is not None and (t <= last or t - last > self.config.stale):
+            self.frames.clear()  # time went back or the hand was lost: a new window
+            self.fired_static = None  # a hand that was lost has left the shape that fired: it may fire again
         if t < self.quiet_until:  # the rest of a sign that fired is no new sign: the window starts after it
             return
-        if self.frames and (t <= self.frames[-1][0] or t - self.frames[-1][0] > self.config.stale):
-            self.frames.clear()  # time went back or the hand was lost: a new window
         shape = shape_features(frame["landmarks"]) if "landmarks" in frame else None
         self.frames.append((t, np.asarray(frame["position"], dtype=np.float64),
                             CLOSED_WEIGHT if frame["closed"] else 0.0, shape))
