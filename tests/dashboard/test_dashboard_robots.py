@@ -58,6 +58,9 @@ def lab(serve, buses):
         wait_status(bus, "ui-buttons", box)
     url = status["http"].rstrip("/") + "/"
     wait_for(lambda: len(dash.service.boxes) == 2, 5, "the dashboard to find both boxes")
+    # and to hear box1 on robot1's own mode key (its once-a-second republish): the data route from box1 to the
+    # dashboard is up before a test presses (a query can find a box a moment before its puts reach the dashboard)
+    wait_for(lambda: "robot1" in dash.service.robot_modes.modes(), 10, "the dashboard to hear mode/robot1")
     return dash.service, bus, url
 
 
