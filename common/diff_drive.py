@@ -40,8 +40,8 @@ def limit_wheels(wheels: Wheels | tuple[float, float], max_wheel_speed: float) -
 
 def clamp_wheels(v: float, omega: float, wheel_base: float, max_wheel_speed: float) -> tuple[float, float]:
     """Scale ``(v, omega)`` down until both wheels are within ``±max_wheel_speed``; the curvature is kept."""
-    half = 0.5 * wheel_base * omega  # wheel_speeds inlined: this runs several times per command
-    peak = max(abs(v - half), abs(v + half))
+    left, right = wheel_speeds(v, omega, wheel_base)
+    peak = max(abs(left), abs(right))
     if peak <= max_wheel_speed:
         return (v, omega)
     scale = max_wheel_speed / peak

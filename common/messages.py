@@ -139,10 +139,6 @@ def point_map(name: str, value: Any) -> dict[str, list[float]]:
 _packer = msgpack.Packer(use_bin_type=True)
 
 
-def _too_big(data: bytes) -> None:
-    raise MessageError("<payload>", f"{len(data)} bytes is over the 64 KiB limit")
-
-
 def pack(msg: dict) -> bytes:
     """MessagePack bytes of a map, without validation (for srv replies and trusted data)."""
     return _packer.pack(msg)
@@ -243,26 +239,12 @@ class Schema:
         env: dict = {}
         tests = [_inline(c, f"v{i}", env) for i, c in enumerate(self.required.values())]
         optional = [(f, _inline(c, f"msg[{f!r}]", env)) for f, c in self.optional.items()]
-        # encode: pack a normal map as it is, any other as a validated copy (the caller's map never changes)
-        check = self._check  # type: ignore[attr-defined]
-        env.update(pack=_packer.pack, check=check, too_big=_too_big, MAX=MAX_PAYLOAD)
-        copy = ["    data = pack(check(dict(msg)))", "    if len(data) > MAX:", "        too_big(data)",
-                "    return data"]
         if None in tests or any(t is None for _, t in optional) or self.same_length or self.rules:
-            # arrays, maps and rules: the encoder always validates a copy
-            object.__setattr__(self, "_encode", _compile("encode", "\n".join(["def encode(msg):"] + copy), env))
-            return lambda msg: False
+            return lambda msg: False  # arrays, maps and rules: the encoder validates a copy
         tests += [f"({f!r} not in msg or {t})" for f, t in optional]
-        test = " and ".join(tests) or "True"
-        lookups = [f"        v{i} = msg[{f!r}]" for i, f in enumerate(self.required)] or ["        pass"]
-        lines = ["def normal(msg):", "    if type(msg) is not dict:", "        return False", "    try:", *lookups,
-                 "    except KeyError:", "        return False", f"    return {test}"]
-        # the publisher's per-message path in one frame: the same test inline, then pack
-        encode = ["def encode(msg):", "    if type(msg) is dict:", "        try:", *("    " + line for line in lookups),
-                  "        except KeyError:", "            pass", f"        else:", f"            if {test}:",
-                  "                data = pack(msg)", "                if len(data) > MAX:",
-                  "                    too_big(data)", "                return data", *copy]
-        object.__setattr__(self, "_encode", _compile("encode", "\n".join(encode), env))
+        lines = ["def normal(msg):", "    if type(msg) is not dict:", "        return False", "    try:"]
+        lines += [f"        v{i} = msg[{f!r}]" for i, f in enumerate(self.required)] or ["        pass"]
+        lines += ["    except KeyError:", "        return False", f"    return {' and '.join(tests) or 'True'}"]
         return _compile("normal", "\n".join(lines), env)
 
     def _validate(self, msg: Any) -> dict:
@@ -317,22 +299,8 @@ class Variant:
                     return normals[kind](msg)
             return False
 
-        encoders = {k: s._encode for k, s in self.kinds.items()}  # type: ignore[attr-defined]
-        pack = _packer.pack
-
-        def encode(msg: Any) -> bytes:
-            if type(msg) is dict:
-                kind = msg.get("kind")
-                if type(kind) is str and kind in encoders:
-                    return encoders[kind](msg)
-            data = pack(check(dict(msg)))
-            if len(data) > MAX_PAYLOAD:
-                _too_big(data)
-            return data
-
         object.__setattr__(self, "_check", check)
         object.__setattr__(self, "_normal", normal)
-        object.__setattr__(self, "_encode", encode)
 
     def validate(self, msg: Any) -> dict:
         return self._check(msg)  # type: ignore[attr-defined]
@@ -446,4 +414,11 @@ def encoder(channel: str) -> Callable[[dict], bytes]:
         def no_schema(msg: dict) -> bytes:
             raise ValueError(f"no schema for channel {channel!r}")
         return no_schema
-    return schema._encode  # type: ignore[union-attr]
+    normal, check, pack_ = schema._normal, schema._check, _packer.pack  # type: ignore[union-attr]
+
+    def encode_one(msg: dict) -> bytes:
+        data = pack_(msg) if normal(msg) else pack_(check(dict(msg)))
+        if len(data) > MAX_PAYLOAD:
+            raise MessageError("<payload>", f"{len(data)} bytes is over the 64 KiB limit")
+        return data
+    return encode_one
