@@ -83,6 +83,7 @@ def test_a_vanished_box_releases_its_held_pads_and_the_resync_brings_back_those_
     emu.vanish()
     own.wait(4)
     assert edges(own)[2:] == [("l_arm", False), ("r_leg", False)]  # nobody holds them now
+    buttons.wait(where=lambda m: m["button"] == "sad" and not m["pressed"])  # its own key: it may come later
     assert [(m["button"], m["pressed"]) for m in buttons.messages][-1] == ("sad", False)  # the same path
     assert svc.device_status()["pads_down"] == []
     emu.release("l_arm", pad=True)  # let go while unplugged; r_leg still held, head touched meanwhile
