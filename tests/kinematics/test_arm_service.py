@@ -117,8 +117,9 @@ def test_unreachable_flagged_bad_targets_rejected_and_leaving_play_stops(arm_rig
     assert status(bus)["unreachable"]
     n = len(cmds.messages)
     set_mode(bus, mode, "idle")
-    stop = cmds.wait(n + 1)[n]
-    assert stop["kind"] == "stop"
+    # a tick's joints command already on its way may land before the stop
+    cmds.wait(where=lambda m: m["kind"] == "stop")
+    assert cmds.messages[-1]["kind"] == "stop"
     commands = status(bus)["commands"]
     time.sleep(0.2)  # idle: no more commands come; the wait is the condition under test
     assert status(bus)["commands"] == commands
