@@ -343,7 +343,11 @@ def test_a_program_played_on_sim_is_performed_along_its_plan_and_robot_waits_for
           f"(without the lag {unshifted * 1e3:.3f} mm; against the program's own times {nominal * 1e3:.3f} mm); "
           f"off the planned path max {off_path.max() * 1e3:.3f} mm; player jitter ms "
           f"{ {k: round(v, 2) for k, v in jitter.items()} }")
-    assert errors.max() <= REACH_M, (lag, errors.max())
+    # against the clock a sample may be late by a 50 Hz sim tick (a command waits for the next step) plus a 40 Hz
+    # kinematics tick on a busy core: at the circle's top speed 45 ms is 4 mm (CI saw 2.4 mm, a quiet run 0.7–4.8).
+    # The shape, below, is held to the 2 mm goal whatever the timing
+    top_speed = float((np.linalg.norm(np.diff(points, axis=0), axis=1) / np.diff(t_plan)).max())
+    assert errors.max() <= REACH_M + top_speed * (1 / 50 + 1 / 40), (lag, errors.max(), top_speed)
     assert lag <= 0.15   # a lag of a few ticks, not a different path
     assert off_path.max() <= REACH_M, off_path.max()  # and on the path's shape, whatever the timing
 
