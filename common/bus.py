@@ -221,9 +221,13 @@ class Bus:
     """One Zenoh session, the keys of one sbd session, and the bookkeeping every service reports."""
 
     def __init__(self, config: BusConfig) -> None:
+        self._start(config, open_session(config), owner=True)
+
+    def _start(self, config: BusConfig, session: zenoh.Session, owner: bool) -> None:
         self.config = config
         self.keys = Keys(config.session)
-        self.session = open_session(config)
+        self.session = session
+        self._owner = owner  # closing the bus closes the session
         self.rejected: Counter[str] = Counter()
         self.errors = 0
         self.received: Counter[str] = Counter()
@@ -231,6 +235,14 @@ class Bus:
         self._warn = RateLimitedLog(log)
         self._entities: list[Any] = []
         self._closed = False
+
+    def view(self) -> "Bus":
+        """Another bus on this one's Zenoh session, with entities and counters of its own: each service of a
+        process that runs several (``sbd pack``) has one, so its status counts its own messages and its way out
+        undeclares only what it declared. Closing a view undeclares its entities and leaves the session open."""
+        view = object.__new__(Bus)
+        view._start(self.config, self.session, owner=False)
+        return view
 
     # -- publish -----------------------------------------------------------------------------------------
     def publisher(self, channel: str, *ids: str) -> Publisher:
@@ -385,7 +397,8 @@ class Bus:
                 entity.undeclare()
             except Exception:
                 pass
-        self.session.close()
+        if self._owner:
+            self.session.close()
 
     def __enter__(self) -> "Bus":
         return self

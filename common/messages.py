@@ -136,12 +136,16 @@ def point_map(name: str, value: Any) -> dict[str, list[float]]:
     return out
 
 
-_packer = msgpack.Packer(use_bin_type=True)
+# A packer per call, not one shared by the process: a process packs on its loop and on Zenoh's threads at once,
+# and a Packer's buffer is shared state msgpack does not promise to guard. (``sbd bench scale --pack pair`` at
+# load 33 once got a status reply of two values run together; the shared packer was the one shared buffer on
+# that path, though a reproduction was not found.) It costs ~0.3 µs a message here.
+_pack = msgpack.packb  # use_bin_type is msgpack's default
 
 
 def pack(msg: dict) -> bytes:
     """MessagePack bytes of a map, without validation (for srv replies and trusted data)."""
-    return _packer.pack(msg)
+    return _pack(msg)
 
 
 def unpack(data: bytes, max_size: int = MAX_PAYLOAD) -> Any:
@@ -414,7 +418,7 @@ def encoder(channel: str) -> Callable[[dict], bytes]:
         def no_schema(msg: dict) -> bytes:
             raise ValueError(f"no schema for channel {channel!r}")
         return no_schema
-    normal, check, pack_ = schema._normal, schema._check, _packer.pack  # type: ignore[union-attr]
+    normal, check, pack_ = schema._normal, schema._check, _pack  # type: ignore[union-attr]
 
     def encode_one(msg: dict) -> bytes:
         data = pack_(msg) if normal(msg) else pack_(check(dict(msg)))

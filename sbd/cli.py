@@ -15,6 +15,7 @@ USAGE = """sbd <command> [options]
 
 commands:
   run <service> [options]   run one service (sbd run <service> --help)
+  pack -- SVC [opts] -- ...  several services in one process (docs/WIRE.md §6.7)
   router --listen EP        a Zenoh router for a lab network (--tls DIR --acl FILE: secure)
   security init|acl|users   certificates, the router's access control, passwords (docs/SECURITY.md)
   status                    live services and their status
@@ -63,6 +64,7 @@ def cmd_run(argv: list[str]) -> int:
 # command -> "module:function" taking argv and returning the exit code; imported only when used
 COMMANDS = {
     "router": "sbd.router:main",
+    "pack": "sbd.pack:main",
     "status": "sbd.status:main",
     "security": "sbd.security:main",
     "up": "sbd.up:main",

@@ -147,7 +147,7 @@ def localise(argv: list[str], router: str, session: str | None = None) -> list[s
         out.append(arg)
     if out and out[0] == "router":
         return ["router", "--listen", router]
-    out += ["--mode", "client", "--connect", router]
-    if session:
-        out += ["--session", session]
-    return out
+    endpoints = ["--mode", "client", "--connect", router, *(["--session", session] if session else [])]
+    if out and out[0] == "pack":  # the bus options are the pack's own, before its first "--"
+        return ["pack", *endpoints, *out[1:]]
+    return out + endpoints

@@ -38,10 +38,16 @@ class ServiceSpec:
     alive: tuple[str, str] | None = None  # the liveliness token (service, id) that says it is up
     devices: list[str] = field(default_factory=list)  # Compose devices, HOST:CONTAINER paths the command opens
     ports: list[str] = field(default_factory=list)    # Compose ports, [IP:]HOST:CONTAINER it serves on
+    packed: list[tuple[str, str]] = field(default_factory=list)  # a pack's other services' tokens (``pack``)
 
     @property
     def is_router(self) -> bool:
         return bool(self.argv) and self.argv[0] == "router"
+
+    @property
+    def tokens(self) -> set[tuple[str, str]]:
+        """Every liveliness token that says this process is up (a pack has one per service)."""
+        return ({self.alive} if self.alive is not None else set()) | set(self.packed)
 
 
 def _opt(name: str, value: object | None) -> list[str]:
@@ -129,6 +135,18 @@ def ui_buttons(box: str = "box", name: str = "ui", robot: str | None = None) -> 
 def dashboard(http: str, name: str = "dashboard", ports: list[str] | None = None) -> ServiceSpec:
     return ServiceSpec(name, ["run", "dashboard", "--http", http], alive=("dashboard", "dashboard"),
                        ports=list(ports or []))
+
+
+def pack(name: str, specs: list[ServiceSpec]) -> ServiceSpec:
+    """``specs`` (each an ``sbd run`` process) as one ``sbd pack`` process (docs/WIRE.md §6.7), up when every
+    one of their tokens is."""
+    argv = ["pack"]
+    for spec in specs:
+        if spec.argv[:1] != ["run"]:
+            raise ValueError(f"only sbd run services can be packed, not {spec.name!r} ({spec.argv[:1]})")
+        argv += ["--", *spec.argv[1:]]
+    tokens = sorted(set().union(*(s.tokens for s in specs)))
+    return ServiceSpec(name, argv, alive=tokens[0] if tokens else None, packed=tokens[1:])
 
 
 # -- graphs ---------------------------------------------------------------------------------------------------

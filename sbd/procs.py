@@ -205,7 +205,7 @@ class Harness:
 
     def wait_alive(self, bus: Any, specs: Iterable[ServiceSpec], timeout: float = 30.0) -> None:
         """Until every spec's liveliness token is on ``bus`` (``GraphError`` naming the missing ones)."""
-        tokens = {s.alive for s in specs if s.alive is not None}
+        tokens = set().union(*(s.tokens for s in specs))
         try:
             timing.wait_for(self._checked(lambda: tokens <= set(bus.alive(timeout=0.5)), None), timeout,
                             "services", interval=0.1)

@@ -1,9 +1,11 @@
-"""``sbd bench scale --pairs N [--seconds 60] [--minutes-training 10] [--json] [--find-max]``: N independent
-robot pairs in one session on one router, and what each costs.
+"""``sbd bench scale --pairs N [--seconds 60] [--minutes-training 10] [--pack none|pair] [--json] [--find-max]``:
+N independent robot pairs in one session on one router, and what each costs.
 
 A pair K is a simulated walker ``personK`` (40 Hz), a matcher ``robotK`` with ``--minutes-training`` of
 synthetic demonstrations pre-written into its own data directory, kinematics ``robotK`` and a simulated Create
-``robotK`` — every one an ``sbd run … --mode client --connect <router>`` process. The bench publishes
+``robotK`` — with ``--pack none`` (the default deployment) every one an ``sbd run … --mode client --connect
+<router>`` process; with ``--pack pair`` the pair's four services are one ``sbd pack`` process (``pairK``: one
+Zenoh session, the pair's own messages delivered in the process; docs/WIRE.md §6.7). The bench publishes
 ``mode play`` and, once every pair commands its robot, measures for ``--seconds``:
 
 - per pair, from the matcher's status (differences over the run): loop ticks, missed ticks (``loop.missed``:
@@ -18,7 +20,7 @@ synthetic demonstrations pre-written into its own data directory, kinematics ``r
   time beside it (the machine is shared: what the others used is part of the figure).
 
 The goal (ours): a lab's 10 pairs on one 2-core machine with under 0.1 % missed ticks and latency p99 under 10 ms
-(under half a 25 ms tick), both for the worst pair. ``--find-max`` runs a fresh graph of ``--pairs`` pairs,
+(under half a 25 ms tick), both for the worst pair; a run that misses it says FAIL and exits 1. ``--find-max`` runs a fresh graph of ``--pairs`` pairs,
 doubles N while it holds (up to ``--max-pairs``), then bisects between the largest N that held and the smallest
 that failed, within ``--budget`` seconds, and reports the largest N that held.
 """
@@ -42,8 +44,10 @@ from sbd.procs import GraphError
 
 GOAL_MISSED_PCT = 0.1    # % of ticks (the goal above)
 GOAL_P99_MS = 10.0       # pose → command latency p99, ms (the goal above)
+GOAL_PAIRS = 10          # --find-max: the most pairs that hold must be at least this (a lab's 10)
 SETTLE_S = 2.0           # s after every pair commands before measuring (late starters finish importing; ours)
-KINDS = ("router", "walker", "matcher", "kinematics", "device", "bench")
+KINDS = ("router", "walker", "matcher", "kinematics", "device", "pair", "bench")
+PACKS = ("none", "pair")  # --pack: one process per service, or one per robot pair
 
 
 def pair_ids(k: int) -> tuple[str, str]:
@@ -72,14 +76,16 @@ def pair_status(bus: Bus, k: int) -> dict:
             "walker": bus.call(bus.keys.srv("tracker", person, "status"), timeout=5.0)}
 
 
-def run_pairs(n: int, seconds: float, cache: TrainingCache, session: str | None = None, progress=print) -> dict:
-    """One fresh graph of ``n`` pairs, measured for ``seconds``; returns the figures (see the module doc)."""
+def run_pairs(n: int, seconds: float, cache: TrainingCache, session: str | None = None, progress=print,
+              pack: str = "none") -> dict:
+    """One fresh graph of ``n`` pairs (``pack``: one of ``PACKS``), measured for ``seconds``; returns the
+    figures (see the module doc)."""
     session = session or f"bench-scale-{os.getpid()}-{n}"
     started = time.monotonic()
     with bench_graph("sbd-bench-scale-", session) as (tmp, graph, held):
         frames = [cache.copy_to(k, tmp / "data" / f"robot{k}") for k in range(1, n + 1)]
         progress(f"  {n} pairs: {frames[0]} training frames per pair ({cache.minutes:g} min); "
-                 f"starting {4 * n + 1} processes")
+                 f"starting {(4 if pack == 'none' else 1) * n + 1} processes")
         graph.start(specs.router())
         bus = Bus(BusConfig(session=session, mode="client", connect=[graph.router]))
         held.append(bus)
@@ -88,7 +94,8 @@ def run_pairs(n: int, seconds: float, cache: TrainingCache, session: str | None 
         tap.tap(bus.keys.channel_key("cmd", "*", wildcards=True), "cause_t", lambda key: key.rsplit("/", 1)[1])
         for k in range(1, n + 1):
             person, robot = pair_ids(k)
-            graph.start_all(specs.robot_pair(robot, person, data_dir=tmp / "data" / robot, seed=k, suffix=str(k)))
+            pair = specs.robot_pair(robot, person, data_dir=tmp / "data" / robot, seed=k, suffix=str(k))
+            graph.start_all([specs.pack(f"pair{k}", pair)] if pack == "pair" else pair)
         mode = ModeOwner(bus, "play")
         robots = [pair_ids(k)[1] for k in range(1, n + 1)]
         graph.wait_for(lambda: all(tap.seen[r] > 0 for r in robots), 60 + 6 * n, "commands from every pair", mode)
@@ -100,7 +107,7 @@ def run_pairs(n: int, seconds: float, cache: TrainingCache, session: str | None 
         after = {k: pair_status(bus, k) for k in range(1, n + 1)}
         graph.check()
     per_pair = [pair_figures(k, before[k], after[k], tap) for k in range(1, n + 1)]
-    return summarise(n, seconds, per_pair, load, frames)
+    return {**summarise(n, seconds, per_pair, load, frames), "pack": pack}
 
 
 def pair_figures(k: int, before_all: dict, after_all: dict, tap: LatencyTap) -> dict:
@@ -160,7 +167,7 @@ def _round(v: float) -> float:
 
 
 def find_max(first: int, max_pairs: int, seconds: float, cache: TrainingCache, budget_s: float,
-             progress=print) -> dict:
+             progress=print, pack: str = "none") -> dict:
     """The largest N ≤ ``max_pairs`` that holds the goal: ``first``, then doubling while it holds, then
     bisection between the largest that held and the smallest that failed; stops when the next trial would
     likely overrun ``budget_s`` (a trial's cost is estimated from the last one's start-up time per pair)."""
@@ -182,7 +189,7 @@ def find_max(first: int, max_pairs: int, seconds: float, cache: TrainingCache, b
         t0 = time.monotonic()
         progress(f"find-max: trying {n} pairs")
         try:
-            result = run_pairs(n, seconds, cache, progress=progress)
+            result = run_pairs(n, seconds, cache, progress=progress, pack=pack)
         except GraphError as exc:
             result = {"pairs": n, "pass": False, "error": str(exc)}
         trials[n] = result
@@ -196,7 +203,7 @@ def find_max(first: int, max_pairs: int, seconds: float, cache: TrainingCache, b
         else:
             bad = n
             n = (good + bad) // 2
-    return {"largest_n": good, "max_pairs": max_pairs, "complete": complete, "seconds_per_trial": seconds,
+    return {"largest_n": good, "pack": pack, "max_pairs": max_pairs, "complete": complete, "seconds_per_trial": seconds,
             "elapsed_s": round(time.monotonic() - start, 1),
             "trials": [{"pairs": k, "pass": v["pass"], **({"worst": v["worst"], "machine": v["machine"]}
                                                           if "worst" in v else {"error": v.get("error")})}
@@ -206,8 +213,9 @@ def find_max(first: int, max_pairs: int, seconds: float, cache: TrainingCache, b
 
 def report(result: dict) -> str:
     n = result["pairs"]
+    packing = "one process per pair" if result.get("pack") == "pair" else "one process per service"
     lines = [f"{n} robot pairs (walker, matcher with {result['training_frames_per_pair']} training frames, "
-             f"kinematics, sim-create) on one router, {result['seconds']:g} s",
+             f"kinematics, sim-create; {packing}) on one router, {result['seconds']:g} s",
              f"  {'pair':<8}{'ticks':>7}{'missed':>8}{'stale':>7}{'missed %':>10}{'tick p50':>10}{'tick p99':>10}"
              f"{'lat p50':>9}{'lat p99':>9}{'cmds':>7}{'repeats':>9}{'1st p99':>9}{'answered %':>12}",
              f"  {'':<8}{'':>7}{'':>8}{'':>7}{'':>10}{'ms':>10}{'ms':>10}{'ms':>9}{'ms':>9}{'':>7}{'':>9}{'ms':>9}"]
@@ -241,6 +249,8 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--seconds", type=float, default=60.0, help="measured seconds per run (default 60)")
     parser.add_argument("--minutes-training", type=float, default=10.0,
                         help="minutes of training data per matcher (default 10)")
+    parser.add_argument("--pack", choices=PACKS, default="none",
+                        help="none: one process per service (default); pair: one sbd pack process per pair")
     parser.add_argument("--find-max", action="store_true", help="search the largest number of pairs that holds")
     parser.add_argument("--max-pairs", type=int, default=16, help="--find-max: the most pairs tried (default 16)")
     parser.add_argument("--budget", type=float, default=900.0,
@@ -256,9 +266,9 @@ def main(argv: list[str]) -> int:
     try:
         cache = TrainingCache(args.minutes_training, root)
         if args.find_max:
-            result = find_max(args.pairs, args.max_pairs, args.seconds, cache, args.budget, progress)
+            result = find_max(args.pairs, args.max_pairs, args.seconds, cache, args.budget, progress, args.pack)
         else:
-            result = run_pairs(args.pairs, args.seconds, cache, progress=progress)
+            result = run_pairs(args.pairs, args.seconds, cache, progress=progress, pack=args.pack)
     except GraphError:
         return 1
     finally:
@@ -269,10 +279,12 @@ def main(argv: list[str]) -> int:
         for k, r in result["results"].items():
             print(report(r) if "worst" in r else f"{k} pairs: failed to run: {r.get('error')}")
         print(f"largest N that held: {result['largest_n']} (of at most {result['max_pairs']}; "
-              f"{'complete' if result['complete'] else 'stopped by the time budget'}, {result['elapsed_s']:.0f} s)")
+              f"{'complete' if result['complete'] else 'stopped by the time budget'}, {result['elapsed_s']:.0f} s; "
+              f"goal ≥ {GOAL_PAIRS}): {'PASS' if result['largest_n'] >= GOAL_PAIRS else 'FAIL'}")
     else:
         print(report(result))
-    return 0
+    held = result["largest_n"] >= GOAL_PAIRS if args.find_max else result["pass"]
+    return 0 if held else 1
 
 
 if __name__ == "__main__":

@@ -19,8 +19,10 @@ pytestmark = pytest.mark.slow  # runs a bench
 def run_json(*argv: str, timeout: float = 60) -> dict:
     proc = subprocess.run([sys.executable, "-m", "sbd", "bench", *argv, "--json"], cwd=REPO, capture_output=True,
                           text=True, timeout=timeout)
-    assert proc.returncode == 0, proc.stdout + proc.stderr
-    return json.loads(proc.stdout)
+    assert proc.returncode in (0, 1), proc.stdout + proc.stderr
+    result = json.loads(proc.stdout)
+    assert proc.returncode == (0 if result.get("pass", True) else 1), "a bench exits 1 exactly when it says FAIL"
+    return result
 
 
 def positive(value) -> bool:
@@ -48,9 +50,10 @@ def test_latency_reports_the_graph_beside_the_bare_relay():
     assert all(positive(p["rss_mb"]) for p in result["cpu"].values())
 
 
-def test_scale_reports_every_pair_and_every_service_kind():
-    result = run_json("scale", "--pairs", "2", "--seconds", "5", "--minutes-training", "1")
-    assert result["pairs"] == 2 and result["training_frames_per_pair"] == 2400
+@pytest.mark.parametrize("pack", ["none", "pair"])
+def test_scale_reports_every_pair_and_every_service_kind(pack):
+    result = run_json("scale", "--pairs", "2", "--seconds", "5", "--minutes-training", "1", "--pack", pack)
+    assert result["pairs"] == 2 and result["training_frames_per_pair"] == 2400 and result["pack"] == pack
     assert [p["robot"] for p in result["per_pair"]] == ["robot1", "robot2"]
     for p in result["per_pair"]:
         assert p["ticks"] > 5 * 40 * 0.5
@@ -60,7 +63,9 @@ def test_scale_reports_every_pair_and_every_service_kind():
         assert p["latency_first"]["n"] + p["repeats"] == p["latency"]["n"]
         assert p["poses"] > 5 * 40 * 0.5 and 50 < p["answered_pct"] <= 105
     services = result["services"]
-    assert set(services) == {"router", "walker", "matcher", "kinematics", "device", "bench"}
+    # a pack is one process per pair (its four services' CPU together)
+    kinds = {"walker", "matcher", "kinematics", "device"} if pack == "none" else {"pair"}
+    assert set(services) == {"router", "bench"} | kinds
     for kind, s in services.items():
         assert s["n"] == (2 if kind not in ("router", "bench") else 1)
         assert positive(s["cpu_pct"]["mean"]) and s["cpu_pct"]["max"] < 200, kind
@@ -75,16 +80,17 @@ def test_scale_reports_every_pair_and_every_service_kind():
 def test_find_max_bisects_to_the_largest_n_that_holds(monkeypatch, tmp_path):
     tried = []
 
-    def fake_run(n, seconds, cache, session=None, progress=print):
+    def fake_run(n, seconds, cache, session=None, progress=print, pack="none"):
+        assert pack == "pair"  # each trial packs as the search was asked
         tried.append(n)
         return {"pairs": n, "pass": n <= 6, "worst": {"missed_pct": 0.0, "latency_p99_ms": 1.0}, "machine": {}}
 
     monkeypatch.setattr(bench_scale, "run_pairs", fake_run)
     cache = bench_scale.TrainingCache(1, tmp_path)
-    result = bench_scale.find_max(4, 16, 1.0, cache, budget_s=600, progress=lambda line: None)
-    assert result["largest_n"] == 6 and result["complete"]
+    result = bench_scale.find_max(4, 16, 1.0, cache, budget_s=600, progress=lambda line: None, pack="pair")
+    assert result["largest_n"] == 6 and result["complete"] and result["pack"] == "pair"
     assert tried == [4, 8, 6, 7]
-    result = bench_scale.find_max(10, 16, 1.0, cache, budget_s=600, progress=lambda line: None)
+    result = bench_scale.find_max(10, 16, 1.0, cache, budget_s=600, progress=lambda line: None, pack="pair")
     assert result["largest_n"] == 6
 
 

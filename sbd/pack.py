@@ -1,0 +1,149 @@
+"""``sbd pack [bus options] -- SERVICE [options] -- SERVICE [options] …``: several services in one process, on
+one Zenoh session (docs/WIRE.md §6.7, docs/ARCHITECTURE.md "Several services in one process").
+
+Each part after a ``--`` is what ``sbd run`` takes (``matcher --robot robot1 …``). Every service keeps its own
+life cycle (``Service.serve`` on a thread of its own), liveliness token, status queryable and counters (a
+``Bus.view`` of the one session); messages between the services of a pack are delivered inside the process,
+not through the router. A pack trades isolation for density: one process's floor (its Zenoh runtime, its
+wake-ups) instead of one per service, which is what lets a 2-core machine carry many robots (``sbd bench scale
+--pack pair``). The bus options (``--session``, ``--mode``, ``--connect``, ``--listen``, ``--log-level``) are the
+pack's, given before the first ``--``. When one service fails, the pack stops the others and exits 1, so a
+supervisor (``sbd up``, Compose) restarts them together. Secure mode (one certificate per service identity,
+docs/SECURITY.md) is refused: run secure services with ``sbd run``.
+"""
+from __future__ import annotations
+
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Sequence
+
+from common import config
+from common.bus import Bus
+from common.config import CommonOptions, ConfigError
+from common.log import get_logger, setup_logging
+from common.service import Service, bus_config, install_signal_handlers
+
+SEPARATOR = "--"
+BUS_FLAGS = ("--session", "--mode", "--connect", "--listen", "--log-level")  # the pack's, not a service's
+STOP_S = 10.0  # s each service has to tear down (a device puts its hardware in a safe state)
+log = get_logger("sbd.pack")
+
+
+def split(argv: Sequence[str]) -> tuple[list[str], list[list[str]]]:
+    """The pack's own options and each service's argv (``ConfigError`` for an empty part or none at all)."""
+    parts: list[list[str]] = [[]]
+    for arg in argv:
+        if arg == SEPARATOR:
+            parts.append([])
+        else:
+            parts[-1].append(arg)
+    own, services = parts[0], parts[1:]
+    if not services:
+        raise ConfigError("sbd pack: no services: give each after a '--' (sbd pack -- matcher --robot robot1 "
+                          "-- kinematics --robot robot1)")
+    for k, part in enumerate(services, 1):
+        if not part or part[0].startswith("-"):
+            raise ConfigError(f"sbd pack: part {k} after '--' must start with a service name, got {part!r}")
+        flag = next((a for a in part if a.split("=", 1)[0] in BUS_FLAGS), None)
+        if flag is not None:
+            raise ConfigError(f"sbd pack: {part[0]}: option {flag.split('=', 1)[0]!r} belongs to the pack (its "
+                              f"services share one session): give it before the first '--'")
+    return own, services
+
+
+@dataclass
+class Packed:
+    """One service of the pack and its thread."""
+
+    service: Service
+    stop: threading.Event = field(default_factory=threading.Event)
+    thread: threading.Thread | None = None
+    failure: BaseException | None = None
+    ended_alone: bool = False  # it returned without being asked to stop
+
+    @property
+    def label(self) -> str:
+        return f"{self.service.name}/{self.service.id}"
+
+
+def build(argv: Sequence[str]) -> tuple[CommonOptions, list[Service]]:
+    """The pack's options and its services, each built as ``sbd run`` builds it (``ConfigError`` naming the
+    service and the field for a bad option; two services with one name and id are refused)."""
+    from sbd import security
+
+    own, parts = split(argv)
+    options = config.parse(CommonOptions, own, prog="sbd pack", description=__doc__.split("\n\n")[0])
+    shared = ["--session", options.session, "--mode", options.mode, "--log-level", options.log_level,
+              *[a for ep in options.connect for a in ("--connect", ep)],
+              *[a for ep in options.listen for a in ("--listen", ep)]]
+    services: list[Service] = []
+    for part in parts:
+        try:
+            cls, service_options, sec = security.options_for(part[0], [*part[1:], *shared])
+        except ConfigError as exc:
+            raise ConfigError(f"{part[0]}: {exc}") from None
+        if sec.enabled:
+            raise ConfigError(f"sbd pack: {part[0]}: secure mode gives each service its own identity and "
+                              "certificate; run secure services with sbd run")
+        services.append(cls(service_options))
+    labels = [f"{s.name}/{s.id}" for s in services]
+    twice = sorted({x for x in labels if labels.count(x) > 1})
+    if twice:
+        raise ConfigError(f"sbd pack: {', '.join(twice)} given twice (a service's name and id are its address)")
+    return options, services
+
+
+def run(options: CommonOptions, services: list[Service]) -> int:
+    """Serve every service on one bus until a signal (``SystemExit``, after every service stopped) or until one
+    of them ends by itself or fails; then stop the others, close the bus and return 1."""
+    bus = Bus(bus_config(options))
+    packed = [Packed(s) for s in services]
+    ended = threading.Event()
+
+    def serve(p: Packed) -> None:
+        try:
+            p.service.serve(bus.view(), p.stop)
+        except BaseException as exc:  # noqa: BLE001 — reported, and it ends the pack
+            p.failure = exc
+        finally:
+            p.ended_alone = not p.stop.is_set()
+            ended.set()
+
+    try:
+        for p in packed:
+            p.thread = threading.Thread(target=serve, args=(p,), name=p.label, daemon=True)
+            p.thread.start()
+        log.info("serving %s in one process (session %s)", ", ".join(p.label for p in packed), options.session)
+        ended.wait()  # a signal raises SystemExit here
+    finally:
+        for p in packed:
+            p.stop.set()
+        deadline = time.monotonic() + STOP_S
+        for p in packed:
+            if p.thread is not None:
+                p.thread.join(max(0.0, deadline - time.monotonic()))
+                if p.thread.is_alive():
+                    log.error("%s did not stop within %g s", p.label, STOP_S)
+        bus.close()
+    for p in packed:
+        if p.failure is not None:
+            log.error("%s failed: %r; the pack stopped its other services", p.label, p.failure)
+        elif p.ended_alone:
+            log.error("%s ended by itself; the pack stopped its other services", p.label)
+    return 1
+
+
+def main(argv: list[str]) -> int:
+    if not argv or argv[0] in ("-h", "--help"):
+        print(__doc__)
+        return 0
+    options, services = build(argv)
+    setup_logging(options.log_level)
+    install_signal_handlers()
+    return run(options, services)
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
