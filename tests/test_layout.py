@@ -156,3 +156,16 @@ def test_outside_pattern() -> None:
     assert hits == ["WIRE.md", "DEVICES.md", "../shared", "shared/design", "WIRE-EXTENSIONS", "the brief",
                     "issue 10"]
     assert OUTSIDE.search("docs/WIRE.md §4.2, services/dashboard/README.md (README.md), a brief pause") is None
+
+
+CONFLICT = re.compile(r"^(<{7}|>{7})( |$)|^={7}$", re.M)  # a merge's markers, left in a file
+
+
+def test_no_file_keeps_a_merge_conflict_marker() -> None:
+    found = [f"{p.relative_to(ROOT).as_posix()}:{text[:m.start()].count(chr(10)) + 1}"
+             for p in text_files("common", "services", "sbd", "bodies", "tests", "docs", "README.md", "compose.yaml",
+                                 "pyproject.toml")
+             for text in [p.read_text(encoding="utf-8", errors="replace")] for m in CONFLICT.finditer(text)]
+    assert found == []
+    assert CONFLICT.search("a\n<<<<<<< HEAD\nb\n=======\nc\n>>>>>>> topic\n")  # the pattern finds real ones
+    assert not CONFLICT.search("# ====== a rule\n<<<<<<<< not one\n")
