@@ -46,13 +46,14 @@ from services.devices.sim.mujoco_sim import BodySim
 from services.motions.player import schedule
 from services.motions.program import parse_program
 from services.motions.touch.context import Evolution
-from services.motions.touch.interpreter import Context, Example, Interpreter, Ridge, mean_error
+from services.motions.touch.interpreter import Context, Example, Interpretation, Interpreter, Ridge, mean_error
 
 TOL = 0.05            # rad: every joint of every keyframe within this of the target (the goal)
 RATE = 1.0            # rad per second of press: how the users turn an intended change into a press time (ours)
 PERCEIVE = 0.10       # relative error of a user's judgement of a change (slider and touch alike; ours)
 PRESS_NOISE = 0.05    # relative error of a press time (ours)
 ACCEPT = 0.35         # a reading within this fraction of what was meant is kept (ours)
+SHARE = 0.5          # --patterns: a joint joins a pattern when alone it would help this share of the best (ours)
 FIT = 0.6             # --perceive joints: a gesture is used when it explains this cosine of the limb's error (ours)
 SEEN_M = 0.1          # m: a link this far off looks as wrong as one turned by a radian (about a limb segment; ours)
 MAX_PASSES = 40
@@ -200,7 +201,9 @@ class Eye:
 class Gesture:
     sensor: str
     direction: np.ndarray   # unit vector over all joints: what one second of press (× RATE) means
-    limb: str
+    limb: str               # the limbs it moves ("+" between several)
+    parts: tuple[tuple[str, int], ...] = ()   # a fixed-map pattern of several sensors: (sensor, its joint) each;
+                                              # each pressed for its own joint's change (``sensor`` their names)
 
 
 def _unit(names: tuple[str, ...], parts: dict[str, float]) -> np.ndarray:
@@ -211,8 +214,8 @@ def _unit(names: tuple[str, ...], parts: dict[str, float]) -> np.ndarray:
 class User:
     """A simulated user of one kind: gestures (sensor → meaning), possibly depending on the posture."""
 
-    def __init__(self, kind: str, names: tuple[str, ...]) -> None:
-        self.kind, self.names = kind, names
+    def __init__(self, kind: str, names: tuple[str, ...], patterns: int = 1) -> None:
+        self.kind, self.names, self.patterns = kind, names, patterns
         self.index = {n: k for k, n in enumerate(names)}
         self._cache: dict[tuple, tuple[list[Gesture], np.ndarray]] = {}
 
@@ -284,7 +287,8 @@ class User:
             turn = float(view.turns[j])
             if abs(turn) <= TOL / 2:   # a fine adjustment: the slider
                 return None
-            return next(g for g in gestures if g.direction[j] * turn > 0), abs(turn)
+            single = next(g for g in gestures if g.direction[j] * turn > 0), abs(turn)
+            return self._pattern(view, gestures, j, single) if self.patterns > 1 else single
         ju = view.J @ directions.T                              # how each gesture would move what is seen
         norm = np.linalg.norm(ju, axis=0)
         along = -(view.e @ ju) / np.maximum(norm, 1e-9) ** 2   # rad along each gesture, linearised
@@ -295,6 +299,30 @@ class User:
             return None
         c = view.eye.best_along(view.q, gestures[k].direction, view.goal)
         return (gestures[k], c) if c > 0 else None
+
+
+    def _pattern(self, view: "View", gestures: list[Gesture], best: int, single: tuple[Gesture, float]) \
+            -> tuple[Gesture, float]:
+        """A fixed-map user's pattern of several sensors (``--patterns N``): the joints that each, set alone, would
+        make the robot look clearly better (a drop of at least SHARE of the best's), up to N of them, pressed in one
+        pattern, each for its own joint's change; their changes in the ratio of their turns alone, the amount
+        along them judged as a gesture's is. Kept only when it looks better than the best joint alone."""
+        drops, turns = view.drops, view.turns
+        joints = [j for j in np.argsort(-drops)
+                  if drops[j] >= SHARE * drops[best] and abs(turns[j]) > TOL / 2][:self.patterns]
+        if len(joints) < 2:
+            return single
+        u = np.zeros(len(self.names))
+        u[joints] = turns[joints]
+        u /= np.linalg.norm(u)
+        c = view.eye.best_along(view.q, u, view.goal)
+        seen = lambda m: float(np.sum((view.eye.image(view.q + m) - view.goal) ** 2))   # noqa: E731
+        if c <= 0 or seen(c * u) >= seen(single[1] * single[0].direction):
+            return single
+        faces = [next(g for g in gestures if g.direction[j] * u[j] > 0) for j in joints]
+        limbs = "+".join(sorted({g.limb for g in faces}))
+        return Gesture("+".join(g.sensor for g in faces), u, limbs,
+                       tuple((g.sensor, int(j)) for g, j in zip(faces, joints))), c
 
 
 @dataclass
@@ -328,11 +356,34 @@ class View:
         return float(np.linalg.norm(self.eye.image(self.q + a) - self.eye.image(self.q + b)))
 
 
+class MapReading:
+    """``--ideal``: a fixed-map user's pattern read by the user's own map — each pressed sensor's joint turned by
+    its press time × RATE, summed over the sensors. No interpreter reads a fixed-map user better, so with it the
+    fixed-map user's interactions are the floor of that kind (docs/TOUCH.md §7.2). Takes examples and ignores them."""
+
+    def __init__(self, names: tuple[str, ...]) -> None:
+        self.index = {n: k for k, n in enumerate(names)}
+
+    def add(self, example: Example) -> None:
+        pass
+
+    def extend(self, examples: list[Example]) -> None:
+        pass
+
+    def query(self, touch: dict[str, float], context: Context) -> Interpretation:
+        m = np.zeros(len(self.index))
+        for sensor, seconds in touch.items():
+            joint, face = sensor.split("/")
+            m[self.index[joint]] += (1.0 if face == "front" else -1.0) * seconds * RATE
+        return Interpretation(m, np.zeros(1, int), np.ones(1))
+
+
 # -- a development session -----------------------------------------------------------------------------------
 @dataclass
 class Session:
     interactions: int = 0
     touches: int = 0
+    presses: int = 0      # sensors pressed over all touches (a pattern may press several)
     kept: int = 0
     teachings: int = 0
     sliders: int = 0
@@ -364,17 +415,20 @@ def play(sim_factory: Callable[[], BodySim], names: tuple[str, ...], t: np.ndarr
 def develop(kind: str | None, motion: tuple[np.ndarray, np.ndarray], names: tuple[str, ...], sim_factory,
             rng: np.random.Generator, beta: str = "normalised", examples: list[Example] | None = None,
             teach: str = "direction", eye: Eye | None = None, sense: Callable[[dict], dict] | None = None,
-            log: list[dict] | None = None, taught: Callable[[Example], None] | None = None) -> Session:
+            log: list[dict] | None = None, taught: Callable[[Example], None] | None = None,
+            patterns: int = 1, ideal: bool = False) -> Session:
     """One user (``kind``; None: the slider user) developing one motion from the neutral posture, the
     interpreter starting with ``examples`` (the user's store). ``eye`` None: the users see the joints' errors
     themselves (the first model of this bench); else they see the links (``Eye``). ``sense``: the press the user
     means → the pattern the robot measured (the demo's touches on the simulated robot); ``log`` gets one entry per
-    interaction; ``taught`` is called with each new example (the demo's store)."""
+    interaction; ``taught`` is called with each new example (the demo's store). ``patterns``: how many sensors a
+    fixed-map user may press in one pattern (``User._pattern``); ``ideal``: a fixed-map user's touches are read by
+    the map itself (``MapReading``), not by the interpreter."""
     t, target = motion
     keys = np.zeros_like(target)
     s = Session()
-    user = User(kind, names) if kind else None
-    it = Interpreter(names, beta=beta)
+    user = User(kind, names, patterns) if kind else None
+    it = MapReading(names) if ideal and kind == "fixed" else Interpreter(names, beta=beta)
     it.extend(examples or [])
     goals = [eye.image(p) for p in target] if eye else None
     while s.passes < MAX_PASSES:
@@ -401,12 +455,18 @@ def develop(kind: str | None, motion: tuple[np.ndarray, np.ndarray], names: tupl
                     s.interactions += 1
                     continue
                 g, c = choice
-                meant = c * (1 + rng.normal(0, PERCEIVE)) * g.direction
-                press = {g.sensor: max(0.02, np.linalg.norm(meant) / RATE * (1 + rng.normal(0, PRESS_NOISE)))}
+                if g.parts:   # several sensors, each for its own joint's change, each judged
+                    meant = c * g.direction * (1 + rng.normal(0, PERCEIVE, len(names)))
+                    press = {sensor: max(0.02, abs(meant[j]) / RATE * (1 + rng.normal(0, PRESS_NOISE)))
+                             for sensor, j in g.parts}
+                else:
+                    meant = c * (1 + rng.normal(0, PERCEIVE)) * g.direction
+                    press = {g.sensor: max(0.02, np.linalg.norm(meant) / RATE * (1 + rng.normal(0, PRESS_NOISE)))}
                 press = sense(press) if sense else press
                 reading = it.query(press, ctx)
                 got = reading.modification
                 s.touches += 1
+                s.presses += len(press)
                 s.interactions += 1
                 off, size = (view.distance(got, meant), view.distance(meant, 0 * meant)) if view else \
                     (np.linalg.norm(got - meant), np.linalg.norm(meant))
@@ -423,7 +483,7 @@ def develop(kind: str | None, motion: tuple[np.ndarray, np.ndarray], names: tupl
                 # (``direction``, seed 002's "the posture modification they intended by the applied touch"), or
                 # is posed where the whole limb should be (``limb``), each joint as judged
                 limb = np.zeros(len(names), bool)
-                limb[[user.index[j] for j in LIMBS[g.limb]]] = True
+                limb[[user.index[j] for part in g.limb.split("+") for j in LIMBS[part]]] = True
                 shown = np.where(limb, err * (1 + rng.normal(0, PERCEIVE, len(names))), 0.0) if teach == "limb" \
                     else meant + rng.normal(0, PERCEIVE * TOL, len(names)) * (np.abs(g.direction) > 0)
                 ex = Example(press, ctx, shown)
@@ -500,7 +560,7 @@ def _sessions(kind: str, motions: dict, names: tuple[str, ...], factory, rng: np
 
 
 def run(quick: bool = False, seed: int = 2, teach: str = "direction", perceive: str = "links",
-        carry: bool = False) -> dict:
+        carry: bool = False, patterns: int = 1, ideal: bool = False) -> dict:
     body = load_body("op3")
     names = tuple(body.names)
     rng = np.random.default_rng(seed)
@@ -509,18 +569,22 @@ def run(quick: bool = False, seed: int = 2, teach: str = "direction", perceive: 
     eye = Eye(body) if perceive == "links" else None
     slider = {m: develop(None, motions[m], names, factory, rng, eye=eye) for m in MOTIONS}
     out: dict = {"table1": [], "interactions": {}, "by_user": {}, "literal": {}, "teach": teach,
-                 "perceive": perceive, "carry": carry}
+                 "perceive": perceive, "carry": carry, "patterns": patterns, "ideal": ideal}
     total_touch = 0
     for kind in KINDS:
-        sessions = _sessions(kind, motions, names, factory, rng, carry, teach=teach, eye=eye)
+        sessions = _sessions(kind, motions, names, factory, rng, carry, teach=teach, eye=eye, patterns=patterns,
+                             ideal=ideal)
         total_touch += sum(x.interactions for x in sessions.values())
-        out["by_user"][kind] = {m: {k: getattr(x, k) for k in ("interactions", "touches", "kept", "teachings",
-                                                               "sliders", "passes", "reached")}
+        out["by_user"][kind] = {m: {k: getattr(x, k) for k in ("interactions", "touches", "presses", "kept",
+                                                               "teachings", "sliders", "passes", "reached")}
                                 for m, x in sessions.items()}
+        if not all(x.examples for x in sessions.values()):   # --ideal: the map reads every touch, nothing taught
+            continue
         for row in table1(sessions["jump"].examples, sessions["walk"].examples, names):
             out["table1"].append({"user": kind, **row})
         if not quick:
-            lit = _sessions(kind, motions, names, factory, rng, carry, beta="literal", teach=teach, eye=eye)
+            lit = _sessions(kind, motions, names, factory, rng, carry, beta="literal", teach=teach, eye=eye,
+                            patterns=patterns)
             out["literal"][kind] = {
                 "interactions": sum(x.interactions for x in lit.values()),
                 "unseen_knn": [r["knn"] for r in table1(sessions["jump"].examples, sessions["walk"].examples,
@@ -546,8 +610,17 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--carry", action="store_true",
                         help="WALK starts with the examples JUMP taught (the user's store); the default starts every "
                              "motion afresh, so that Table 1's datasets are independent")
+    parser.add_argument("--patterns", type=int, default=1, metavar="N",
+                        help="a fixed-map user may press up to N sensors in one pattern, each for its own joint "
+                             "(default 1: one sensor a touch)")
+    parser.add_argument("--ideal", action="store_true",
+                        help="read the fixed-map user's touches by the user's own map instead of the interpreter "
+                             "(the floor of that kind's interactions)")
     args = parser.parse_args(argv)
-    out = run(quick=args.quick, teach=args.teach, perceive=args.perceive, carry=args.carry)
+    if args.patterns < 1:
+        parser.error(f"--patterns: expected a number >= 1, got {args.patterns}")
+    out = run(quick=args.quick, teach=args.teach, perceive=args.perceive, carry=args.carry, patterns=args.patterns,
+              ideal=args.ideal)
     failed = False
     print(f"{'user':10} {'train':9} {'test':9} {'ridge':>9} {'knn':>9}")
     for r in out["table1"]:
@@ -555,9 +628,11 @@ def main(argv: list[str]) -> int:
         failed |= not ok
         print(f"{r['user']:10} {r['train']:9} {r['test']:9} {r['ridge']:9.4f} {r['knn']:9.4f}"
               f"{('  unseen ' + ('ok' if ok else 'FAIL')) if r['unseen'] else ''}")
+    for kind in sorted(set(out["by_user"]) - {r["user"] for r in out["table1"]}):
+        print(f"{kind:10} no Table 1: read by the user's own map (--ideal), nothing taught")
     for kind, m in out["by_user"].items():
         print(f"{kind:10} " + "  ".join(
-            f"{name}: {x['interactions']} ({x['touches']} touches, {x['kept']} kept, {x['teachings']} taught, "
+            f"{name}: {x['interactions']} ({x['touches']} touches of {x['presses']} presses, {x['kept']} kept, {x['teachings']} taught, "
             f"{x['sliders']} sliders{'' if x['reached'] else ', NOT REACHED'})" for name, x in m.items()))
         failed |= not all(x["reached"] for x in m.values())
         if kind in out["literal"]:
@@ -569,7 +644,8 @@ def main(argv: list[str]) -> int:
     failed |= not ok
     print(f"slider     " + "  ".join(f"{m}: {x.interactions}" for m, x in out.pop("_slider").items()))
     print(f"interactions (within {TOL} rad at every keyframe): touch {i['touch']:.1f} (mean of the user kinds), "
-          f"slider {i['slider']}  goal touch ≤ half  {'ok' if ok else 'FAIL'}")
+          f"slider {i['slider']}  goal touch ≤ half  {'ok' if ok else 'FAIL'}"
+          f"{'  (--ideal: a bound, the fixed-map user read by its own map, not by the interpreter)' if args.ideal else ''}")
     q = out["query_ms"]
     ok = q["p99"] <= GOALS["query_p99_ms"]
     failed |= not ok
