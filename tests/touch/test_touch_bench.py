@@ -21,6 +21,9 @@ def test_bench_touch_quick(capsys) -> None:
     assert len(unseen) == 6 and out["teach"] == "direction" and out["perceive"] == "links"
     assert out["query_ms"]["p99"] <= 1.0
     assert all(x["reached"] for kind in out["by_user"].values() for x in kind.values())
+    # one sensor a touch by default (--patterns 1): every touch one press
+    assert out["patterns"] == 1 and not out["ideal"]
+    assert all(x["presses"] == x["touches"] for kind in out["by_user"].values() for x in kind.values())
     # the exit code says whether every goal held (docs/TOUCH.md §7 reports which do not)
     table_ok = all(r["knn"] < r["ridge"] for r in unseen)
     ratio_ok = out["interactions"]["touch"] <= 0.5 * out["interactions"]["slider"]

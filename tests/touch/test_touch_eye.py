@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from bodies import load_body
-from sbd.bench.touch import TOL, Eye, User, View, _fold, _posture
+from sbd.bench.touch import RATE, TOL, Eye, MapReading, User, View, _fold, _posture
+from services.motions.touch.interpreter import Context
 
 
 def test_the_eye_s_jacobian_and_best_turns_are_exact() -> None:
@@ -43,3 +44,23 @@ def test_a_folded_leg_takes_a_slider_user_rounds_and_a_fold_gesture_one_move() -
     left = _posture(names, _fold(0.6), {})   # the left leg folded, the right straight
     along = eye.best_along(np.zeros(len(names)), fold.direction, eye.image(left))
     assert np.allclose(along * fold.direction, left, atol=0.01)   # one touch's meaning: the whole left fold
+
+
+def test_a_fixed_map_user_presses_both_knees_in_one_pattern_each_for_its_own_joint() -> None:
+    body = load_body("op3")
+    names = tuple(body.names)
+    eye = Eye(body)
+    target = _posture(names, _fold(0.6))   # both legs folded alike
+    view = View(eye, np.zeros(len(names)), eye.image(target))
+    seen = lambda m: float(np.sum((eye.image(m) - view.goal) ** 2))   # noqa: E731
+    single, c1 = User("fixed", names).choose(target, view.q, view)
+    assert not single.parts and single.sensor == "l_knee/front"
+    pattern, c = User("fixed", names, patterns=3).choose(target, view.q, view)
+    # the mirror knee helps as much, the other joints alone far less: two sensors, one for each knee
+    assert pattern.parts == (("l_knee/front", 11), ("r_knee/back", 17)) and pattern.limb == "l_leg+r_leg"
+    m = c * pattern.direction
+    assert np.flatnonzero(m).tolist() == [11, 17] and np.isclose(m[11], -m[17])
+    assert seen(m) < seen(c1 * single.direction)
+    # read by the user's own map (--ideal), each press time turns its own joint
+    press = {s: abs(m[j]) / RATE for s, j in pattern.parts}
+    assert np.allclose(MapReading(names).query(press, Context(np.zeros(len(names)))).modification, m)

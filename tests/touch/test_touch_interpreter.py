@@ -184,3 +184,21 @@ def test_ridge_model_and_table_one_error() -> None:
     it = Interpreter(NAMES)
     it.extend(examples)
     assert mean_error(lambda t, c: it.query(t, c).modification, examples) < 1e-12
+
+
+def test_a_pattern_of_two_taught_sensors_reads_as_their_blend_not_their_sum() -> None:
+    # a fixed-map user's two sensors, each taught alone in one context; pressing both at once (docs/TOUCH.md §7.2)
+    it = Interpreter(NAMES)
+    c = ctx(0.2, 0.4, 0.2)
+    it.add(ex({"hip/back": 0.2}, c, [-0.2, 0, 0]))
+    it.add(ex({"knee/front": 0.4}, c, [0, 0.4, 0]))
+    both = it.query({"hip/back": 0.2, "knee/front": 0.4}, c).modification
+    assert np.allclose(both, literal(it.examples, {"hip/back": 0.2, "knee/front": 0.4}, c))
+    # the normalised β sums to 1 over the examples kept, so known meanings are averaged: γ of each is the other
+    # sensor's press time², 0.16 and 0.04 — the hip's change comes out at 0.2 of what it means, the knee's at 0.8
+    assert np.allclose(both, [-0.2 * 0.2, 0.4 * 0.8, 0])
+    # taught as a pattern, a two-sensor example scales with the product of the press ratios: half of each press
+    # is a quarter of the change
+    it.add(ex({"hip/back": 0.2, "knee/front": 0.4}, c, [-0.2, 0.4, 0]))
+    half = it.query({"hip/back": 0.1, "knee/front": 0.2}, c).modification
+    assert np.allclose(half, [-0.05, 0.1, 0])
