@@ -20,7 +20,8 @@ otherwise the user teaches the meaning (the limb moved by hand: one interaction,
 keeps them in the user's store for the next motion). The slider user drags the slider that helps most until it
 looks right, one at a time. Every touch, teaching and slider set is one interaction. ``--perceive joints`` is the
 first model (every user sees each joint's error itself: the slider user sets the worst joint to its target in one
-drag).
+drag). ``--patterns N``: a fixed-map user may press several sensors in one pattern, each for its own joint;
+``--ideal``: a fixed-map user's touches are read by the user's own map, not the interpreter (that kind's floor).
 
 Figures: interactions to bring every keyframe within 0.05 rad of the target (touch, per user kind, against the
 slider user); seed 002's Table 1 on the examples taught (train JUMP / WALK / COMBINED, test on each; mean
@@ -570,11 +571,12 @@ def run(quick: bool = False, seed: int = 2, teach: str = "direction", perceive: 
     slider = {m: develop(None, motions[m], names, factory, rng, eye=eye) for m in MOTIONS}
     out: dict = {"table1": [], "interactions": {}, "by_user": {}, "literal": {}, "teach": teach,
                  "perceive": perceive, "carry": carry, "patterns": patterns, "ideal": ideal}
-    total_touch = 0
+    total_touch, by_kind = 0, {}
     for kind in KINDS:
         sessions = _sessions(kind, motions, names, factory, rng, carry, teach=teach, eye=eye, patterns=patterns,
                              ideal=ideal)
-        total_touch += sum(x.interactions for x in sessions.values())
+        by_kind[kind] = sum(x.interactions for x in sessions.values())
+        total_touch += by_kind[kind]
         out["by_user"][kind] = {m: {k: getattr(x, k) for k in ("interactions", "touches", "presses", "kept",
                                                                "teachings", "sliders", "passes", "reached")}
                                 for m, x in sessions.items()}
@@ -589,9 +591,10 @@ def run(quick: bool = False, seed: int = 2, teach: str = "direction", perceive: 
                 "interactions": sum(x.interactions for x in lit.values()),
                 "unseen_knn": [r["knn"] for r in table1(sessions["jump"].examples, sessions["walk"].examples,
                                                          names, beta="literal") if r["unseen"]]}
-    out["interactions"] = {"touch": total_touch / len(KINDS),
-                           "slider": sum(x.interactions for x in slider.values()),
-                           "slider_reached": all(x.reached for x in slider.values())}
+    sliders = sum(x.interactions for x in slider.values())
+    out["interactions"] = {"touch": total_touch / len(KINDS), "slider": sliders,
+                           "slider_reached": all(x.reached for x in slider.values()),
+                           "by_kind": {k: {"touch": n, "ratio": n / sliders} for k, n in by_kind.items()}}
     out["_slider"] = slider
     out["query_ms"] = query_time(names, body.touch_faces(), rng, queries=500 if quick else 2000)
     return out
@@ -643,7 +646,9 @@ def main(argv: list[str]) -> int:
     ok = i["touch"] <= GOALS["ratio"] * i["slider"] and i["slider_reached"]
     failed |= not ok
     print(f"slider     " + "  ".join(f"{m}: {x.interactions}" for m, x in out.pop("_slider").items()))
-    print(f"interactions (within {TOL} rad at every keyframe): touch {i['touch']:.1f} (mean of the user kinds), "
+    kinds = ", ".join(f"{k} {x['touch']} ({x['ratio']:.2f})" for k, x in i["by_kind"].items())
+    print(f"interactions (within {TOL} rad at every keyframe): touch {i['touch']:.1f} (mean of the user kinds: "
+          f"{kinds}), "
           f"slider {i['slider']}  goal touch ≤ half  {'ok' if ok else 'FAIL'}"
           f"{'  (--ideal: a bound, the fixed-map user read by its own map, not by the interpreter)' if args.ideal else ''}")
     q = out["query_ms"]

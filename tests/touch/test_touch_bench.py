@@ -21,6 +21,9 @@ def test_bench_touch_quick(capsys) -> None:
     assert len(unseen) == 6 and out["teach"] == "direction" and out["perceive"] == "links"
     assert out["query_ms"]["p99"] <= 1.0
     assert all(x["reached"] for kind in out["by_user"].values() for x in kind.values())
+    kinds = out["interactions"]["by_kind"]
+    assert set(kinds) == set(touch.KINDS)
+    assert abs(sum(k["touch"] for k in kinds.values()) / 3 - out["interactions"]["touch"]) < 1e-9
     # one sensor a touch by default (--patterns 1): every touch one press
     assert out["patterns"] == 1 and not out["ideal"]
     assert all(x["presses"] == x["touches"] for kind in out["by_user"].values() for x in kind.values())
