@@ -635,8 +635,9 @@ def main(argv: list[str]) -> int:
         print(f"{kind:10} no Table 1: read by the user's own map (--ideal), nothing taught")
     for kind, m in out["by_user"].items():
         print(f"{kind:10} " + "  ".join(
-            f"{name}: {x['interactions']} ({x['touches']} touches of {x['presses']} presses, {x['kept']} kept, {x['teachings']} taught, "
-            f"{x['sliders']} sliders{'' if x['reached'] else ', NOT REACHED'})" for name, x in m.items()))
+            f"{name}: {x['interactions']} ({x['touches']} touches of {x['presses']} presses, {x['kept']} kept, "
+            f"{x['teachings']} taught, {x['sliders']} sliders{'' if x['reached'] else ', NOT REACHED'})"
+            for name, x in m.items()))
         failed |= not all(x["reached"] for x in m.values())
         if kind in out["literal"]:
             lit = out["literal"][kind]
@@ -650,7 +651,8 @@ def main(argv: list[str]) -> int:
     print(f"interactions (within {TOL} rad at every keyframe): touch {i['touch']:.1f} (mean of the user kinds: "
           f"{kinds}), "
           f"slider {i['slider']}  goal touch ≤ half  {'ok' if ok else 'FAIL'}"
-          f"{'  (--ideal: a bound, the fixed-map user read by its own map, not by the interpreter)' if args.ideal else ''}")
+          + ("  (--ideal: a bound, the fixed-map user read by its own map, not by the interpreter)" if args.ideal
+             else ""))
     q = out["query_ms"]
     ok = q["p99"] <= GOALS["query_p99_ms"]
     failed |= not ok
