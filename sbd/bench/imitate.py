@@ -41,7 +41,7 @@ from services.devices.sim.mujoco_sim import BodySim
 from services.kinematics.arm import ArmModel, ArmProfile
 from services.kinematics.imitation.correspondence import Correspondence, CorrespondenceConfig
 from sbd.bench.ik import drive_arm
-from services.kinematics.imitation.learning import oversmoothed
+from common.smoothing import oversmoothed
 from services.kinematics.imitation.rehearse import RATE_HZ, path_distance, rehearse
 from services.motions.library import DEFAULT_FEATURES, FEATURES, Library
 from services.motions.program import apply_edit, parse_program
@@ -158,7 +158,7 @@ def learn(library: Library, name: str, t: np.ndarray, points: np.ndarray) \
     ``smooth`` edit (guarded), ``library_add``. Returns the action, the movement and the program's t and points."""
     prog = parse_program({"name": name, "kind": "effector", "t": (t - t[0]).tolist(), "points": points.tolist()})
     smooth = apply_edit(prog, "smooth")
-    if oversmoothed(prog.points, smooth.points):   # as the imitate service does (learning.py)
+    if oversmoothed(prog.points, smooth.points):   # as the imitate service does (common/smoothing.py)
         smooth = apply_edit(apply_edit(prog, "resample"), "smooth")
     action, movement, _ = library.learn(name, smooth.points)
     return action, movement.name, smooth.t, smooth.points

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from common.keys import ID_PATTERN
+from common.smoothing import smoothing_spline
 
 KINDS = ("effector", "joints", "keyframes")
 MAX_POINTS = 20_000            # a version is one record (≤ 1 MiB, common/records.py): 20 000 × 3 floats fit; ours
@@ -258,13 +259,10 @@ def _about_centroid(p: Program, m: np.ndarray) -> np.ndarray:
 
 
 def _smooth(p: Program) -> np.ndarray:
-    from scipy.interpolate import make_smoothing_spline
-
     if len(p) < 5:
         raise ProgramError(f"edit: smooth needs at least 5 points, the program has {len(p)}")
-    # per axis, parametrised by time; lam=None: the strength is chosen by generalised cross-validation
-    return np.column_stack([make_smoothing_spline(p.t, p.points[:, j], lam=None)(p.t)
-                            for j in range(p.points.shape[1])])
+    # per axis, over time: cross-validation's strength, held to the noise the path itself shows
+    return smoothing_spline(p.t, p.points)
 
 
 def _set_keyframe(p: Program, args: Any) -> Program:

@@ -7,7 +7,9 @@ import numpy as np
 import pytest
 
 from services.kinematics.imitation.correspondence import Correspondence
-from services.kinematics.imitation.learning import noise_rms, oversmoothed
+from scipy.interpolate import make_smoothing_spline
+
+from common.smoothing import noise_rms, oversmoothed, residual_rms, smoothing_spline
 from services.kinematics.imitation.rehearse import path_distance
 from services.motions.library import FEATURES, Library
 from services.motions.program import apply_edit, parse_program
@@ -44,23 +46,31 @@ def test_the_spline_keeps_the_shape_and_removes_injected_noise(letter):
     assert np.allclose(smooth[:, 0], truth[:, 0], atol=1e-9)        # the plane it is drawn in stays put
 
 
-@pytest.mark.xfail(strict=True, reason="generalised cross-validation oversmooths the sideways axis of an 's' "
-                                       "(6.6 mm RMS off the true path, 15 mm at worst: docs/IMITATION.md §4)")
 def test_the_spline_keeps_an_s():
+    # cross-validation alone smooths this s's sideways axis far too hard (6.6 mm RMS off the true path, 15 mm at
+    # worst: docs/IMITATION.md §4); the edit holds its residual to the noise the path shows
     t, truth = mapped("s", size=0.17, slant=0.18, duration=2.5)
     noisy = truth + np.random.default_rng(7).normal(0.0, NOISE_M, truth.shape) * [0, 1, 1]
-    assert path_distance(smoothed(t, noisy), truth).max() < 3 * NOISE_M
-
-
-def test_the_guard_catches_the_oversmoothed_s_and_resampling_first_recovers_it():
-    t, truth = mapped("s", size=0.17, slant=0.18, duration=2.5)
-    noisy = truth + np.random.default_rng(7).normal(0.0, NOISE_M, truth.shape) * [0, 1, 1]
+    cross_validated = np.column_stack([make_smoothing_spline(t, noisy[:, j], lam=None)(t) for j in range(3)])
+    assert oversmoothed(noisy, cross_validated)                      # the case: the guard sees it
+    smooth = smoothed(t, noisy)
+    assert not oversmoothed(noisy, smooth)
+    assert path_distance(smooth, truth).max() < 3 * NOISE_M
     assert np.allclose(noise_rms(noisy)[1:], NOISE_M, rtol=0.25)    # the noise, measured from the path alone
-    prog = parse_program({"name": "demo", "kind": "effector", "t": t.tolist(), "points": noisy.tolist()})
-    assert oversmoothed(noisy, apply_edit(prog, "smooth").points)
-    again = apply_edit(apply_edit(prog, "resample"), "smooth")
-    assert not oversmoothed(apply_edit(prog, "resample").points, again.points)
-    assert path_distance(again.points, truth).max() < 4 * NOISE_M
+
+
+def test_held_to_the_noise_a_spline_takes_no_more_than_the_noise():
+    # the discrepancy branch on its own: a path whose cross-validated fit is overridden leaves residuals at or
+    # just under the noise on that axis, and an axis cross-validation handled is left as it chose
+    t = np.linspace(0.0, 2.0, 120)
+    rng = np.random.default_rng(3)
+    truth = np.column_stack([np.sin(2 * np.pi * 2.5 * t) * 0.01, 0.02 * t])
+    noisy = truth + rng.normal(0.0, 0.0005, truth.shape)
+    smooth = smoothing_spline(t, noisy, factor=0.5)                  # every axis overridden
+    residual, noise = residual_rms(noisy, smooth), noise_rms(noisy)
+    assert np.all(residual <= noise * 1.0001) and np.all(residual > 0.9 * noise)
+    kept = smoothing_spline(t, noisy, factor=1e9)                    # none overridden: cross-validation's
+    assert np.allclose(kept[:, 1], make_smoothing_spline(t, noisy[:, 1], lam=None)(t))
 
 
 @pytest.mark.parametrize("kind", FEATURES.names())

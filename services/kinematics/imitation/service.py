@@ -8,7 +8,7 @@ a robot arm copies a demonstrator's arm (seed 004; docs/IMITATION.md §3).
 - in ``imitate`` and ``record`` the mapped path is recorded; when the mode is left it is learnt through the motions
   service (``srv/motions/<motions>/…``): ``put`` as the effector program ``imitation-<stamp>``, ``edit`` ``smooth``
   (the cubic smoothing spline; ``undo``, ``resample``, ``smooth`` when it took the movement with the noise,
-  ``learning.py``), rehearsed on the body model (``rehearse.py``), then ``library_add`` (a repeat of a
+  ``common/smoothing.py``), rehearsed on the body model (``rehearse.py``), then ``library_add`` (a repeat of a
   known movement updates it, a new one is added);
 - ``srv/imitate/R/rehearse {name? | t, points}``: a stored program (or the path given) rehearsed without moving
   the robot: the predicted path and its unreachable stretches.
@@ -35,7 +35,7 @@ from services.kinematics.arm import ArmModel
 from services.kinematics.profiles import load_profile
 
 from .correspondence import Correspondence, CorrespondenceConfig
-from .learning import oversmoothed
+from common.smoothing import oversmoothed
 from .rehearse import Rehearsal, rehearse
 
 FOLLOW_MODES = ("imitate",)            # the arm follows the demonstrator live (docs/WIRE.md §10)
@@ -198,7 +198,7 @@ class ImitateService(Service):
         self._motions("edit", {"name": name, "edit": "smooth"})
         smooth = self._motions("get", {"name": name})["program"]
         smoothing = "smooth"
-        if oversmoothed(np.array(program["points"]), np.array(smooth["points"])):   # learning.py says why
+        if oversmoothed(np.array(program["points"]), np.array(smooth["points"])):   # common/smoothing.py says why
             self._motions("undo", {"name": name})
             self._motions("edit", {"name": name, "edit": "resample"})
             self._motions("edit", {"name": name, "edit": "smooth"})
