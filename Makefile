@@ -22,7 +22,7 @@ demo: $(STAMP)
 	$(BIN)/sbd demo
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q --durations=25  # the slowest tests, in every CI log: the suite must stay well under 10 min
 
 test-fast: $(STAMP)
 	$(BIN)/python -m pytest -q -m "not slow"
