@@ -149,6 +149,48 @@ def pack(name: str, specs: list[ServiceSpec]) -> ServiceSpec:
     return ServiceSpec(name, argv, alive=tokens[0] if tokens else None, packed=tokens[1:])
 
 
+def robot_of(spec: ServiceSpec) -> str | None:
+    """The ``--robot`` an ``sbd run`` spec serves, or None."""
+    argv = spec.argv
+    if argv[:1] != ["run"]:
+        return None
+    for i, arg in enumerate(argv):
+        if arg == "--robot" and i + 1 < len(argv):
+            return argv[i + 1]
+        if arg.startswith("--robot="):
+            return arg.split("=", 1)[1]
+    return None
+
+
+def pack_by_robot(specs: list[ServiceSpec]) -> list[ServiceSpec]:
+    """``specs`` with each robot's services (``--robot R``, two or more) as one pack process named ``R``; the
+    others as they are. The pack keeps its members' devices and ports, and the most insistent restart policy
+    among them (a pack restarts together)."""
+    groups: dict[str, list[ServiceSpec]] = {}
+    for spec in specs:
+        robot = robot_of(spec)
+        if robot is not None:
+            groups.setdefault(robot, []).append(spec)
+    out, done = [], set()
+    for spec in specs:
+        robot = robot_of(spec)
+        if robot is None or len(groups[robot]) < 2:
+            out.append(spec)
+        elif robot not in done:
+            done.add(robot)
+            members = groups[robot]
+            packed = pack(robot, members)
+            packed.profiles = sorted({p for m in members for p in m.profiles})
+            packed.restart = max((m.restart for m in members), key=RESTART_ORDER.index)
+            packed.devices = [d for m in members for d in m.devices]
+            packed.ports = [p for m in members for p in m.ports]
+            out.append(packed)
+    return out
+
+
+RESTART_ORDER = ("no", "on-failure", "unless-stopped", "always")  # least to most insistent
+
+
 # -- graphs ---------------------------------------------------------------------------------------------------
 def robot_pair(robot: str, person: str, *, data_dir: object, seed: int, suffix: str = "") -> list[ServiceSpec]:
     """A walking person and a pre-trained robot that plays against them: walker, simulated Create (where the

@@ -127,6 +127,7 @@ def run(options: CommonOptions, services: list[Service]) -> int:
                 if p.thread.is_alive():
                     log.error("%s did not stop within %g s", p.label, STOP_S)
         bus.close()
+        log.info("stopped")
     for p in packed:
         if p.failure is not None:
             log.error("%s failed: %r; the pack stopped its other services", p.label, p.failure)

@@ -20,7 +20,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from sbd import compose
+from sbd import compose, graph
 from sbd.graph import ServiceSpec
 from sbd.procs import GraphError, Harness, free_port
 
@@ -119,6 +119,8 @@ def main(argv: list[str]) -> int:
                         "on the host's HOST instead, repeatable")
     parser.add_argument("--http", metavar="HOST:PORT", help="where the dashboard serves (port 0: a free one; "
                         "default: compose's ports, 127.0.0.1:8080)")
+    parser.add_argument("--pack", choices=("none", "robot"), default="none", help="robot: each robot's services "
+                        "in one process (sbd pack: denser, less isolated; docs/WIRE.md §6.7); default none")
     parser.add_argument("--no-restart", action="store_true", help="ignore restart policies")
     parser.add_argument("--dry-run", action="store_true", help="print the commands and exit")
     parser.add_argument("--check", action="store_true", help="open every device of the profiles, check the "
@@ -132,6 +134,11 @@ def main(argv: list[str]) -> int:
     try:
         specs = compose.select(compose.load(args.file), profiles)
         specs = local_specs(specs, args.device, args.http)
+        if args.pack == "robot":
+            if args.tls:
+                raise compose.ComposeError("--pack robot cannot run with --tls: each secure service has its own "
+                                           "certificate (docs/WIRE.md §6.7)")
+            specs = graph.pack_by_robot(specs)
     except compose.ComposeError as exc:
         print(f"sbd up: {exc}", file=sys.stderr)
         return 2

@@ -100,3 +100,21 @@ def test_sbd_pack_serves_each_service_with_its_own_status_and_stops_cleanly(spaw
     proc.signal(signal.SIGTERM)
     assert proc.wait(15) == 0
     assert not {("device", "robot1"), ("kinematics", "robot1")} & set(bus.alive(timeout=0.5))
+
+
+def test_sbd_up_packs_each_robots_services_into_one_process(capsys):
+    specs = graph.profile("sim")
+    packed = graph.pack_by_robot(specs)
+    robot1 = [s for s in packed if s.name == "robot1"]
+    assert len(robot1) == 1 and robot1[0].argv[0] == "pack"
+    members = [s for s in specs if graph.robot_of(s) == "robot1"]
+    assert len(members) >= 2 and robot1[0].tokens == set().union(*(m.tokens for m in members))
+    assert robot1[0].restart == max((m.restart for m in members), key=graph.RESTART_ORDER.index)
+    assert [s.name for s in packed if s not in robot1] == [s.name for s in specs if s not in members]
+    from sbd import up
+
+    assert up.main(["--pack", "robot", "--dry-run"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert any(line.startswith("robot1: sbd pack --mode client --connect tcp/127.0.0.1:") for line in lines)
+    assert up.main(["--pack", "robot", "--tls", "certs", "--dry-run"]) == 2
+    assert "--pack robot cannot run with --tls" in capsys.readouterr().err
