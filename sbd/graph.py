@@ -8,6 +8,7 @@ after ``sbd``, without endpoints: the harness (``sbd.procs``) adds client mode, 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Sequence
 
 ROBOT = "robot1"                     # the robot of one pair (compose.yaml, the demo)
 PERSON = "person"                    # the entity a planar robot reacts to
@@ -149,17 +150,19 @@ def pack(name: str, specs: list[ServiceSpec]) -> ServiceSpec:
     return ServiceSpec(name, argv, alive=tokens[0] if tokens else None, packed=tokens[1:])
 
 
-def robot_of(spec: ServiceSpec) -> str | None:
-    """The ``--robot`` an ``sbd run`` spec serves, or None."""
-    argv = spec.argv
-    if argv[:1] != ["run"]:
-        return None
+def flag_value(argv: Sequence[str], name: str) -> str | None:
+    """The value of option ``name`` (``--robot``) in a command, as ``--robot R`` or ``--robot=R``; None if absent."""
     for i, arg in enumerate(argv):
-        if arg == "--robot" and i + 1 < len(argv):
+        if arg == name and i + 1 < len(argv):
             return argv[i + 1]
-        if arg.startswith("--robot="):
+        if arg.startswith(name + "="):
             return arg.split("=", 1)[1]
     return None
+
+
+def robot_of(spec: ServiceSpec) -> str | None:
+    """The ``--robot`` an ``sbd run`` spec serves, or None."""
+    return flag_value(spec.argv, "--robot") if spec.argv[:1] == ["run"] else None
 
 
 def pack_by_robot(specs: list[ServiceSpec]) -> list[ServiceSpec]:

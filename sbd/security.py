@@ -25,6 +25,7 @@ from typing import Iterable, Sequence, TypeVar
 from common import config
 from common.bus import PEER_REFUSED, TlsConfig, UserPassword, use_security
 from common.config import CommonOptions, ConfigError, option
+from sbd.graph import flag_value
 
 DEFAULT_DIR = "certs"
 CA_NAME = "sbd-ca"
@@ -225,31 +226,22 @@ class Grants:
     watches: bool = False                                 # watches alive/** (liveliness subscriber and query)
 
 
-def _flag(argv: Sequence[str], name: str) -> str | None:
-    for i, arg in enumerate(argv):
-        if arg == name and i + 1 < len(argv):
-            return argv[i + 1]
-        if arg.startswith(name + "="):
-            return arg.split("=", 1)[1]
-    return None
-
-
 def grants(service: str, instance: str, argv: Sequence[str] = ()) -> Grants:
     """The rights of service ``service`` with id ``instance`` (``argv``: its command, for options such as the
     matcher's robot or the motions' simulated robot). Only what the service does (docs/SECURITY.md §3)."""
     if service == OPERATOR:
         return operator_grants()
-    robot = _flag(argv, "--robot") or instance
+    robot = flag_value(argv, "--robot") or instance
     # every service hears the session-wide mode and its robot's own (docs/WIRE.md §10.1)
     g = Grants(subs=["mode", f"mode/{robot}"], serves=[f"srv/{service}/{instance}/*"],
                tokens=[f"alive/{service}/{instance}"])
     if service == "tracker":
         g.puts += ["pose/*", "joints/*", "points/*", "pixels/*", "hand/*"]
         g.subs += ["pose/*", "joints/*"]  # a scripted teacher follows its leader; a walker avoids an entity
-        if _flag(argv, "--source") == "sim-demonstrator":
+        if flag_value(argv, "--source") == "sim-demonstrator":
             # a scripted teacher presses its style's actions; with --robot it teaches that robot alone and puppets
             # it in imitate (docs/WIRE.md §10)
-            own = _flag(argv, "--robot")
+            own = flag_value(argv, "--robot")
             g.puts += [f"ui/event/{own}", f"target/{own}", f"action/{own}"] if own else ["ui/event"]
     elif service == "device":
         g.puts += [f"state/{instance}", f"pose/{instance}", f"joints/{instance}", f"touch/{instance}",
@@ -267,7 +259,7 @@ def grants(service: str, instance: str, argv: Sequence[str] = ()) -> Grants:
         g.queries += [f"srv/matcher/{robot}/*"]
         g.watches = True
     elif service == "ui-buttons":
-        scoped = _flag(argv, "--robot")  # a box of one robot speaks on that robot's keys only
+        scoped = flag_value(argv, "--robot")  # a box of one robot speaks on that robot's keys only
         g.puts += [*([f"mode/{scoped}", f"ui/event/{scoped}"] if scoped else ["mode", "ui/event"]), "ui/command",
                    f"device/{instance}/led"]
         g.subs += ["mode/*", "ui/command"]
@@ -275,7 +267,7 @@ def grants(service: str, instance: str, argv: Sequence[str] = ()) -> Grants:
         g.queries += ["srv/*/*/status"]
         g.watches = True
     elif service == "motions":
-        robots = [robot, *([_flag(argv, "--sim-robot")] if _flag(argv, "--sim-robot") else [])]
+        robots = [robot, *([flag_value(argv, "--sim-robot")] if flag_value(argv, "--sim-robot") else [])]
         g.puts += [f"program/{robot}", *[f"target/{r}" for r in robots]]
         g.subs += [*[f"state/{r}" for r in robots], *[f"joints/{r}" for r in robots], "ui/command"]
     elif service == "dashboard":

@@ -58,13 +58,7 @@ def dashboard_http(spec: ServiceSpec) -> str | None:
     """The ``--http`` of a dashboard's command, or None for another service."""
     if spec.argv[:2] != ["run", "dashboard"]:
         return None
-    argv = spec.argv
-    for i, arg in enumerate(argv):
-        if arg == "--http" and i + 1 < len(argv):
-            return argv[i + 1]
-        if arg.startswith("--http="):
-            return arg.split("=", 1)[1]
-    return "127.0.0.1:8080"  # the dashboard's own default
+    return graph.flag_value(spec.argv, "--http") or "127.0.0.1:8080"  # the dashboard's own default
 
 
 def local_specs(specs: list[ServiceSpec], devices: list[str], http: str | None) -> list[ServiceSpec]:
