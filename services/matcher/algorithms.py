@@ -153,7 +153,8 @@ class DancerConfig:
     top_k: int = option(1, ge=1)  # blend the goals of the k best distinct matches (1: the chosen frame's alone)
     top_k_ratio: float = option(1.5, ge=1)  # a match joins the blend at a cost up to this × the best one's
     # Balance (docs/ALGORITHMS.md §4.3; ours, off by default): the frames chosen are steered toward the
-    # demonstration's distribution of the style features; 0 is off. It scales costs like the weights do.
+    # demonstration's distribution of the style features; 0 is off. It scales costs like the weights do, with a
+    # new scale each tick: O(N) a tick, and the pruned search (docs/ALGORITHMS.md §1.3) takes its block minima afresh.
     balance: float = option(0.0, ge=0)  # strength: an over-used bin's share ratio to this power multiplies the cost
     balance_bins: int = option(8, ge=2)  # quantile bins per style feature
     balance_s: float = option(20.0, gt=0)  # the occupancy of the bins forgets over this, s
