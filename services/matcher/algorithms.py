@@ -29,8 +29,7 @@ from common.geometry import wrap_angle
 from common.config import check_fields, option
 from common.plugins import Registry, UnknownName
 
-from .confidence import (PARTS, Balance, Relation, TrainingData, blend_goals, frame_values, self_match_costs,
-                         toward_typical, typical_relation)
+from .confidence import PARTS, Relation, TrainingData, blend_goals, self_match_costs, toward_typical, typical_relation
 from .search import DataIndex
 from .selection import PatchSelector, SelectionConfig
 
@@ -152,13 +151,6 @@ class DancerConfig:
     confidence_parts: str = option("relation", choices=PARTS)  # moved: distance, bearing and look, or one of them
     top_k: int = option(1, ge=1)  # blend the goals of the k best distinct matches (1: the chosen frame's alone)
     top_k_ratio: float = option(1.5, ge=1)  # a match joins the blend at a cost up to this × the best one's
-    # Balance (docs/ALGORITHMS.md §4.3; ours, off by default): the frames chosen are steered toward the
-    # demonstration's distribution of the style features; 0 is off. It scales costs like the weights do, with a
-    # new scale each tick: O(N) a tick, and the pruned search (docs/ALGORITHMS.md §1.3) takes its block minima afresh.
-    balance: float = option(0.0, ge=0)  # strength: an over-used bin's share ratio to this power multiplies the cost
-    balance_bins: int = option(8, ge=2)  # quantile bins per style feature
-    balance_s: float = option(20.0, gt=0)  # the occupancy of the bins forgets over this, s
-    balance_warmup_s: float = option(2.0, ge=0)  # no balancing before this much play, s
 
 
 @ALGORITHMS.register("dancer")
@@ -179,9 +171,6 @@ class Dancer(MatcherAlgorithm):
         self._scale: float | None = None
         self._goal: list[float] | None = None
         self._alpha = 0.0
-        self._balance: Balance | None = None
-        if self.config.balance > 0 and not self.config.selection.use_weights:
-            raise AlgorithmError("algorithm option 'balance': needs selection.use_weights (it scales the weights)")
 
     def set_data(self, index: DataIndex) -> None:
         self.index = index
@@ -192,18 +181,12 @@ class Dancer(MatcherAlgorithm):
 
     @property
     def wants_training(self) -> bool:
-        return bool(self.config.confidence or self.config.top_k > 1 or self.config.balance > 0)
+        return bool(self.config.confidence or self.config.top_k > 1)
 
     def set_training(self, training: TrainingData | None) -> None:
         super().set_training(training)
         cfg = self.config
         self._typical = self._scale = None
-        self._balance = None
-        if training is not None and cfg.balance > 0 and training.index.n > 0:
-            values = frame_values(training)
-            if values is not None:
-                self._balance = Balance(values, cfg.balance_bins, cfg.balance_s, cfg.balance,
-                                        cfg.balance_warmup_s)
         if training is None or training.rel is None or training.index.n == 0:
             return
         if cfg.confidence or cfg.top_k > 1:
@@ -217,18 +200,9 @@ class Dancer(MatcherAlgorithm):
     def reset(self) -> None:
         self.selector.reset()
         self._goal = None
-        if self._balance is not None:
-            self._balance.reset()
 
     def choose(self, now: float, costs: np.ndarray, inv_weights: np.ndarray) -> int | None:
-        balance = self._balance
-        if balance is not None:
-            f = balance.factors(now)
-            if f is not None:
-                inv_weights = f if inv_weights is None else f * inv_weights
         i = self.selector.choose(now, costs, inv_weights)
-        if balance is not None and i is not None:
-            balance.note(now, i)
         self._goal = None
         if i is not None and self._typical is not None:
             self._goal = self._poor_match_goal(i, costs, inv_weights)

@@ -25,7 +25,6 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from common import fidelity
 from common.geometry import wrap_angle
 
 from .datasets import MIRROR_SUFFIX
@@ -40,8 +39,6 @@ class TrainingData:
     index: DataIndex
     window: int            # W, live ticks compared
     rel: np.ndarray | None  # N×3 follower pose in the leader's frame (planar), None for joints
-    leader: np.ndarray | None = None    # N×3 leader poses (planar), None for joints or not given
-    follower: np.ndarray | None = None  # N×3 follower poses (planar), None for joints or not given
 
 
 def planar_rel(leader: np.ndarray, follower: np.ndarray) -> np.ndarray:
@@ -59,9 +56,7 @@ def from_engine(engine: Any) -> TrainingData:
     mats = [engine.normaliser.apply(engine._raw_features(d)) for d in engine._searched()]
     X = np.concatenate(mats, axis=0) if mats else np.zeros((0, engine.normaliser.scale.shape[0]))
     rel = planar_rel(engine._leader, engine._follower) if engine.config.features == "planar" else None
-    planar = engine.config.features == "planar"
-    return TrainingData(X=X, index=engine.index, window=engine.W, rel=rel,
-                        leader=engine._leader if planar else None, follower=engine._follower if planar else None)
+    return TrainingData(X=X, index=engine.index, window=engine.W, rel=rel)
 
 
 def _partner(index: DataIndex) -> np.ndarray:
@@ -177,78 +172,3 @@ def blend_goals(rels: np.ndarray, weights: np.ndarray) -> list[float]:
     b2 = b[0] + float(np.dot(w, wrap_angle(b - b[0])))
     l2 = look[0] + float(np.dot(w, wrap_angle(look - look[0])))
     return _from_polar(float(np.dot(w, d)), b2, l2)
-
-
-# -- balance: the chosen frames' style values against the demonstration's -----------------------------------------
-def frame_values(data: TrainingData) -> np.ndarray | None:
-    """Per training frame the fidelity's style features (``common.fidelity.FEATURES``; the mirrored ones
-    unsigned), as ``fidelity.signature`` computes them: positions at the frame, motion from it to the next
-    (what its target plays). N×F, or None without planar poses."""
-    if data.leader is None or data.follower is None:
-        return None
-    index = data.index
-    names = fidelity.FEATURES
-    out = np.zeros((index.n, len(names)))
-    rate = 1.0  # speed and turn rate in units per frame: the bins are quantiles, the unit does not matter
-    for k in range(len(index.names)):
-        lo, hi = int(index.starts[k]), int(index.ends[k])
-        if hi - lo < 2:
-            continue
-        sig = fidelity.signature(data.leader[lo:hi], data.follower[lo:hi], rate)
-        for f, name in enumerate(names):
-            v = np.abs(sig[name]) if name in fidelity.MIRRORED else sig[name]
-            if name in ("speed", "turn_rate"):  # sample j: the motion from frame j to j + 1
-                out[lo:hi - 1, f], out[hi - 1, f] = v, v[-1]
-            else:  # sample j: the positions of frame j + 1
-                out[lo + 1:hi, f], out[lo, f] = v, v[0]
-    return out
-
-
-class Balance:
-    """How often the chosen frames fall in each quantile bin of each style feature (exponentially forgotten
-    over ``tau_s``), against the share of the training frames in that bin; a frame whose bins are over-used
-    gets its cost multiplied by ``prod_f (share_f / demo_share_f) ** (strength / F)`` over its over-used
-    bins. Nearest-neighbour matching keeps the robot in whatever relation it is in; this pulls the played
-    distribution of distance, bearing, speed, turn rate and facing toward the demonstration's, the
-    distributions the fidelity compares (docs/ALGORITHMS.md §4.3), without pulling toward one typical value."""
-
-    def __init__(self, values: np.ndarray, bins: int, tau_s: float, strength: float, warmup_s: float) -> None:
-        values = np.asarray(values, dtype=np.float64)
-        self.n, self.F = values.shape
-        self.bins, self.tau_s, self.strength, self.warmup_s = bins, tau_s, strength, warmup_s
-        self.bin = np.zeros((self.n, self.F), dtype=np.int64)
-        self.demo = np.zeros((self.F, bins))
-        for f in range(self.F):
-            # a value on an edge goes below it: a run of ties (standing still) is one bin, not the next one's
-            edges = np.unique(np.quantile(values[:, f], np.linspace(0.0, 1.0, bins + 1)[1:-1]))
-            self.bin[:, f] = np.searchsorted(edges, values[:, f], side="left")
-            self.demo[f] = np.bincount(self.bin[:, f], minlength=bins) / max(self.n, 1)
-        self._flat = self.bin + np.arange(self.F)[None, :] * bins  # index into the F×bins table, flattened
-        self.reset()
-
-    def reset(self) -> None:
-        self.h = np.zeros((self.F, self.bins))
-        self.mass = 0.0
-        self.t: float | None = None
-        self.t0: float | None = None
-
-    def note(self, now: float, frame: int) -> None:
-        """The frame chosen at ``now``."""
-        if self.t is not None:
-            k = math.exp(-max(0.0, now - self.t) / self.tau_s)
-            self.h *= k
-            self.mass *= k
-        else:
-            self.t0 = now
-        self.t = now
-        self.h[np.arange(self.F), self.bin[frame]] += 1.0
-        self.mass += 1.0
-
-    def factors(self, now: float) -> np.ndarray | None:
-        """Per frame the cost multiplier (>= 1), or None while there is too little play to judge."""
-        if self.t0 is None or now - self.t0 < self.warmup_s or self.mass <= 0:
-            return None
-        with np.errstate(divide="ignore", invalid="ignore"):
-            ratio = np.where(self.demo > 0, (self.h / self.mass) / self.demo, 1.0)
-        over = np.log(np.maximum(ratio, 1.0)) * (self.strength / self.F)
-        return np.exp(over.reshape(-1)[self._flat].sum(axis=1))

@@ -9,8 +9,7 @@ import pytest
 from matcher_synth import RATE, follower_style, leader_walk, planar_demo
 from services.matcher import algorithms
 from services.matcher.algorithms import AlgorithmError
-from common import fidelity
-from services.matcher.confidence import (Balance, Relation, TrainingData, blend_goals, frame_values, from_engine, planar_rel,
+from services.matcher.confidence import (Relation, TrainingData, blend_goals, from_engine, planar_rel,
                                          self_match_costs, toward_typical, typical_relation, window_costs)
 from services.matcher.engine import MatcherConfig, MatcherEngine
 from services.matcher.search import DataIndex
@@ -171,41 +170,3 @@ def test_bad_options_are_named():
         algorithms.create("dancer", {"confidence_from": 5.0, "confidence_full": 4.0})
     with pytest.raises(AlgorithmError, match="confidence_quantile"):
         algorithms.create("dancer", {"confidence_quantile": 1.5})
-
-
-def test_balance_bins_follow_the_training_frames_and_penalise_over_used_ones():
-    values = np.repeat([[0.0], [1.0]], [30, 10], axis=0)  # 3/4 of the frames in the low bin
-    bal = Balance(values, bins=2, tau_s=100.0, strength=1.0, warmup_s=1.0)
-    assert bal.demo[0] == pytest.approx([0.75, 0.25])
-    bal.note(0.0, 35)  # the high bin, played alone
-    assert bal.factors(0.5) is None  # too little play to judge
-    bal.note(1.0, 36)
-    f = bal.factors(1.0)
-    assert f[:30] == pytest.approx(1.0)  # under-used: no bonus, no penalty
-    assert f[30:] == pytest.approx(4.0)  # share 1 against 1/4
-    bal.reset()
-    assert bal.factors(5.0) is None
-
-
-def test_balance_steers_the_choice_off_an_over_used_stretch():
-    engine = trained(400)
-    data = from_engine(engine)
-    values = frame_values(data)
-    assert values.shape == (engine.index.n, len(fidelity.FEATURES))
-    assert np.allclose(values[1:399, 0], np.hypot(*(data.leader[1:399, :2] - data.follower[1:399, :2]).T))
-    costs = np.ones(engine.index.n)
-    costs[100:140] = 0.5  # one stretch matches best, tick after tick
-
-    def chosen(options: dict) -> list[int]:
-        algo = algorithms.create("dancer", options)
-        algo.set_data(engine.index)
-        algo.set_training(data)
-        return [algo.choose(k / RATE, costs, np.ones(engine.index.n)) for k in range(200)]
-
-    plain = chosen({})
-    assert all(100 <= i < 140 for i in plain)
-    balanced = chosen({"balance": 4.0, "balance_warmup_s": 0.5})
-    assert balanced[:20] == plain[:20]  # before the warm-up, the plain choice
-    assert any(not 100 <= i < 140 for i in balanced[20:])
-    with pytest.raises(AlgorithmError, match="balance"):
-        algorithms.create("dancer", {"balance": 1.0, "selection": {"use_weights": False}})
