@@ -41,14 +41,14 @@ def split(argv: Sequence[str]) -> tuple[list[str], list[list[str]]]:
             parts[-1].append(arg)
     own, services = parts[0], parts[1:]
     if not services:
-        raise ConfigError("sbd pack: no services: give each after a '--' (sbd pack -- matcher --robot robot1 "
+        raise ConfigError("no services: give each after a '--' (sbd pack -- matcher --robot robot1 "
                           "-- kinematics --robot robot1)")
     for k, part in enumerate(services, 1):
         if not part or part[0].startswith("-"):
-            raise ConfigError(f"sbd pack: part {k} after '--' must start with a service name, got {part!r}")
+            raise ConfigError(f"part {k} after '--' must start with a service name, got {part!r}")
         flag = next((a for a in part if a.split("=", 1)[0] in BUS_FLAGS), None)
         if flag is not None:
-            raise ConfigError(f"sbd pack: {part[0]}: option {flag.split('=', 1)[0]!r} belongs to the pack (its "
+            raise ConfigError(f"{part[0]}: option {flag.split('=', 1)[0]!r} belongs to the pack (its "
                               f"services share one session): give it before the first '--'")
     return own, services
 
@@ -85,13 +85,13 @@ def build(argv: Sequence[str]) -> tuple[CommonOptions, list[Service]]:
         except ConfigError as exc:
             raise ConfigError(f"{part[0]}: {exc}") from None
         if sec.enabled:
-            raise ConfigError(f"sbd pack: {part[0]}: secure mode gives each service its own identity and "
+            raise ConfigError(f"{part[0]}: secure mode gives each service its own identity and "
                               "certificate; run secure services with sbd run")
         services.append(cls(service_options))
     labels = [f"{s.name}/{s.id}" for s in services]
     twice = sorted({x for x in labels if labels.count(x) > 1})
     if twice:
-        raise ConfigError(f"sbd pack: {', '.join(twice)} given twice (a service's name and id are its address)")
+        raise ConfigError(f"{', '.join(twice)} given twice (a service's name and id are its address)")
     return options, services
 
 
@@ -136,9 +136,21 @@ def run(options: CommonOptions, services: list[Service]) -> int:
     return 1
 
 
+USAGE = """usage: sbd pack [--session S] [--mode peer|client] [--connect EP] [--listen EP] [--log-level L]
+                -- SERVICE [options] -- SERVICE [options] ...
+
+Several services in one process, on one Zenoh session: each part after a '--' is what `sbd run` takes.
+Each service keeps its liveliness token, status and counters; messages between them stay in the process.
+The bus options are the pack's (before the first '--'). If one service fails, the pack stops and exits 1.
+Secure mode is refused (each secure service has its own certificate). See docs/WIRE.md §6.7.
+
+example: sbd pack --connect tcp/127.0.0.1:7447 -- device --driver sim-create --robot robot1 \\
+             -- kinematics --robot robot1 --model create --leader person"""
+
+
 def main(argv: list[str]) -> int:
     if not argv or argv[0] in ("-h", "--help"):
-        print(__doc__)
+        print(USAGE)
         return 0
     options, services = build(argv)
     setup_logging(options.log_level)
