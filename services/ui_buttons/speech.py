@@ -65,6 +65,10 @@ class SpeechConfig:
     #                                        phrases in noise, 1 none (the tune split, docs/COMMANDS.md §4)
     vad_window_s: float = option(0.3, gt=0)  # the endpointer's decision window (PocketSphinx's default)
     confidence_scale: float = option(4.0, gt=0)  # llr distance that takes the confidence from 0.5 to ~0.73 (ours)
+    # log-MMSE noise suppression before both decodes (:func:`denoise`): the grammar alone 93 → 97/100 on the
+    # tune split (docs/COMMANDS.md §4); 0 turns it off
+    denoise_floor: float = option(0.05, ge=0, le=1)  # the least gain of a bin (-26 dB): less distorts the phones
+    denoise_over: float = option(1.5, gt=0)  # the noise estimate's over-estimate (1.5: 1 gave 96/100, 2 97/100)
 
     def __post_init__(self) -> None:
         check_fields(self, ValueError, "SpeechConfig.{}")
@@ -135,6 +139,8 @@ class Recogniser:
         c = self.config
         pcm = np.asarray(pcm, dtype=np.int16)
         end_s = start_s + len(pcm) / RATE
+        if c.denoise_floor > 0:
+            pcm = denoise(pcm, floor=c.denoise_floor, over=c.denoise_over)
         self.counts["utterances"] += 1
         text, segs = self._decode("commands", pcm.tobytes())
         words = [s for s in segs if not s[0].startswith(_FILLERS)]
@@ -223,6 +229,41 @@ def _overlap(segs: list[tuple[str, int, int, float]], first: int, last: int) -> 
         if shared > 0:
             total += score * shared / (b - a + 1)
     return total
+
+
+def denoise(pcm: np.ndarray, floor: float = 0.05, over: float = 1.5, alpha: float = 0.98,
+            quiet_share: float = 0.1) -> np.ndarray:
+    """``pcm`` (int16, 16 kHz) with stationary noise suppressed: the log-spectral-amplitude MMSE estimator
+    (Ephraim and Malah 1985) with the decision-directed a-priori SNR (``alpha``), on 32 ms frames at half overlap.
+    The noise spectrum is the mean of the quietest ``quiet_share`` of the frames (×``over``), so an utterance
+    with a little silence around it (the endpointer's padding) carries its own estimate; each bin keeps at least
+    ``floor`` of its amplitude (a deep cut distorts the phones more than the noise does)."""
+    from scipy.special import exp1  # scipy is a dependency (motions); imported here, as only speech needs it
+
+    n, hop = 512, 256
+    x = np.asarray(pcm, dtype=np.float64).reshape(-1)
+    if len(x) == 0:
+        return np.asarray(pcm, dtype=np.int16)
+    window = np.sqrt(np.hanning(n + 1)[:n])  # sqrt-Hann analysis and synthesis: overlap-add sums to 1
+    padded = np.concatenate([np.zeros(n), x, np.zeros(n + (-len(x)) % hop)])
+    starts = np.arange(0, len(padded) - n + 1, hop)
+    spectra = np.fft.rfft(padded[starts[:, None] + np.arange(n)] * window, axis=1)
+    power = np.abs(spectra) ** 2
+    quiet = np.argsort(power.sum(axis=1))[:max(3, int(quiet_share * len(power)))]
+    noise = power[quiet].mean(axis=0) * over + 1e-9
+    gain, last_snr = np.ones(power.shape[1]), np.ones(power.shape[1])
+    for t in range(len(power)):
+        snr = np.minimum(power[t] / noise, 1e4)  # a-posteriori SNR
+        prior = np.maximum(alpha * gain ** 2 * last_snr + (1 - alpha) * np.maximum(snr - 1, 0), 1e-3)
+        v = np.maximum(prior / (1 + prior) * snr, 1e-8)
+        gain = np.clip(prior / (1 + prior) * np.exp(0.5 * exp1(v)), floor, 1.0)
+        spectra[t] *= gain
+        last_snr = snr
+    frames = np.fft.irfft(spectra, n=n, axis=1) * window
+    y = np.zeros(len(padded))
+    for i, start in enumerate(starts):
+        y[start:start + n] += frames[i]
+    return np.clip(np.round(y[n:n + len(x)]), -32768, 32767).astype(np.int16)
 
 
 # -- audio in ----------------------------------------------------------------------------------------------
