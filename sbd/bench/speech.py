@@ -15,6 +15,7 @@ festvox-kallpc16k); the WAVs are cached in ``--cache``.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -130,8 +131,7 @@ def run(cache: Path, snr: float, seed: int, config: SpeechConfig, words=None, se
             "non_command_minutes": minutes, "snr_db": snr, "wrong": wrong, "false": false,
             "synth_s": t_synth, "utterances": rows, "recognise_s": time.monotonic() - t0 - t_synth,
             "audio_s": audio_s, "real_time_factor": decode_s / max(1e-9, audio_s), "load_average": os.getloadavg()[0],
-            "config": {"min_llr": config.min_llr, "min_cover": config.min_cover, "max_phone_ratio": config.max_phone_ratio,
-                       "max_utterance_s": config.max_utterance_s}}
+            "config": dataclasses.asdict(config)}
 
 
 def main(argv: list[str]) -> int:

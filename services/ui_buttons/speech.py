@@ -3,15 +3,18 @@
 PocketSphinx (PyPI ``pocketsphinx``; its wheel bundles a US-English acoustic model and dictionary) listens with a
 grammar of exactly the command phrases of :mod:`services.ui_buttons.words` ("hey" + a word, or "stop"), so no
 word outside the vocabulary can be heard as one (PRESS, seed 003, listened with an open vocabulary and needed
-homophone hacks). A grammar alone forces every utterance into some command, so each utterance is also decoded
-by a free phone loop, and the command is kept only if
+homophone hacks). Each utterance is first cleaned of stationary noise (:func:`denoise`, log-MMSE). A grammar
+alone forces every utterance into some command, so the command is kept only if
 
-- the grammar's path explains the speech nearly as well as the best phone sequence does: the log-likelihood
-  ratio per frame over the command's words, ``llr``, is at least ``min_llr`` (a likelihood-ratio confidence);
-- the command's words cover the utterance's speech (``cover`` ≥ ``min_cover``): a sentence in which some
-  stretch happens to resemble "hey down" is not a command;
-- the free phone loop finds not many more sounds over the phrase's span than the phrase has
-  (``phone_ratio`` ≤ ``max_phone_ratio``): a sentence squeezed into "hey replay" has more;
+- a second decode, in which each command phrase is one "word" of a unigram language model beside
+  :data:`FILLER_WORDS` (common English words, none of them a command word or "hey"), hears that utterance as
+  exactly one command phrase and nothing else: speech that is not a command is better explained by filler words
+  (a garbage model; ``command_logp``, ``filler_logp`` and ``garbage_lw`` set the balance);
+- then, against a free phone loop (decoded only for a command the garbage model let through): the grammar's path
+  explains the speech nearly as well as the best phone sequence does (the log-likelihood ratio per frame over
+  the command's words, ``llr`` ≥ ``min_llr``; the confidence is a logistic of it), and optionally the command's
+  words cover the utterance's speech (``cover`` ≥ ``min_cover``) and the loop finds not many more sounds over
+  the phrase's span than the phrase has (``phone_ratio`` ≤ ``max_phone_ratio``);
 - the utterance is short (≤ ``max_utterance_s``): a command is a second or so.
 
 Utterances are cut by PocketSphinx's voice-activity endpointer. Audio is 16 kHz mono 16-bit. The thresholds were
@@ -40,12 +43,33 @@ from typing import Callable, Iterable, Iterator, Sequence
 import numpy as np
 
 from common.config import check_fields, option
-from services.ui_buttons.words import Command, CommandError, parse, phrases
+from services.ui_buttons.words import SPOKEN, WAKE, Command, CommandError, parse, phrases
 
 RATE = 16000  # Hz: the bundled acoustic model's rate
 FRAMES_PER_S = 100  # PocketSphinx's feature frames (10 ms)
 _FILLERS = ("<", "[", "+")  # silence and noise "words" in a segmentation
 _PHONE_SILENCE = "SIL"
+_PHRASE_PREFIX = "cmd_"  # a command phrase as one word of the garbage model ("cmd_hey_record")
+#: The garbage model's words: about 300 of the commonest English words, and words that rhyme with the wake word
+#: (so that "they ..." or "say ..." is not heard as "hey ..."). The command words and "hey" are left out of it
+#: where they occur (:class:`Recogniser`): only a whole command phrase may explain them.
+FILLER_WORDS = tuple("""
+the of and to a in is you that it he was for on are as with his they i at be this have from or one had by word
+but not what all were we when your can said there use an each which she do how their if will other about out
+many then them these so some her would make like him into time has look two more write go see number no way
+could people my than first water been call who oil its now find long day did get come made may part over new
+sound take only little work know place year live me give most very after thing our just name good sentence man
+think say great where help through much before line too mean old any same tell boy follow came want show also
+around form three small set put end does another well large must big even such because turn here why ask went
+men read need land different home us try kind hand picture again change off air away animal house point page
+letter mother answer found study still learn should america world high every near add food between own below
+country plant last school father keep tree never start city earth eye light thought head under story saw left
+few while along might close something seem hard open example begin life always those both paper together got
+group often run important until children side feet car mile night walk white sea began grow took river four
+carry state once book hear without second later miss idea enough eat face watch far really almost let above
+girl sometimes mountain cut young talk soon list song being leave family please thank yes okay hello hi today
+tomorrow yesterday morning evening nice fine they day say way may pay hay
+""".split())
 
 
 class SpeechError(RuntimeError):
@@ -54,17 +78,23 @@ class SpeechError(RuntimeError):
 
 @dataclass(frozen=True)
 class SpeechConfig:
-    # grammar path vs free phones, per frame of the command's words, in thousands of the decoder's log units;
-    # commands -9 … -50, sentences forced into a phrase mostly below -45 (sbd bench speech, docs/COMMANDS.md §4)
-    min_llr: float = option(-46.0, lt=0)
-    min_cover: float = option(0.7, ge=0)  # the command's words / the utterance's speech frames (the tune split, §4)
-    max_phone_ratio: float = option(2.05, gt=0)  # phones the free loop finds over the phrase / its own (§4)
+    # grammar path vs free phones, per frame of the command's words, in thousands of the decoder's log units. Since
+    # the garbage model these three only catch a broken decode: on the tune split any stricter setting (the old
+    # -46 / 0.7 / 2.05) rejected commands and no sentence the garbage model let through (docs/COMMANDS.md §4)
+    min_llr: float = option(-55.0, lt=0)  # commands -9 … -49 on the tune split
+    min_cover: float = option(0.0, ge=0)  # the command's words / the utterance's speech frames (0: off)
+    max_phone_ratio: float = option(99.0, gt=0)  # phones the free loop finds over the phrase / its own
     max_utterance_s: float = option(3.0, gt=0)  # longer speech is not a command (ours: a command is ~1 s)
     pad_s: float = option(0.25, ge=0)  # audio kept around each utterance the endpointer found (ours)
     vad_mode: int = option(1, ge=0, le=3)  # the endpointer's aggressiveness, 0-3: 2 missed 2 in 100 fast short
     #                                        phrases in noise, 1 none (the tune split, docs/COMMANDS.md §4)
     vad_window_s: float = option(0.3, gt=0)  # the endpointer's decision window (PocketSphinx's default)
     confidence_scale: float = option(4.0, gt=0)  # llr distance that takes the confidence from 0.5 to ~0.73 (ours)
+    # the garbage model (log10 unigram probabilities; the language weight scales them against the acoustics):
+    # chosen on the tune split (docs/COMMANDS.md §4)
+    command_logp: float = option(-1.5, lt=0)  # each command phrase (26 of them: at most log10(1/26) = -1.41)
+    filler_logp: float = option(-4.5, lt=0)  # each filler word: lower lets fewer sentences win over a command
+    garbage_lw: float = option(4.0, gt=0)  # the garbage decode's language weight (PocketSphinx's default 6.5)
     # log-MMSE noise suppression before both decodes (:func:`denoise`): the grammar alone 93 → 97/100 on the
     # tune split (docs/COMMANDS.md §4); 0 turns it off
     denoise_floor: float = option(0.05, ge=0, le=1)  # the least gain of a bin (-26 dB): less distorts the phones
@@ -119,6 +149,10 @@ class Recogniser:
         self.decoder.add_jsgf_string("commands", f"#JSGF V1.0;\ngrammar commands;\npublic <c> = {alternatives};\n")
         self.decoder.add_allphone_file("phones", str(model / "en-us-phone.lm.bin"))
         self._log = self.decoder.logmath
+        # its own decoder: the language weight is the decoder's, and the grammar's decode is tuned at the default
+        self.garbage = ps.Decoder(hmm=str(model / "en-us"), dict=str(model / "cmudict-en-us.dict"), lm=None,
+                                  lw=self.config.garbage_lw, loglevel="FATAL")
+        self._phrase_of = _add_garbage_model(self.garbage, [t for t, _ in self.phrases], self.config)
         self.counts = {"utterances": 0, "commands": 0, "rejected": 0}
 
     # -- one utterance -------------------------------------------------------------------------------------
@@ -134,6 +168,14 @@ class Recogniser:
                 for s in d.seg()]
         return (hyp.hypstr if hyp is not None else ""), segs
 
+    def _garbage(self, pcm: bytes) -> list[str]:
+        """The words the garbage model hears (a command phrase as its ``cmd_`` word), fillers and silence left out."""
+        d = self.garbage
+        d.start_utt()
+        d.process_raw(pcm, full_utt=True)
+        d.end_utt()
+        return [s.word for s in d.seg() if not s.word.startswith(_FILLERS)]
+
     def utterance(self, pcm: np.ndarray, start_s: float = 0.0) -> Heard:
         """Decide one utterance (int16 samples at 16 kHz, a little silence around it helps)."""
         c = self.config
@@ -146,6 +188,10 @@ class Recogniser:
         words = [s for s in segs if not s[0].startswith(_FILLERS)]
         if not words:
             return self._reject(text, start_s, end_s, "nothing like a command")
+        garbage = self._garbage(pcm.tobytes())
+        if len(garbage) != 1 or garbage[0] not in self._phrase_of:
+            heard = " ".join(self._phrase_of.get(w, w) for w in garbage) or "nothing"
+            return self._reject(text, start_s, end_s, f"other words: {heard!r}")
         _, phone_segs = self._decode("phones", pcm.tobytes())
         first, last = words[0][1], words[-1][2]
         frames = last - first + 1
@@ -219,6 +265,28 @@ class Recogniser:
     def wav(self, path: str | os.PathLike) -> list[Heard]:
         """Every utterance of a 16 kHz mono 16-bit WAV file."""
         return list(self.stream(wav_chunks(path)(threading.Event())))
+
+
+def _add_garbage_model(decoder, phrase_texts: Sequence[str], config: SpeechConfig) -> dict[str, str]:
+    """Add each phrase as one word and a unigram model of them and :data:`FILLER_WORDS` as the ``garbage``
+    search (activated); the phrase of each such word."""
+    phrase_of = {_PHRASE_PREFIX + t.replace(" ", "_"): t for t in phrase_texts}
+    for word, text in phrase_of.items():
+        decoder.add_word(word, " ".join(decoder.lookup_word(w) for w in text.split()), True)
+    spoken = {*SPOKEN, WAKE}
+    fillers = [w for w in dict.fromkeys(FILLER_WORDS) if w not in spoken and decoder.lookup_word(w) is not None]
+    lines = ["\\data\\", f"ngram 1={len(fillers) + len(phrase_of) + 2}", "", "\\1-grams:",
+             f"{config.filler_logp:.4f} </s>", "-99 <s>"]
+    lines += [f"{config.filler_logp:.4f} {w}" for w in fillers]
+    lines += [f"{config.command_logp:.4f} {w}" for w in phrase_of] + ["", "\\end\\", ""]
+    with tempfile.NamedTemporaryFile("w", suffix=".arpa", delete=False) as f:  # PocketSphinx reads LMs from files
+        f.write("\n".join(lines))
+    try:
+        decoder.add_lm_file("garbage", f.name)
+    finally:
+        os.unlink(f.name)
+    decoder.activate_search("garbage")
+    return phrase_of
 
 
 def _overlap(segs: list[tuple[str, int, int, float]], first: int, last: int) -> float:
