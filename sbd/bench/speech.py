@@ -7,8 +7,9 @@ recogniser (endpointer, grammar, rejection): accuracy is the share heard as exac
 Non-command speech (sentences, some with vocabulary words and "hey" in them) by the same voices and speeds gives
 the false commands per minute of speech. Two splits (``SPLITS``), so that the figures reported are not measured
 on what the recogniser's thresholds were chosen on: ``tune`` (speeds 0.8 and 1.25, noise seed 1, the sentences
-``NON_COMMANDS``) is where they were chosen; ``test`` (the default: speeds 0.9, 1 and 1.1, noise seed 2, the
-other sentences ``HELD_OUT_SENTENCES``) is held out. Goals: accuracy ≥ 95 %, ≤ 0.5 false commands per minute;
+``NON_COMMANDS`` and ``MORE_NON_COMMANDS``) is where they were chosen; ``test`` (the default: speeds 0.9, 1 and
+1.1, noise seed 2, the other sentences ``HELD_OUT_SENTENCES``) is held out. Goals: accuracy ≥ 95 %, ≤ 0.5 false
+commands per minute; the decode's real-time factor and the load average are printed beside them;
 a missed goal prints FAIL and exits 1. Needs Festival and the two voices (apt: festival festvox-us-slt-hts
 festvox-kallpc16k); the WAVs are cached in ``--cache``.
 """
@@ -43,7 +44,8 @@ NON_COMMANDS = (
     "hey what time is it", "could you pass the salt please", "she read the book in one day",
 )
 #: More tuning sentences of the kinds the held-out ones have ("hey" and a short phrase; vocabulary words in a
-#: sentence): the first 20 had only four "hey" sentences, too few to choose a rejection on.
+#: sentence): the first 20 have two "hey ..." sentences (the held-out 20 have four), too few to choose a
+#: rejection on.
 MORE_NON_COMMANDS = (
     "hey wait for me", "hey where are you going", "hey nice to see you", "hey is this your bag",
     "hey listen to me", "hey give it to me", "hey what is that", "hey come and look", "hey I found it",

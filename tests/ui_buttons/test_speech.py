@@ -43,6 +43,8 @@ def test_commands_heard_and_other_speech_rejected(audio) -> None:
     assert commands == ["record", "stop", "edit"], [(h.text, h.llr, h.cover, h.reason) for h in heard]
     assert all(0.5 <= h.confidence <= 1 for h in heard if h.command)
     assert rec.counts["rejected"] >= 2  # both sentences (the endpointer may cut one in two)
+    # the garbage model (docs/COMMANDS.md §3) is what tells a sentence from a command
+    assert any(h.reason.startswith("other words") for h in heard if h.command is None), [h.reason for h in heard]
 
 
 def test_a_bad_wav_is_a_clear_error(tmp_path) -> None:
