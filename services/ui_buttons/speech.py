@@ -9,12 +9,13 @@ alone forces every utterance into some command, so the command is kept only if
 - a second decode, in which each command phrase is one "word" of a unigram language model beside
   :data:`FILLER_WORDS` (common English words, none of them a command word or "hey"), hears that utterance as
   exactly one command phrase and nothing else: speech that is not a command is better explained by filler words
-  (a garbage model; ``command_logp``, ``filler_logp`` and ``garbage_lw`` set the balance);
-- then, against a free phone loop (decoded only for a command the garbage model let through): the grammar's path
-  explains the speech nearly as well as the best phone sequence does (the log-likelihood ratio per frame over
-  the command's words, ``llr`` ≥ ``min_llr``; the confidence is a logistic of it), and optionally the command's
-  words cover the utterance's speech (``cover`` ≥ ``min_cover``) and the loop finds not many more sounds over
-  the phrase's span than the phrase has (``phone_ratio`` ≤ ``max_phone_ratio``);
+  (a garbage model; ``command_logp``, ``filler_logp`` and ``garbage_lw`` set the balance); the phrase's
+  posterior in that decode's lattice gives the confidence;
+- optionally (``phone_check``, off by default), against a free phone loop: the grammar's path explains the
+  speech nearly as well as the best phone sequence does (the log-likelihood ratio per frame over the command's
+  words, ``llr`` ≥ ``min_llr``), the command's words cover the utterance's speech (``cover`` ≥ ``min_cover``)
+  and the loop finds not many more sounds over the phrase's span than the phrase has (``phone_ratio`` ≤
+  ``max_phone_ratio``): the checks before the garbage model, which now only cost commands;
 - the utterance is short (≤ ``max_utterance_s``): a command is a second or so.
 
 Utterances are cut by PocketSphinx's voice-activity endpointer. Audio is 16 kHz mono 16-bit. The thresholds were
@@ -41,6 +42,7 @@ from pathlib import Path
 from typing import Callable, Iterable, Iterator, Sequence
 
 import numpy as np
+from scipy.special import exp1  # scipy is a dependency; imported with the module: the first call took 0.3 s
 
 from common.config import check_fields, option
 from services.ui_buttons.words import SPOKEN, WAKE, Command, CommandError, parse, phrases
@@ -78,18 +80,18 @@ class SpeechError(RuntimeError):
 
 @dataclass(frozen=True)
 class SpeechConfig:
-    # grammar path vs free phones, per frame of the command's words, in thousands of the decoder's log units. Since
-    # the garbage model these three only catch a broken decode: on the tune split any stricter setting (the old
-    # -46 / 0.7 / 2.05) rejected commands and no sentence the garbage model let through (docs/COMMANDS.md §4)
-    min_llr: float = option(-55.0, lt=0)  # commands -9 … -49 on the tune split
-    min_cover: float = option(0.0, ge=0)  # the command's words / the utterance's speech frames (0: off)
-    max_phone_ratio: float = option(99.0, gt=0)  # phones the free loop finds over the phrase / its own
+    # the free phone loop's checks (off: behind the garbage model they rejected commands and no sentence the
+    # garbage model let through on the tune split, and they cost a third of the decode; docs/COMMANDS.md §3):
+    # grammar path vs free phones, per frame of the command's words, in thousands of the decoder's log units
+    phone_check: bool = option(False)
+    min_llr: float = option(-46.0, lt=0)  # commands -9 … -50 on the tune split
+    min_cover: float = option(0.7, ge=0)  # the command's words / the utterance's speech frames
+    max_phone_ratio: float = option(2.05, gt=0)  # phones the free loop finds over the phrase / its own
     max_utterance_s: float = option(3.0, gt=0)  # longer speech is not a command (ours: a command is ~1 s)
     pad_s: float = option(0.25, ge=0)  # audio kept around each utterance the endpointer found (ours)
     vad_mode: int = option(1, ge=0, le=3)  # the endpointer's aggressiveness, 0-3: 2 missed 2 in 100 fast short
     #                                        phrases in noise, 1 none (the tune split, docs/COMMANDS.md §4)
     vad_window_s: float = option(0.3, gt=0)  # the endpointer's decision window (PocketSphinx's default)
-    confidence_scale: float = option(4.0, gt=0)  # llr distance that takes the confidence from 0.5 to ~0.73 (ours)
     # the garbage model (log10 unigram probabilities; the language weight scales them against the acoustics):
     # chosen on the tune split (docs/COMMANDS.md §4)
     command_logp: float = option(-1.5, lt=0)  # each command phrase (26 of them: at most log10(1/26) = -1.41)
@@ -110,8 +112,8 @@ class Heard:
 
     text: str  # the grammar's best phrase ("" when it found none)
     command: Command | None
-    confidence: float  # 0..1; 0.5 at the llr threshold
-    llr: float
+    confidence: float  # 0..1; a command's is 0.5 + half its posterior in the garbage decode
+    llr: float  # these three: 0 unless SpeechConfig.phone_check
     cover: float
     start_s: float  # within the stream
     end_s: float
@@ -192,24 +194,31 @@ class Recogniser:
         if len(garbage) != 1 or garbage[0] not in self._phrase_of:
             heard = " ".join(self._phrase_of.get(w, w) for w in garbage) or "nothing"
             return self._reject(text, start_s, end_s, f"other words: {heard!r}")
-        _, phone_segs = self._decode("phones", pcm.tobytes())
-        first, last = words[0][1], words[-1][2]
-        frames = last - first + 1
-        llr = (sum(s[3] for s in words) - _overlap(phone_segs, first, last)) / frames / 1000.0
-        speech = sum(b - a + 1 for w, a, b, _ in phone_segs if w != _PHONE_SILENCE and not w.startswith(_FILLERS))
-        cover = frames / max(1, speech)
-        found = sum(1 for w, a, b, _ in phone_segs if w != _PHONE_SILENCE and not w.startswith(_FILLERS)
-                    and a <= last and b >= first)
-        phone_ratio = found / max(1, sum(self._phones.get(w[0], 1) for w in words))
-        # clamped: a decoder score of 'no path' makes llr huge and negative (math.exp would overflow)
-        confidence = 1.0 / (1.0 + math.exp(min(50.0, -(llr - c.min_llr) / c.confidence_scale)))
+        hyp = self.garbage.hyp()
+        # the phrase's posterior in the garbage decode's lattice: 0.5 when it barely won, 1 when nothing competed
+        confidence = 0.5 + 0.5 * min(1.0, max(0.0, hyp.prob if hyp is not None else 0.0))
+        llr = cover = phone_ratio = 0.0  # not measured unless phone_check
+        if c.phone_check:
+            _, phone_segs = self._decode("phones", pcm.tobytes())
+            first, last = words[0][1], words[-1][2]
+            frames = last - first + 1
+            llr = (sum(s[3] for s in words) - _overlap(phone_segs, first, last)) / frames / 1000.0
+            speech = sum(b - a + 1 for w, a, b, _ in phone_segs
+                         if w != _PHONE_SILENCE and not w.startswith(_FILLERS))
+            cover = frames / max(1, speech)
+            found = sum(1 for w, a, b, _ in phone_segs if w != _PHONE_SILENCE and not w.startswith(_FILLERS)
+                        and a <= last and b >= first)
+            phone_ratio = found / max(1, sum(self._phones.get(w[0], 1) for w in words))
+            seen = (llr, cover, confidence, phone_ratio)
+            if llr < c.min_llr:
+                return self._reject(text, start_s, end_s, f"unlike the phrase (llr {llr:.1f} < {c.min_llr:g})",
+                                    *seen)
+            if cover < c.min_cover:
+                return self._reject(text, start_s, end_s, f"more speech than the phrase (cover {cover:.2f})", *seen)
+            if phone_ratio > c.max_phone_ratio:
+                return self._reject(text, start_s, end_s, f"more sounds than the phrase (×{phone_ratio:.2f})",
+                                    *seen)
         seen = (llr, cover, confidence, phone_ratio)
-        if llr < c.min_llr:
-            return self._reject(text, start_s, end_s, f"unlike the phrase (llr {llr:.1f} < {c.min_llr:g})", *seen)
-        if cover < c.min_cover:
-            return self._reject(text, start_s, end_s, f"more speech than the phrase (cover {cover:.2f})", *seen)
-        if phone_ratio > c.max_phone_ratio:
-            return self._reject(text, start_s, end_s, f"more sounds than the phrase (×{phone_ratio:.2f})", *seen)
         try:
             command = parse(text)
         except CommandError as exc:  # cannot happen with this grammar; never publish a non-command
@@ -306,8 +315,6 @@ def denoise(pcm: np.ndarray, floor: float = 0.05, over: float = 1.5, alpha: floa
     The noise spectrum is the mean of the quietest ``quiet_share`` of the frames (×``over``), so an utterance
     with a little silence around it (the endpointer's padding) carries its own estimate; each bin keeps at least
     ``floor`` of its amplitude (a deep cut distorts the phones more than the noise does)."""
-    from scipy.special import exp1  # scipy is a dependency (motions); imported here, as only speech needs it
-
     n, hop = 512, 256
     x = np.asarray(pcm, dtype=np.float64).reshape(-1)
     if len(x) == 0:
