@@ -145,6 +145,7 @@ def main(argv: list[str]) -> int:
                         help="test (default: held out) or tune (where the thresholds were chosen)")
     parser.add_argument("--seed", type=int, help="the noise's seed (default: the split's)")
     parser.add_argument("--cache", default="out/speech-cache", help="where the synthesised WAVs are kept")
+    parser.add_argument("--phone-check", action="store_true", help="also the phone loop's checks (docs/COMMANDS.md §3)")
     parser.add_argument("--min-llr", type=float, default=SpeechConfig().min_llr)
     parser.add_argument("--min-cover", type=float, default=SpeechConfig().min_cover)
     parser.add_argument("--max-phone-ratio", type=float, default=SpeechConfig().max_phone_ratio)
@@ -152,7 +153,8 @@ def main(argv: list[str]) -> int:
     if not festival_available():
         print("sbd bench speech: needs festival, festvox-us-slt-hts and festvox-kallpc16k (apt)", file=sys.stderr)
         return 2
-    config = SpeechConfig(min_llr=args.min_llr, min_cover=args.min_cover, max_phone_ratio=args.max_phone_ratio)
+    config = SpeechConfig(phone_check=args.phone_check, min_llr=args.min_llr, min_cover=args.min_cover,
+                          max_phone_ratio=args.max_phone_ratio)
     split = SPLITS[args.split]
     seed = split["seed"] if args.seed is None else args.seed
     r = run(Path(args.cache), args.snr, seed, config, sentences=split["sentences"], speeds=split["speeds"])
