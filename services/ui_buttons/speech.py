@@ -3,15 +3,19 @@
 PocketSphinx (PyPI ``pocketsphinx``; its wheel bundles a US-English acoustic model and dictionary) listens with a
 grammar of exactly the command phrases of :mod:`services.ui_buttons.words` ("hey" + a word, or "stop"), so no
 word outside the vocabulary can be heard as one (PRESS, seed 003, listened with an open vocabulary and needed
-homophone hacks). A grammar alone forces every utterance into some command, so each utterance is also decoded
-by a free phone loop, and the command is kept only if
+homophone hacks). Each utterance is first cleaned of stationary noise (:func:`denoise`, log-MMSE). A grammar
+alone forces every utterance into some command, so the command is kept only if
 
-- the grammar's path explains the speech nearly as well as the best phone sequence does: the log-likelihood
-  ratio per frame over the command's words, ``llr``, is at least ``min_llr`` (a likelihood-ratio confidence);
-- the command's words cover the utterance's speech (``cover`` ≥ ``min_cover``): a sentence in which some
-  stretch happens to resemble "hey down" is not a command;
-- the free phone loop finds not many more sounds over the phrase's span than the phrase has
-  (``phone_ratio`` ≤ ``max_phone_ratio``): a sentence squeezed into "hey replay" has more;
+- a second decode, in which each command phrase is one "word" of a unigram language model beside
+  :data:`FILLER_WORDS` (common English words, none of them a command word or "hey"), hears that utterance as
+  exactly one command phrase and nothing else: speech that is not a command is better explained by filler words
+  (a garbage model; ``command_logp``, ``filler_logp`` and ``garbage_lw`` set the balance); the phrase's
+  posterior in that decode's lattice gives the confidence;
+- optionally (``phone_check``, off by default), against a free phone loop: the grammar's path explains the
+  speech nearly as well as the best phone sequence does (the log-likelihood ratio per frame over the command's
+  words, ``llr`` ≥ ``min_llr``), the command's words cover the utterance's speech (``cover`` ≥ ``min_cover``)
+  and the loop finds not many more sounds over the phrase's span than the phrase has (``phone_ratio`` ≤
+  ``max_phone_ratio``): the checks before the garbage model, which now only cost commands;
 - the utterance is short (≤ ``max_utterance_s``): a command is a second or so.
 
 Utterances are cut by PocketSphinx's voice-activity endpointer. Audio is 16 kHz mono 16-bit. The thresholds were
@@ -38,14 +42,36 @@ from pathlib import Path
 from typing import Callable, Iterable, Iterator, Sequence
 
 import numpy as np
+from scipy.special import exp1  # scipy is a dependency; imported with the module: the first call took 0.3 s
 
 from common.config import check_fields, option
-from services.ui_buttons.words import Command, CommandError, parse, phrases
+from services.ui_buttons.words import SPOKEN, WAKE, Command, CommandError, parse, phrases
 
 RATE = 16000  # Hz: the bundled acoustic model's rate
 FRAMES_PER_S = 100  # PocketSphinx's feature frames (10 ms)
 _FILLERS = ("<", "[", "+")  # silence and noise "words" in a segmentation
 _PHONE_SILENCE = "SIL"
+_PHRASE_PREFIX = "cmd_"  # a command phrase as one word of the garbage model ("cmd_hey_record")
+#: The garbage model's words: about 300 of the commonest English words, and words that rhyme with the wake word
+#: (so that "they ..." or "say ..." is not heard as "hey ..."). The command words and "hey" are left out of it
+#: where they occur (:class:`Recogniser`): only a whole command phrase may explain them.
+FILLER_WORDS = tuple("""
+the of and to a in is you that it he was for on are as with his they i at be this have from or one had by word
+but not what all were we when your can said there use an each which she do how their if will other about out
+many then them these so some her would make like him into time has look two more write go see number no way
+could people my than first water been call who oil its now find long day did get come made may part over new
+sound take only little work know place year live me give most very after thing our just name good sentence man
+think say great where help through much before line too mean old any same tell boy follow came want show also
+around form three small set put end does another well large must big even such because turn here why ask went
+men read need land different home us try kind hand picture again change off air away animal house point page
+letter mother answer found study still learn should america world high every near add food between own below
+country plant last school father keep tree never start city earth eye light thought head under story saw left
+few while along might close something seem hard open example begin life always those both paper together got
+group often run important until children side feet car mile night walk white sea began grow took river four
+carry state once book hear without second later miss idea enough eat face watch far really almost let above
+girl sometimes mountain cut young talk soon list song being leave family please thank yes okay hello hi today
+tomorrow yesterday morning evening nice fine they day say way may pay hay
+""".split())
 
 
 class SpeechError(RuntimeError):
@@ -54,17 +80,27 @@ class SpeechError(RuntimeError):
 
 @dataclass(frozen=True)
 class SpeechConfig:
-    # grammar path vs free phones, per frame of the command's words, in thousands of the decoder's log units;
-    # commands -9 … -50, sentences forced into a phrase mostly below -45 (sbd bench speech, docs/COMMANDS.md §4)
-    min_llr: float = option(-46.0, lt=0)
-    min_cover: float = option(0.7, ge=0)  # the command's words / the utterance's speech frames (the tune split, §4)
-    max_phone_ratio: float = option(2.05, gt=0)  # phones the free loop finds over the phrase / its own (§4)
+    # the free phone loop's checks (off: behind the garbage model they rejected commands and no sentence the
+    # garbage model let through on the tune split, and they cost a third of the decode; docs/COMMANDS.md §3):
+    # grammar path vs free phones, per frame of the command's words, in thousands of the decoder's log units
+    phone_check: bool = option(False)
+    min_llr: float = option(-46.0, lt=0)  # commands -9 … -50 on the tune split
+    min_cover: float = option(0.7, ge=0)  # the command's words / the utterance's speech frames
+    max_phone_ratio: float = option(2.05, gt=0)  # phones the free loop finds over the phrase / its own
     max_utterance_s: float = option(3.0, gt=0)  # longer speech is not a command (ours: a command is ~1 s)
     pad_s: float = option(0.25, ge=0)  # audio kept around each utterance the endpointer found (ours)
     vad_mode: int = option(1, ge=0, le=3)  # the endpointer's aggressiveness, 0-3: 2 missed 2 in 100 fast short
     #                                        phrases in noise, 1 none (the tune split, docs/COMMANDS.md §4)
     vad_window_s: float = option(0.3, gt=0)  # the endpointer's decision window (PocketSphinx's default)
-    confidence_scale: float = option(4.0, gt=0)  # llr distance that takes the confidence from 0.5 to ~0.73 (ours)
+    # the garbage model (log10 unigram probabilities; the language weight scales them against the acoustics):
+    # chosen on the tune split (docs/COMMANDS.md §4)
+    command_logp: float = option(-1.5, lt=0)  # each command phrase (26 of them: at most log10(1/26) = -1.41)
+    filler_logp: float = option(-4.5, lt=0)  # each filler word: lower lets fewer sentences win over a command
+    garbage_lw: float = option(4.0, gt=0)  # the garbage decode's language weight (PocketSphinx's default 6.5)
+    # log-MMSE noise suppression before both decodes (:func:`denoise`): the grammar alone 93 → 97/100 on the
+    # tune split (docs/COMMANDS.md §4); 0 turns it off
+    denoise_floor: float = option(0.05, ge=0, le=1)  # the least gain of a bin (-26 dB): less distorts the phones
+    denoise_over: float = option(1.5, gt=0)  # the noise estimate's over-estimate (1.5: 1 gave 96/100, 2 97/100)
 
     def __post_init__(self) -> None:
         check_fields(self, ValueError, "SpeechConfig.{}")
@@ -76,8 +112,8 @@ class Heard:
 
     text: str  # the grammar's best phrase ("" when it found none)
     command: Command | None
-    confidence: float  # 0..1; 0.5 at the llr threshold
-    llr: float
+    confidence: float  # 0..1; a command's is 0.5 + half its posterior in the garbage decode
+    llr: float  # these three: 0 unless SpeechConfig.phone_check
     cover: float
     start_s: float  # within the stream
     end_s: float
@@ -115,6 +151,10 @@ class Recogniser:
         self.decoder.add_jsgf_string("commands", f"#JSGF V1.0;\ngrammar commands;\npublic <c> = {alternatives};\n")
         self.decoder.add_allphone_file("phones", str(model / "en-us-phone.lm.bin"))
         self._log = self.decoder.logmath
+        # its own decoder: the language weight is the decoder's, and the grammar's decode is tuned at the default
+        self.garbage = ps.Decoder(hmm=str(model / "en-us"), dict=str(model / "cmudict-en-us.dict"), lm=None,
+                                  lw=self.config.garbage_lw, loglevel="FATAL")
+        self._phrase_of = _add_garbage_model(self.garbage, [t for t, _ in self.phrases], self.config)
         self.counts = {"utterances": 0, "commands": 0, "rejected": 0}
 
     # -- one utterance -------------------------------------------------------------------------------------
@@ -130,34 +170,55 @@ class Recogniser:
                 for s in d.seg()]
         return (hyp.hypstr if hyp is not None else ""), segs
 
+    def _garbage(self, pcm: bytes) -> list[str]:
+        """The words the garbage model hears (a command phrase as its ``cmd_`` word), fillers and silence left out."""
+        d = self.garbage
+        d.start_utt()
+        d.process_raw(pcm, full_utt=True)
+        d.end_utt()
+        return [s.word for s in d.seg() if not s.word.startswith(_FILLERS)]
+
     def utterance(self, pcm: np.ndarray, start_s: float = 0.0) -> Heard:
         """Decide one utterance (int16 samples at 16 kHz, a little silence around it helps)."""
         c = self.config
         pcm = np.asarray(pcm, dtype=np.int16)
         end_s = start_s + len(pcm) / RATE
+        if c.denoise_floor > 0:
+            pcm = denoise(pcm, floor=c.denoise_floor, over=c.denoise_over)
         self.counts["utterances"] += 1
         text, segs = self._decode("commands", pcm.tobytes())
         words = [s for s in segs if not s[0].startswith(_FILLERS)]
         if not words:
             return self._reject(text, start_s, end_s, "nothing like a command")
-        _, phone_segs = self._decode("phones", pcm.tobytes())
-        first, last = words[0][1], words[-1][2]
-        frames = last - first + 1
-        llr = (sum(s[3] for s in words) - _overlap(phone_segs, first, last)) / frames / 1000.0
-        speech = sum(b - a + 1 for w, a, b, _ in phone_segs if w != _PHONE_SILENCE and not w.startswith(_FILLERS))
-        cover = frames / max(1, speech)
-        found = sum(1 for w, a, b, _ in phone_segs if w != _PHONE_SILENCE and not w.startswith(_FILLERS)
-                    and a <= last and b >= first)
-        phone_ratio = found / max(1, sum(self._phones.get(w[0], 1) for w in words))
-        # clamped: a decoder score of 'no path' makes llr huge and negative (math.exp would overflow)
-        confidence = 1.0 / (1.0 + math.exp(min(50.0, -(llr - c.min_llr) / c.confidence_scale)))
+        garbage = self._garbage(pcm.tobytes())
+        if len(garbage) != 1 or garbage[0] not in self._phrase_of:
+            heard = " ".join(self._phrase_of.get(w, w) for w in garbage) or "nothing"
+            return self._reject(text, start_s, end_s, f"other words: {heard!r}")
+        hyp = self.garbage.hyp()
+        # the phrase's posterior in the garbage decode's lattice: 0.5 when it barely won, 1 when nothing competed
+        confidence = 0.5 + 0.5 * min(1.0, max(0.0, hyp.prob if hyp is not None else 0.0))
+        llr = cover = phone_ratio = 0.0  # not measured unless phone_check
+        if c.phone_check:
+            _, phone_segs = self._decode("phones", pcm.tobytes())
+            first, last = words[0][1], words[-1][2]
+            frames = last - first + 1
+            llr = (sum(s[3] for s in words) - _overlap(phone_segs, first, last)) / frames / 1000.0
+            speech = sum(b - a + 1 for w, a, b, _ in phone_segs
+                         if w != _PHONE_SILENCE and not w.startswith(_FILLERS))
+            cover = frames / max(1, speech)
+            found = sum(1 for w, a, b, _ in phone_segs if w != _PHONE_SILENCE and not w.startswith(_FILLERS)
+                        and a <= last and b >= first)
+            phone_ratio = found / max(1, sum(self._phones.get(w[0], 1) for w in words))
+            seen = (llr, cover, confidence, phone_ratio)
+            if llr < c.min_llr:
+                return self._reject(text, start_s, end_s, f"unlike the phrase (llr {llr:.1f} < {c.min_llr:g})",
+                                    *seen)
+            if cover < c.min_cover:
+                return self._reject(text, start_s, end_s, f"more speech than the phrase (cover {cover:.2f})", *seen)
+            if phone_ratio > c.max_phone_ratio:
+                return self._reject(text, start_s, end_s, f"more sounds than the phrase (×{phone_ratio:.2f})",
+                                    *seen)
         seen = (llr, cover, confidence, phone_ratio)
-        if llr < c.min_llr:
-            return self._reject(text, start_s, end_s, f"unlike the phrase (llr {llr:.1f} < {c.min_llr:g})", *seen)
-        if cover < c.min_cover:
-            return self._reject(text, start_s, end_s, f"more speech than the phrase (cover {cover:.2f})", *seen)
-        if phone_ratio > c.max_phone_ratio:
-            return self._reject(text, start_s, end_s, f"more sounds than the phrase (×{phone_ratio:.2f})", *seen)
         try:
             command = parse(text)
         except CommandError as exc:  # cannot happen with this grammar; never publish a non-command
@@ -215,6 +276,28 @@ class Recogniser:
         return list(self.stream(wav_chunks(path)(threading.Event())))
 
 
+def _add_garbage_model(decoder, phrase_texts: Sequence[str], config: SpeechConfig) -> dict[str, str]:
+    """Add each phrase as one word and a unigram model of them and :data:`FILLER_WORDS` as the ``garbage``
+    search (activated); the phrase of each such word."""
+    phrase_of = {_PHRASE_PREFIX + t.replace(" ", "_"): t for t in phrase_texts}
+    for word, text in phrase_of.items():
+        decoder.add_word(word, " ".join(decoder.lookup_word(w) for w in text.split()), True)
+    spoken = {*SPOKEN, WAKE}
+    fillers = [w for w in dict.fromkeys(FILLER_WORDS) if w not in spoken and decoder.lookup_word(w) is not None]
+    lines = ["\\data\\", f"ngram 1={len(fillers) + len(phrase_of) + 2}", "", "\\1-grams:",
+             f"{config.filler_logp:.4f} </s>", "-99 <s>"]
+    lines += [f"{config.filler_logp:.4f} {w}" for w in fillers]
+    lines += [f"{config.command_logp:.4f} {w}" for w in phrase_of] + ["", "\\end\\", ""]
+    with tempfile.NamedTemporaryFile("w", suffix=".arpa", delete=False) as f:  # PocketSphinx reads LMs from files
+        f.write("\n".join(lines))
+    try:
+        decoder.add_lm_file("garbage", f.name)
+    finally:
+        os.unlink(f.name)
+    decoder.activate_search("garbage")
+    return phrase_of
+
+
 def _overlap(segs: list[tuple[str, int, int, float]], first: int, last: int) -> float:
     """The score of ``segs`` within frames first..last (a segment cut by the range counts pro rata)."""
     total = 0.0
@@ -223,6 +306,39 @@ def _overlap(segs: list[tuple[str, int, int, float]], first: int, last: int) -> 
         if shared > 0:
             total += score * shared / (b - a + 1)
     return total
+
+
+def denoise(pcm: np.ndarray, floor: float = 0.05, over: float = 1.5, alpha: float = 0.98,
+            quiet_share: float = 0.1) -> np.ndarray:
+    """``pcm`` (int16, 16 kHz) with stationary noise suppressed: the log-spectral-amplitude MMSE estimator
+    (Ephraim and Malah 1985) with the decision-directed a-priori SNR (``alpha``), on 32 ms frames at half overlap.
+    The noise spectrum is the mean of the quietest ``quiet_share`` of the frames (×``over``), so an utterance
+    with a little silence around it (the endpointer's padding) carries its own estimate; each bin keeps at least
+    ``floor`` of its amplitude (a deep cut distorts the phones more than the noise does)."""
+    n, hop = 512, 256
+    x = np.asarray(pcm, dtype=np.float64).reshape(-1)
+    if len(x) == 0:
+        return np.asarray(pcm, dtype=np.int16)
+    window = np.sqrt(np.hanning(n + 1)[:n])  # sqrt-Hann analysis and synthesis: overlap-add sums to 1
+    padded = np.concatenate([np.zeros(n), x, np.zeros(n + (-len(x)) % hop)])
+    starts = np.arange(0, len(padded) - n + 1, hop)
+    spectra = np.fft.rfft(padded[starts[:, None] + np.arange(n)] * window, axis=1)
+    power = np.abs(spectra) ** 2
+    quiet = np.argsort(power.sum(axis=1))[:max(3, int(quiet_share * len(power)))]
+    noise = power[quiet].mean(axis=0) * over + 1e-9
+    gain, last_snr = np.ones(power.shape[1]), np.ones(power.shape[1])
+    for t in range(len(power)):
+        snr = np.minimum(power[t] / noise, 1e4)  # a-posteriori SNR
+        prior = np.maximum(alpha * gain ** 2 * last_snr + (1 - alpha) * np.maximum(snr - 1, 0), 1e-3)
+        v = np.maximum(prior / (1 + prior) * snr, 1e-8)
+        gain = np.clip(prior / (1 + prior) * np.exp(0.5 * exp1(v)), floor, 1.0)
+        spectra[t] *= gain
+        last_snr = snr
+    frames = np.fft.irfft(spectra, n=n, axis=1) * window
+    y = np.zeros(len(padded))
+    for i, start in enumerate(starts):
+        y[start:start + n] += frames[i]
+    return np.clip(np.round(y[n:n + len(x)]), -32768, 32767).astype(np.int16)
 
 
 # -- audio in ----------------------------------------------------------------------------------------------
