@@ -347,7 +347,8 @@ def plot(path: Path, watch: Watch, recorded: np.ndarray, dense: np.ndarray, play
     ax.set_xlabel("-y, cm (seen from behind the robot)")
     ax.set_ylabel("z, cm")
     ax.set_aspect("equal")
-    ax.legend(fontsize=7, loc="best")
+    # below the axes: inside, "best" still put it over the circle every path goes round
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2, frameon=False)
     ax.set_title("sbd demo --press")
     fig.tight_layout()
     fig.savefig(path, dpi=90)
