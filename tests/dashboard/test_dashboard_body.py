@@ -74,6 +74,10 @@ def test_body_options_name_an_arm_or_a_humanoid():
 @pytest.mark.slow  # spawns the service
 def test_the_body_is_served_and_touches_reach_the_bus(spawn, buses):
     dash = arm_dash(spawn, buses)
+    # subscribed first, so that the declaration has reached the dashboard long before its touch is posted (CI once
+    # lost the touch of a subscription declared just before the POST)
+    touches = Collector()
+    dash.bus.subscribe("touch", touches, "arm1")
     code, body = dash.get("/api/body/arm1")
     so101 = load_body("so101")
     assert code == 200 and body["robot"] == "arm1" and body["name"] == "so101" and body["kind"] == "arm"
@@ -96,8 +100,6 @@ def test_the_body_is_served_and_touches_reach_the_bus(spawn, buses):
         assert st["bodies"] == {"arm1": "so101", "op3": "op3", "hum1": "op3"}
         assert dash.get("/api/body/hum1")[1]["kind"] == "humanoid"
 
-        touches = Collector()
-        dash.bus.subscribe("touch", touches, "arm1")
         code, reply = dash.post("/api/touch", {"robot": "arm1", "sensor": "gripper/left", "pressed": True,
                                                "client": client})
         assert code == 200, reply
