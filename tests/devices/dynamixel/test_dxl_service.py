@@ -288,7 +288,7 @@ def test_corrupted_replies_are_counted_and_survived(rig, protocol):
     r.joints.wait(n + 10, where=lambda m: m["name"] == NAMES)  # all four answer again
     st = r.status()
     corrupt = st["bus"]["corrupt"] - before["corrupt"]
-    assert corrupt == 8 if protocol == 1 else least <= corrupt <= 8
+    assert corrupt == 8 if protocol == 1 else least <= corrupt <= 8, (corrupt, st["bus"])  # CI once saw ≠ 8 at p1
     assert st["bus"]["retries"] > before["retries"]
     assert r.proc.alive() and st["errors"] == 0 and st["missing"] == [] and st["connected"] is True
 
