@@ -47,13 +47,14 @@ def smoothing_spline(t: np.ndarray, points: np.ndarray, factor: float = FACTOR, 
     out = np.empty_like(points)
     for j in range(points.shape[1]):
         y = points[:, j]
+        rms = lambda f: float(np.sqrt(np.mean((f - y) ** 2)))  # noqa: E731  this axis's residual
         fit = make_smoothing_spline(t, y, lam=None)(t)
-        if residual_rms(y[:, None], fit[:, None])[0] > factor * noise[j]:
+        if rms(fit) > factor * noise[j]:
             lo, hi = -12.0, 3.0  # log10 of λ / span³ (λ scales with the cube of time)
             fit_at = lambda e: make_smoothing_spline(t, y, lam=10.0 ** e * span ** 3)(t)  # noqa: E731
             for _ in range(steps):
                 mid = 0.5 * (lo + hi)
-                lo, hi = (mid, hi) if residual_rms(y[:, None], fit_at(mid)[:, None])[0] <= noise[j] else (lo, mid)
+                lo, hi = (mid, hi) if rms(fit_at(mid)) <= noise[j] else (lo, mid)
             fit = fit_at(lo)
         out[:, j] = fit
     return out

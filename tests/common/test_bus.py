@@ -155,3 +155,20 @@ def test_liveliness_appears_and_disappears(pair):
     token.undeclare()
     wait_for(lambda: ("matcher", "robot1", False) in seen, what="DELETE seen by the watcher")
     assert ("matcher", "robot1") not in b.alive(timeout=0.5)
+
+
+def test_a_view_counts_and_undeclares_its_own_and_leaves_the_session_open(pair):
+    a, b = pair
+    view, other = b.view(), b.view()
+    got, seen = Collector(), Collector()
+    view.subscribe("pose", got, "robot1")
+    other.subscribe("pose", seen, "robot1")
+    pub = a.publisher("pose", "robot1")
+    wait_for(lambda: pub.matched)
+    a.session.put("sbd/t/pose/robot1", b"\xff")  # rejected by both subscriptions, each counting on its own view
+    wait_for(lambda: view.counters()["rejected"] and other.counters()["rejected"], what="both rejections")
+    assert b.counters()["rejected"] == {} and view.counters()["rejected"] == {"sbd/t/pose/robot1": 1}
+    view.close()  # its subscription goes, the session and the other view's stay
+    pub.put({"t": 1.0, "x": 0.0, "y": 0.0, "theta": 0.0})
+    seen.wait(1)
+    assert got.items == [] and not b.session.is_closed()
