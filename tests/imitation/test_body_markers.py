@@ -88,10 +88,11 @@ def test_body_options_fill_default_colours_and_name_what_is_wrong(scene):
 
 def test_service_publishes_the_body_in_metres_and_leaves_lost_markers_out(serve, buses, scene):
     tracker = BodyColorTracker(options(scene, "--camera-fps", "30"))
-    served = serve(tracker)
-    bus = buses([served.endpoint])
     points = Collector()
-    bus.subscribe("points", points, "demonstrator")
+    # on the tracker's own bus, so that it hears every frame from the first (a peer's subscription declared after
+    # the start may miss the first frames: make test once waited for them in vain)
+    served = serve(tracker, before=lambda own: own.subscribe("points", points, "demonstrator"))
+    bus = buses([served.endpoint])
     status = wait_for(lambda: (s := wait_status(bus, "tracker", "demonstrator")) and s["eof"] and
                       s["frames"] + s["dropped"] == s["grabbed"] and s, 20, "the whole video processed")
     wait_for(lambda: len(points.items) >= status["published_frames"], 2, "every points message")
