@@ -10,7 +10,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
-import msgpack
+import msgspec
+import numpy as np
 
 MAX_PAYLOAD = 64 * 1024          # a published message, a query's request or reply (docs/WIRE.md §2.2)
 MAX_DATASET_PAYLOAD = 64 * 1024 * 1024  # the request or reply of a query that carries a whole dataset
@@ -136,11 +137,19 @@ def point_map(name: str, value: Any) -> dict[str, list[float]]:
     return out
 
 
-# A packer per call, not one shared by the process: a process packs on its loop and on Zenoh's threads at once,
-# and a Packer's buffer is shared state msgpack does not promise to guard. (``sbd bench scale --pack pair`` at
-# load 33 once got a status reply of two values run together; the shared packer was the one shared buffer on
-# that path, though a reproduction was not found.) It costs ~0.3 µs a message here.
-_pack = msgpack.packb  # use_bin_type is msgpack's default
+# MessagePack by msgspec's codec, not msgpack's: the same bytes for every map we send, in a third of the time to
+# pack and half the time to unpack (docs/WIRE.md §2.1; ``sbd bench bus``). One encoder and one decoder serve the
+# process: each call keeps its state on its own stack, so the loop and Zenoh's threads may use them at once.
+def _numpy_scalar(value: Any) -> Any:
+    """msgspec packs exact Python types only; a NumPy scalar goes as its Python value (msgpack-python packed a
+    float64, a float subclass, and refused the others)."""
+    if isinstance(value, np.generic):
+        return value.item()
+    raise NotImplementedError(f"can not serialize {type(value).__name__!r} object")
+
+
+_pack = msgspec.msgpack.Encoder(enc_hook=_numpy_scalar).encode
+_unpackb = msgspec.msgpack.Decoder().decode  # any value, map keys of any type (msgpack: strict_map_key=False)
 
 
 def pack(msg: dict) -> bytes:
@@ -154,9 +163,9 @@ def unpack(data: bytes, max_size: int = MAX_PAYLOAD) -> Any:
     if len(data) > max_size:
         raise MessageError("<payload>", f"{len(data)} bytes is over the {size_text(max_size)} limit")
     try:
-        return msgpack.unpackb(data, raw=False, strict_map_key=False)
-    except Exception as exc:  # msgpack raises several unrelated types for garbage
-        raise MessageError("<payload>", f"not MessagePack ({type(exc).__name__})") from None
+        return _unpackb(data)
+    except Exception as exc:  # garbage: msgspec.DecodeError, with what was wrong and where
+        raise MessageError("<payload>", f"not MessagePack ({exc})") from None
 
 
 # Every message crosses a validator twice (encode, decode), on Zenoh's threads where Python runs cold: each
@@ -212,7 +221,7 @@ class Schema:
         return self._normal(msg)  # type: ignore[attr-defined]
 
     def _compile_check(self) -> Callable[[Any], dict]:
-        env: dict = {"slow": self._validate, "tail": self._tail, "unpack": unpack, "unpackb": msgpack.unpackb,
+        env: dict = {"slow": self._validate, "tail": self._tail, "unpack": unpack, "unpackb": _unpackb,
                      "MAX": MAX_PAYLOAD}
         fields = list(self.required)
         lines = ["    if type(msg) is not dict:", "        return slow(msg)", "    try:"]
@@ -234,7 +243,7 @@ class Schema:
         lines.append("    return msg")
         # decode: the same check after unpacking, in one frame; unpack itself raises (and words) the errors
         unpacking = ["def decode(data):", "    if len(data) > MAX:", "        return unpack(data)", "    try:",
-                     "        msg = unpackb(data, raw=False, strict_map_key=False)", "    except Exception:",
+                     "        msg = unpackb(data)", "    except Exception:",
                      "        return unpack(data)"]
         object.__setattr__(self, "_decode", _compile("decode", "\n".join(unpacking + lines), env))
         return _compile("check", "\n".join(["def check(msg):"] + lines), env)

@@ -210,3 +210,36 @@ def test_a_channel_without_a_schema_is_refused_per_message():
         messages.decoder("srv")(msgpack.packb({"t": 1.0}))
     with pytest.raises(ValueError, match="no schema"):
         messages.encoder("srv")({"t": 1.0})
+
+
+# -- the codec (msgspec) writes what msgpack writes -----------------------------------------------------------
+from hypothesis import given, settings, strategies as st  # noqa: E402
+
+_scalars = st.one_of(st.none(), st.booleans(), st.integers(-2**63, 2**64 - 1), st.floats(allow_nan=False),
+                     st.text(max_size=40), st.binary(max_size=40))
+_values = st.recursive(_scalars, lambda inner: st.one_of(st.lists(inner, max_size=5),
+                                                         st.dictionaries(st.text(max_size=8), inner, max_size=5)),
+                       max_leaves=8)
+
+
+@settings(max_examples=40, deadline=None)
+@given(msg=st.dictionaries(st.text(max_size=12), _values, max_size=6))
+def test_the_codec_writes_msgpacks_bytes_and_reads_them_back(msg):
+    """Tools outside this repo speak msgpack-python's MessagePack: our bytes must be its bytes."""
+    data = messages.pack(msg)
+    assert data == msgpack.packb(msg)
+    assert messages.unpack(data) == msgpack.unpackb(data, raw=False, strict_map_key=False) == msg
+
+
+def test_numpy_scalars_go_as_their_python_values_and_other_objects_are_refused():
+    import numpy as np
+    assert messages.pack({"a": np.float64(1.5), "b": np.int64(-3), "c": np.bool_(True), "d": np.float32(0.5)}) \
+        == msgpack.packb({"a": 1.5, "b": -3, "c": True, "d": 0.5})
+    with pytest.raises(NotImplementedError, match="object"):
+        messages.pack({"a": object()})
+
+
+def test_trailing_bytes_and_int_keys():
+    with pytest.raises(MessageError, match="trailing"):
+        messages.unpack(msgpack.packb({"t": 1.0}) + b"\x01")
+    assert messages.unpack(msgpack.packb({1: "a", "b": [1, 2]}, use_bin_type=True)) == {1: "a", "b": [1, 2]}
