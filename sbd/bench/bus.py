@@ -20,7 +20,6 @@ import sys
 import threading
 import time
 
-import msgpack
 import numpy as np
 
 from common import messages
@@ -201,8 +200,8 @@ def measure(n: int, block: int = 200) -> dict:
 
 
 def _unpack(data: bytes) -> object:
-    """MessagePack as the common layer reads it, without its size limit or validation."""
-    return msgpack.unpackb(data, raw=False, strict_map_key=False)
+    """MessagePack as the common layer reads it (its codec, docs/WIRE.md §2.1), without validation."""
+    return messages.unpack(data)
 
 
 def goals(result: dict) -> list[tuple[str, bool]]:
