@@ -47,7 +47,8 @@ from services.devices.sim.mujoco_sim import BodySim
 from services.motions.player import schedule
 from services.motions.program import parse_program
 from services.motions.touch.context import Evolution
-from services.motions.touch.interpreter import Context, Example, Interpretation, Interpreter, Ridge, mean_error
+from services.motions.touch.interpreter import (COMPOSE, Context, Example, Interpretation, Interpreter, Ridge,
+                                                mean_error)
 
 TOL = 0.05            # rad: every joint of every keyframe within this of the target (the goal)
 RATE = 1.0            # rad per second of press: how the users turn an intended change into a press time (ours)
@@ -417,19 +418,20 @@ def develop(kind: str | None, motion: tuple[np.ndarray, np.ndarray], names: tupl
             rng: np.random.Generator, beta: str = "normalised", examples: list[Example] | None = None,
             teach: str = "direction", eye: Eye | None = None, sense: Callable[[dict], dict] | None = None,
             log: list[dict] | None = None, taught: Callable[[Example], None] | None = None,
-            patterns: int = 1, ideal: bool = False) -> Session:
+            patterns: int = 1, ideal: bool = False, compose: str = "sum") -> Session:
     """One user (``kind``; None: the slider user) developing one motion from the neutral posture, the
     interpreter starting with ``examples`` (the user's store). ``eye`` None: the users see the joints' errors
     themselves (the first model of this bench); else they see the links (``Eye``). ``sense``: the press the user
     means → the pattern the robot measured (the demo's touches on the simulated robot); ``log`` gets one entry per
     interaction; ``taught`` is called with each new example (the demo's store). ``patterns``: how many sensors a
     fixed-map user may press in one pattern (``User._pattern``); ``ideal``: a fixed-map user's touches are read by
-    the map itself (``MapReading``), not by the interpreter."""
+    the map itself (``MapReading``), not by the interpreter; ``compose``: the interpreter's reading of a combination
+    never taught whole (docs/TOUCH.md §3.1)."""
     t, target = motion
     keys = np.zeros_like(target)
     s = Session()
     user = User(kind, names, patterns) if kind else None
-    it = MapReading(names) if ideal and kind == "fixed" else Interpreter(names, beta=beta)
+    it = MapReading(names) if ideal and kind == "fixed" else Interpreter(names, beta=beta, compose=compose)
     it.extend(examples or [])
     goals = [eye.image(p) for p in target] if eye else None
     while s.passes < MAX_PASSES:
@@ -509,12 +511,13 @@ def _changes(names: tuple[str, ...], m: np.ndarray, floor: float = 1e-3) -> dict
 
 
 # -- figures -----------------------------------------------------------------------------------------------
-def table1(jump: list[Example], walk: list[Example], names: tuple[str, ...], beta: str = "normalised") -> list[dict]:
+def table1(jump: list[Example], walk: list[Example], names: tuple[str, ...], beta: str = "normalised",
+           compose: str = "sum") -> list[dict]:
     sets = {"JUMP": jump, "WALK": walk, "COMBINED": jump + walk}
     rows = []
     for train in sets:
         ridge = Ridge(sets[train])
-        it = Interpreter(names, beta=beta)
+        it = Interpreter(names, beta=beta, compose=compose)
         it.extend(sets[train])
         for test in sets:
             rows.append({"train": train, "test": test, "unseen": {train, test} == {"JUMP", "WALK"},
@@ -561,7 +564,7 @@ def _sessions(kind: str, motions: dict, names: tuple[str, ...], factory, rng: np
 
 
 def run(quick: bool = False, seed: int = 2, teach: str = "direction", perceive: str = "links",
-        carry: bool = False, patterns: int = 1, ideal: bool = False) -> dict:
+        carry: bool = False, patterns: int = 1, ideal: bool = False, compose: str = "sum") -> dict:
     body = load_body("op3")
     names = tuple(body.names)
     rng = np.random.default_rng(seed)
@@ -570,11 +573,11 @@ def run(quick: bool = False, seed: int = 2, teach: str = "direction", perceive: 
     eye = Eye(body) if perceive == "links" else None
     slider = {m: develop(None, motions[m], names, factory, rng, eye=eye) for m in MOTIONS}
     out: dict = {"table1": [], "interactions": {}, "by_user": {}, "literal": {}, "teach": teach,
-                 "perceive": perceive, "carry": carry, "patterns": patterns, "ideal": ideal}
+                 "perceive": perceive, "carry": carry, "patterns": patterns, "ideal": ideal, "compose": compose}
     total_touch, by_kind = 0, {}
     for kind in KINDS:
         sessions = _sessions(kind, motions, names, factory, rng, carry, teach=teach, eye=eye, patterns=patterns,
-                             ideal=ideal)
+                             ideal=ideal, compose=compose)
         by_kind[kind] = sum(x.interactions for x in sessions.values())
         total_touch += by_kind[kind]
         out["by_user"][kind] = {m: {k: getattr(x, k) for k in ("interactions", "touches", "presses", "kept",
@@ -582,15 +585,15 @@ def run(quick: bool = False, seed: int = 2, teach: str = "direction", perceive: 
                                 for m, x in sessions.items()}
         if not all(x.examples for x in sessions.values()):   # --ideal: the map reads every touch, nothing taught
             continue
-        for row in table1(sessions["jump"].examples, sessions["walk"].examples, names):
+        for row in table1(sessions["jump"].examples, sessions["walk"].examples, names, compose=compose):
             out["table1"].append({"user": kind, **row})
         if not quick:
             lit = _sessions(kind, motions, names, factory, rng, carry, beta="literal", teach=teach, eye=eye,
-                            patterns=patterns)
+                            patterns=patterns, compose=compose)
             out["literal"][kind] = {
                 "interactions": sum(x.interactions for x in lit.values()),
                 "unseen_knn": [r["knn"] for r in table1(sessions["jump"].examples, sessions["walk"].examples,
-                                                         names, beta="literal") if r["unseen"]]}
+                                                         names, beta="literal", compose=compose) if r["unseen"]]}
     sliders = sum(x.interactions for x in slider.values())
     out["interactions"] = {"touch": total_touch / len(KINDS), "slider": sliders,
                            "slider_reached": all(x.reached for x in slider.values()),
@@ -619,11 +622,14 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--ideal", action="store_true",
                         help="read the fixed-map user's touches by the user's own map instead of the interpreter "
                              "(the floor of that kind's interactions)")
+    parser.add_argument("--compose", choices=COMPOSE, default="sum",
+                        help="how the interpreter reads a combination of sensors never taught whole: the sum of its "
+                             "taught parts' readings (default), or the seed's rule alone (none)")
     args = parser.parse_args(argv)
     if args.patterns < 1:
         parser.error(f"--patterns: expected a number >= 1, got {args.patterns}")
     out = run(quick=args.quick, teach=args.teach, perceive=args.perceive, carry=args.carry, patterns=args.patterns,
-              ideal=args.ideal)
+              ideal=args.ideal, compose=args.compose)
     failed = False
     print(f"{'user':10} {'train':9} {'test':9} {'ridge':>9} {'knn':>9}")
     for r in out["table1"]:

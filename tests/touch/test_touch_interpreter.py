@@ -22,7 +22,7 @@ def ex(touch: dict, c: Context, mod) -> Example:
 
 
 def literal(examples: list[Example], touch: dict, c: Context, beta: str = "normalised") -> np.ndarray:
-    """The formula of docs/TOUCH.md §3 example by example, sensor by sensor."""
+    """The seed's formula (docs/TOUCH.md §3) example by example, sensor by sensor."""
     sensors = set(touch) | {s for e in examples for s in e.touch}
     T = {s: touch.get(s, 0.0) for s in sensors}
     kept = []
@@ -39,6 +39,22 @@ def literal(examples: list[Example], touch: dict, c: Context, beta: str = "norma
     out = np.zeros(len(NAMES))
     for alpha, inv, m in kept:
         out += alpha * (inv / total if beta == "normalised" else inv) * m
+    return out
+
+
+def composed(examples: list[Example], touch: dict, c: Context, beta: str = "normalised") -> np.ndarray:
+    """docs/TOUCH.md §3.1 spelled out: taught whole → the seed's formula; else the greedy cover by the largest
+    taught subsets (ties: more examples, then by name), each part read alone by the seed's formula, summed."""
+    taught = [frozenset(e.touch) for e in examples]
+    if frozenset(touch) in taught:
+        return literal(examples, touch, c, beta)
+    subsets = sorted({p for p in taught if p <= set(touch)},
+                     key=lambda p: (-len(p), -taught.count(p), sorted(p)))
+    left, out = set(touch), np.zeros(len(NAMES))
+    for p in subsets:
+        if p <= left:
+            out += literal(examples, {s: touch[s] for s in p}, c, beta)
+            left -= p
     return out
 
 
@@ -103,8 +119,9 @@ def test_examples_covering_more_of_the_pattern_weigh_more() -> None:
     assert got[1] > 0.95 and got[0] < 0.05   # the a-only example pays b's press time squared in γ
 
 
+@pytest.mark.parametrize("compose", ["sum", "none"])
 @pytest.mark.parametrize("beta", ["normalised", "literal"])
-def test_vectorised_query_matches_the_formula(beta: str) -> None:
+def test_vectorised_query_matches_the_formula(beta: str, compose: str) -> None:
     rng = np.random.default_rng(2)
     sensors = [f"l{k}/front" for k in range(6)]
     examples = []
@@ -113,13 +130,14 @@ def test_vectorised_query_matches_the_formula(beta: str) -> None:
         examples.append(ex({s: float(rng.uniform(0.1, 2)) for s in pressed},
                            Context.of(rng.normal(0, 0.5, 3), rng.normal(0, 0.1, 3), rng.normal(0, 0.1, 3)),
                            rng.normal(0, 0.3, 3)))
-    it = Interpreter(NAMES, beta=beta)
+    it = Interpreter(NAMES, beta=beta, compose=compose)
     it.extend(examples)
+    reference = composed if compose == "sum" else literal
     for _ in range(40):
         pressed = rng.choice(sensors + ["new/top"], size=rng.integers(1, 4), replace=False)
         touch = {s: float(rng.uniform(0.1, 2)) for s in pressed}
         c = Context.of(rng.normal(0, 0.5, 3), rng.normal(0, 0.1, 3), rng.normal(0, 0.1, 3))
-        assert np.allclose(it.query(touch, c).modification, literal(examples, touch, c, beta), rtol=1e-9,
+        assert np.allclose(it.query(touch, c).modification, reference(examples, touch, c, beta), rtol=1e-9,
                            atol=1e-12)
 
 
@@ -144,6 +162,8 @@ def test_bad_inputs_name_their_field() -> None:
         it.query({"s": -1.0}, ctx(0, 0, 0))
     with pytest.raises(TouchError, match="beta"):
         Interpreter(NAMES, beta="cosine")
+    with pytest.raises(TouchError, match="compose"):
+        Interpreter(NAMES, compose="product")
 
 
 def test_many_examples_grow_the_tables() -> None:
@@ -186,9 +206,9 @@ def test_ridge_model_and_table_one_error() -> None:
     assert mean_error(lambda t, c: it.query(t, c).modification, examples) < 1e-12
 
 
-def test_a_pattern_of_two_taught_sensors_reads_as_their_blend_not_their_sum() -> None:
+def test_the_seeds_rule_blends_two_sensors_taught_alone_and_scales_a_whole_pattern_by_the_product() -> None:
     # a fixed-map user's two sensors, each taught alone in one context; pressing both at once (docs/TOUCH.md §7.2)
-    it = Interpreter(NAMES)
+    it = Interpreter(NAMES, compose="none")
     c = ctx(0.2, 0.4, 0.2)
     it.add(ex({"hip/back": 0.2}, c, [-0.2, 0, 0]))
     it.add(ex({"knee/front": 0.4}, c, [0, 0.4, 0]))
@@ -202,3 +222,51 @@ def test_a_pattern_of_two_taught_sensors_reads_as_their_blend_not_their_sum() ->
     it.add(ex({"hip/back": 0.2, "knee/front": 0.4}, c, [-0.2, 0.4, 0]))
     half = it.query({"hip/back": 0.1, "knee/front": 0.2}, c).modification
     assert np.allclose(half, [-0.05, 0.1, 0])
+
+
+# -- composition (compose="sum", docs/TOUCH.md §3.1) -----------------------------------------------------------
+def test_two_sensors_taught_alone_pressed_together_read_as_the_sum() -> None:
+    it = Interpreter(NAMES)
+    assert it.compose == "sum"   # the default
+    c = ctx(0.2, 0.4, 0.2)
+    it.add(ex({"hip/back": 0.2}, ctx(0, 0, 0), [-0.2, 0, 0]))
+    it.add(ex({"hip/back": 0.2}, ctx(0.3, 0.5, 0.2), [-0.1, 0, 0.05]))   # blended by context within its part
+    it.add(ex({"knee/front": 0.4}, c, [0, 0.4, 0]))
+    press = {"hip/back": 0.3, "knee/front": 0.2}
+    got = it.query(press, c)
+    hip = it.query({"hip/back": 0.3}, c).modification
+    knee = it.query({"knee/front": 0.2}, c).modification
+    assert np.allclose(knee, [0, 0.2, 0]) and hip[0] < -0.15   # each read alone by the seed's rule
+    assert np.allclose(got.modification, hip + knee)
+    assert got.parts == (("hip/back",), ("knee/front",)) and sorted(got.used.tolist()) == [0, 1, 2]
+
+
+def test_a_pair_taught_whole_is_read_by_the_seeds_rule_not_the_sum() -> None:
+    c = ctx(0.2, 0.4, 0.2)
+    examples = [ex({"hip/back": 0.2}, c, [-0.2, 0, 0]), ex({"knee/front": 0.4}, c, [0, 0.4, 0]),
+                ex({"hip/back": 0.2, "knee/front": 0.4}, ctx(0.1, 0.3, 0.2), [-0.1, 0.1, 0.1])]
+    it = Interpreter(NAMES)
+    it.extend(examples)
+    press = {"hip/back": 0.1, "knee/front": 0.2}
+    got = it.query(press, c)
+    assert got.parts == () and np.allclose(got.modification, literal(examples, press, c))
+    seed = Interpreter(NAMES, compose="none")
+    seed.extend(examples)
+    assert np.allclose(got.modification, seed.query(press, c).modification)
+    assert not np.allclose(got.modification, [-0.1, 0.2, 0])   # not the sum of the parts taught alone
+
+
+def test_the_largest_taught_subset_is_one_part_and_untaught_sensors_add_nothing() -> None:
+    c = ctx(0, 0, 0)
+    examples = [ex({"a": 1.0, "b": 1.0}, c, [1, 1, 0]), ex({"a": 1.0}, c, [1, 0, 0]),
+                ex({"c": 0.5}, c, [0, 0, 0.5])]
+    it = Interpreter(NAMES)
+    it.extend(examples)
+    got = it.query({"a": 1.0, "b": 1.0, "c": 1.0, "never/taught": 2.0}, c)
+    assert got.parts == (("a", "b"), ("c",))
+    assert np.allclose(got.modification, literal(examples, {"a": 1.0, "b": 1.0}, c) + [0, 0, 1.0])
+    # the w = 0 rule still holds: a sensor never taught is no knowledge, alone or beside a known one
+    assert not it.query({"never/taught": 1.0}, c).known
+    assert np.allclose(it.query({"c": 1.0, "never/taught": 1.0}, c).modification, [0, 0, 1.0])
+    # b was only taught beside a: pressed with c (a never pressed), b's examples do not apply
+    assert np.allclose(it.query({"b": 1.0, "c": 1.0}, c).modification, [0, 0, 1.0])

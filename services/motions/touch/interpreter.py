@@ -13,11 +13,18 @@ rad) and the centre of gravity's velocity ``V`` (m/s). For an input ``(T, P, O, 
   example scales linearly with the press time, several blend by context, an exact context match takes all the
   weight), or the literal ``β_i = 1/γ_i`` (``beta="literal"``; docs/TOUCH.md §3 compares them).
 
+Ours, beyond the seed (``compose="sum"``, the default; ``compose="none"`` is the seed's rule alone): a pattern
+whose pressed set is not that of any stored example — a combination never taught whole — is read as the SUM of
+the readings of its parts, each part a set of sensors some example pressed, chosen greedily largest first and
+disjoint, each read by the rule above in the same context. A pattern taught whole is read by the seed's rule
+(docs/TOUCH.md §3.1).
+
 The query is vectorised over the examples and touches only the columns of the sensors pressed now, so it stays
 well under a millisecond with 10 000 examples (``sbd bench touch``).
 """
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, field
 from typing import Iterable, Mapping, Sequence
@@ -27,6 +34,7 @@ import numpy as np
 EPSILON = 1e-9       # γ's floor (an exact match would divide by zero); ours
 RIDGE_RHO = 0.1      # ridge regression's ρ (seed 002, Table 1: tuned by cross-validation)
 BETAS = ("normalised", "literal")
+COMPOSE = ("sum", "none")   # a combination never taught whole: the sum of its parts' readings, or the seed's rule
 
 
 class TouchError(ValueError):
@@ -98,6 +106,8 @@ class Interpretation:
     modification: np.ndarray
     used: np.ndarray          # indices of the examples with w_i > 0 (insertion order)
     weights: np.ndarray       # w_i of those
+    parts: tuple[tuple[str, ...], ...] = ()   # composed (``compose="sum"``): the parts summed, each its sensors
+                                              # (sorted); empty when the pattern was read whole
 
     @property
     def known(self) -> bool:
@@ -114,24 +124,31 @@ def _grown(a: np.ndarray, rows: int) -> np.ndarray:
 class Interpreter:
     """Seed 002's distance-weighted nearest neighbour (k = ∞) over the examples added so far, for joints ``names``.
 
-    Stored as postings: for each sensor, the examples that pressed it. A query gathers the postings of the
-    sensors pressed now; an example is kept when every sensor it pressed is among them (its count of postings
-    there equals its count of pressed sensors), and only the kept examples are weighed."""
+    Indexed by pressed set: each set of sensors some example pressed, its examples, and for each sensor the sets
+    that hold it. The examples the w = 0 rule keeps for a pattern are those of its taught subsets (sets of its
+    sensors), at most 2^k − 1 of them for k sensors pressed, so a query finds them without looking at the other
+    examples and weighs only theirs; what an example's α and γ need of the pattern is the same for every example of
+    one set, so it is summed once a set."""
 
-    def __init__(self, names: Sequence[str], beta: str = "normalised", epsilon: float = EPSILON) -> None:
+    def __init__(self, names: Sequence[str], beta: str = "normalised", epsilon: float = EPSILON,
+                 compose: str = "sum") -> None:
         if beta not in BETAS:
             raise TouchError(f"beta: expected one of {BETAS}, got {beta!r}")
+        if compose not in COMPOSE:
+            raise TouchError(f"compose: expected one of {COMPOSE}, got {compose!r}")
         if not epsilon > 0:
             raise TouchError(f"epsilon: must be > 0, got {epsilon!r}")
         self.names = tuple(names)
-        self.beta = beta
+        self.beta, self.compose = beta, compose
         self.epsilon = float(epsilon)
         self.examples: list[Example] = []
-        self._post: dict[str, tuple[np.ndarray, int]] = {}   # sensor -> (example indices, how many)
+        self._sets: list[frozenset[str]] = []               # the pressed sets taught, in order of first use
+        self._set_id: dict[frozenset[str], int] = {}
+        self._members: list[tuple[np.ndarray, int]] = []    # set -> (its examples' indices, how many)
+        self._holding: dict[str, list[int]] = {}            # sensor -> the sets that press it
         j = len(self.names)
-        self._C = np.zeros((16, j + 6))       # contexts [P, O, V], one row per example (grown by doubling)
-        self._M = np.zeros((16, j))           # modifications
-        self._npressed = np.zeros(16, int)    # sensors pressed per example
+        self._nc = j + 6                      # an example's row: its context [P, O, V], then its modification
+        self._CM = np.zeros((16, self._nc + j))   # one row per example (grown by doubling): one gather a query
         self._logsum = np.zeros(16)           # Σ_s log T_i[s] over the sensors example i pressed
 
     def __len__(self) -> int:
@@ -139,7 +156,7 @@ class Interpreter:
 
     @property
     def sensors(self) -> list[str]:
-        return list(self._post)
+        return list(self._holding)
 
     def _check_context(self, c: Context) -> np.ndarray:
         if c.joints.shape != (len(self.names),):
@@ -154,16 +171,22 @@ class Interpreter:
         ctx = self._check_context(example.context)
         mod = _vector("example.modification", example.modification, len(self.names))
         k = len(self.examples)
-        if k == self._C.shape[0]:
-            self._C, self._M, self._npressed, self._logsum = (_grown(a, 2 * k) for a in
-                                                              (self._C, self._M, self._npressed, self._logsum))
-        for s in touch:
-            ids, used = self._post.get(s, (np.zeros(4, int), 0))
-            if used == ids.shape[0]:
-                ids = _grown(ids, 2 * used)
-            ids[used] = k
-            self._post[s] = (ids, used + 1)
-        self._C[k], self._M[k], self._npressed[k] = ctx, mod, len(touch)
+        if k == self._CM.shape[0]:
+            self._CM, self._logsum = _grown(self._CM, 2 * k), _grown(self._logsum, 2 * k)
+        pressed = frozenset(touch)
+        if pressed not in self._set_id:
+            self._set_id[pressed] = len(self._sets)
+            self._sets.append(pressed)
+            self._members.append((np.zeros(4, int), 0))
+            for sensor in pressed:
+                self._holding.setdefault(sensor, []).append(self._set_id[pressed])
+        at = self._set_id[pressed]
+        ids, used = self._members[at]
+        if used == ids.shape[0]:
+            ids = _grown(ids, 2 * used)
+        ids[used] = k
+        self._members[at] = (ids, used + 1)
+        self._CM[k, :self._nc], self._CM[k, self._nc:] = ctx, mod
         self._logsum[k] = sum(math.log(v) for v in touch.values())
         self.examples.append(Example(touch, example.context, mod))
 
@@ -171,36 +194,81 @@ class Interpreter:
         for e in examples:
             self.add(e)
 
+    def _within(self, pressed: frozenset[str], known: list[str]) -> list[int]:
+        """The taught subsets of the pattern (set ids): its sensors' subsets looked up when there are fewer of
+        those than sets holding its sensors, else those sets filtered."""
+        holding = [self._holding[s] for s in known]
+        if 2 ** len(known) <= sum(map(len, holding)):
+            found = (self._set_id.get(frozenset(c)) for r in range(1, len(known) + 1)
+                     for c in itertools.combinations(known, r))
+            return sorted(k for k in found if k is not None)
+        return sorted(k for k in set(itertools.chain.from_iterable(holding)) if self._sets[k] <= pressed)
+
     def query(self, touch: Mapping[str, float], context: Context) -> Interpretation:
         """``M`` for the pattern ``touch`` in ``context``; zero (``known`` False) when no example applies."""
         touch = check_pattern(touch)
         ctx = self._check_context(context)
         none = Interpretation(np.zeros(len(self.names)), np.zeros(0, int), np.zeros(0))
-        known = [s for s in touch if s in self._post]
-        if not known:
+        known = [s for s in touch if s in self._holding]
+        pressed = frozenset(touch)
+        # kept: the examples whose every pressed sensor is pressed now (w_i = 0 for the others)
+        within = self._within(pressed, known) if known else []
+        if not within:
             return none
-        n = len(self.examples)
-        tc = np.array([touch[s] for s in known])
-        # sensors no example ever pressed: T_i[s] = 0 for every i, so they add T[s]² to every γ
-        unknown = sum(v * v for s, v in touch.items() if s not in self._post)
-        posts = [self._post[s] for s in known]
-        ids = np.concatenate([p[:m] for p, m in posts])
-        lengths = [m for _, m in posts]
-        count = np.bincount(ids, minlength=n)
-        # kept: every sensor the example pressed is pressed now (w_i = 0 for the others)
-        idx = np.flatnonzero(count == self._npressed[:n])
-        if not idx.size:
-            return none
-        # over the kept examples the sums over their pressed sensors are sums over their postings here
-        log_now = np.bincount(ids, np.repeat(np.log(tc), lengths), minlength=n)[idx]
-        sq_now = np.bincount(ids, np.repeat(tc * tc, lengths), minlength=n)[idx]
-        alpha = np.exp(log_now - self._logsum[idx])
-        d = self._C[idx] - ctx
-        gamma = (tc @ tc - sq_now) + unknown + np.einsum("ij,ij->i", d, d)
-        inv = 1.0 / np.maximum(gamma, self.epsilon)
-        beta = inv / inv.sum() if self.beta == "normalised" else inv
-        w = alpha * beta
-        return Interpretation(w @ self._M[idx], idx, w)
+        total = sum(v * v for v in touch.values())
+        if self.compose == "none" or pressed in self._set_id:   # taught whole: the seed's rule
+            return self._read(touch, ctx, within, np.zeros(len(within), int), np.array([total]))
+        # a combination never taught whole: the sum of its parts' readings, each part read as the pattern of its
+        # own sensors alone (docs/TOUCH.md §3.1)
+        parts = self._cover(pressed, within)
+        part_of = [next((p for p, part in enumerate(parts) if self._sets[k] <= part), -1) for k in within]
+        within, part = zip(*[(k, p) for k, p in zip(within, part_of) if p >= 0])   # a set across parts: w = 0
+        got = self._read(touch, ctx, list(within), np.array(part),
+                         np.array([sum(touch[s] ** 2 for s in p) for p in parts]))
+        return Interpretation(got.modification, got.used, got.weights, tuple(tuple(sorted(p)) for p in parts))
+
+    def _read(self, touch: Mapping[str, float], ctx: np.ndarray, sets: list[int], part: np.ndarray,
+              own: np.ndarray) -> Interpretation:
+        """The weighed sum over the examples of ``sets`` in the context ``ctx``, set k in part ``part[k]`` (all 0:
+        the pattern read whole), the press times² of part p's sensors summing to ``own[p]`` (γ: those the example did
+        not press); the normalised β sums to 1 within each part."""
+        if len(sets) == 1:   # the common case (one sensor pressed, or a pattern taught only whole): no gathers
+            ids, m = self._members[sets[0]]
+            idx = ids[:m]
+            logs, base = self._sums(touch, sets[0])
+            base = own[0] - base
+            each = None
+        else:
+            members = [self._members[k] for k in sets]
+            idx = np.concatenate([ids[:m] for ids, m in members])
+            of = np.repeat(np.arange(len(sets)), [m for _, m in members])   # each example's set
+            logs, squares = np.array([self._sums(touch, k) for k in sets]).T
+            logs, base, each = logs[of], (own[part] - squares)[of], part[of]
+        rows = self._CM[idx]
+        d = rows[:, :self._nc] - ctx
+        alpha = np.exp(logs - self._logsum[idx])
+        inv = 1.0 / np.maximum(base + np.einsum("ij,ij->i", d, d), self.epsilon)
+        if self.beta == "normalised":
+            inv /= inv.sum() if each is None else np.bincount(each, inv)[each]
+        w = alpha * inv
+        return Interpretation(w @ rows[:, self._nc:], idx, w)
+
+    def _sums(self, touch: Mapping[str, float], k: int) -> tuple[float, float]:
+        """What α and γ need of the pattern for the examples of set k: Σ log T[s] and Σ T[s]² over its sensors."""
+        sensors = self._sets[k]
+        return sum(math.log(touch[s]) for s in sensors), sum(touch[s] ** 2 for s in sensors)
+
+    def _cover(self, pressed: frozenset[str], taught: list[int]) -> list[frozenset[str]]:
+        """Disjoint parts of the pattern, each a pressed set some example has (``taught``: the taught subsets of
+        the pattern), greedily the largest first (ties: the set with more examples, then by name, so the cover is
+        deterministic). Sensors in no taught subset left are left out (w = 0: nothing is known of them alone)."""
+        order = sorted(taught, key=lambda k: (-len(self._sets[k]), -self._members[k][1], sorted(self._sets[k])))
+        left, parts = set(pressed), []
+        for k in order:
+            if self._sets[k] <= left:
+                parts.append(self._sets[k])
+                left -= self._sets[k]
+        return parts
 
 
 # -- the baseline: ridge regression (seed 002, Table 1) ---------------------------------------------------------

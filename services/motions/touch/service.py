@@ -34,7 +34,7 @@ from common.service import Service
 from ..program import ProgramError, parse_program, sample
 from .context import Recorder
 from .examples import ExampleStore, check_user
-from .interpreter import BETAS, Context, Example, Interpreter, TouchError
+from .interpreter import BETAS, COMPOSE, Context, Example, Interpreter, TouchError
 from .patterns import CLOSE_AFTER_S, MAX_PRESS_S, PatternBuilder, TouchPattern
 from .teaching import MOVE_TOL, SETTLE_S, STILL_TOL, MoveWatcher
 
@@ -58,6 +58,8 @@ class TouchOptions(CommonOptions):
     max_press: float = option(MAX_PRESS_S, "s: a press held longer is a contact, not a touch", gt=0)
     ignore: list[str] = option([], "sensors never part of a pattern (shell patterns, e.g. '*ank_roll/bottom')")
     beta: str = option("normalised", "the interpreter's β (docs/TOUCH.md §3)", choices=BETAS)
+    compose: str = option("sum", "a combination of sensors never taught whole: the sum of its taught parts' readings, "
+                          "or none (the seed's rule alone; docs/TOUCH.md §3.1)", choices=COMPOSE)
     snap: float = option(0.1, "s: a pick this close to a keyframe picks the keyframe", ge=0)
     show: bool = option(True, "pose the robot at the picked instant and after each change")
     move_tol: float = option(MOVE_TOL, "rad: teaching, a limp joint this far from where it was has been moved",
@@ -240,6 +242,7 @@ class TouchService(Service):
         self.counts["interpreted"] += 1
         mod = self._to_program(got.modification, pick.names)
         last = {"touch": p.durations, "known": got.known, "examples": int(got.used.size),
+                "parts": [list(part) for part in got.parts],   # composed: the taught parts summed (§3.1)
                 "modification": dict(zip(pick.names, mod.tolist())), "t": pick.t, "program": pick.program}
         self.applied = None
         if not got.known:   # no example applies: nothing changes (the w = 0 rule)
@@ -422,7 +425,7 @@ class TouchService(Service):
             examples, report = self.store.load()
             for problem in report.problems:
                 self.log.warning("examples of %s: %s", self.options.user, problem)
-            self.interpreter = Interpreter(self.names, beta=self.options.beta)
+            self.interpreter = Interpreter(self.names, beta=self.options.beta, compose=self.options.compose)
             self.interpreter.extend(examples)
         return self.interpreter
 
