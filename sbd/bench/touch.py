@@ -55,7 +55,7 @@ RATE = 1.0            # rad per second of press: how the users turn an intended 
 PERCEIVE = 0.10       # relative error of a user's judgement of a change (slider and touch alike; ours)
 PRESS_NOISE = 0.05    # relative error of a press time (ours)
 ACCEPT = 0.35         # a reading within this fraction of what was meant is kept (ours)
-SHARE = 0.5          # --patterns: a joint joins a pattern when alone it would help this share of the best (ours)
+PATTERNS = 4          # a fixed-map user presses up to this many sensors in one pattern (--patterns; docs/TOUCH.md §7.1)
 FIT = 0.6             # --perceive joints: a gesture is used when it explains this cosine of the limb's error (ours)
 SEEN_M = 0.1          # m: a link this far off looks as wrong as one turned by a radian (about a limb segment; ours)
 MAX_PASSES = 40
@@ -218,6 +218,9 @@ class User:
 
     def __init__(self, kind: str, names: tuple[str, ...], patterns: int = 1) -> None:
         self.kind, self.names, self.patterns = kind, names, patterns
+        # the sensors this user has seen the robot read alone (kept) or has taught alone: a fixed-map user combines
+        # only those in one pattern, and presses a new sensor alone first (``_pattern``)
+        self.known: set[str] = set()
         self.index = {n: k for k, n in enumerate(names)}
         self._cache: dict[tuple, tuple[list[Gesture], np.ndarray]] = {}
 
@@ -290,7 +293,8 @@ class User:
             if abs(turn) <= TOL / 2:   # a fine adjustment: the slider
                 return None
             single = next(g for g in gestures if g.direction[j] * turn > 0), abs(turn)
-            return self._pattern(view, gestures, j, single) if self.patterns > 1 else single
+            return self._pattern(view, gestures, single) \
+                if self.patterns > 1 and single[0].sensor in self.known else single
         ju = view.J @ directions.T                              # how each gesture would move what is seen
         norm = np.linalg.norm(ju, axis=0)
         along = -(view.e @ ju) / np.maximum(norm, 1e-9) ** 2   # rad along each gesture, linearised
@@ -303,15 +307,16 @@ class User:
         return (gestures[k], c) if c > 0 else None
 
 
-    def _pattern(self, view: "View", gestures: list[Gesture], best: int, single: tuple[Gesture, float]) \
-            -> tuple[Gesture, float]:
-        """A fixed-map user's pattern of several sensors (``--patterns N``): the joints that each, set alone, would
-        make the robot look clearly better (a drop of at least SHARE of the best's), up to N of them, pressed in one
-        pattern, each for its own joint's change; their changes in the ratio of their turns alone, the amount
-        along them judged as a gesture's is. Kept only when it looks better than the best joint alone."""
+    def _pattern(self, view: "View", gestures: list[Gesture], single: tuple[Gesture, float]) -> tuple[Gesture, float]:
+        """A fixed-map user's pattern of several sensors (``--patterns N``): the joints a slider user would set, in
+        the order it would set them (the most helpful first, the first that of ``single``), that each need more
+        than a fine adjustment and whose sensors the robot has read alone, up to N of them, pressed in one pattern,
+        each for its own joint's change: their changes in the ratio of their turns alone, the amount along them
+        judged as a gesture's is. Kept only when it looks better than the best joint alone."""
         drops, turns = view.drops, view.turns
-        joints = [j for j in np.argsort(-drops)
-                  if drops[j] >= SHARE * drops[best] and abs(turns[j]) > TOL / 2][:self.patterns]
+        face = lambda j: next(g for g in gestures if g.direction[j] * turns[j] > 0)   # noqa: E731
+        joints = [j for j in np.argsort(-drops) if abs(turns[j]) > TOL / 2 and face(j).sensor in self.known]
+        joints = joints[:self.patterns]
         if len(joints) < 2:
             return single
         u = np.zeros(len(self.names))
@@ -321,7 +326,7 @@ class User:
         seen = lambda m: float(np.sum((view.eye.image(view.q + m) - view.goal) ** 2))   # noqa: E731
         if c <= 0 or seen(c * u) >= seen(single[1] * single[0].direction):
             return single
-        faces = [next(g for g in gestures if g.direction[j] * u[j] > 0) for j in joints]
+        faces = [face(j) for j in joints]
         limbs = "+".join(sorted({g.limb for g in faces}))
         return Gesture("+".join(g.sensor for g in faces), u, limbs,
                        tuple((g.sensor, int(j)) for g, j in zip(faces, joints))), c
@@ -418,7 +423,7 @@ def develop(kind: str | None, motion: tuple[np.ndarray, np.ndarray], names: tupl
             rng: np.random.Generator, beta: str = "normalised", examples: list[Example] | None = None,
             teach: str = "direction", eye: Eye | None = None, sense: Callable[[dict], dict] | None = None,
             log: list[dict] | None = None, taught: Callable[[Example], None] | None = None,
-            patterns: int = 1, ideal: bool = False, compose: str = "sum") -> Session:
+            patterns: int = PATTERNS, ideal: bool = False, compose: str = "sum") -> Session:
     """One user (``kind``; None: the slider user) developing one motion from the neutral posture, the
     interpreter starting with ``examples`` (the user's store). ``eye`` None: the users see the joints' errors
     themselves (the first model of this bench); else they see the links (``Eye``). ``sense``: the press the user
@@ -431,6 +436,8 @@ def develop(kind: str | None, motion: tuple[np.ndarray, np.ndarray], names: tupl
     keys = np.zeros_like(target)
     s = Session()
     user = User(kind, names, patterns) if kind else None
+    if user:   # the user's store: the sensors it taught alone
+        user.known.update(s for e in examples or [] if len(e.touch) == 1 for s in e.touch)
     it = MapReading(names) if ideal and kind == "fixed" else Interpreter(names, beta=beta, compose=compose)
     it.extend(examples or [])
     goals = [eye.image(p) for p in target] if eye else None
@@ -478,6 +485,8 @@ def develop(kind: str | None, motion: tuple[np.ndarray, np.ndarray], names: tupl
                     log.append({"pass": s.passes, "t": float(t[k]), "action": "touch", "touch": press,
                                 "meant": _changes(names, meant), "interpreted": _changes(names, got),
                                 "known": reading.known, "examples_used": int(reading.used.size), "kept": kept})
+                if len(press) == 1:   # read or taught alone: this user now knows the robot knows it
+                    user.known.update(press)
                 if kept:
                     keys[k] += got
                     s.kept += 1
@@ -564,7 +573,7 @@ def _sessions(kind: str, motions: dict, names: tuple[str, ...], factory, rng: np
 
 
 def run(quick: bool = False, seed: int = 2, teach: str = "direction", perceive: str = "links",
-        carry: bool = False, patterns: int = 1, ideal: bool = False, compose: str = "sum") -> dict:
+        carry: bool = False, patterns: int = PATTERNS, ideal: bool = False, compose: str = "sum") -> dict:
     body = load_body("op3")
     names = tuple(body.names)
     rng = np.random.default_rng(seed)
@@ -616,19 +625,21 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--carry", action="store_true",
                         help="WALK starts with the examples JUMP taught (the user's store); the default starts every "
                              "motion afresh, so that Table 1's datasets are independent")
-    parser.add_argument("--patterns", type=int, default=1, metavar="N",
+    parser.add_argument("--patterns", type=int, default=PATTERNS, metavar="N",
                         help="a fixed-map user may press up to N sensors in one pattern, each for its own joint "
-                             "(default 1: one sensor a touch)")
+                             f"(default {PATTERNS}; 1: one sensor a touch)")
     parser.add_argument("--ideal", action="store_true",
                         help="read the fixed-map user's touches by the user's own map instead of the interpreter "
                              "(the floor of that kind's interactions)")
     parser.add_argument("--compose", choices=COMPOSE, default="sum",
                         help="how the interpreter reads a combination of sensors never taught whole: the sum of its "
                              "taught parts' readings (default), or the seed's rule alone (none)")
+    parser.add_argument("--seed", type=int, default=2, help="the seed of the targets' detail and every user's noise "
+                        "(default 2: the figures of docs/TOUCH.md §7.2)")
     args = parser.parse_args(argv)
     if args.patterns < 1:
         parser.error(f"--patterns: expected a number >= 1, got {args.patterns}")
-    out = run(quick=args.quick, teach=args.teach, perceive=args.perceive, carry=args.carry, patterns=args.patterns,
+    out = run(quick=args.quick, seed=args.seed, teach=args.teach, perceive=args.perceive, carry=args.carry, patterns=args.patterns,
               ideal=args.ideal, compose=args.compose)
     failed = False
     print(f"{'user':10} {'train':9} {'test':9} {'ridge':>9} {'knn':>9}")

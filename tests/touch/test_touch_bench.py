@@ -24,9 +24,11 @@ def test_bench_touch_quick(capsys) -> None:
     kinds = out["interactions"]["by_kind"]
     assert set(kinds) == set(touch.KINDS)
     assert abs(sum(k["touch"] for k in kinds.values()) / 3 - out["interactions"]["touch"]) < 1e-9
-    # one sensor a touch by default (--patterns 1): every touch one press
-    assert out["patterns"] == 1 and not out["ideal"]
-    assert all(x["presses"] == x["touches"] for kind in out["by_user"].values() for x in kind.values())
+    # the fixed-map user presses several sensors a pattern by default, read as the sum of their meanings; the other
+    # kinds one sensor a touch (docs/TOUCH.md §7.1)
+    assert out["patterns"] == touch.PATTERNS > 1 and out["compose"] == "sum" and not out["ideal"]
+    assert all(x["presses"] > x["touches"] for x in out["by_user"]["fixed"].values())
+    assert all(x["presses"] == x["touches"] for kind in ("elastic", "primitive") for x in out["by_user"][kind].values())
     # the exit code says whether every goal held (docs/TOUCH.md §7 reports which do not)
     table_ok = all(r["knn"] < r["ridge"] for r in unseen)
     ratio_ok = out["interactions"]["touch"] <= 0.5 * out["interactions"]["slider"]

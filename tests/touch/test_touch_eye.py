@@ -55,7 +55,10 @@ def test_a_fixed_map_user_presses_both_knees_in_one_pattern_each_for_its_own_joi
     seen = lambda m: float(np.sum((eye.image(m) - view.goal) ** 2))   # noqa: E731
     single, c1 = User("fixed", names).choose(target, view.q, view)
     assert not single.parts and single.sensor == "l_knee/front"
-    pattern, c = User("fixed", names, patterns=3).choose(target, view.q, view)
+    user = User("fixed", names, patterns=3)
+    assert not user.choose(target, view.q, view)[0].parts   # sensors the robot never read alone: one at a time
+    user.known.update({"l_knee/front", "r_knee/back"})
+    pattern, c = user.choose(target, view.q, view)
     # the mirror knee helps as much, the other joints alone far less: two sensors, one for each knee
     assert pattern.parts == (("l_knee/front", 11), ("r_knee/back", 17)) and pattern.limb == "l_leg+r_leg"
     m = c * pattern.direction
