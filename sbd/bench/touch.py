@@ -20,8 +20,10 @@ otherwise the user teaches the meaning (the limb moved by hand: one interaction,
 keeps them in the user's store for the next motion). The slider user drags the slider that helps most until it
 looks right, one at a time. Every touch, teaching and slider set is one interaction. ``--perceive joints`` is the
 first model (every user sees each joint's error itself: the slider user sets the worst joint to its target in one
-drag). ``--patterns N``: a fixed-map user may press several sensors in one pattern, each for its own joint;
-``--ideal``: a fixed-map user's touches are read by the user's own map, not the interpreter (that kind's floor).
+drag). ``--patterns N`` (default 4): a fixed-map user presses up to N sensors in one pattern, each for its own
+joint, once the robot has read each alone (the interpreter reads a combination never taught whole as the sum of
+its parts, ``--compose sum``); ``--ideal``: a fixed-map user's touches are read by the user's own map, not the
+interpreter (that kind's floor).
 
 Figures: interactions to bring every keyframe within 0.05 rad of the target (touch, per user kind, against the
 slider user); seed 002's Table 1 on the examples taught (train JUMP / WALK / COMBINED, test on each; mean
@@ -55,7 +57,7 @@ RATE = 1.0            # rad per second of press: how the users turn an intended 
 PERCEIVE = 0.10       # relative error of a user's judgement of a change (slider and touch alike; ours)
 PRESS_NOISE = 0.05    # relative error of a press time (ours)
 ACCEPT = 0.35         # a reading within this fraction of what was meant is kept (ours)
-PATTERNS = 4          # a fixed-map user presses up to this many sensors in one pattern (--patterns; docs/TOUCH.md §7.1)
+PATTERNS = 4          # a fixed-map user presses up to this many sensors a pattern (--patterns; docs/TOUCH.md §7.1)
 FIT = 0.6             # --perceive joints: a gesture is used when it explains this cosine of the limb's error (ours)
 SEEN_M = 0.1          # m: a link this far off looks as wrong as one turned by a radian (about a limb segment; ours)
 MAX_PASSES = 40
@@ -639,8 +641,8 @@ def main(argv: list[str]) -> int:
     args = parser.parse_args(argv)
     if args.patterns < 1:
         parser.error(f"--patterns: expected a number >= 1, got {args.patterns}")
-    out = run(quick=args.quick, seed=args.seed, teach=args.teach, perceive=args.perceive, carry=args.carry, patterns=args.patterns,
-              ideal=args.ideal, compose=args.compose)
+    out = run(quick=args.quick, seed=args.seed, teach=args.teach, perceive=args.perceive, carry=args.carry,
+              patterns=args.patterns, ideal=args.ideal, compose=args.compose)
     failed = False
     print(f"{'user':10} {'train':9} {'test':9} {'ridge':>9} {'knn':>9}")
     for r in out["table1"]:
