@@ -19,8 +19,8 @@ the readings of its parts, each part a set of sensors some example pressed, chos
 disjoint, each read by the rule above in the same context. A pattern taught whole is read by the seed's rule
 (docs/TOUCH.md §3.1).
 
-The query is vectorised over the examples and touches only the columns of the sensors pressed now, so it stays
-well under a millisecond with 10 000 examples (``sbd bench touch``).
+The query weighs only the examples of the taught subsets of the pattern (examples are indexed by pressed set),
+vectorised over them, so it stays well under a millisecond with 10 000 examples (``sbd bench touch``).
 """
 from __future__ import annotations
 
