@@ -103,7 +103,7 @@ def format_report(r: dict) -> str:
             touch = ", ".join(f"{s} {v:.2f}s" for s, v in e["touch"].items())
             verdict = "kept" if e["kept"] else ("unknown: teach" if not e["known"] else "misread: teach")
             lines.append(f"{head}touch {touch}: meant {fmt(e['meant'])}; read {fmt(e['interpreted'])} "
-                         f"({e['examples_used']} examples) -> {verdict}")
+                         f"(from {e['examples_used']} example{'' if e['examples_used'] == 1 else 's'}) -> {verdict}")
         elif e["action"] == "teach":
             lines.append(f"{head}  teach: shown {fmt(e['shown'])} (a new example)")
         else:
