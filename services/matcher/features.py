@@ -14,7 +14,7 @@ planar (seed 000), from the leader's and the follower's floor poses ``(x, y, the
     relative_motion     relative_vx/vy          m/s    the leader's velocity relative to the follower's (world
                                                        displacements' difference / dt) in the follower's frame:
                                                        how the person moves as the robot sees it, wherever they
-                                                       stand (weight 0 by default: ``DEFAULT_GROUP_WEIGHTS``)
+                                                       stand (``DEFAULT_GROUP_WEIGHTS``; 0 turns it off)
 
 Velocities (also the relative motion) are finite differences over one tick (``dt`` = time between the two ticks), lightly filtered by
 exponential smoothing ``s += alpha·(raw - s)`` starting from 0; the first tick of a recording (or of play) has
@@ -56,9 +56,10 @@ PLANAR_GROUPS: tuple[str, ...] = (
 JOINTS_GROUPS: tuple[str, ...] = ("leader", "follower")
 GROUPS = {"planar": tuple(dict.fromkeys(PLANAR_GROUPS)), "joints": JOINTS_GROUPS}
 
-# Group weights where ``group_weights`` names none (1 for every other group). relative_motion: off until it is
-# measured to help (docs/ALGORITHMS.md §4.3); a weight of 0 leaves every distance as without the group.
-DEFAULT_GROUP_WEIGHTS: dict[str, float] = {"relative_motion": 0.0}
+# Group weights where ``group_weights`` names none (1 for every other group). relative_motion matches how the
+# person moves as the robot sees it, not only where they stand: ours, measured in docs/ALGORITHMS.md §4.3; a
+# weight of 0 leaves every distance as it was without the group.
+DEFAULT_GROUP_WEIGHTS: dict[str, float] = {"relative_motion": 1.0}
 STD_FLOOR = 1e-9  # a training std below this counts as 1 (feature constant in training); our choice
 _CLOSE = 1e-9     # m; two poses closer than this look "straight ahead" at each other; our choice
 _EMA_BLOCK = 256  # frames per block of the vectorised exponential smoothing; our choice

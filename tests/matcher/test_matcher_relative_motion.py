@@ -25,16 +25,17 @@ def test_relative_motion_is_the_leaders_velocity_seen_from_the_follower():
     assert f[PLANAR_FEATURES.index("leader_v")] == pytest.approx(1.0)
 
 
-def test_relative_motion_batch_equals_live_and_is_off_by_default():
+def test_relative_motion_batch_equals_live_and_weight_0_turns_it_off():
     t, lead, fol = planar_demo(400, seed=5)
     ex = FeatureExtractor(FeatureConfig(kind="planar"))
     live = np.array([ex.update(t[k], tuple(lead[k]), tuple(fol[k])) for k in range(len(t))])
     batch = batch_features("planar", t, lead, fol)
     np.testing.assert_allclose(live[:, [VX, VY]], batch[:, [VX, VY]], rtol=0, atol=1e-12)
     assert np.std(batch[:, VX]) > 0.01  # the synthetic walk does move relative to its follower
-    assert DEFAULT_GROUP_WEIGHTS == {"relative_motion": 0.0}
-    assert group_weight({}, "relative_motion") == 0.0 and group_weight({"relative_motion": 2}, "relative_motion") == 2
-    off = Normaliser.fit([batch], PLANAR_GROUPS).apply(batch)
+    assert DEFAULT_GROUP_WEIGHTS == {"relative_motion": 1.0}
+    assert group_weight({}, "relative_motion") == 1.0 and group_weight({"relative_motion": 0}, "relative_motion") == 0
+    assert group_weight({}, "look") == 1.0
+    off = Normaliser.fit([batch], PLANAR_GROUPS, {"relative_motion": 0.0}).apply(batch)
     assert np.all(off[:, [VX, VY]] == 0.0)  # weight 0: every distance is as without the group
-    on = Normaliser.fit([batch], PLANAR_GROUPS, {"relative_motion": 1.0}).apply(batch)
+    on = Normaliser.fit([batch], PLANAR_GROUPS).apply(batch)
     assert np.std(on[:, VX]) == pytest.approx(1.0)
