@@ -14,8 +14,8 @@ dancer's are scored on the play walk as ``sbd demo`` scores them (``action_score
 
 Goals (``goals``; printed as ``goal: ... ok|FAIL`` lines, exit 1 when one is not met): ``dancer`` beats both
 references on at least 95% of the single walks (76 of 80 for seeds 11-30), and, with every style, all four
-generations are closest to their own demonstration on at least 90% of the seeds (18 of 20). Seeds 1-10 are the
-tuning seeds; 11 and above are held out (docs/ALGORITHMS.md §4.3).
+generations are closest to their own demonstration on at least 90% of the seeds (18 of 20). Seeds 1-10 and 31-70
+are the tuning seeds; 11-30 are held out (docs/ALGORITHMS.md §4.3).
 
 Run: ``sbd bench style [--style all] [--seeds 1-10] [--record-s 60] [--play-s 60] [--walker default|unseen]
 [--profile create|FILE] [--blend average|correction] [--wheel-error 0.05] [--jobs 2] [--json]``; ``--json`` prints
@@ -272,8 +272,8 @@ def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="sbd bench style", description=__doc__.split("\n\n")[0])
     parser.add_argument("--style", default="all", choices=[*STYLES, "all"])
     parser.add_argument("--seeds", default="1,2,3", help="demo seeds: a list, ranges or both (e.g. 1-10, 11-30, "
-                                                        "1,4-6; default 1,2,3; the demo: 1); 1-10 tune, 11+ are "
-                                                        "held out")
+                                                        "1,4-6; default 1,2,3; the demo: 1); 1-10 and 31-70 "
+                                                        "tune, 11-30 are held out")
     parser.add_argument("--record-s", type=float, default=60.0, help="seconds demonstrated (default 60)")
     parser.add_argument("--play-s", type=float, default=60.0, help="seconds played (default 60)")
     parser.add_argument("--walker", default="default", choices=list(WALKERS),
