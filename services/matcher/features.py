@@ -11,12 +11,8 @@ planar (seed 000), from the leader's and the follower's floor poses ``(x, y, the
     look                follower_look_sin/cos   1      direction of the leader seen from the follower, relative
                                                        to the follower's heading (cos = 1: looks straight at it)
                         leader_look_sin/cos     1      the same seen from the leader
-    relative_motion     relative_vx/vy          m/s    the leader's velocity relative to the follower's (world
-                                                       displacements' difference / dt) in the follower's frame:
-                                                       how the person moves as the robot sees it, wherever they
-                                                       stand (``DEFAULT_GROUP_WEIGHTS``; 0 turns it off)
 
-Velocities (also the relative motion) are finite differences over one tick (``dt`` = time between the two ticks), lightly filtered by
+Velocities are finite differences over one tick (``dt`` = time between the two ticks), lightly filtered by
 exponential smoothing ``s += alpha·(raw - s)`` starting from 0; the first tick of a recording (or of play) has
 raw velocity 0. The batch function over a whole recording and the stateful ``FeatureExtractor`` compute the same
 numbers (to rounding).
@@ -45,21 +41,15 @@ PLANAR_FEATURES: tuple[str, ...] = (
     "follower_v", "follower_omega", "leader_v", "leader_omega",
     "leader_in_follower_x", "leader_in_follower_y", "follower_in_leader_x", "follower_in_leader_y",
     "follower_look_sin", "follower_look_cos", "leader_look_sin", "leader_look_cos",
-    "relative_vx", "relative_vy",
 )
 PLANAR_GROUPS: tuple[str, ...] = (
     "follower_motion", "follower_motion", "leader_motion", "leader_motion",
     "relative_position", "relative_position", "relative_position", "relative_position",
     "look", "look", "look", "look",
-    "relative_motion", "relative_motion",
 )
 JOINTS_GROUPS: tuple[str, ...] = ("leader", "follower")
 GROUPS = {"planar": tuple(dict.fromkeys(PLANAR_GROUPS)), "joints": JOINTS_GROUPS}
 
-# Group weights where ``group_weights`` names none (1 for every other group). relative_motion matches how the
-# person moves as the robot sees it, not only where they stand: ours, measured in docs/ALGORITHMS.md §4.3; a
-# weight of 0 leaves every distance as it was without the group.
-DEFAULT_GROUP_WEIGHTS: dict[str, float] = {"relative_motion": 1.0}
 STD_FLOOR = 1e-9  # a training std below this counts as 1 (feature constant in training); our choice
 _CLOSE = 1e-9     # m; two poses closer than this look "straight ahead" at each other; our choice
 _EMA_BLOCK = 256  # frames per block of the vectorised exponential smoothing; our choice
@@ -180,19 +170,6 @@ def _planar_velocity(t: np.ndarray, p: np.ndarray, rate: float) -> np.ndarray:
     return out
 
 
-def _relative_velocity(t: np.ndarray, leader: np.ndarray, follower: np.ndarray, rate: float) -> np.ndarray:
-    """Raw relative motion per frame: (leader displacement - follower displacement) / dt, in the follower's
-    frame at the later tick; 0 at the first frame."""
-    out = np.zeros((leader.shape[0], 2))
-    if leader.shape[0] > 1:
-        dt = _frame_dt(t, rate)
-        d = np.diff(leader[:, :2], axis=0) - np.diff(follower[:, :2], axis=0)
-        c, s = np.cos(follower[1:, 2]), np.sin(follower[1:, 2])
-        out[1:, 0] = (c * d[:, 0] + s * d[:, 1]) / dt
-        out[1:, 1] = (-s * d[:, 0] + c * d[:, 1]) / dt
-    return out
-
-
 def _in_frame(origin: np.ndarray, other: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Position of ``other`` in the frame of ``origin`` (arrays of poses)."""
     dx = other[..., 0] - origin[..., 0]
@@ -227,10 +204,9 @@ def planar_features(t: np.ndarray, leader: np.ndarray, follower: np.ndarray, rat
     for name, arr in (("leader", leader), ("follower", follower)):
         if arr.shape != (n, 3):
             raise FeatureError(f"{name}: expected {n}×3 poses, got shape {arr.shape}")
-    vel = np.concatenate([_planar_velocity(t, follower, rate), _planar_velocity(t, leader, rate),
-                          _relative_velocity(t, leader, follower, rate)], axis=1)
+    vel = np.concatenate([_planar_velocity(t, follower, rate), _planar_velocity(t, leader, rate)], axis=1)
     vel = ema(vel, velocity_alpha)
-    return np.concatenate([vel[:, :4], planar_static(leader, follower), vel[:, 4:]], axis=1)
+    return np.concatenate([vel, planar_static(leader, follower)], axis=1)
 
 
 def joints_features(leader: np.ndarray, follower: np.ndarray) -> np.ndarray:
@@ -256,7 +232,7 @@ class FeatureExtractor:
 
     def reset(self) -> None:
         self._prev: tuple[float, tuple[float, float, float], tuple[float, float, float]] | None = None
-        self._vel = [0.0] * 6  # follower v, omega, leader v, omega, relative vx, vy (smoothed)
+        self._vel = [0.0, 0.0, 0.0, 0.0]
 
     @property
     def names(self) -> list[str]:
@@ -273,7 +249,7 @@ class FeatureExtractor:
         # operations are those of ``planar_features`` in the same order, so the numbers are the same
         lead = planar_state("leader", leader_state)
         fol = planar_state("follower", follower_state)
-        raw = [0.0] * 6
+        raw = [0.0, 0.0, 0.0, 0.0]
         if self._prev is not None:
             t0, l0, f0 = self._prev
             dt = now - t0
@@ -283,17 +259,12 @@ class FeatureExtractor:
                 dx, dy = p1[0] - p0[0], p1[1] - p0[1]
                 raw[2 * k] = (dx * math.cos(p0[2]) + dy * math.sin(p0[2])) / dt
                 raw[2 * k + 1] = wrap_angle(p1[2] - p0[2]) / dt
-            dx = (lead[0] - l0[0]) - (fol[0] - f0[0])
-            dy = (lead[1] - l0[1]) - (fol[1] - f0[1])
-            c, s = math.cos(fol[2]), math.sin(fol[2])
-            raw[4], raw[5] = (c * dx + s * dy) / dt, (-s * dx + c * dy) / dt
         self._prev = (now, lead, fol)
         a = self.config.velocity_alpha
         self._vel = [v + a * (r - v) for v, r in zip(self._vel, raw)]
         lx, ly = _in_frame_one(fol, lead)
         fx, fy = _in_frame_one(lead, fol)
-        v = self._vel
-        return np.array(v[:4] + [lx, ly, fx, fy, *_look_one(lx, ly), *_look_one(fx, fy)] + v[4:])
+        return np.array(self._vel + [lx, ly, fx, fy, *_look_one(lx, ly), *_look_one(fx, fy)])
 
 
 def _in_frame_one(origin: tuple[float, float, float], other: tuple[float, float, float]) -> tuple[float, float]:
@@ -322,12 +293,6 @@ def batch_features(kind: str, t: np.ndarray, leader: np.ndarray, follower: np.nd
     raise FeatureError(f"kind: unknown {kind!r}")
 
 
-def group_weight(group_weights: Mapping[str, float] | None, group: str) -> float:
-    """The weight of ``group``: ``group_weights``' own, else ``DEFAULT_GROUP_WEIGHTS``', else 1."""
-    w = (group_weights or {}).get(group)
-    return float(DEFAULT_GROUP_WEIGHTS.get(group, 1.0) if w is None else w)
-
-
 # -- normalisation ----------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class Normaliser:
@@ -343,14 +308,14 @@ class Normaliser:
         blocks = [np.asarray(b, dtype=np.float64) for b in frames if len(b)]
         F = len(groups)
         if not blocks:
-            return cls(np.zeros(F), np.array([group_weight(group_weights, g) for g in groups]))
+            return cls(np.zeros(F), np.array([float((group_weights or {}).get(g, 1.0)) for g in groups]))
         allf = np.concatenate(blocks, axis=0)
         if allf.shape[1] != F:
             raise FeatureError(f"frames: {allf.shape[1]} features but {F} groups")
         mean = allf.mean(axis=0)
         std = allf.std(axis=0)
         std = np.where(std < STD_FLOOR, 1.0, std)
-        w = np.array([group_weight(group_weights, g) for g in groups])
+        w = np.array([float((group_weights or {}).get(g, 1.0)) for g in groups])
         return cls(mean, w / std)
 
     def apply(self, raw: np.ndarray) -> np.ndarray:

@@ -209,7 +209,7 @@ def test_group_weights_renormalise():
     before = engine.normaliser.scale.copy()
     engine.set_group_weights({"look": 0.0, "leader_motion": 2.0})
     after = engine.normaliser.scale
-    assert np.all(after[8:12] == 0.0) and np.allclose(after[2:4], 2 * before[2:4])  # look: columns 8-11
+    assert np.all(after[8:] == 0.0) and np.allclose(after[2:4], 2 * before[2:4])
     with pytest.raises(FeatureError, match="group_weights"):
         engine.set_group_weights({"nope": 1.0})
 

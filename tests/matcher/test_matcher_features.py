@@ -73,7 +73,7 @@ def test_normaliser_std_group_weights_and_floor():
     x = norm.apply(a)
     assert np.std(x[:, 0]) == pytest.approx(2.0) and np.std(x[:, 1]) == pytest.approx(2.0)
     assert np.all(x[:, 2] == 0.0) and norm.scale[2] == 1.0  # std floor: compared in its own units
-    assert GROUPS["planar"] == ("follower_motion", "leader_motion", "relative_position", "look", "relative_motion")
+    assert GROUPS["planar"] == ("follower_motion", "leader_motion", "relative_position", "look")
     assert feature_names("planar")[1] == list(PLANAR_GROUPS)
 
 
