@@ -150,8 +150,8 @@ class CreateDriver:
     # --- life cycle -----------------------------------------------------------------------------------------
 
     def start(self) -> str | None:
-        """Start (128), then Safe (131) or Full (132), each followed by ``mode_pause_s``; then start the stream
-        (148) and the reader thread. Waits up to ``first_frame_timeout_s`` for the first frame and returns the
+        """Start (128) with any old stream paused (150 0), then Safe (131) or Full (132), each followed by
+        ``mode_pause_s``; then drop the input so far, start the stream (148) and the reader thread. Waits up to ``first_frame_timeout_s`` for the first frame and returns the
         OI mode it reports (``"passive"`` means the robot refused Safe, e.g. wheels dropped)."""
         self._check_usable()
         try:
@@ -160,10 +160,18 @@ class CreateDriver:
                 reset_input()
         except (serial.SerialException, OSError) as exc:
             raise self._lost(exc, "flushing input") from exc
-        self._write(oi.start(), "sending Start")
+        # A robot keeps streaming when its host goes away (a lost port, a crashed driver): frames of that old
+        # stream sent between Start (Passive) and Safe would read as "Safe refused". Pause it with Start, in one
+        # write, and drop what it sent before the pause took effect; only our own stream's frames count.
+        self._write(oi.start() + oi.pause_resume(False), "sending Start")
         time.sleep(self.config.mode_pause_s)
         self._write(oi.full() if self.config.full_mode else oi.safe(), "sending Safe/Full")
         time.sleep(self.config.mode_pause_s)
+        try:
+            if reset_input is not None:
+                reset_input()
+        except (serial.SerialException, OSError) as exc:
+            raise self._lost(exc, "flushing input") from exc
         with self._lock:
             self._parser.reset()
             self.odometry.forget_encoders()

@@ -40,7 +40,7 @@ def settle(emu: CreateEmulator, driver: CreateDriver) -> None:
 
 def test_start_enters_safe_and_streams(emu: CreateEmulator, driver: CreateDriver) -> None:
     assert emu.mode == "safe"
-    assert emu.commands()[:3] == [bytes([128]), bytes([131]), oi.stream(CREATE2.stream_packets)]
+    assert emu.commands()[:4] == [bytes([128]), bytes([150, 0]), bytes([131]), oi.stream(CREATE2.stream_packets)]
     state = driver.wait_for(lambda s: s.frames >= 3, 1.0)
     assert state is not None and state.oi_mode == "safe" and driver.oi_mode == "safe"
     assert state.voltage == pytest.approx(15.6) and state.charge == pytest.approx(2.5)
@@ -51,7 +51,7 @@ def test_start_enters_safe_and_streams(emu: CreateEmulator, driver: CreateDriver
 def test_full_mode_option(emu: CreateEmulator) -> None:
     with CreateDriver(emu.port, CREATE2, CreateDriverConfig(mode_pause_s=0.01, full_mode=True)) as d:
         assert d.start() == "full"
-        assert emu.commands()[1] == bytes([132])
+        assert emu.commands()[2] == bytes([132])
 
 
 def test_drive_straight_and_odometry(emu: CreateEmulator, driver: CreateDriver) -> None:
@@ -129,7 +129,12 @@ def test_vanished_port_raises_connection_error(emu: CreateEmulator) -> None:
     # the service reconnects: a new pty, a new driver
     port = emu.reappear()
     with CreateDriver(port, "create2", FAST) as d2:
+        modes: list[str | None] = []
+        d2.add_listener(lambda state, frame: modes.append(state.oi_mode))
         assert d2.start() == "safe"
+        # the robot still streamed for the lost driver: none of that stream's frames sent between Start
+        # (Passive) and Safe may reach the new driver, or start() would read "passive" (a refused Safe)
+        assert modes and set(modes) == {"safe"}, modes
 
 
 def test_open_missing_port_raises_connection_error() -> None:
