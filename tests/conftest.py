@@ -89,6 +89,10 @@ class Served:
         except BaseException as exc:  # reported by the fixture: a thread's exception is otherwise lost
             self.error = exc
 
+    def alive(self) -> bool:
+        """Still serving, without an exception (``ServiceProcess.alive``'s in-process twin)."""
+        return self.thread.is_alive() and self.error is None
+
     def close(self) -> None:
         self.stop.set()
         self.thread.join(5)
@@ -114,3 +118,19 @@ def serve():
         assert not served.thread.is_alive(), f"{served.service.name} still serving 5 s after stop was set"
         if served.error is not None:
             raise served.error
+
+
+@pytest.fixture
+def run_served(serve):
+    """``run_served(service, *argv, before=None) -> (Served, endpoint)``: what ``sbd run <service> <argv>`` runs,
+    served in this process on a peer bus of its own (``spawn.service``'s twin, without a process's seconds of
+    start-up: for tests of a service's behaviour on the bus; its process life is tested where that is the
+    point)."""
+    from sbd.registry import options_for
+
+    def start(service: str, *argv: str, before: Callable[[Bus], None] | None = None) -> tuple[Served, str]:
+        cls, options = options_for(service, list(argv))
+        served = serve(cls(options), before)
+        return served, served.endpoint
+
+    return start

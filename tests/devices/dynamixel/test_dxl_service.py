@@ -277,7 +277,11 @@ def test_a_missing_servo_is_reported_and_the_loop_keeps_40_hz(rig):
 
 
 def test_corrupted_replies_are_counted_and_survived(rig, protocol):
-    r = rig(protocol, "leader")
+    # The emulator answers from this test's process: on a loaded machine its thread can be late by more than the
+    # service's 10 ms silence timeout, and a corrupted reply that late counts as a timeout (its bytes land in the
+    # next exchange) instead of as corrupt. A real servo answers within its return delay (≤ 0.5 ms); a longer
+    # timeout here keeps the count exact while costing only one timeout per corrupted reply.
+    r = rig(protocol, "leader", "--timeout", "0.2")
     before = r.status()["bus"]
     r.emu.corrupt_replies(8)
     # 1.0: each corrupted reply is one failed read. 2.0: a SYNC READ with bad replies counts once, then each servo
@@ -288,7 +292,7 @@ def test_corrupted_replies_are_counted_and_survived(rig, protocol):
     r.joints.wait(n + 10, where=lambda m: m["name"] == NAMES)  # all four answer again
     st = r.status()
     corrupt = st["bus"]["corrupt"] - before["corrupt"]
-    assert corrupt == 8 if protocol == 1 else least <= corrupt <= 8, (corrupt, st["bus"])  # CI once saw ≠ 8 at p1
+    assert corrupt == 8 if protocol == 1 else least <= corrupt <= 8, (corrupt, st["bus"])
     assert st["bus"]["retries"] > before["retries"]
     assert r.proc.alive() and st["errors"] == 0 and st["missing"] == [] and st["connected"] is True
 

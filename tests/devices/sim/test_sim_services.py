@@ -1,4 +1,6 @@
-"""The simulated devices alone on Zenoh, driven through cmd/<robot> as a real device would be."""
+"""The simulated devices alone on Zenoh, driven through cmd/<robot> as a real device would be: each served in this
+process on a peer bus of its own (``run_served``); ``sbd run device`` as a process is
+tests/devices/sim/test_body_services.py's."""
 import time
 
 import pytest
@@ -27,9 +29,9 @@ def pose_at(poses, t):
 
 
 @pytest.fixture
-def create(spawn, buses):
+def create(run_served, buses):
     def start(*extra):
-        proc, endpoint = spawn.service("device", "--driver", "sim-create", "--robot", "r1", *extra)
+        _, endpoint = run_served("device", "--driver", "sim-create", "--robot", "r1", *extra)
         bus = buses([endpoint])
         wait_status(bus, "device", "r1")
         poses = Collector()
@@ -74,7 +76,7 @@ def test_stops_by_itself_within_0_25_s_when_commands_stop(create):
     poses.wait(where=lambda p: p["t"] > last + 0.6)
     after = [p for p in poses.messages if p["t"] > last]
     still_from = next(p["t"] for p, q in zip(after, after[1:]) if q["x"] == p["x"])
-    # end to end across processes, wide bounds: the precise stop is test_sim_diff_drive_body.py's
+    # end to end over the bus, wide bounds: the precise stop is test_sim_diff_drive_body.py's
     assert 0.2 <= still_from - last <= 1.0
     assert all(q["x"] == after[-1]["x"] for q in after if q["t"] > last + 0.3)
 
@@ -110,8 +112,8 @@ def test_commands_beyond_the_limits_are_clamped(create):
 
 
 @pytest.fixture
-def servos(spawn, buses):
-    proc, endpoint = spawn.service("device", "--driver", "sim-servos", "--robot", "s1", "--max-speed", "2.0")
+def servos(run_served, buses):
+    _, endpoint = run_served("device", "--driver", "sim-servos", "--robot", "s1", "--max-speed", "2.0")
     bus = buses([endpoint])
     wait_status(bus, "device", "s1")
     joints = Collector()
