@@ -8,6 +8,7 @@ import signal
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -33,7 +34,7 @@ def repoint(link: Path, target: str) -> None:
 
 @dataclass
 class Robot:
-    proc: ServiceProcess
+    proc: ServiceProcess | Any  # the process, or the service served in this process (``run_served``)
     bus: object
     cmd: object
     action: object
@@ -75,13 +76,14 @@ def emu():
 
 
 @pytest.fixture
-def robot(spawn, buses, emu, tmp_path):
-    def start(*extra: str, mode: str = "play") -> Robot:
-        """The service on the emulator, in ``mode`` (in ``idle`` it refuses drive: docs/SECURITY.md §6)."""
+def robot(spawn, run_served, buses, emu, tmp_path):
+    def start(*extra: str, mode: str = "play", process: bool = False) -> Robot:
+        """The service on the emulator, in ``mode`` (in ``idle`` it refuses drive: docs/SECURITY.md §6): served
+        in this process, or as ``sbd run`` with ``process`` (for what the process itself does)."""
         link = tmp_path / "create2"
         link.symlink_to(emu.port)
-        proc, endpoint = spawn.service("device", "--driver", "create", "--robot", "r1", "--port", str(link),
-                                       "--profile", "create2", *extra)
+        argv = ("device", "--driver", "create", "--robot", "r1", "--port", str(link), "--profile", "create2", *extra)
+        proc, endpoint = spawn.service(*argv) if process else run_served(*argv)
         bus = buses([endpoint])
         wait_status(bus, "device", "r1")
         states = Collector()
@@ -101,7 +103,7 @@ def robot(spawn, buses, emu, tmp_path):
 
 @pytest.mark.slow
 def test_drive_commands_become_clamped_drive_direct_and_teardown_leaves_passive(robot):
-    r = robot()
+    r = robot(process=True)  # SIGTERM: the process's own way out
     assert r.emu.mode == "safe"
     cases = [((0.2, 0.0), [145, 0, 200, 0, 200]),
              ((0.1, 0.4), [145, 0, 147, 0, 53]),          # right = v + ωb/2, left = v − ωb/2, b = 0.235 m

@@ -281,7 +281,7 @@ def test_corrupted_replies_are_counted_and_survived(rig, protocol):
     # service's 10 ms silence timeout, and a corrupted reply that late counts as a timeout (its bytes land in the
     # next exchange) instead of as corrupt. A real servo answers within its return delay (≤ 0.5 ms); a longer
     # timeout here keeps the count exact while costing only one timeout per corrupted reply.
-    r = rig(protocol, "leader", "--timeout", "0.2")
+    r = rig(protocol, "leader", "--timeout", "0.1")
     before = r.status()["bus"]
     r.emu.corrupt_replies(8)
     # 1.0: each corrupted reply is one failed read. 2.0: a SYNC READ with bad replies counts once, then each servo
