@@ -15,6 +15,8 @@ from support import REPO
 
 pytestmark = pytest.mark.slow  # runs a bench
 
+LATENCY_S, SCALE_S = 2, 3  # measured seconds: enough for the figures' shape (start-up costs the rest)
+
 
 def run_json(*argv: str, timeout: float = 60) -> dict:
     proc = subprocess.run([sys.executable, "-m", "sbd", "bench", *argv, "--json"], cwd=REPO, capture_output=True,
@@ -37,10 +39,10 @@ def check_latency(figures: dict, seconds: float) -> None:
 
 
 def test_latency_reports_the_graph_beside_the_bare_relay():
-    result = run_json("latency", "--seconds", "3", "--minutes-training", "0.5")
-    check_latency(result["graph"], 3)
-    check_latency(result["relay"], 3)
-    check_latency(result["direct"], 3)
+    result = run_json("latency", "--seconds", str(LATENCY_S), "--minutes-training", "0.5")
+    check_latency(result["graph"], LATENCY_S)
+    check_latency(result["relay"], LATENCY_S)
+    check_latency(result["direct"], LATENCY_S)
     graph = result["graph"]
     assert graph["repeats"] >= 0 and graph["first"]["n"] + graph["repeats"] == graph["n"]
     assert 50 < graph["answered_pct"] <= 105
@@ -52,16 +54,16 @@ def test_latency_reports_the_graph_beside_the_bare_relay():
 
 @pytest.mark.parametrize("pack", ["none", "pair"])
 def test_scale_reports_every_pair_and_every_service_kind(pack):
-    result = run_json("scale", "--pairs", "2", "--seconds", "5", "--minutes-training", "1", "--pack", pack)
+    result = run_json("scale", "--pairs", "2", "--seconds", str(SCALE_S), "--minutes-training", "1", "--pack", pack)
     assert result["pairs"] == 2 and result["training_frames_per_pair"] == 2400 and result["pack"] == pack
     assert [p["robot"] for p in result["per_pair"]] == ["robot1", "robot2"]
     for p in result["per_pair"]:
-        assert p["ticks"] > 5 * 40 * 0.5
+        assert p["ticks"] > SCALE_S * 40 * 0.5
         assert p["missed"] >= 0 and p["skipped"] >= 0 and 0 <= p["missed_pct"] <= 100
         assert positive(p["tick"]["p50_ms"]) and p["tick"]["p50_ms"] <= p["tick"]["p99_ms"]
-        check_latency(p["latency"], 5)
+        check_latency(p["latency"], SCALE_S)
         assert p["latency_first"]["n"] + p["repeats"] == p["latency"]["n"]
-        assert p["poses"] > 5 * 40 * 0.5 and 50 < p["answered_pct"] <= 105
+        assert p["poses"] > SCALE_S * 40 * 0.5 and 50 < p["answered_pct"] <= 105
     services = result["services"]
     # a pack is one process per pair (its four services' CPU together)
     kinds = {"walker", "matcher", "kinematics", "device"} if pack == "none" else {"pair"}
