@@ -1,7 +1,8 @@
 """The Dynamixel device service alone on Zenoh, against the emulator over a real pseudo-terminal.
 
-The service runs as ``sbd run device --driver dynamixel`` in its own process; the emulator runs here, so the test
-moves servos by hand, unplugs them, corrupts replies and reads their registers (torque, goal, moving speed).
+The service is what ``sbd run device --driver dynamixel`` runs, served in this process on a peer bus of its own
+(``run_served``; the process itself is tests/devices/dynamixel/test_dxl_calibrate.py's); the emulator runs here, so
+the test moves servos by hand, unplugs them, corrupts replies and reads their registers (torque, goal, moving speed).
 """
 from __future__ import annotations
 
@@ -17,7 +18,7 @@ from services.devices.dynamixel.control_tables import DEFAULT_TABLE
 from services.devices.dynamixel.emulator import DynamixelEmulator
 from support import Collector, wait_for, wait_status
 
-pytestmark = pytest.mark.slow  # spawns processes
+pytestmark = pytest.mark.slow  # a service loop and emulators for seconds
 
 IDS = [1, 2, 3, 4]
 NAMES = ["head_tilt", "body_roll", "body_pan", "body_tilt"]
@@ -93,7 +94,7 @@ class Rig:
 
 
 @pytest.fixture
-def rig(spawn, buses, tmp_path):
+def rig(run_served, buses, tmp_path):
     emus: list[DynamixelEmulator] = []
 
     def start(protocol: int, role: str, *extra: str, port: str | None = None,
@@ -101,9 +102,9 @@ def rig(spawn, buses, tmp_path):
         emu = DynamixelEmulator(protocol, {i: DEFAULT_TABLE[protocol] for i in IDS}, limits=limits)
         emus.append(emu)
         profile = write_profile(tmp_path / f"profile{len(emus)}.toml", protocol)
-        proc, endpoint = spawn.service("device", "--driver", "dynamixel", "--robot", "r1", "--port",
-                                       port or emu.port, "--protocol", str(protocol), "--role", role,
-                                       "--profile", str(profile), *extra)
+        proc, endpoint = run_served("device", "--driver", "dynamixel", "--robot", "r1", "--port",
+                                    port or emu.port, "--protocol", str(protocol), "--role", role,
+                                    "--profile", str(profile), *extra)
         bus = buses([endpoint])
         wait_status(bus, "device", "r1")
         joints, states = Collector(), Collector()
