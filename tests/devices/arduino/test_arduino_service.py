@@ -14,7 +14,7 @@ from services.devices.arduino.emulator import ArduinoEmulator, EmulatorConfig
 from services.devices.arduino.protocol import Led
 from support import Collector, ServiceProcess, put_raw, wait_for, wait_status
 
-pytestmark = pytest.mark.slow  # spawns processes
+pytestmark = pytest.mark.slow  # spawns processes, runs service loops for seconds
 
 DEV = "box"
 HELLO = "HELLO buttons proto=1 fw=1.1.0-emu"
@@ -22,10 +22,11 @@ HELLO = "HELLO buttons proto=1 fw=1.1.0-emu"
 
 @dataclass
 class Box:
-    """The emulated box, the service process serving it, and a test peer watching its keys."""
+    """The emulated box, the service serving it (a process, or served in this process) and a test peer watching
+    its keys."""
 
     emu: ArduinoEmulator
-    proc: ServiceProcess
+    proc: ServiceProcess | Any
     bus: Any
     buttons: Collector
     states: Collector
@@ -85,17 +86,18 @@ def emulators():
 
 
 @pytest.fixture
-def box(emulators, spawn, buses):
+def box(emulators, spawn, run_served, buses):
     """``box(args=(extra service options...), **emulator config)`` -> a :class:`Box` (connected unless
-    ``wait_ok=False``: then the box starts unplugged)."""
+    ``wait_ok=False``: then the box starts unplugged). The service is served in this process, or runs as ``sbd
+    run`` with ``process=True`` (for what only the process shows: its exit, its log)."""
 
-    def start(args: tuple[str, ...] = (), wait_ok: bool = True, **emu_config: Any) -> Box:
+    def start(args: tuple[str, ...] = (), wait_ok: bool = True, process: bool = False, **emu_config: Any) -> Box:
         emu = ArduinoEmulator(EmulatorConfig(link=True, **emu_config))
         emulators.append(emu)
         if not wait_ok:
             emu.vanish()  # unplugged before the service starts
-        proc, endpoint = spawn.service("device", "--driver", "arduino", "--device", DEV, "--port", emu.port,
-                                       "--reconnect-max", "0.4", *args)
+        argv = ("device", "--driver", "arduino", "--device", DEV, "--port", emu.port, "--reconnect-max", "0.4", *args)
+        proc, endpoint = spawn.service(*argv) if process else run_served(*argv)
         bus = buses([endpoint])
         buttons, states = Collector(), Collector()
         bus.subscribe("device/button", buttons, DEV)  # declared before state: known to the service first
@@ -151,7 +153,7 @@ def test_bounced_presses_give_exactly_the_debounced_messages(box):
 
 
 def test_led_messages_drive_the_lights_and_teardown_turns_them_off(box):
-    b = box()
+    b = box(process=True)  # SIGTERM: the process's own way out
     b.led("training", "blink", 0.5)
     b.led("approve", "on")
     wait_for(lambda: b.emu.led("training") == Led("training", "blink", 0.5)
@@ -274,7 +276,7 @@ def test_the_box_id_is_robot_and_device_is_its_old_name():
 
 def test_a_box_that_does_not_reset_on_open_is_served_after_the_hello_timeout(box):
     # a Leonardo or Micro: its HELLO went out at power-up, before the service opened the port
-    b = box(args=("--hello-timeout", "0.3"), reset_on_open=False)
+    b = box(args=("--hello-timeout", "0.3"), reset_on_open=False, process=True)  # its log
     ok = b.states.messages[-1] if b.states.messages[-1]["ok"] else b.wait_state(0, ok=True)
     assert ok["hello"] == "" and ok["reconnects"] == 0  # no HELLO line to report
     assert b.emu.host_lines[:2] == ["PING", "STATE?"]
@@ -286,7 +288,7 @@ def test_a_box_that_does_not_reset_on_open_is_served_after_the_hello_timeout(box
 
 
 def test_an_echoing_firmware_is_not_reset_every_half_second(box):
-    b = box(echo_ok=True)
+    b = box(echo_ok=True, process=True)  # its log
     b.led("approve", "on")
     wait_for(lambda: b.emu.led("approve").state == "on", 3, "approve on")
     wait_for(lambda: b.status()["ok_extra"] >= 1, 3, "the echoed OK counted")
