@@ -9,7 +9,7 @@ import pytest
 
 from support import REPO, Collector, free_port, wait_for, wait_status
 
-pytestmark = pytest.mark.slow  # spawns processes
+pytestmark = pytest.mark.slow  # spawns processes, runs the service for seconds
 
 
 class Box:
@@ -32,8 +32,9 @@ class Box:
 
 
 @pytest.fixture
-def box(spawn, buses):
-    proc, endpoint = spawn.service("ui-buttons", "--device", "box")
+def box(run_served, buses):
+    """ui-buttons served in this process (the process and its terminal: the keyboard tests below)."""
+    _, endpoint = run_served("ui-buttons", "--device", "box")
     bus = buses([endpoint])
     wait_status(bus, "ui-buttons", "box")
     return Box(bus)
@@ -54,7 +55,7 @@ def test_mode_is_republished_every_second(box):
     box.modes.clear()
     msgs = box.modes.wait(3, timeout=4)
     times = [m["t"] for m in msgs]
-    # wide bounds across processes: the exact cadence is the machine's (test_ui_machine's republish test)
+    # wide bounds over the bus: the exact cadence is the machine's (test_ui_machine's republish test)
     assert all(0.5 <= b - a <= 2.0 for a, b in zip(times, times[1:])), times
 
 
