@@ -1,4 +1,5 @@
-"""The simulated trackers alone on Zenoh."""
+"""The simulated trackers alone on Zenoh: served in this process (``run_served``), but for the two tests of the
+processes themselves (a bad option's exit, two trackers linked by ``--connect``)."""
 import math
 import time
 
@@ -6,21 +7,21 @@ import pytest
 
 from support import Collector, wait_for, wait_status
 
-pytestmark = pytest.mark.slow  # spawns processes
+pytestmark = pytest.mark.slow  # spawns processes, runs trackers for seconds
 
 
-def run_walker(spawn, buses, *extra):
-    proc, endpoint = spawn.service("tracker", "--source", "sim-walker", "--entity", "person", *extra)
+def run_walker(run_served, buses, *extra):
+    proc, endpoint = run_served("tracker", "--source", "sim-walker", "--entity", "person", *extra)
     bus = buses([endpoint])
     poses = Collector()
     bus.subscribe("pose", poses, "person")
     return proc, bus, poses
 
 
-def test_walker_is_deterministic_for_a_seed(spawn, buses):
-    _, _, a = run_walker(spawn, buses, "--seed", "3")
-    _, _, b = run_walker(spawn, buses, "--seed", "3")
-    _, _, c = run_walker(spawn, buses, "--seed", "4")
+def test_walker_is_deterministic_for_a_seed(run_served, buses):
+    _, _, a = run_walker(run_served, buses, "--seed", "3")
+    _, _, b = run_walker(run_served, buses, "--seed", "3")
+    _, _, c = run_walker(run_served, buses, "--seed", "4")
     # a subscriber joins some way into its walk (a second or more on a loaded machine): take 4 s of each and
     # align the two on the first pose both saw
     first_a = a.wait(160, timeout=15)
@@ -38,18 +39,18 @@ def test_walker_is_deterministic_for_a_seed(spawn, buses):
     assert xy(c.messages[0]) not in seq_a
 
 
-def test_walker_stays_in_the_arena_and_walks_at_human_speeds(spawn, buses):
-    _, bus, poses = run_walker(spawn, buses, "--seed", "1", "--rate", "40")
+def test_walker_stays_in_the_arena_and_walks_at_human_speeds(run_served, buses):
+    _, bus, poses = run_walker(run_served, buses, "--seed", "1", "--rate", "40")
     msgs = poses.wait(80)
     assert all(abs(m["x"]) <= 3 and abs(m["y"]) <= 3 for m in msgs)
     steps = [math.hypot(b["x"] - a["x"], b["y"] - a["y"]) * 40 for a, b in zip(msgs, msgs[1:])]
     assert max(steps) <= 1.2 + 1e-6
 
 
-def test_walker_scripted_path(spawn, buses, tmp_path):
+def test_walker_scripted_path(run_served, buses, tmp_path):
     path = tmp_path / "path.csv"
     path.write_text("t,x,y\n0,0,0\n1,1,0\n2,1,1\n")
-    _, bus, poses = run_walker(spawn, buses, "--path", str(path))
+    _, bus, poses = run_walker(run_served, buses, "--path", str(path))
     # the path takes 2 s from whenever the walker started: wait for it to arrive at its end, and hold there
     at_end = lambda m: m["x"] == pytest.approx(1.0) and m["y"] == pytest.approx(1.0)  # noqa: E731
     poses.wait(10, timeout=10, where=at_end)
@@ -59,9 +60,9 @@ def test_walker_scripted_path(spawn, buses, tmp_path):
     assert all(at_end(m) for m in msgs[arrived:])  # and stays there
 
 
-def test_demonstrator_waits_for_its_leader_then_follows_within_the_create_limits(spawn, buses):
-    proc, endpoint = spawn.service("tracker", "--source", "sim-demonstrator", "--style", "happy",
-                                   "--entity", "broom", "--leader", "person", "--seed", "2")
+def test_demonstrator_waits_for_its_leader_then_follows_within_the_create_limits(run_served, buses):
+    proc, endpoint = run_served("tracker", "--source", "sim-demonstrator", "--style", "happy",
+                                "--entity", "broom", "--leader", "person", "--seed", "2")
     bus = buses([endpoint])
     broom = Collector()
     bus.subscribe("pose", broom, "broom")
