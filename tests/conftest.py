@@ -32,6 +32,8 @@ class Spawner:
         return endpoint
 
     def close(self, failed: bool) -> None:
+        for proc in self.procs:  # all told first: they exit side by side, not one after another
+            proc.terminate()
         for proc in self.procs:
             proc.stop()
             if failed:
@@ -112,6 +114,8 @@ def serve():
         return served
 
     yield start
+    for served in started:  # every loop told first: they wind down side by side
+        served.stop.set()
     for served in started:
         served.close()
     for served in started:

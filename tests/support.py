@@ -32,6 +32,7 @@ class ServiceProcess:
 
     def __init__(self, argv: list[str], env: dict | None = None) -> None:
         self.argv = argv
+        self._terminated = False
         self._log = tempfile.NamedTemporaryFile("w+", prefix="sbd-test-", suffix=".log", delete=False)
         self.proc = subprocess.Popen([sys.executable, "-m", "sbd", *argv], stdin=subprocess.DEVNULL, stdout=self._log,
                                      stderr=subprocess.STDOUT, cwd=REPO,
@@ -53,9 +54,16 @@ class ServiceProcess:
     def alive(self) -> bool:
         return self.proc.poll() is None
 
+    def terminate(self) -> None:
+        """SIGTERM once, without waiting (``stop`` waits): several processes told at once exit side by side. Never
+        twice: a second SIGTERM would interrupt the cleanup the first one started."""
+        if self.proc.poll() is None and not self._terminated:
+            self._terminated = True
+            self.proc.send_signal(signal.SIGTERM)
+
     def stop(self) -> None:
         if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
+            self.terminate()
             try:
                 self.proc.wait(5)
             except subprocess.TimeoutExpired:
