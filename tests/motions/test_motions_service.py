@@ -18,16 +18,19 @@ class Rig:
     def __init__(self, serve, buses, data_dir, *extra: str) -> None:
         self.svc = MotionsService(parse(MotionsOptions, ["--robot", "arm", "--sim-robot", "arm-sim",
                                                          "--data-dir", str(data_dir), *extra]))
-        self.bus = buses([serve(self.svc).endpoint])
+        self.targets, self.sim_targets, self.program = Collector(), Collector(), Collector()
+
+        def listen(bus) -> None:  # on the service's own bus: every message it publishes, from the first
+            bus.subscribe("target", self.targets, "arm")
+            bus.subscribe("target", self.sim_targets, "arm-sim")
+            bus.subscribe("program", self.program, "arm")
+
+        self.bus = buses([serve(self.svc, before=listen).endpoint])
         wait_status(self.bus, "motions", "arm")
         self.mode = self.bus.publisher("mode")
         self.state = self.bus.publisher("state", "arm")
         self.sim_state = self.bus.publisher("state", "arm-sim")
         self.words = self.bus.publisher("ui/command")
-        self.targets, self.sim_targets, self.program = Collector(), Collector(), Collector()
-        self.bus.subscribe("target", self.targets, "arm")
-        self.bus.subscribe("target", self.sim_targets, "arm-sim")
-        self.bus.subscribe("program", self.program, "arm")
         wait_for(lambda: self.mode.matched and self.state.matched and self.words.matched, 10, "subscribed")
         self.program.wait(1, 5)
 
