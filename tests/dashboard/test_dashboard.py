@@ -19,15 +19,19 @@ ARTIFACTS = REPO / "out" / "test-artifacts"
 
 
 class Dash:
-    """A running dashboard, a test bus beside it, and helpers for its HTTP side."""
+    """A running dashboard, a test bus beside it, and helpers for its HTTP side. With ``served`` (the
+    ``run_served`` fixture) the dashboard is served in this process; else it is ``sbd run dashboard``, which
+    prints its URL."""
 
-    def __init__(self, spawn, buses, port=None, extra=()):
+    def __init__(self, spawn, buses, port=None, extra=(), served=None):
         self.port = port or free_port()
         self.url = f"http://127.0.0.1:{self.port}/"
-        self.proc, self.endpoint = spawn.service("dashboard", "--http", f"127.0.0.1:{self.port}", *extra)
+        argv = ("dashboard", "--http", f"127.0.0.1:{self.port}", *extra)
+        self.proc, self.endpoint = served(*argv) if served else spawn.service(*argv)
         self.bus = buses([self.endpoint])
         wait_status(self.bus, "dashboard", "dashboard")
-        wait_for(lambda: "dashboard at http://127.0.0.1:" in self.proc.output(), 5, "the URL printed")
+        if not served:
+            wait_for(lambda: "dashboard at http://127.0.0.1:" in self.proc.output(), 5, "the URL printed")
 
     def status(self):
         return wait_status(self.bus, "dashboard", "dashboard")
@@ -102,8 +106,9 @@ class Mover:
 
 
 @pytest.fixture
-def dash(spawn, buses):
-    return Dash(spawn, buses)
+def dash(spawn, buses, run_served):
+    """The dashboard served in this process (the process, its printed URL and a restart: the page test below)."""
+    return Dash(spawn, buses, served=run_served)
 
 
 @pytest.fixture

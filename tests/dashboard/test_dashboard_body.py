@@ -19,9 +19,9 @@ SO101 = ["shoulder_pan", "shoulder_lift", "elbow_flex", "wrist_flex", "wrist_rol
 BENT = [0.6, -0.8, 0.9, 0.4, 1.0, 0.5]
 
 
-def arm_dash(spawn, buses):
-    """A dashboard told ``--body arm1=so101 --body op3=op3``, and a test bus beside it."""
-    return Dash(spawn, buses, extra=("--body", "arm1=so101", "--body", "op3=op3"))
+def arm_dash(spawn, buses, run_served):
+    """A dashboard told ``--body arm1=so101 --body op3=op3`` (served in this process), and a test bus beside it."""
+    return Dash(spawn, buses, extra=("--body", "arm1=so101", "--body", "op3=op3"), served=run_served)
 
 
 class JointsStream:
@@ -72,8 +72,8 @@ def test_body_options_name_an_arm_or_a_humanoid():
 
 
 @pytest.mark.slow  # spawns the service
-def test_the_body_is_served_and_touches_reach_the_bus(spawn, buses):
-    dash = arm_dash(spawn, buses)
+def test_the_body_is_served_and_touches_reach_the_bus(spawn, buses, run_served):
+    dash = arm_dash(spawn, buses, run_served)
     # subscribed first, so that the declaration has reached the dashboard long before its touch is posted (CI once
     # lost the touch of a subscription declared just before the POST)
     touches = Collector()
@@ -144,8 +144,8 @@ def next_frames(page, n=3):
 
 
 @pytest.mark.slow  # spawns the service and drives a browser
-def test_the_page_draws_the_arm_lights_touched_faces_and_publishes_clicks(spawn, buses, browser):
-    dash = arm_dash(spawn, buses)
+def test_the_page_draws_the_arm_lights_touched_faces_and_publishes_clicks(spawn, buses, run_served, browser):
+    dash = arm_dash(spawn, buses, run_served)
     joints = JointsStream(dash.bus, "arm1", SO101, [0.0] * 6)
     touch_pub, target_pub = dash.bus.publisher("touch", "arm1"), dash.bus.publisher("target", "arm1")
     touches = Collector()
