@@ -1,5 +1,6 @@
 """The kinematics service alone on Zenoh: targets in, commands out; gating by mode; stale inputs → one stop.
-As a process (``slow``), and served in this process where a test needs to reach the inputs' ages."""
+Served in this process (``run_served``, or ``serve`` where a test needs to reach the inputs' ages), and once as a
+process (``sbd run kinematics``: the stale inputs across processes)."""
 import math
 import time
 
@@ -39,9 +40,22 @@ class Rig:
         self.leader.put({"t": time.time(), "x": leader[0], "y": leader[1], "theta": leader[2]})
 
 
+ARGV = ("kinematics", "--robot", "r1", "--model", "create", "--leader", "person")
+
+
 @pytest.fixture
-def create_rig(spawn, buses):
-    proc, endpoint = spawn.service("kinematics", "--robot", "r1", "--model", "create", "--leader", "person")
+def create_rig(run_served, buses):
+    """The create kinematics served in this process (``run_served``), a test bus beside it."""
+    _, endpoint = run_served(*ARGV)
+    bus = buses([endpoint])
+    wait_status(bus, "kinematics", "r1")
+    return Rig(bus)
+
+
+@pytest.fixture
+def create_process_rig(spawn, buses):
+    """The create kinematics as ``sbd run kinematics``, a test bus beside it."""
+    proc, endpoint = spawn.service(*ARGV)
     bus = buses([endpoint])
     wait_status(bus, "kinematics", "r1")
     return Rig(bus)
@@ -111,8 +125,8 @@ def test_stale_inputs_give_one_stop_then_silence(serve, buses):
 
 
 @pytest.mark.slow
-def test_stale_inputs_give_one_stop_then_silence_across_processes(create_rig):
-    rig = create_rig
+def test_stale_inputs_give_one_stop_then_silence_across_processes(create_process_rig):
+    rig = create_process_rig
     rig.set_mode("play")
     sent = feed(rig)
     wait_for(lambda: wait_status(rig.bus, "kinematics", "r1")["targets"] == sent, 5, "the targets seen")
@@ -146,8 +160,8 @@ def test_malformed_targets_are_counted_and_ignored(create_rig):
 
 
 @pytest.mark.slow
-def test_joints_model_applies_the_80_150_rule(spawn, buses):
-    proc, endpoint = spawn.service("kinematics", "--robot", "r1", "--model", "joints")
+def test_joints_model_applies_the_80_150_rule(run_served, buses):
+    _, endpoint = run_served("kinematics", "--robot", "r1", "--model", "joints")
     bus = buses([endpoint])
     wait_status(bus, "kinematics", "r1")
     rig = Rig(bus)
