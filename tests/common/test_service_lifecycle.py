@@ -108,8 +108,8 @@ def test_a_failing_setup_still_tears_down_and_leaves_the_bus_open(buses):
 
 
 @pytest.mark.slow
-def test_status_reply_has_the_contract_fields(spawn, buses):
-    proc, endpoint = spawn.service("device", "--driver", "sim-create", "--robot", "r1")
+def test_status_reply_has_the_contract_fields(run_served, buses):
+    proc, endpoint = run_served("device", "--driver", "sim-create", "--robot", "r1")
     bus = buses([endpoint])
     status = wait_status(bus, "device", "r1")
     for field in ("service", "id", "version", "uptime", "mode", "rates", "rejected", "errors"):
@@ -178,8 +178,8 @@ def test_sigint_exits_with_code_0(spawn, buses):
 
 
 @pytest.mark.slow
-def test_garbage_on_a_subscribed_key_is_counted_and_the_service_runs_on(spawn, buses):
-    proc, endpoint = spawn.service("device", "--driver", "sim-create", "--robot", "r1")
+def test_garbage_on_a_subscribed_key_is_counted_and_the_service_runs_on(run_served, buses):
+    proc, endpoint = run_served("device", "--driver", "sim-create", "--robot", "r1")
     bus = buses([endpoint])
     wait_status(bus, "device", "r1")
     key = bus.keys.cmd("r1")
