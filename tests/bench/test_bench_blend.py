@@ -86,12 +86,28 @@ def test_demo_validation():
         Demo(leader=np.zeros((5, 2)), follower=np.zeros((5, 2)))
 
 
-def test_json_is_the_last_line_and_matches_the_table(capsys):
-    from sbd.bench.blend import main
+def test_json_is_the_last_line_and_matches_the_table(capsys, monkeypatch, demo, rows, shipped_rows):
+    from sbd.bench import blend
+    from services.kinematics.profiles import load_diff_drive_profile
 
-    assert main(["--json"]) == 0
+    # main runs the module's two benches again on the same demonstration and seed: hand it their rows (the same
+    # figures, seconds each to compute) and run anything else for real
+    done = {"average": rows, load_diff_drive_profile("create").blend: shipped_rows}
+    real = blend.run_blend_bench
+
+    def run_once(d, ratios=blend.DEFAULT_RATIOS, seed=0, config=None):
+        cfg = config or BenchConfig()
+        same = (seed == 0 and tuple(ratios) == tuple(blend.DEFAULT_RATIOS) and cfg.profile == "create"
+                and cfg == BenchConfig(blend=cfg.blend) and np.array_equal(d.leader, demo.leader)
+                and np.array_equal(d.follower, demo.follower) and d.rate_hz == demo.rate_hz)
+        key = cfg.blend or load_diff_drive_profile("create").blend
+        return done[key] if same and key in done else real(d, ratios, seed, cfg)
+
+    monkeypatch.setattr(blend, "run_blend_bench", run_once)
+    assert blend.main(["--json"]) == 0
     out = capsys.readouterr().out.strip().splitlines()
     figures = json.loads(out[-1])
     assert set(figures["blends"]) == {"average", "correction"}
+    assert [r["texture"] for r in figures["blends"]["average"]] == [r.texture for r in rows]  # the table's figures
     shipped = {r["ratio_high"]: r for r in figures["blends"]["correction"]}
     assert shipped[0.7]["texture"] > figures["blends"]["average"][3]["texture"]  # the shipped blend keeps texture
