@@ -15,8 +15,25 @@ def unavailable(reason):
     pytest.skip(reason)
 
 
+def without_raised_priority(executable: str, folder) -> str:
+    """A launcher of ``executable`` that may not raise its own priority: Chromium run as root renices its browser
+    and GPU processes to -8, which a suite run under ``nice`` must not do on a machine where others measure.
+    Where ``setpriv`` (util-linux) is missing or may not drop the capability, the executable itself."""
+    import shutil
+    import subprocess
+
+    setpriv = shutil.which("setpriv")
+    drop = "--bounding-set -sys_nice --inh-caps -sys_nice"
+    if setpriv is None or subprocess.run([setpriv, *drop.split(), "--", "true"], capture_output=True).returncode:
+        return executable
+    launcher = folder / "chromium"
+    launcher.write_text(f'#!/bin/sh\nexec {setpriv} {drop} -- {executable} "$@"\n')
+    launcher.chmod(0o755)
+    return str(launcher)
+
+
 @pytest.fixture(scope="session")
-def chromium():
+def chromium(tmp_path_factory):
     try:
         from playwright.sync_api import sync_playwright
     except ImportError:
@@ -25,7 +42,8 @@ def chromium():
     if not os.path.exists(CHROMIUM):
         unavailable(f"no Chromium at {CHROMIUM} (apt-get install chromium)")
     with sync_playwright() as pw:
-        b = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        executable = without_raised_priority(CHROMIUM, tmp_path_factory.mktemp("chromium"))
+        b = pw.chromium.launch(executable_path=executable, args=CHROMIUM_ARGS)
         try:
             yield b
         finally:
