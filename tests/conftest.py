@@ -32,6 +32,8 @@ class Spawner:
         return endpoint
 
     def close(self, failed: bool) -> None:
+        for proc in self.procs:  # all told first: they exit side by side, not one after another
+            proc.terminate()
         for proc in self.procs:
             proc.stop()
             if failed:
@@ -89,6 +91,10 @@ class Served:
         except BaseException as exc:  # reported by the fixture: a thread's exception is otherwise lost
             self.error = exc
 
+    def alive(self) -> bool:
+        """Still serving, without an exception (``ServiceProcess.alive``'s in-process twin)."""
+        return self.thread.is_alive() and self.error is None
+
     def close(self) -> None:
         self.stop.set()
         self.thread.join(5)
@@ -108,9 +114,27 @@ def serve():
         return served
 
     yield start
+    for served in started:  # every loop told first: they wind down side by side
+        served.stop.set()
     for served in started:
         served.close()
     for served in started:
         assert not served.thread.is_alive(), f"{served.service.name} still serving 5 s after stop was set"
         if served.error is not None:
             raise served.error
+
+
+@pytest.fixture
+def run_served(serve):
+    """``run_served(service, *argv, before=None) -> (Served, endpoint)``: what ``sbd run <service> <argv>`` runs,
+    served in this process on a peer bus of its own (``spawn.service``'s twin, without a process's seconds of
+    start-up: for tests of a service's behaviour on the bus; its process life is tested where that is the
+    point)."""
+    from sbd.registry import options_for
+
+    def start(service: str, *argv: str, before: Callable[[Bus], None] | None = None) -> tuple[Served, str]:
+        cls, options = options_for(service, list(argv))
+        served = serve(cls(options), before)
+        return served, served.endpoint
+
+    return start

@@ -1,7 +1,8 @@
 """The Dynamixel device service alone on Zenoh, against the emulator over a real pseudo-terminal.
 
-The service runs as ``sbd run device --driver dynamixel`` in its own process; the emulator runs here, so the test
-moves servos by hand, unplugs them, corrupts replies and reads their registers (torque, goal, moving speed).
+The service is what ``sbd run device --driver dynamixel`` runs, served in this process on a peer bus of its own
+(``run_served``; the process itself is tests/devices/dynamixel/test_dxl_calibrate.py's); the emulator runs here, so
+the test moves servos by hand, unplugs them, corrupts replies and reads their registers (torque, goal, moving speed).
 """
 from __future__ import annotations
 
@@ -17,7 +18,7 @@ from services.devices.dynamixel.control_tables import DEFAULT_TABLE
 from services.devices.dynamixel.emulator import DynamixelEmulator
 from support import Collector, wait_for, wait_status
 
-pytestmark = pytest.mark.slow  # spawns processes
+pytestmark = pytest.mark.slow  # a service loop and emulators for seconds
 
 IDS = [1, 2, 3, 4]
 NAMES = ["head_tilt", "body_roll", "body_pan", "body_tilt"]
@@ -93,7 +94,7 @@ class Rig:
 
 
 @pytest.fixture
-def rig(spawn, buses, tmp_path):
+def rig(run_served, buses, tmp_path):
     emus: list[DynamixelEmulator] = []
 
     def start(protocol: int, role: str, *extra: str, port: str | None = None,
@@ -101,9 +102,9 @@ def rig(spawn, buses, tmp_path):
         emu = DynamixelEmulator(protocol, {i: DEFAULT_TABLE[protocol] for i in IDS}, limits=limits)
         emus.append(emu)
         profile = write_profile(tmp_path / f"profile{len(emus)}.toml", protocol)
-        proc, endpoint = spawn.service("device", "--driver", "dynamixel", "--robot", "r1", "--port",
-                                       port or emu.port, "--protocol", str(protocol), "--role", role,
-                                       "--profile", str(profile), *extra)
+        proc, endpoint = run_served("device", "--driver", "dynamixel", "--robot", "r1", "--port",
+                                    port or emu.port, "--protocol", str(protocol), "--role", role,
+                                    "--profile", str(profile), *extra)
         bus = buses([endpoint])
         wait_status(bus, "device", "r1")
         joints, states = Collector(), Collector()
@@ -277,7 +278,11 @@ def test_a_missing_servo_is_reported_and_the_loop_keeps_40_hz(rig):
 
 
 def test_corrupted_replies_are_counted_and_survived(rig, protocol):
-    r = rig(protocol, "leader")
+    # The emulator answers from this test's process: on a loaded machine its thread can be late by more than the
+    # service's 10 ms silence timeout, and a corrupted reply that late counts as a timeout (its bytes land in the
+    # next exchange) instead of as corrupt. A real servo answers within its return delay (≤ 0.5 ms); a longer
+    # timeout here keeps the count exact while costing only one timeout per corrupted reply.
+    r = rig(protocol, "leader", "--timeout", "0.1")
     before = r.status()["bus"]
     r.emu.corrupt_replies(8)
     # 1.0: each corrupted reply is one failed read. 2.0: a SYNC READ with bad replies counts once, then each servo
@@ -288,7 +293,7 @@ def test_corrupted_replies_are_counted_and_survived(rig, protocol):
     r.joints.wait(n + 10, where=lambda m: m["name"] == NAMES)  # all four answer again
     st = r.status()
     corrupt = st["bus"]["corrupt"] - before["corrupt"]
-    assert corrupt == 8 if protocol == 1 else least <= corrupt <= 8, (corrupt, st["bus"])  # CI once saw ≠ 8 at p1
+    assert corrupt == 8 if protocol == 1 else least <= corrupt <= 8, (corrupt, st["bus"])
     assert st["bus"]["retries"] > before["retries"]
     assert r.proc.alive() and st["errors"] == 0 and st["missing"] == [] and st["connected"] is True
 
