@@ -151,8 +151,9 @@ class CreateDriver:
 
     def start(self) -> str | None:
         """Start (128) with any old stream paused (150 0), then Safe (131) or Full (132), each followed by
-        ``mode_pause_s``; then drop the input so far, start the stream (148) and the reader thread. Waits up to ``first_frame_timeout_s`` for the first frame and returns the
-        OI mode it reports (``"passive"`` means the robot refused Safe, e.g. wheels dropped)."""
+        ``mode_pause_s``; then drop the input so far, start the stream (148) and the reader thread. Waits up to
+        ``first_frame_timeout_s`` for the first frame and returns the OI mode it reports (``"passive"`` means the
+        robot refused Safe, e.g. wheels dropped)."""
         self._check_usable()
         try:
             reset_input = getattr(self._ser, "reset_input_buffer", None)
