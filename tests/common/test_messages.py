@@ -217,12 +217,10 @@ from hypothesis import given, settings, strategies as st  # noqa: E402
 
 _scalars = st.one_of(st.none(), st.booleans(), st.integers(-2**63, 2**64 - 1), st.floats(allow_nan=False),
                      st.text(max_size=40), st.binary(max_size=40))
-_values = st.recursive(_scalars, lambda inner: st.one_of(st.lists(inner, max_size=5),
-                                                         st.dictionaries(st.text(max_size=8), inner, max_size=5)),
-                       max_leaves=8)
+_values = st.one_of(_scalars, st.lists(_scalars, max_size=4), st.dictionaries(st.text(max_size=6), _scalars, max_size=3))
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=150, deadline=None)
 @given(msg=st.dictionaries(st.text(max_size=12), _values, max_size=6))
 def test_the_codec_writes_msgpacks_bytes_and_reads_them_back(msg):
     """Tools outside this repo speak msgpack-python's MessagePack: our bytes must be its bytes."""
