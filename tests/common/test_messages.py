@@ -220,7 +220,7 @@ _scalars = st.one_of(st.none(), st.booleans(), st.integers(-2**63, 2**64 - 1), s
 _values = st.one_of(_scalars, st.lists(_scalars, max_size=4), st.dictionaries(st.text(max_size=6), _scalars, max_size=3))
 
 
-@settings(max_examples=60, deadline=None)  # ~0.4 s alone, ~2.5 s inside the whole suite (its large heap)
+@settings(max_examples=60, deadline=None)  # 150 took 0.9 s alone but 5.8 s inside the whole suite
 @given(msg=st.dictionaries(st.text(max_size=12), _values, max_size=6))
 def test_the_codec_writes_msgpacks_bytes_and_reads_them_back(msg):
     """Tools outside this repo speak msgpack-python's MessagePack: our bytes must be its bytes."""
