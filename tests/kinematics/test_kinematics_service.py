@@ -104,6 +104,8 @@ def check_one_stop_then_silence_then_drive(rig, sent: int) -> None:
     rig.target.put(planar_target())
     rig.target.put(planar_target())
     wait_for(lambda: wait_status(rig.bus, "kinematics", "r1")["targets"] == sent + 2, 5, "two more targets")
+    # a target is counted before its command is put: wait for the stop to reach us, not only for the count
+    wait_for(lambda: any(c["kind"] == "stop" for c in rig.cmds.messages), 5, "the stop")
     kinds = [c["kind"] for c in rig.cmds.messages]
     assert kinds[-1] == "stop" and kinds.count("stop") == 1 and set(kinds[:-1]) == {"drive"}
     before = len(kinds)

@@ -282,6 +282,8 @@ def test_junk_text_and_bad_checksums_are_counted_not_fatal(robot):
     r.emu.inject_text(RESET_BANNER)
     s = r.next_state(lambda m: m["bad_frames"] >= 3 and m["junk_bytes"] >= len(RESET_BANNER))
     assert s["ok"] is True
+    # bad_frames also counts headers the banner's bytes faked, so it can reach 3 before the third checksum
+    wait_for(lambda: r.status()["bad_checksums"] >= 3, 5, "the three corrupted checksums counted")
     st = r.status()
     assert st["bad_checksums"] == 3 and st["connects"] == 1
     n = len(r.emu.commands())
