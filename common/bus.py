@@ -235,6 +235,9 @@ class Bus:
         self._warn = RateLimitedLog(log)
         self._entities: list[Any] = []
         self._closed = False
+        # set before subscribing: valid messages go to handoff(callback, key, msg), which runs the callback on
+        # its own thread (common.service.serve_together) instead of Zenoh's
+        self.handoff: Callable[[Callable[[str, dict], None], str, dict], None] | None = None
 
     def view(self) -> "Bus":
         """Another bus on this one's Zenoh session, with entities and counters of its own: each service of a
@@ -258,6 +261,7 @@ class Bus:
         exact = "*" not in key  # then every sample's key is this one: no conversion per message
         # everything the per-message path uses is a local of the closure (it runs cold, on Zenoh's threads)
         decode, message_error, reject, error = messages.decoder(channel), messages.MessageError, self.reject, self.error
+        handoff = self.handoff
 
         def on_sample(sample: zenoh.Sample) -> None:
             sample_key = key if exact else str(sample.key_expr)
@@ -269,12 +273,18 @@ class Bus:
             except Exception as exc:  # never raise into Zenoh's thread
                 reject(sample_key, f"undecodable: {exc!r}")
                 return
+            if handoff is not None:
+                handoff(callback, sample_key, msg)
+                return
             try:
                 callback(sample_key, msg)
             except Exception as exc:
                 error(f"handler for {sample_key}", exc)
 
-        sub = self.session.declare_subscriber(key, on_sample)
+        # Handed off, a message is only queued: that is short enough for Zenoh's own thread (indirect=False,
+        # docs/ZENOH.md §3), and then a put of this session runs it in the publisher's thread, waking none.
+        handler = on_sample if handoff is None else zenoh.handlers.Callback(on_sample, indirect=False)
+        sub = self.session.declare_subscriber(key, handler)
         self._entities.append(sub)
         return sub
 

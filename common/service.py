@@ -16,7 +16,8 @@ import os
 import signal
 import threading
 import time
-from typing import Any, Callable, ClassVar
+from collections import deque
+from typing import Any, Callable, ClassVar, Sequence
 
 from common.bus import Bus, BusConfig, Publisher
 from common.config import CommonOptions
@@ -43,6 +44,18 @@ def install_signal_handlers() -> None:
 def bus_config(options: CommonOptions) -> BusConfig:
     return BusConfig(session=options.session, mode=options.mode, connect=list(options.connect),
                      listen=list(options.listen))
+
+
+class Wake(threading.Event):
+    """A service's wake event. A thread that runs several services (``serve_together``) waits on one event for
+    all of them: ``also``, set with this one."""
+
+    also: threading.Event | None = None
+
+    def set(self) -> None:
+        super().set()
+        if self.also is not None:
+            self.also.set()
 
 
 JOIN_S = 1.0  # s: a joining service has heard every latched mode key within one republish period (docs/WIRE.md §7)
@@ -95,7 +108,8 @@ class Service:
         self.bus: Bus | None = None
         self.loop = RateLoop(self.rate_hz)
         self.started = time.monotonic()
-        self.wake = threading.Event()  # set it to run the next tick now (react to an input at once)
+        self.wake = Wake()  # set it to run the next tick now (react to an input at once)
+        self.stop_called = False  # stop() was called: the service ended itself (or was ended by a caller)
         self._pending_mode: str | None = None
         self._stopping = threading.Event()
 
@@ -144,6 +158,7 @@ class Service:
 
     def stop(self) -> None:
         """Ask the loop to end (from any thread)."""
+        self.stop_called = True
         self._stopping.set()
         self.wake.set()
 
@@ -169,38 +184,52 @@ class Service:
         status queryable and the liveliness token, runs the loop, then ``teardown``; on the way out it
         undeclares what it declared and leaves the bus open (whoever opened it closes it). No signal handlers
         and no logging set-up: this is the in-process half of ``run``."""
+        try:
+            self.begin(bus, stop)
+            while not self._stopping.is_set():
+                self.step(self.loop.wait(self.wake))
+        finally:
+            self.end()
+
+    # ``serve`` in three parts, for a loop that runs several services on one thread (``serve_together``)
+    def begin(self, bus: Bus, stop: threading.Event | None = None) -> None:
+        """Everything before the loop: the declarations, ``setup``, the status and the token."""
+        self.bus = bus
+        self._declared = len(bus._entities)
         if stop is not None:
             self._stopping = stop
             # setting the caller's event must end a loop that is asleep until its next tick
             threading.Thread(target=lambda: (stop.wait(), self.wake.set()), name=f"{self.name}-stop",
                              daemon=True).start()
-        self.bus = bus
-        declared = len(bus._entities)
+        self.mode_keys = ModeKeys(bus.keys.mode(), bus.keys.mode(self.robot) if self.robot else None,
+                                  time.monotonic())
+        bus.subscribe("mode", self._on_mode_message)
+        if self.robot is not None:
+            bus.subscribe("mode", self._on_mode_message, self.robot)
+        self.setup()
+        bus.queryable(bus.keys.srv(self.name, self.id, "status"), lambda req: self.status_reply())
+        bus.alive_token(self.name, self.id)
+        self.log.info("running (session %s)", bus.config.session)
+        self.loop.restart()  # the time setup took is not a backlog of missed ticks
+
+    def step(self, now: float) -> None:
+        """One tick of the loop, started at ``now`` (``RateLoop.wait`` or ``start``)."""
         try:
-            self.mode_keys = ModeKeys(bus.keys.mode(), bus.keys.mode(self.robot) if self.robot else None,
-                                      time.monotonic())
-            bus.subscribe("mode", self._on_mode_message)
-            if self.robot is not None:
-                bus.subscribe("mode", self._on_mode_message, self.robot)
-            self.setup()
-            bus.queryable(bus.keys.srv(self.name, self.id, "status"), lambda req: self.status_reply())
-            bus.alive_token(self.name, self.id)
-            self.log.info("running (session %s)", bus.config.session)
-            self.loop.restart()  # the time setup took is not a backlog of missed ticks
-            while not self._stopping.is_set():
-                now = self.loop.wait(self.wake)
-                try:
-                    self._apply_mode()
-                    self.tick(now)
-                except Exception as exc:
-                    bus.error("tick", exc)
-                self.loop.done()
+            self._apply_mode()
+            self.tick(now)
+        except Exception as exc:
+            self.bus.error("tick", exc)
+        self.loop.done()
+
+    def end(self) -> None:
+        """``teardown``, then undeclare what ``begin`` declared (safe after a ``begin`` that failed)."""
+        if self.bus is None:
+            return
+        try:
+            self.teardown()
         finally:
-            try:
-                self.teardown()
-            finally:
-                self._stopping.set()
-                _undeclare_since(bus, declared)
+            self._stopping.set()
+            _undeclare_since(self.bus, self._declared)
 
     def run(self) -> int:
         """The process: logging, SIGINT/SIGTERM, the bus from the options; ``serve`` until a signal or
@@ -214,6 +243,70 @@ class Service:
             bus.close()
             self.log.info("stopped")
         return 0
+
+
+def serve_together(services: Sequence[Service], buses: Sequence[Bus],
+                   stops: Sequence[threading.Event]) -> dict[Service, BaseException]:
+    """Serve ``services`` on the calling thread, each on its own bus (a ``Bus.view`` of one session) with its
+    own stop event, until one of the ``stops`` is set (a service's ``stop()`` sets its own); then end them all
+    and return the failures by service (a ``begin`` or an ``end`` that raised).
+
+    Their ticks and their subscription handlers all run on this thread, in arrival order: Zenoh's threads only
+    queue a message (``Bus.handoff``), and a message one of them publishes to another is queued by the put
+    itself, so a pose → target → command chain inside the group runs without a thread hand-off. One loop for
+    all of them also means a service whose tick blocks (a serial read) holds up the others: this suits
+    services that compute (docs/ARCHITECTURE.md "Several services in one process")."""
+    work = threading.Event()  # something to do: a message queued, a service woken, a stop
+    queue: deque[tuple[Bus, Callable[[str, dict], None], str, dict]] = deque()
+
+    def handoff_for(bus: Bus) -> Callable[[Callable[[str, dict], None], str, dict], None]:
+        def handoff(callback: Callable[[str, dict], None], key: str, msg: dict) -> None:
+            queue.append((bus, callback, key, msg))
+            work.set()
+        return handoff
+
+    def deliver() -> None:
+        while queue:
+            bus, callback, key, msg = queue.popleft()
+            try:
+                callback(key, msg)
+            except Exception as exc:
+                bus.error(f"handler for {key}", exc)
+
+    failures: dict[Service, BaseException] = {}
+    begun: list[Service] = []
+    try:
+        for service, bus, stop in zip(services, buses, stops):
+            service.wake.also = work
+            bus.handoff = handoff_for(bus)
+            begun.append(service)
+            try:
+                service.begin(bus, stop)
+            except Exception as exc:
+                failures[service] = exc
+                return failures
+        while not any(stop.is_set() for stop in stops):
+            work.clear()  # before looking: whatever arrives from now on makes the wait below return at once
+            deliver()
+            ran = False
+            for service in services:
+                woken = service.wake.is_set()
+                if woken or service.loop.due_in() <= 0:
+                    service.wake.clear()
+                    service.step(service.loop.start(woken))
+                    deliver()  # what this tick published to the others, before their turn
+                    ran = True
+            if not ran:
+                work.wait(max(0.0, min(s.loop.due_in() for s in services)))
+    finally:
+        for stop in stops:
+            stop.set()
+        for service in reversed(begun):
+            try:
+                service.end()
+            except Exception as exc:
+                failures.setdefault(service, exc)
+    return failures
 
 
 def _undeclare_since(bus: Bus, mark: int) -> None:

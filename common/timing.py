@@ -66,13 +66,25 @@ class RateLoop:
         clock = self.clock
         now = clock.monotonic()
         if now < self._next:
-            if clock.wait(self._next - now, wake):
-                self._next = clock.monotonic()
-            now = clock.monotonic()
+            clock.wait(self._next - now, wake)
         woken = False
         if wake is not None:
             woken = wake.is_set()
             wake.clear()
+        return self.start(woken)
+
+    def due_in(self) -> float:
+        """Seconds until the next timed tick (≤ 0: it is due): for a caller that waits itself (``start``)."""
+        return self._next - self.clock.monotonic()
+
+    def start(self, woken: bool = False) -> float:
+        """Begin a tick now, for a caller that did its own waiting (one thread running several loops): a tick
+        ``woken`` before its time restarts the schedule from now, as ``wait`` does; returns the tick's
+        wall-clock time."""
+        clock = self.clock
+        now = clock.monotonic()
+        if woken and now < self._next:
+            self._next = now
         late = now - self._next
         if late >= self.period:
             skipped = int(late // self.period)

@@ -138,10 +138,10 @@ def dashboard(http: str, name: str = "dashboard", ports: list[str] | None = None
                        ports=list(ports or []))
 
 
-def pack(name: str, specs: list[ServiceSpec]) -> ServiceSpec:
+def pack(name: str, specs: list[ServiceSpec], loop: str = "own") -> ServiceSpec:
     """``specs`` (each an ``sbd run`` process) as one ``sbd pack`` process (docs/WIRE.md §6.7), up when every
-    one of their tokens is."""
-    argv = ["pack"]
+    one of their tokens is; ``loop``: the pack's ``--loop`` (own or shared)."""
+    argv = ["pack", *(["--loop", loop] if loop != "own" else [])]
     for spec in specs:
         if spec.argv[:1] != ["run"]:
             raise ValueError(f"only sbd run services can be packed, not {spec.name!r} ({spec.argv[:1]})")

@@ -21,12 +21,23 @@ from typing import Sequence
 
 from common import config
 from common.bus import Bus
-from common.config import CommonOptions, ConfigError
+from common.config import CommonOptions, ConfigError, option
 from common.log import get_logger, setup_logging
-from common.service import Service, bus_config, install_signal_handlers
+from common.service import Service, bus_config, install_signal_handlers, serve_together
 
 SEPARATOR = "--"
 BUS_FLAGS = ("--session", "--mode", "--connect", "--listen", "--log-level")  # the pack's, not a service's
+LOOPS = ("own", "shared")
+
+
+@dataclass
+class PackOptions(CommonOptions):
+    """The pack's own options: the bus options, and how its services share the process's threads."""
+
+    loop: str = option("own", "own: each service runs on a thread of its own; shared: all on one thread, "
+                       "their messages to each other handled there without a thread hand-off (for services "
+                       "that compute, not ones that wait on a port)", choices=LOOPS)
+
 STOP_S = 10.0  # s each service has to tear down (a device puts its hardware in a safe state)
 log = get_logger("sbd.pack")
 
@@ -61,20 +72,20 @@ class Packed:
     stop: threading.Event = field(default_factory=threading.Event)
     thread: threading.Thread | None = None
     failure: BaseException | None = None
-    ended_alone: bool = False  # it returned without being asked to stop
+    ended_alone: bool = False  # it stopped itself (``Service.stop``) before the pack asked
 
     @property
     def label(self) -> str:
         return f"{self.service.name}/{self.service.id}"
 
 
-def build(argv: Sequence[str]) -> tuple[CommonOptions, list[Service]]:
+def build(argv: Sequence[str]) -> tuple[PackOptions, list[Service]]:
     """The pack's options and its services, each built as ``sbd run`` builds it (``ConfigError`` naming the
     service and the field for a bad option; two services with one name and id are refused)."""
     from sbd import security
 
     own, parts = split(argv)
-    options = config.parse(CommonOptions, own, prog="sbd pack", description=__doc__.split("\n\n")[0])
+    options = config.parse(PackOptions, own, prog="sbd pack", description=__doc__.split("\n\n")[0])
     shared = ["--session", options.session, "--mode", options.mode, "--log-level", options.log_level,
               *[a for ep in options.connect for a in ("--connect", ep)],
               *[a for ep in options.listen for a in ("--listen", ep)]]
@@ -97,35 +108,49 @@ def build(argv: Sequence[str]) -> tuple[CommonOptions, list[Service]]:
 
 def run(options: CommonOptions, services: list[Service]) -> int:
     """Serve every service on one bus until a signal (``SystemExit``, after every service stopped) or until one
-    of them ends by itself or fails; then stop the others, close the bus and return 1."""
+    of them ends by itself or fails; then stop the others, close the bus and return 1. With ``loop`` shared
+    (``PackOptions``) one thread serves them all (``serve_together``), else each has its own."""
     bus = Bus(bus_config(options))
     packed = [Packed(s) for s in services]
-    ended = threading.Event()
+    ended, asked = threading.Event(), threading.Event()
+    shared = getattr(options, "loop", "own") == "shared"
 
-    def serve(p: Packed) -> None:
+    def serve(group: list[Packed]) -> None:
         try:
-            p.service.serve(bus.view(), p.stop)
+            if shared:
+                failures = serve_together([p.service for p in group], [bus.view() for _ in group],
+                                          [p.stop for p in group])
+                for p in group:
+                    p.failure = failures.get(p.service)
+            else:
+                group[0].service.serve(bus.view(), group[0].stop)
         except BaseException as exc:  # noqa: BLE001 — reported, and it ends the pack
-            p.failure = exc
+            group[0].failure = exc
         finally:
-            p.ended_alone = not p.stop.is_set()
+            for p in group:
+                p.ended_alone = p.service.stop_called and not asked.is_set()
             ended.set()
 
+    groups = [packed] if shared else [[p] for p in packed]
     try:
-        for p in packed:
-            p.thread = threading.Thread(target=serve, args=(p,), name=p.label, daemon=True)
-            p.thread.start()
-        log.info("serving %s in one process (session %s)", ", ".join(p.label for p in packed), options.session)
+        for group in groups:
+            thread = threading.Thread(target=serve, args=(group,), name="+".join(p.label for p in group),
+                                      daemon=True)
+            for p in group:
+                p.thread = thread
+            thread.start()
+        log.info("serving %s in one process (session %s, %s)", ", ".join(p.label for p in packed),
+                 options.session, "one thread for all" if shared else "a thread each")
         ended.wait()  # a signal raises SystemExit here
     finally:
+        asked.set()
         for p in packed:
             p.stop.set()
         deadline = time.monotonic() + STOP_S
-        for p in packed:
-            if p.thread is not None:
-                p.thread.join(max(0.0, deadline - time.monotonic()))
-                if p.thread.is_alive():
-                    log.error("%s did not stop within %g s", p.label, STOP_S)
+        for thread in {id(p.thread): p.thread for p in packed if p.thread is not None}.values():
+            thread.join(max(0.0, deadline - time.monotonic()))
+            if thread.is_alive():
+                log.error("%s did not stop within %g s", thread.name, STOP_S)
         bus.close()
         log.info("stopped")
     for p in packed:
@@ -137,11 +162,14 @@ def run(options: CommonOptions, services: list[Service]) -> int:
 
 
 USAGE = """usage: sbd pack [--session S] [--mode peer|client] [--connect EP] [--listen EP] [--log-level L]
-                -- SERVICE [options] -- SERVICE [options] ...
+                [--loop own|shared] -- SERVICE [options] -- SERVICE [options] ...
 
 Several services in one process, on one Zenoh session: each part after a '--' is what `sbd run` takes.
 Each service keeps its liveliness token, status and counters; messages between them stay in the process.
 The bus options are the pack's (before the first '--'). If one service fails, the pack stops and exits 1.
+--loop shared runs every service on one thread (ticks and message handlers): the least CPU and latency for
+services that compute (matcher, kinematics, simulated devices); keep 'own' (the default) for a device that
+waits on a serial port or a bus.
 Secure mode is refused (each secure service has its own certificate). See docs/WIRE.md §6.7.
 
 example: sbd pack --connect tcp/127.0.0.1:7447 -- device --driver sim-create --robot robot1 \\

@@ -1,11 +1,13 @@
-"""``sbd bench scale --pairs N [--seconds 60] [--minutes-training 10] [--pack none|pair] [--json] [--find-max]``:
+"""``sbd bench scale --pairs N [--seconds 60] [--minutes-training 10] [--pack none|pair] [--loop own|shared] [--json]
+[--find-max]``:
 N independent robot pairs in one session on one router, and what each costs.
 
 A pair K is a simulated walker ``personK`` (40 Hz), a matcher ``robotK`` with ``--minutes-training`` of
 synthetic demonstrations pre-written into its own data directory, kinematics ``robotK`` and a simulated Create
 ``robotK`` — with ``--pack none`` (the default deployment) every one an ``sbd run … --mode client --connect
 <router>`` process; with ``--pack pair`` the pair's four services are one ``sbd pack`` process (``pairK``: one
-Zenoh session, the pair's own messages delivered in the process; docs/WIRE.md §6.7). The bench publishes
+Zenoh session, the pair's own messages delivered in the process; docs/WIRE.md §6.7), its services on a thread
+each (``--loop own``) or all on one (``--loop shared``). The bench publishes
 ``mode play`` and, once every pair commands its robot, measures for ``--seconds``:
 
 - per pair, from the matcher's status (differences over the run): loop ticks, missed ticks (``loop.missed``:
@@ -77,7 +79,7 @@ def pair_status(bus: Bus, k: int) -> dict:
 
 
 def run_pairs(n: int, seconds: float, cache: TrainingCache, session: str | None = None, progress=print,
-              pack: str = "none") -> dict:
+              pack: str = "none", loop: str = "own") -> dict:
     """One fresh graph of ``n`` pairs (``pack``: one of ``PACKS``), measured for ``seconds``; returns the
     figures (see the module doc)."""
     session = session or f"bench-scale-{os.getpid()}-{n}"
@@ -95,7 +97,7 @@ def run_pairs(n: int, seconds: float, cache: TrainingCache, session: str | None 
         for k in range(1, n + 1):
             person, robot = pair_ids(k)
             pair = specs.robot_pair(robot, person, data_dir=tmp / "data" / robot, seed=k, suffix=str(k))
-            graph.start_all([specs.pack(f"pair{k}", pair)] if pack == "pair" else pair)
+            graph.start_all([specs.pack(f"pair{k}", pair, loop)] if pack == "pair" else pair)
         mode = ModeOwner(bus, "play")
         robots = [pair_ids(k)[1] for k in range(1, n + 1)]
         graph.wait_for(lambda: all(tap.seen[r] > 0 for r in robots), 60 + 6 * n, "commands from every pair", mode)
@@ -107,7 +109,7 @@ def run_pairs(n: int, seconds: float, cache: TrainingCache, session: str | None 
         after = {k: pair_status(bus, k) for k in range(1, n + 1)}
         graph.check()
     per_pair = [pair_figures(k, before[k], after[k], tap) for k in range(1, n + 1)]
-    return {**summarise(n, seconds, per_pair, load, frames), "pack": pack}
+    return {**summarise(n, seconds, per_pair, load, frames), "pack": pack, "loop": loop}
 
 
 def pair_figures(k: int, before_all: dict, after_all: dict, tap: LatencyTap) -> dict:
@@ -167,7 +169,7 @@ def _round(v: float) -> float:
 
 
 def find_max(first: int, max_pairs: int, seconds: float, cache: TrainingCache, budget_s: float,
-             progress=print, pack: str = "none") -> dict:
+             progress=print, pack: str = "none", loop: str = "own") -> dict:
     """The largest N ≤ ``max_pairs`` that holds the goal: ``first``, then doubling while it holds, then
     bisection between the largest that held and the smallest that failed; stops when the next trial would
     likely overrun ``budget_s`` (a trial's cost is estimated from the last one's start-up time per pair)."""
@@ -189,7 +191,7 @@ def find_max(first: int, max_pairs: int, seconds: float, cache: TrainingCache, b
         t0 = time.monotonic()
         progress(f"find-max: trying {n} pairs")
         try:
-            result = run_pairs(n, seconds, cache, progress=progress, pack=pack)
+            result = run_pairs(n, seconds, cache, progress=progress, pack=pack, loop=loop)
         except GraphError as exc:
             result = {"pairs": n, "pass": False, "error": str(exc)}
         trials[n] = result
@@ -203,7 +205,7 @@ def find_max(first: int, max_pairs: int, seconds: float, cache: TrainingCache, b
         else:
             bad = n
             n = (good + bad) // 2
-    return {"largest_n": good, "pack": pack, "max_pairs": max_pairs, "complete": complete, "seconds_per_trial": seconds,
+    return {"largest_n": good, "pack": pack, "loop": loop, "max_pairs": max_pairs, "complete": complete, "seconds_per_trial": seconds,
             "elapsed_s": round(time.monotonic() - start, 1),
             "trials": [{"pairs": k, "pass": v["pass"], **({"worst": v["worst"], "machine": v["machine"]}
                                                           if "worst" in v else {"error": v.get("error")})}
@@ -213,7 +215,9 @@ def find_max(first: int, max_pairs: int, seconds: float, cache: TrainingCache, b
 
 def report(result: dict) -> str:
     n = result["pairs"]
-    packing = "one process per pair" if result.get("pack") == "pair" else "one process per service"
+    packing = "one process per service"
+    if result.get("pack") == "pair":
+        packing = "one process per pair, " + ("one thread" if result.get("loop") == "shared" else "a thread per service")
     lines = [f"{n} robot pairs (walker, matcher with {result['training_frames_per_pair']} training frames, "
              f"kinematics, sim-create; {packing}) on one router, {result['seconds']:g} s",
              f"  {'pair':<8}{'ticks':>7}{'missed':>8}{'stale':>7}{'missed %':>10}{'tick p50':>10}{'tick p99':>10}"
@@ -251,6 +255,9 @@ def main(argv: list[str]) -> int:
                         help="minutes of training data per matcher (default 10)")
     parser.add_argument("--pack", choices=PACKS, default="none",
                         help="none: one process per service (default); pair: one sbd pack process per pair")
+    parser.add_argument("--loop", choices=("own", "shared"), default="own",
+                        help="with --pack pair: the pack's --loop (own: a thread per service, the default; "
+                             "shared: one thread for the pair)")
     parser.add_argument("--find-max", action="store_true", help="search the largest number of pairs that holds")
     parser.add_argument("--max-pairs", type=int, default=16, help="--find-max: the most pairs tried (default 16)")
     parser.add_argument("--budget", type=float, default=900.0,
@@ -266,9 +273,9 @@ def main(argv: list[str]) -> int:
     try:
         cache = TrainingCache(args.minutes_training, root)
         if args.find_max:
-            result = find_max(args.pairs, args.max_pairs, args.seconds, cache, args.budget, progress, args.pack)
+            result = find_max(args.pairs, args.max_pairs, args.seconds, cache, args.budget, progress, args.pack, args.loop)
         else:
-            result = run_pairs(args.pairs, args.seconds, cache, progress=progress, pack=args.pack)
+            result = run_pairs(args.pairs, args.seconds, cache, progress=progress, pack=args.pack, loop=args.loop)
     except GraphError:
         return 1
     finally:

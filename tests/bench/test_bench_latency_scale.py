@@ -52,10 +52,12 @@ def test_latency_reports_the_graph_beside_the_bare_relay():
     assert all(positive(p["rss_mb"]) for p in result["cpu"].values())
 
 
-@pytest.mark.parametrize("pack", ["none", "pair"])
-def test_scale_reports_every_pair_and_every_service_kind(pack):
-    result = run_json("scale", "--pairs", "2", "--seconds", str(SCALE_S), "--minutes-training", "1", "--pack", pack)
-    assert result["pairs"] == 2 and result["training_frames_per_pair"] == 2400 and result["pack"] == pack
+@pytest.mark.parametrize("pack, loop", [("none", "own"), ("pair", "shared")])  # a pack with a thread each: test_pack
+def test_scale_reports_every_pair_and_every_service_kind(pack, loop):
+    result = run_json("scale", "--pairs", "2", "--seconds", str(SCALE_S), "--minutes-training", "1", "--pack", pack,
+                      "--loop", loop)
+    assert result["pairs"] == 2 and result["training_frames_per_pair"] == 2400
+    assert (result["pack"], result["loop"]) == (pack, loop)
     assert [p["robot"] for p in result["per_pair"]] == ["robot1", "robot2"]
     for p in result["per_pair"]:
         assert p["ticks"] > SCALE_S * 40 * 0.5
@@ -82,17 +84,19 @@ def test_scale_reports_every_pair_and_every_service_kind(pack):
 def test_find_max_bisects_to_the_largest_n_that_holds(monkeypatch, tmp_path):
     tried = []
 
-    def fake_run(n, seconds, cache, session=None, progress=print, pack="none"):
-        assert pack == "pair"  # each trial packs as the search was asked
+    def fake_run(n, seconds, cache, session=None, progress=print, pack="none", loop="own"):
+        assert (pack, loop) == ("pair", "shared")  # each trial packs as the search was asked
         tried.append(n)
         return {"pairs": n, "pass": n <= 6, "worst": {"missed_pct": 0.0, "latency_p99_ms": 1.0}, "machine": {}}
 
     monkeypatch.setattr(bench_scale, "run_pairs", fake_run)
     cache = bench_scale.TrainingCache(1, tmp_path)
-    result = bench_scale.find_max(4, 16, 1.0, cache, budget_s=600, progress=lambda line: None, pack="pair")
+    result = bench_scale.find_max(4, 16, 1.0, cache, budget_s=600, progress=lambda line: None, pack="pair",
+                                  loop="shared")
     assert result["largest_n"] == 6 and result["complete"] and result["pack"] == "pair"
     assert tried == [4, 8, 6, 7]
-    result = bench_scale.find_max(10, 16, 1.0, cache, budget_s=600, progress=lambda line: None, pack="pair")
+    result = bench_scale.find_max(10, 16, 1.0, cache, budget_s=600, progress=lambda line: None, pack="pair",
+                                  loop="shared")
     assert result["largest_n"] == 6
 
 
