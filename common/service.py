@@ -48,13 +48,14 @@ def bus_config(options: CommonOptions) -> BusConfig:
 
 class Wake(threading.Event):
     """A service's wake event. A thread that runs several services (``serve_together``) waits on one event for
-    all of them: ``also``, set with this one."""
+    all of them: ``also``, set with this one from any other thread (that thread itself is not waiting)."""
 
     also: threading.Event | None = None
+    loop_thread: int | None = None
 
     def set(self) -> None:
         super().set()
-        if self.also is not None:
+        if self.also is not None and threading.get_ident() != self.loop_thread:
             self.also.set()
 
 
@@ -257,12 +258,14 @@ def serve_together(services: Sequence[Service], buses: Sequence[Bus],
     all of them also means a service whose tick blocks (a serial read) holds up the others: this suits
     services that compute (docs/ARCHITECTURE.md "Several services in one process")."""
     work = threading.Event()  # something to do: a message queued, a service woken, a stop
+    get_ident, loop_thread = threading.get_ident, threading.get_ident()
     queue: deque[tuple[Bus, Callable[[str, dict], None], str, dict]] = deque()
 
     def handoff_for(bus: Bus) -> Callable[[Callable[[str, dict], None], str, dict], None]:
         def handoff(callback: Callable[[str, dict], None], key: str, msg: dict) -> None:
             queue.append((bus, callback, key, msg))
-            work.set()
+            if get_ident() != loop_thread:  # this thread delivers what it queues before it waits again
+                work.set()
         return handoff
 
     def deliver() -> None:
@@ -277,7 +280,7 @@ def serve_together(services: Sequence[Service], buses: Sequence[Bus],
     begun: list[Service] = []
     try:
         for service, bus, stop in zip(services, buses, stops):
-            service.wake.also = work
+            service.wake.also, service.wake.loop_thread = work, loop_thread
             bus.handoff = handoff_for(bus)
             begun.append(service)
             try:
@@ -292,7 +295,8 @@ def serve_together(services: Sequence[Service], buses: Sequence[Bus],
             for service in services:
                 woken = service.wake.is_set()
                 if woken or service.loop.due_in() <= 0:
-                    service.wake.clear()
+                    if woken:
+                        service.wake.clear()
                     service.step(service.loop.start(woken))
                     deliver()  # what this tick published to the others, before their turn
                     ran = True
