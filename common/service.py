@@ -288,6 +288,8 @@ def serve_together(services: Sequence[Service], buses: Sequence[Bus],
             except Exception as exc:
                 failures[service] = exc
                 return failures
+        for service in services:
+            service.loop.restart()  # the time the others' set-up took is not a backlog of missed ticks
         while not any(stop.is_set() for stop in stops):
             work.clear()  # before looking: whatever arrives from now on makes the wait below return at once
             deliver()

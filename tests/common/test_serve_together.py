@@ -148,3 +148,25 @@ def test_a_service_that_stops_itself_ends_the_pack_and_says_so(loop, caplog):
     with caplog.at_level(logging.ERROR, logger="sbd.pack"):
         assert pack.run(options, [Quitter(), sink]) == 1
     assert "quitter/quitter ended by itself" in caplog.text and sink.torn_down
+
+
+class SlowSetup(Sink):
+    """Takes half a second to set up (a matcher loading its datasets)."""
+
+    name = "slow"
+
+    def setup(self) -> None:
+        time.sleep(0.5)  # the point of the test: a set-up that takes time
+        super().setup()
+
+
+def test_a_slow_set_up_of_one_is_no_backlog_of_missed_ticks_for_another(buses):
+    source = Source()
+    source.rate_hz = 5.0  # a 200 ms period: a tick missed here would need a 200 ms stall of the machine
+    source.loop = type(source.loop)(source.rate_hz)
+    group = Together(source, SlowSetup())
+    try:
+        wait_for(lambda: source.loop.ticks >= 3, 5, "three ticks after the set-up")
+        assert source.loop.missed == 0
+    finally:
+        group.close()
