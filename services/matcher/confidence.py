@@ -69,6 +69,9 @@ def _partner(index: DataIndex) -> np.ndarray:
     return out
 
 
+_CHUNK_VALUES = 4_000_000  # squared distances held at once by ``window_costs`` (32 MB); ours
+
+
 def window_costs(X: np.ndarray, index: DataIndex, W: int, queries: np.ndarray) -> np.ndarray:
     """``D(q, j)`` for each query frame ``q`` (whose full window fits its dataset) against every frame ``j``:
     the windowed cost of docs/ALGORITHMS.md §1.3 with training frames as the live window; ``+inf`` where ``j``'s
@@ -79,14 +82,17 @@ def window_costs(X: np.ndarray, index: DataIndex, W: int, queries: np.ndarray) -
     if n < W or queries.size == 0:
         return out
     xx = np.einsum("ij,ij->i", X, X)
-    rows = (queries[:, None] - (W - 1) + np.arange(W)[None, :]).reshape(-1)  # q's window, oldest first
-    Q = X[rows]
-    M = (xx[rows][:, None] + xx[None, :] - 2.0 * (Q @ X.T)).reshape(queries.size, W, n)
-    D = np.zeros((queries.size, n - W + 1))
-    for w in range(W):  # window frame w of q against frame j - (W-1) + w
-        D += M[:, w, w:n - W + 1 + w]
-    np.maximum(D, 0.0, out=D)  # rounding of the expanded square
-    out[:, W - 1:] = D
+    # queries in chunks: one chunk's squared distances are (chunk·W)×N numbers, kept to about _CHUNK_VALUES
+    chunk = max(1, _CHUNK_VALUES // (W * n))
+    for a in range(0, queries.size, chunk):
+        qs = queries[a:a + chunk]
+        rows = (qs[:, None] - (W - 1) + np.arange(W)[None, :]).reshape(-1)  # q's window, oldest first
+        M = (xx[rows][:, None] + xx[None, :] - 2.0 * (X[rows] @ X.T)).reshape(qs.size, W, n)
+        D = np.zeros((qs.size, n - W + 1))
+        for w in range(W):  # window frame w of q against frame j - (W-1) + w
+            D += M[:, w, w:n - W + 1 + w]
+        np.maximum(D, 0.0, out=D)  # rounding of the expanded square
+        out[a:a + qs.size, W - 1:] = D
     out[:, index.pos < W - 1] = np.inf
     return out
 
