@@ -29,8 +29,7 @@ from common.geometry import wrap_angle
 from common.config import check_fields, option
 from common.plugins import Registry, UnknownName
 
-from .confidence import PARTS, Relation, TrainingData, blend_goals, clip_look, look_quantile, self_match_costs, \
-    toward_typical, typical_relation
+from .confidence import PARTS, Relation, TrainingData, blend_goals, self_match_costs, toward_typical, typical_relation
 from .features import GROUPS
 from .search import DataIndex
 from .selection import PatchSelector, SelectionConfig
@@ -169,9 +168,6 @@ class DancerConfig:
     poor_from: float = option(0.0, ge=0)  # 0: off
     poor_groups: list[str] = option(["follower_motion", "leader_motion"], choices=GROUPS["planar"])
     poor_weight: float = option(0.0, ge=0, le=1)  # the other groups' share of the poor-match cost
-    # where the chosen frame's cost is above ``confidence_from`` × the scale, its goal's look (the leader's
-    # bearing seen from the follower) is clipped to this quantile of the demonstration's |look|; 0: off
-    look_clip: float = option(0.0, ge=0, le=1)
 
 
 @ALGORITHMS.register("dancer")
@@ -189,7 +185,6 @@ class Dancer(MatcherAlgorithm):
             raise AlgorithmError("algorithm option 'confidence_full': must be above confidence_from")
         self.selector = PatchSelector(self.config.selection)
         self._typical: Relation | None = None
-        self._look_limit: float | None = None
         self._scale: float | None = None
         self._goal: list[float] | None = None
         self._alpha = 0.0
@@ -205,8 +200,7 @@ class Dancer(MatcherAlgorithm):
 
     @property
     def wants_training(self) -> bool:
-        cfg = self.config
-        return bool(cfg.confidence or cfg.top_k > 1 or cfg.poor_from > 0 or cfg.look_clip > 0)
+        return bool(self.config.confidence or self.config.top_k > 1 or self.config.poor_from > 0)
 
     @property
     def alt_groups(self) -> tuple[str, ...]:
@@ -218,13 +212,12 @@ class Dancer(MatcherAlgorithm):
     def set_training(self, training: TrainingData | None) -> None:
         super().set_training(training)
         cfg = self.config
-        self._typical = self._scale = self._look_limit = None
+        self._typical = self._scale = None
         if training is None or training.rel is None or training.index.n == 0:
             return
-        if cfg.confidence or cfg.top_k > 1 or cfg.look_clip > 0:
+        if cfg.confidence or cfg.top_k > 1:
             self._typical = typical_relation(training.rel)
-        self._look_limit = look_quantile(training.rel, cfg.look_clip) if cfg.look_clip > 0 else None
-        if cfg.confidence or cfg.poor_from > 0 or cfg.look_clip > 0:
+        if cfg.confidence or cfg.poor_from > 0:
             # a neighbourhood of two windows: frames that close share the situation, not just overlap
             own = self_match_costs(training, 2 * training.window)
             if own.size:
@@ -266,11 +259,8 @@ class Dancer(MatcherAlgorithm):
         if cfg.top_k > 1:
             goal = self._top_k_goal(i, np.asarray(costs), inv_weights)
         self._alpha = 0.0
-        cost = costs.at(i) if hasattr(costs, "at") else float(np.asarray(costs)[i])
-        if self._look_limit is not None and self._scale is not None and math.isfinite(cost) and \
-                cost > cfg.confidence_from * self._scale:
-            goal = clip_look(goal if goal is not None else rel[i], self._look_limit)
         if cfg.confidence and self._scale is not None:
+            cost = costs.at(i) if hasattr(costs, "at") else float(np.asarray(costs)[i])
             if math.isfinite(cost):
                 r = max(cost, 0.0) / self._scale
                 self._alpha = min(1.0, max(0.0, math.log(max(r, 1e-300) / cfg.confidence_from) /
@@ -315,7 +305,7 @@ class Dancer(MatcherAlgorithm):
     def status(self) -> dict:
         out = {"algorithm": self.name, "blacklist_entries": len(self.selector._black)}
         cfg = self.config
-        if cfg.confidence or cfg.top_k > 1 or cfg.poor_from > 0 or cfg.look_clip > 0:
+        if cfg.confidence or cfg.top_k > 1 or cfg.poor_from > 0:
             out["poor_match"] = {"training": self._typical is not None or self._scale is not None,
                                  "scale": self._scale, "alpha": round(self._alpha, 4),
                                  "chosen_on_poor_cost": self.poor_ticks}

@@ -163,20 +163,6 @@ def toward_typical(rel: Sequence[float], typical: Relation, alpha: float, parts:
     return _from_polar(d, b, look)
 
 
-def look_quantile(rel: np.ndarray, q: float) -> float:
-    """The ``q`` quantile of |bearing of the leader seen from the follower| over the training frames (rad)."""
-    return float(np.quantile(np.abs(_polar(np.asarray(rel, dtype=np.float64).reshape(-1, 3))[2]), q))
-
-
-def clip_look(rel: Sequence[float], limit: float) -> list[float]:
-    """``rel`` with the follower turned so that it sees the leader at most ``limit`` rad off its heading (same
-    position, same side); unchanged within it."""
-    d, b, look = (float(v) for v in _polar(np.asarray(rel, dtype=np.float64)))
-    if abs(look) <= limit:
-        return [float(v) for v in rel]
-    return _from_polar(d, b, math.copysign(limit, look))
-
-
 def blend_goals(rels: np.ndarray, weights: np.ndarray) -> list[float]:
     """The weighted mean goal of ``rels`` (K×3, the first the chosen one), in distance, bearing and look; a
     goal on the other side of the leader than the first is taken in its mirror image (the style is symmetric,

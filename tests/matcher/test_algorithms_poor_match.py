@@ -9,7 +9,7 @@ import pytest
 from matcher_synth import RATE, follower_style, leader_walk, planar_demo
 from services.matcher import algorithms
 from services.matcher.algorithms import AlgorithmError
-from services.matcher.confidence import (Relation, TrainingData, blend_goals, clip_look, from_engine, look_quantile, planar_rel,
+from services.matcher.confidence import (Relation, TrainingData, blend_goals, from_engine, planar_rel,
                                          self_match_costs, toward_typical, typical_relation, window_costs)
 from services.matcher.engine import MatcherConfig, MatcherEngine
 from services.matcher.search import DataIndex, naive_costs
@@ -219,37 +219,3 @@ def test_bad_poor_match_options_are_named():
         algorithms.create("dancer", {"poor_from": 3.0, "poor_groups": ["elbows"]})
     with pytest.raises(AlgorithmError, match="poor_weight"):
         algorithms.create("dancer", {"poor_weight": 2.0})
-
-
-def test_clip_look_turns_the_follower_toward_the_leader_and_keeps_its_place():
-    rel = [1.0, -1.0, 2.0]  # the follower ahead-right of the leader, turned well away from it
-    d, b, look = polar(rel)
-    out = clip_look(rel, 0.3)
-    d2, b2, look2 = polar(out)
-    assert (d2, b2) == pytest.approx((d, b)) and look2 == pytest.approx(math.copysign(0.3, look))
-    near = [1.0, -1.0, _facing(1.0, -1.0) + 0.1]  # it sees the leader 0.1 rad off: within the limit
-    assert clip_look(near, 0.3) == pytest.approx(near)
-    lead = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
-    fol = np.array([[1.0, 0.0, math.pi], [2.0, 0.0, math.pi + 0.2], [3.0, 0.0, math.pi - 0.4]])
-    assert look_quantile(planar_rel(lead, fol), 1.0) == pytest.approx(0.4)
-
-
-def _facing(x: float, y: float) -> float:
-    """The heading of a follower at (x, y) in the leader's frame that looks straight at the leader."""
-    return math.atan2(-y, -x)
-
-
-def test_look_clip_changes_poor_goals_only_and_only_their_look():
-    engine = trained(400)
-    t, lead, fol = planar_demo(400)
-    assert play(engine, lead[:80], fol[:80], {"look_clip": 0.5}) == play(engine, lead[:80], fol[:80])
-    lead2 = leader_walk(150, seed=9)[:, [1, 0, 2]] * np.array([3.0, 3.0, -1.0])
-    fol2 = follower_style(lead2, back=3.0, left=-2.0, wobble=1.5)
-    clipped = play(engine, lead2, fol2, {"look_clip": 0.5, "confidence_from": 1.5})
-    limit = engine.algorithm._look_limit
-    base = play(engine, lead2, fol2)
-    changed = [(a, b) for a, b in zip(clipped, base) if a["rel"] != b["rel"]]
-    assert changed and all(a["frame"] == b["frame"] and a["delta"] == b["delta"] for a, b in zip(clipped, base))
-    for a, b in changed:
-        assert polar(a["rel"])[:2] == pytest.approx(polar(b["rel"])[:2])
-        assert abs(polar(a["rel"])[2]) == pytest.approx(limit) and abs(polar(b["rel"])[2]) > limit
