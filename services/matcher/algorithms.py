@@ -30,7 +30,6 @@ from common.config import check_fields, option
 from common.plugins import Registry, UnknownName
 
 from .confidence import PARTS, Relation, TrainingData, blend_goals, self_match_costs, toward_typical, typical_relation
-from .features import GROUPS
 from .search import DataIndex
 from .selection import PatchSelector, SelectionConfig
 
@@ -70,16 +69,6 @@ class MatcherAlgorithm:
         """The training data behind the frame numbers of ``set_data`` (features, planar goals), for algorithms
         that read more than the costs; None: not known. Call it after ``set_data``."""
         self.training = training
-
-    @property
-    def alt_groups(self) -> tuple[str, ...]:
-        """Feature groups of a second cost the engine should compute each tick (``set_alt_costs``); none by
-        default."""
-        return ()
-
-    def set_alt_costs(self, costs: Any) -> None:
-        """This tick's costs over the ``alt_groups`` columns alone (a ``Costs``, valid for this tick), given
-        before ``choose``."""
 
     def reset(self) -> None:
         """A new play session starts (or the live window was lost)."""
@@ -162,12 +151,6 @@ class DancerConfig:
     confidence_parts: str = option("relation", choices=PARTS)  # moved: distance, bearing and look, or one of them
     top_k: int = option(1, ge=1)  # blend the goals of the k best distinct matches (1: the chosen frame's alone)
     top_k_ratio: float = option(1.5, ge=1)  # a match joins the blend at a cost up to this × the best one's
-    # Choosing the frame itself on a second cost when the match is poor (docs/ALGORITHMS.md §4.3; ours, off by
-    # default): where the best cost is above ``poor_from`` × the self-match scale (as ``confidence``'s), the
-    # frame is chosen on the cost of the ``poor_groups`` plus ``poor_weight`` × the other groups' cost.
-    poor_from: float = option(0.0, ge=0)  # 0: off
-    poor_groups: list[str] = option(["follower_motion", "leader_motion"], choices=GROUPS["planar"])
-    poor_weight: float = option(0.0, ge=0, le=1)  # the other groups' share of the poor-match cost
 
 
 @ALGORITHMS.register("dancer")
@@ -188,8 +171,6 @@ class Dancer(MatcherAlgorithm):
         self._scale: float | None = None
         self._goal: list[float] | None = None
         self._alpha = 0.0
-        self._alt_costs: Any = None
-        self.poor_ticks = 0  # ticks whose frame was chosen on the poor-match cost
 
     def set_data(self, index: DataIndex) -> None:
         self.index = index
@@ -200,14 +181,7 @@ class Dancer(MatcherAlgorithm):
 
     @property
     def wants_training(self) -> bool:
-        return bool(self.config.confidence or self.config.top_k > 1 or self.config.poor_from > 0)
-
-    @property
-    def alt_groups(self) -> tuple[str, ...]:
-        return tuple(self.config.poor_groups) if self.config.poor_from > 0 else ()
-
-    def set_alt_costs(self, costs: Any) -> None:
-        self._alt_costs = costs
+        return bool(self.config.confidence or self.config.top_k > 1)
 
     def set_training(self, training: TrainingData | None) -> None:
         super().set_training(training)
@@ -217,7 +191,7 @@ class Dancer(MatcherAlgorithm):
             return
         if cfg.confidence or cfg.top_k > 1:
             self._typical = typical_relation(training.rel)
-        if cfg.confidence or cfg.poor_from > 0:
+        if cfg.confidence:
             # a neighbourhood of two windows: frames that close share the situation, not just overlap
             own = self_match_costs(training, 2 * training.window)
             if own.size:
@@ -226,27 +200,9 @@ class Dancer(MatcherAlgorithm):
     def reset(self) -> None:
         self.selector.reset()
         self._goal = None
-        self._alt_costs = None
-
-    def _poor_costs(self, costs: Any) -> Any:
-        """The costs the frame is chosen on: this tick's, or where even the best is poor (above ``poor_from``
-        × the self-match scale) the poor-match cost ``D_keep + poor_weight·(D - D_keep)``."""
-        cfg, alt = self.config, self._alt_costs
-        self._alt_costs = None  # one tick's
-        if cfg.poor_from <= 0 or alt is None or self._scale is None:
-            return costs
-        _, best = costs.best() if hasattr(costs, "best") else (None, float(np.min(costs)))
-        if not best > cfg.poor_from * self._scale:  # not poor (or nothing finite)
-            return costs
-        self.poor_ticks += 1
-        D, keep = np.asarray(costs), np.asarray(alt)
-        out = np.full(D.shape, np.inf)
-        ok = np.isfinite(D)
-        out[ok] = np.maximum(keep[ok] + cfg.poor_weight * (D[ok] - keep[ok]), 0.0)
-        return out
 
     def choose(self, now: float, costs: np.ndarray, inv_weights: np.ndarray) -> int | None:
-        i = self.selector.choose(now, self._poor_costs(costs), inv_weights)
+        i = self.selector.choose(now, costs, inv_weights)
         self._goal = None
         if i is not None and self._typical is not None:
             self._goal = self._poor_match_goal(i, costs, inv_weights)
@@ -305,10 +261,9 @@ class Dancer(MatcherAlgorithm):
     def status(self) -> dict:
         out = {"algorithm": self.name, "blacklist_entries": len(self.selector._black)}
         cfg = self.config
-        if cfg.confidence or cfg.top_k > 1 or cfg.poor_from > 0:
-            out["poor_match"] = {"training": self._typical is not None or self._scale is not None,
-                                 "scale": self._scale, "alpha": round(self._alpha, 4),
-                                 "chosen_on_poor_cost": self.poor_ticks}
+        if cfg.confidence or cfg.top_k > 1:
+            out["poor_match"] = {"training": self._typical is not None, "scale": self._scale,
+                                 "alpha": round(self._alpha, 4)}
         return out
 
 

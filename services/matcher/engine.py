@@ -83,12 +83,6 @@ class _Recording:
         self.follower_names: list[str] | None = None
 
 
-@dataclass
-class _AltSearch:
-    search: WindowedSearch
-    columns: np.ndarray  # the feature columns it holds
-
-
 class MatcherEngine:
     """Recording, matching and feedback for one robot."""
 
@@ -102,7 +96,6 @@ class MatcherEngine:
                                                   amortised_refresh=cfg.amortised_refresh))
         self.reinforcement = Reinforcement(cfg.reinforcement)
         self.algorithm = algorithms.create(cfg.algorithm, cfg.algorithm_options, cfg.seed)
-        self._alt: _AltSearch | None = None
         self._datasets: list[Dataset] = []
         self._features: dict[str, np.ndarray] = {}
         self.leader_names: list[str] | None = None
@@ -189,7 +182,6 @@ class MatcherEngine:
             self.leader_names = self.follower_names = None
         _, groups = feature_names(cfg.features, self.leader_names or (), self.follower_names or ())
         raws = [self._raw_features(d) for d in dss]
-        self._groups = groups
         self.normaliser = Normaliser.fit(raws, groups, cfg.group_weights)
         F = len(groups)
         X = np.concatenate([self.normaliser.apply(r) for r in raws], axis=0) if raws else np.zeros((0, F))
@@ -212,7 +204,6 @@ class MatcherEngine:
             live = np.zeros((0, X.shape[1]))
             self._raw_live = deque(maxlen=self.W)
         self.search.set_data(X, self.index, live=live)
-        self._X = X
         self.reinforcement.set_data(self.index, {d.name: d.weights for d in dss if d.weights is not None})
         self._hand_data(self.algorithm)
         self._prev = None
@@ -328,8 +319,6 @@ class MatcherEngine:
         self._last_target: dict | None = None
         self._last_cost = math.nan
         self.search.reset_live()
-        if self._alt is not None:
-            self._alt.search.reset_live()
         self.algorithm.reset()
         self._extractor = FeatureExtractor(self.config.feature_config(), self.leader_names, self.follower_names)
 
@@ -356,10 +345,7 @@ class MatcherEngine:
         self._raw_live.append(raw)
         if self.index.n == 0:
             return None
-        q = self.normaliser.apply(raw)
-        costs = self.search.step(q, now)
-        if self._alt is not None:
-            self.algorithm.set_alt_costs(self._alt.search.step(q[self._alt.columns], now))
+        costs = self.search.step(self.normaliser.apply(raw), now)
         i = self.algorithm.choose(now, costs, self.reinforcement.inv_weights)
         if i is None:
             return None
@@ -475,24 +461,6 @@ class MatcherEngine:
             from .confidence import from_engine
 
             algorithm.set_training(from_engine(self))
-        self._alt = self._alt_search(algorithm)
-
-    def _alt_search(self, algorithm: algorithms.MatcherAlgorithm) -> "_AltSearch | None":
-        """A second windowed search over the columns of the groups ``algorithm.alt_groups`` (the same normalised
-        features, the same live window), for an algorithm that chooses on a second cost; None when it wants
-        none, or when the main search is the pruned one (the second cost needs the whole cost vector, which
-        the pruned search does not compute)."""
-        want = algorithm.alt_groups
-        if not want or self.search.method != "incremental":
-            return None
-        columns = np.array([k for k, g in enumerate(self._groups) if g in want], dtype=np.int64)
-        if columns.size == 0:
-            return None
-        search = WindowedSearch(SearchConfig(window=self.W, recompute_s=self.config.recompute_s,
-                                             amortised_refresh=self.config.amortised_refresh))
-        live = self.search.live_window()
-        search.set_data(self._X[:, columns], self.index, live=live[:, columns])
-        return _AltSearch(search, columns)
 
     def swap(self, name: str, options: Mapping[str, Any] | None = None) -> None:
         """Change algorithm between two ticks; datasets, live window, costs and weights are kept."""

@@ -12,7 +12,7 @@ from services.matcher.algorithms import AlgorithmError
 from services.matcher.confidence import (Relation, TrainingData, blend_goals, from_engine, planar_rel,
                                          self_match_costs, toward_typical, typical_relation, window_costs)
 from services.matcher.engine import MatcherConfig, MatcherEngine
-from services.matcher.search import DataIndex, naive_costs
+from services.matcher.search import DataIndex
 
 
 def trained(n: int = 800, seed: int = 0, **options) -> MatcherEngine:
@@ -170,52 +170,3 @@ def test_bad_options_are_named():
         algorithms.create("dancer", {"confidence_from": 5.0, "confidence_full": 4.0})
     with pytest.raises(AlgorithmError, match="confidence_quantile"):
         algorithms.create("dancer", {"confidence_quantile": 1.5})
-
-
-def test_the_second_cost_is_the_exact_windowed_cost_of_its_groups():
-    engine = trained(400)
-    lead = leader_walk(160, seed=5)
-    fol = follower_style(lead, back=-2.0, left=-1.5)
-    engine.swap("dancer", {"poor_from": 3.0})
-    assert engine._alt is not None and engine._alt.columns.tolist() == [0, 1, 2, 3]  # the two motion groups
-    engine.start_play(0.0)
-    for k in range(lead.shape[0]):  # past the amortised refresh (recompute_s 5 s = 200 ticks) is not needed:
-        engine.play_tick(1000.0 + k / RATE, tuple(lead[k]), tuple(fol[k]))  # the recurrence alone is exact
-        if k in (5, 39, 40, 159):
-            cols = engine._alt.columns
-            want = naive_costs(engine._X[:, cols], engine.index, engine.search.live_window()[:, cols], engine.W)
-            got = engine._alt.search.costs()
-            assert np.array_equal(np.isinf(got), np.isinf(want))
-            ok = np.isfinite(want)
-            assert np.allclose(got[ok], want[ok], rtol=1e-9, atol=1e-9)
-    engine.swap("dancer")
-    assert engine._alt is None  # off: no second search
-
-
-def test_a_poor_match_chooses_on_the_second_cost_and_a_good_one_does_not():
-    engine = trained(400)
-    # replaying the demonstration: every match is good, nothing changes
-    t, lead, fol = planar_demo(400)
-    plain = play(engine, lead[:120], fol[:120])
-    same = play(engine, lead[:120], fol[:120], {"poor_from": 3.0})
-    assert same == plain and engine.algorithm.status()["poor_match"]["chosen_on_poor_cost"] == 0
-    # a situation never shown, every tick poor (poor_from tiny): with the other groups weighed 0 the frames are
-    # those of a matcher whose position and look groups weigh 0
-    lead2 = leader_walk(150, seed=9)
-    fol2 = follower_style(lead2, back=-2.0, left=-1.5)
-    poor = play(engine, lead2, fol2, {"poor_from": 1e-9, "poor_weight": 0.0})
-    assert engine.algorithm.status()["poor_match"]["chosen_on_poor_cost"] >= 140
-    motion_only = trained(400, group_weights={"relative_position": 0.0, "look": 0.0})
-    want = play(motion_only, lead2, fol2)
-    frames = lambda ts: [(x["frame"], x.get("mirrored", False)) for x in ts if x is not None]
-    same_frames = sum(a == b for a, b in zip(frames(poor), frames(want)))
-    assert same_frames >= 0.95 * len(frames(want)) and frames(poor) != frames(play(engine, lead2, fol2))
-    # weight 1: the second cost is the first
-    assert play(engine, lead2, fol2, {"poor_from": 1e-9, "poor_weight": 1.0}) == play(engine, lead2, fol2)
-
-
-def test_bad_poor_match_options_are_named():
-    with pytest.raises(AlgorithmError, match="poor_groups"):
-        algorithms.create("dancer", {"poor_from": 3.0, "poor_groups": ["elbows"]})
-    with pytest.raises(AlgorithmError, match="poor_weight"):
-        algorithms.create("dancer", {"poor_weight": 2.0})
