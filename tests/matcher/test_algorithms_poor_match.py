@@ -170,3 +170,20 @@ def test_bad_options_are_named():
         algorithms.create("dancer", {"confidence_from": 5.0, "confidence_full": 4.0})
     with pytest.raises(AlgorithmError, match="confidence_quantile"):
         algorithms.create("dancer", {"confidence_quantile": 1.5})
+
+
+def test_window_costs_in_chunks_are_the_costs_of_each_query(monkeypatch):
+    from services.matcher import confidence
+
+    index = DataIndex(["a", "b"], [150, 120])
+    X = np.random.default_rng(3).normal(size=(270, 4))
+    queries = np.array([39, 60, 149, 189, 269])
+    whole = window_costs(X, index, 40, queries)
+    monkeypatch.setattr(confidence, "_CHUNK_VALUES", 2 * 40 * 270)  # two queries a chunk: three chunks
+    chunked = window_costs(X, index, 40, queries)
+    assert np.array_equal(np.isinf(chunked), np.isinf(whole))
+    ok = np.isfinite(whole)
+    assert ok.sum() == 5 * (270 - 2 * 39) and np.allclose(chunked[ok], whole[ok], rtol=1e-12, atol=1e-9)
+    j = 100
+    brute = sum(np.sum((X[60 - w] - X[j - w]) ** 2) for w in range(40))
+    assert chunked[1, j] == pytest.approx(brute, rel=1e-9)
