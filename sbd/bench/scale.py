@@ -6,8 +6,9 @@ A pair K is a simulated walker ``personK`` (40 Hz), a matcher ``robotK`` with ``
 synthetic demonstrations pre-written into its own data directory, kinematics ``robotK`` and a simulated Create
 ``robotK`` — with ``--pack none`` (the default deployment) every one an ``sbd run … --mode client --connect
 <router>`` process; with ``--pack pair`` the pair's four services are one ``sbd pack`` process (``pairK``: one
-Zenoh session, the pair's own messages delivered in the process; docs/WIRE.md §6.7), its services on a thread
-each (``--loop own``) or all on one (``--loop shared``). The bench publishes
+Zenoh session, the pair's own messages delivered in the process; docs/WIRE.md §6.7), its services all on one
+thread (``--loop shared``, the default: the density deployment) or on a thread each (``--loop own``). The
+bench publishes
 ``mode play`` and, once every pair commands its robot, measures for ``--seconds``:
 
 - per pair, from the matcher's status (differences over the run): loop ticks, missed ticks (``loop.missed``:
@@ -79,7 +80,7 @@ def pair_status(bus: Bus, k: int) -> dict:
 
 
 def run_pairs(n: int, seconds: float, cache: TrainingCache, session: str | None = None, progress=print,
-              pack: str = "none", loop: str = "own") -> dict:
+              pack: str = "none", loop: str = "shared") -> dict:
     """One fresh graph of ``n`` pairs (``pack``: one of ``PACKS``), measured for ``seconds``; returns the
     figures (see the module doc)."""
     session = session or f"bench-scale-{os.getpid()}-{n}"
@@ -169,7 +170,7 @@ def _round(v: float) -> float:
 
 
 def find_max(first: int, max_pairs: int, seconds: float, cache: TrainingCache, budget_s: float,
-             progress=print, pack: str = "none", loop: str = "own") -> dict:
+             progress=print, pack: str = "none", loop: str = "shared") -> dict:
     """The largest N ≤ ``max_pairs`` that holds the goal: ``first``, then doubling while it holds, then
     bisection between the largest that held and the smallest that failed; stops when the next trial would
     likely overrun ``budget_s`` (a trial's cost is estimated from the last one's start-up time per pair)."""
@@ -255,9 +256,9 @@ def main(argv: list[str]) -> int:
                         help="minutes of training data per matcher (default 10)")
     parser.add_argument("--pack", choices=PACKS, default="none",
                         help="none: one process per service (default); pair: one sbd pack process per pair")
-    parser.add_argument("--loop", choices=("own", "shared"), default="own",
-                        help="with --pack pair: the pack's --loop (own: a thread per service, the default; "
-                             "shared: one thread for the pair)")
+    parser.add_argument("--loop", choices=("own", "shared"), default="shared",
+                        help="with --pack pair: the pack's --loop (shared: one thread for the pair, the default; "
+                             "own: a thread per service)")
     parser.add_argument("--find-max", action="store_true", help="search the largest number of pairs that holds")
     parser.add_argument("--max-pairs", type=int, default=16, help="--find-max: the most pairs tried (default 16)")
     parser.add_argument("--budget", type=float, default=900.0,

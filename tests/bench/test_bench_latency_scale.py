@@ -84,7 +84,7 @@ def test_scale_reports_every_pair_and_every_service_kind(pack, loop):
 def test_find_max_bisects_to_the_largest_n_that_holds(monkeypatch, tmp_path):
     tried = []
 
-    def fake_run(n, seconds, cache, session=None, progress=print, pack="none", loop="own"):
+    def fake_run(n, seconds, cache, session=None, progress=print, pack="none", loop="shared"):
         assert (pack, loop) == ("pair", "shared")  # each trial packs as the search was asked
         tried.append(n)
         return {"pairs": n, "pass": n <= 6, "worst": {"missed_pct": 0.0, "latency_p99_ms": 1.0}, "machine": {}}
