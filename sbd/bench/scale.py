@@ -41,6 +41,7 @@ from pathlib import Path
 
 from common.bus import Bus, BusConfig
 from sbd import graph as specs
+from sbd.pack import LOOPS
 from sbd.bench.latency import (LatencyTap, ModeOwner, bench_graph, hold, machine_line, measure_window, stats,
                                write_training)
 from sbd.procs import GraphError
@@ -206,7 +207,8 @@ def find_max(first: int, max_pairs: int, seconds: float, cache: TrainingCache, b
         else:
             bad = n
             n = (good + bad) // 2
-    return {"largest_n": good, "pack": pack, "loop": loop, "max_pairs": max_pairs, "complete": complete, "seconds_per_trial": seconds,
+    return {"largest_n": good, "pack": pack, "loop": loop, "max_pairs": max_pairs, "complete": complete,
+            "seconds_per_trial": seconds,
             "elapsed_s": round(time.monotonic() - start, 1),
             "trials": [{"pairs": k, "pass": v["pass"], **({"worst": v["worst"], "machine": v["machine"]}
                                                           if "worst" in v else {"error": v.get("error")})}
@@ -218,7 +220,8 @@ def report(result: dict) -> str:
     n = result["pairs"]
     packing = "one process per service"
     if result.get("pack") == "pair":
-        packing = "one process per pair, " + ("one thread" if result.get("loop") == "shared" else "a thread per service")
+        threads = "one thread" if result.get("loop") == "shared" else "a thread per service"
+        packing = f"one process per pair, {threads}"
     lines = [f"{n} robot pairs (walker, matcher with {result['training_frames_per_pair']} training frames, "
              f"kinematics, sim-create; {packing}) on one router, {result['seconds']:g} s",
              f"  {'pair':<8}{'ticks':>7}{'missed':>8}{'stale':>7}{'missed %':>10}{'tick p50':>10}{'tick p99':>10}"
@@ -256,7 +259,7 @@ def main(argv: list[str]) -> int:
                         help="minutes of training data per matcher (default 10)")
     parser.add_argument("--pack", choices=PACKS, default="none",
                         help="none: one process per service (default); pair: one sbd pack process per pair")
-    parser.add_argument("--loop", choices=("own", "shared"), default="shared",
+    parser.add_argument("--loop", choices=LOOPS, default="shared",
                         help="with --pack pair: the pack's --loop (shared: one thread for the pair, the default; "
                              "own: a thread per service)")
     parser.add_argument("--find-max", action="store_true", help="search the largest number of pairs that holds")
@@ -274,7 +277,8 @@ def main(argv: list[str]) -> int:
     try:
         cache = TrainingCache(args.minutes_training, root)
         if args.find_max:
-            result = find_max(args.pairs, args.max_pairs, args.seconds, cache, args.budget, progress, args.pack, args.loop)
+            result = find_max(args.pairs, args.max_pairs, args.seconds, cache, args.budget, progress, args.pack,
+                              args.loop)
         else:
             result = run_pairs(args.pairs, args.seconds, cache, progress=progress, pack=args.pack, loop=args.loop)
     except GraphError:

@@ -18,9 +18,9 @@ class Source(Service):
     """Publishes a pose on each of its 40 Hz ticks."""
 
     name = "source"
-    rate_hz = 40.0
 
-    def __init__(self) -> None:
+    def __init__(self, rate_hz: float = 40.0) -> None:
+        self.rate_hz = rate_hz
         super().__init__(parse(CommonOptions, []))
         self.threads: set[int] = set()
 
@@ -161,9 +161,7 @@ class SlowSetup(Sink):
 
 
 def test_a_slow_set_up_of_one_is_no_backlog_of_missed_ticks_for_another(buses):
-    source = Source()
-    source.rate_hz = 5.0  # a 200 ms period: a tick missed here would need a 200 ms stall of the machine
-    source.loop = type(source.loop)(source.rate_hz)
+    source = Source(rate_hz=5.0)  # a 200 ms period: a tick missed here would need a 200 ms stall of the machine
     group = Together(source, SlowSetup())
     try:
         wait_for(lambda: source.loop.ticks >= 3, 5, "three ticks after the set-up")
