@@ -166,32 +166,105 @@ def open_session(cfg: BusConfig, wait_s: float = 30.0) -> zenoh.Session:
             delay = min(delay * 2, 1.0)
 
 
+class LocalRoutes:
+    """The subscriptions of one session whose messages a loop of this process takes (``Bus.handoff``: the
+    services of ``sbd pack --loop shared``), and the session's publishers: a put hands its bytes to the matching
+    ones itself. Zenoh would do the same for a subscriber of the same session, at ~20–100 µs a message here
+    (its sample, its callback, and validating again what this process validated when it packed); those
+    subscriptions hear only remote puts (``Locality.REMOTE``), and the routes bring them the local ones."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._subs: list[tuple[zenoh.KeyExpr, Callable[[str, bytes], None]]] = []
+        self._pubs: list[Publisher] = []
+
+    def add_subscriber(self, key: str, deliver: Callable[[str, bytes], None]) -> "_LocalRoute":
+        with self._lock:
+            self._subs.append((zenoh.KeyExpr(key), deliver))
+            self._refresh()
+        return _LocalRoute(self, deliver)
+
+    def add_publisher(self, pub: "Publisher") -> None:
+        with self._lock:
+            self._pubs.append(pub)
+            self._refresh()
+
+    def remove(self, entity: object) -> None:
+        with self._lock:
+            self._subs = [(k, d) for k, d in self._subs if d is not entity]
+            self._pubs = [p for p in self._pubs if p is not entity]
+            self._refresh()
+
+    def _refresh(self) -> None:
+        for pub in self._pubs:  # a new tuple each time: a put reads either the old one or the new one, whole
+            ke = zenoh.KeyExpr(pub.key)
+            pub.local = tuple(d for k, d in self._subs if k.intersects(ke))
+
+
+class _LocalRoute:
+    """A subscription's entry in ``LocalRoutes``, undeclared with the subscription."""
+
+    def __init__(self, routes: LocalRoutes, deliver: Callable[[str, bytes], None]) -> None:
+        self._routes, self._deliver = routes, deliver
+
+    def undeclare(self) -> None:
+        self._routes.remove(self._deliver)
+
+
 class Publisher:
     """Publishes validated MessagePack maps on one key with its channel's QoS."""
 
     put: Callable[[dict], None]  # validate, pack and publish one map (``MessageError`` naming a bad field)
 
-    def __init__(self, session: zenoh.Session, channel: str, key: str) -> None:
+    def __init__(self, session: zenoh.Session, channel: str, key: str, routes: LocalRoutes | None = None,
+                 routed: bool = False) -> None:
+        """``routed``: this session's subscribers are all handed off (``LocalRoutes``), so Zenoh carries a put
+        only to other sessions, and only while one of them subscribes (an unheard put still costs ~20–50 µs)."""
         self.channel = channel
         self.key = key
         self.rate = RateMeter()
-        self._pub = session.declare_publisher(key, encoding=ENCODING, **QOS.get(channel, {}))
+        self.local: tuple[Callable[[str, bytes], None], ...] = ()  # this session's loop subscribers (LocalRoutes)
+        self.remote = True  # whether Zenoh is given the put (routed: whether another session subscribes)
+        self._routes = routes
+        qos = QOS.get(channel, {})
+        self._listener = None
+        if routed:
+            self._pub = session.declare_publisher(key, encoding=ENCODING, allowed_destination=zenoh.Locality.REMOTE,
+                                                  **qos)
+            self._listener = self._pub.declare_matching_listener(
+                zenoh.handlers.Callback(self._on_matching, indirect=False))
+            self.remote = bool(self._pub.matching_status.matching)
+        else:
+            self._pub = session.declare_publisher(key, encoding=ENCODING, **qos)
         # put runs per message, often on a Zenoh thread where every lookup counts: a closure with everything
         # bound once, set on the instance (no method lookup, no attribute loads), validate-and-pack in one frame
         zput, encode, mark = self._pub.put, messages.encoder(channel), self.rate.mark
-        self._encode = encode  # the channel's validate-and-pack, for raw puts of a checked payload
+        pub = self
 
         def put(msg: dict) -> None:
-            zput(encode(msg))
+            data = encode(msg)
+            if pub.remote:
+                zput(data)
+            for deliver in pub.local:
+                deliver(key, data)
             mark()
         self.put = put
+        if routes is not None:
+            routes.add_publisher(self)
+
+    def _on_matching(self, status: Any) -> None:
+        self.remote = bool(status.matching)
 
     @property
     def matched(self) -> bool:
         """Whether anyone subscribes now (wait on this in tests instead of sleeping)."""
-        return bool(self._pub.matching_status.matching)
+        return bool(self.local) or bool(self._pub.matching_status.matching)
 
     def undeclare(self) -> None:
+        if self._routes is not None:
+            self._routes.remove(self)
+        if self._listener is not None:
+            self._listener.undeclare()
         self._pub.undeclare()
 
 
@@ -221,10 +294,11 @@ class Bus:
     """One Zenoh session, the keys of one sbd session, and the bookkeeping every service reports."""
 
     def __init__(self, config: BusConfig) -> None:
-        self._start(config, open_session(config), owner=True)
+        self._start(config, open_session(config), owner=True, routes=LocalRoutes())
 
-    def _start(self, config: BusConfig, session: zenoh.Session, owner: bool) -> None:
+    def _start(self, config: BusConfig, session: zenoh.Session, owner: bool, routes: LocalRoutes) -> None:
         self.config = config
+        self.routes = routes  # shared by the views of one session
         self.keys = Keys(config.session)
         self.session = session
         self._owner = owner  # closing the bus closes the session
@@ -244,12 +318,13 @@ class Bus:
         process that runs several (``sbd pack``) has one, so its status counts its own messages and its way out
         undeclares only what it declared. Closing a view undeclares its entities and leaves the session open."""
         view = object.__new__(Bus)
-        view._start(self.config, self.session, owner=False)
+        view._start(self.config, self.session, owner=False, routes=self.routes)
         return view
 
     # -- publish -----------------------------------------------------------------------------------------
     def publisher(self, channel: str, *ids: str) -> Publisher:
-        pub = Publisher(self.session, channel, self.keys.channel_key(channel, *ids))
+        pub = Publisher(self.session, channel, self.keys.channel_key(channel, *ids), self.routes,
+                        routed=self.handoff is not None)
         self._entities.append(pub)
         return pub
 
@@ -281,11 +356,22 @@ class Bus:
             except Exception as exc:
                 error(f"handler for {sample_key}", exc)
 
+        if handoff is None:
+            sub = self.session.declare_subscriber(key, on_sample)
+            self._entities.append(sub)
+            return sub
         # Handed off, a message is only queued: that is short enough for Zenoh's own thread (indirect=False,
-        # docs/ZENOH.md §3), and then a put of this session runs it in the publisher's thread, waking none.
-        handler = on_sample if handoff is None else zenoh.handlers.Callback(on_sample, indirect=False)
-        sub = self.session.declare_subscriber(key, handler)
+        # docs/ZENOH.md §3). A put of this session comes by LocalRoutes instead, in the publisher's thread: its
+        # bytes were packed from a map this process validated, so they are only unpacked (a copy of their own).
+        unpack = messages.unpack
+
+        def on_local(sample_key: str, data: bytes) -> None:
+            handoff(callback, sample_key, unpack(data))
+
+        sub = self.session.declare_subscriber(key, zenoh.handlers.Callback(on_sample, indirect=False),
+                                              allowed_origin=zenoh.Locality.REMOTE)
         self._entities.append(sub)
+        self._entities.append(self.routes.add_subscriber(key, on_local))
         return sub
 
     def latest(self, channel: str, *ids: str) -> Latest:

@@ -178,6 +178,11 @@ _INLINE: dict[Check, str] = {
     unit: "(type({v}) is float and 0.0 <= {v} <= 1.0)",
     string: "type({v}) is str",
     boolean: "type({v}) is bool",
+    # a list of floats of the right length (a target's rel and delta, an effector's position, a quaternion)
+    vec3: "(type({v}) is list and len({v}) == 3 and " + " and ".join(
+        f"type({{v}}[{i}]) is float and -INF < {{v}}[{i}] < INF" for i in range(3)) + ")",
+    vec4: "(type({v}) is list and len({v}) == 4 and " + " and ".join(
+        f"type({{v}}[{i}]) is float and -INF < {{v}}[{i}] < INF" for i in range(4)) + ")",
 }
 
 

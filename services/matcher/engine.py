@@ -29,7 +29,7 @@ from common.geometry import wrap_angle
 from . import algorithms
 from .datasets import MIRROR_SUFFIX, Dataset, DatasetError, DatasetStore, DatasetWriter, LoadReport, StoreConfig, \
     export_dataset, mirrored, parse_export, stamp_name, state_vector
-from .features import FeatureConfig, FeatureExtractor, Normaliser, batch_features, feature_names
+from .features import PLANAR_MIRROR, FeatureConfig, FeatureExtractor, Normaliser, batch_features, feature_names
 from .search import DataIndex, SearchConfig, WindowedSearch
 from .selection import Reinforcement, ReinforcementConfig
 
@@ -175,14 +175,21 @@ class MatcherEngine:
         """(Re)build everything that depends on the datasets or the normalisation."""
         cfg = self.config
         dss = self._searched()
-        self._features = {k: v for k, v in self._features.items() if any(d.name == k for d in dss)}
+        self._features = {k: v for k, v in self._features.items() if any(d.name == k for d in self._datasets)}
         if dss and cfg.features == "joints":
             self.leader_names, self.follower_names = dss[0].leader_names, dss[0].follower_names
         elif cfg.features == "joints":
             self.leader_names = self.follower_names = None
         _, groups = feature_names(cfg.features, self.leader_names or (), self.follower_names or ())
-        raws = [self._raw_features(d) for d in dss]
+        # a mirror image's features are its original's with the signs of PLANAR_MIRROR (the same numbers, and
+        # exactly so: the search then compares each live frame with the originals only, twice)
+        mirror = PLANAR_MIRROR if len(dss) > len(self._datasets) else None
+        raws = [self._raw_features(d) for d in self._datasets]
+        if mirror is not None:
+            raws += [r * mirror for r in raws]
         self.normaliser = Normaliser.fit(raws, groups, cfg.group_weights)
+        if mirror is not None:
+            self.normaliser.mean[mirror < 0] = 0.0  # a feature that changes sign has mean 0 over both halves
         F = len(groups)
         X = np.concatenate([self.normaliser.apply(r) for r in raws], axis=0) if raws else np.zeros((0, F))
         self.index = DataIndex([d.name for d in dss], [len(d) for d in dss])
@@ -203,7 +210,7 @@ class MatcherEngine:
         else:
             live = np.zeros((0, X.shape[1]))
             self._raw_live = deque(maxlen=self.W)
-        self.search.set_data(X, self.index, live=live)
+        self.search.set_data(X, self.index, live=live, mirror=mirror)
         self.reinforcement.set_data(self.index, {d.name: d.weights for d in dss if d.weights is not None})
         self._hand_data(self.algorithm)
         self._prev = None

@@ -47,6 +47,8 @@ PLANAR_GROUPS: tuple[str, ...] = (
     "relative_position", "relative_position", "relative_position", "relative_position",
     "look", "look", "look", "look",
 )
+# each planar feature of a recording's left-right mirror image (datasets.mirrored) is the original's times this
+PLANAR_MIRROR = np.array([1.0, -1.0, 1.0, -1.0, 1.0, -1.0, 1.0, -1.0, -1.0, 1.0, -1.0, 1.0])
 JOINTS_GROUPS: tuple[str, ...] = ("leader", "follower")
 GROUPS = {"planar": tuple(dict.fromkeys(PLANAR_GROUPS)), "joints": JOINTS_GROUPS}
 

@@ -154,6 +154,19 @@ _ABS_SLACK = 1e-12  # and by more than this × L·(max ||x||^2 + max ||q||^2): t
 _NO_SCALE = np.zeros(0)  # best_frame's "no scale"
 
 
+def _check_mirror(X: np.ndarray, index: DataIndex, mirror: np.ndarray) -> None:
+    """``X``'s second half is its first half seen in ``mirror`` (F signs), dataset for dataset."""
+    signs = np.asarray(mirror, dtype=np.float64)
+    if signs.shape != (X.shape[1],) or not np.isin(signs, (-1.0, 1.0)).all():
+        raise SearchError(f"mirror: expected {X.shape[1]} signs of ±1, got {mirror!r}")
+    k = len(index.names) // 2
+    if len(index.names) % 2 or not np.array_equal(index.lengths[:k], index.lengths[k:]):
+        raise SearchError("mirror: the datasets are not an original half and its mirror image")
+    h = index.n // 2
+    if not np.array_equal(X[h:], X[:h] * signs):
+        raise SearchError("mirror: the second half of the frames is not the first seen in the mirror")
+
+
 def _ranges(exclude: Sequence[tuple[int, int]]) -> tuple[np.ndarray, np.ndarray]:
     """Excluded ``[lo, hi)`` ranges, sorted and merged, behind a sentinel: (los, his)."""
     los, his = [-1], [-1]
@@ -413,7 +426,7 @@ class WindowedSearch:
         self.reset_live()
 
     # -- data -------------------------------------------------------------------------------------------------
-    def _set_arrays(self, X: np.ndarray, index: DataIndex) -> None:
+    def _set_arrays(self, X: np.ndarray, index: DataIndex, mirror: np.ndarray | None = None) -> None:
         self.index = index
         n, f = X.shape
         self.n_features = f
@@ -431,8 +444,15 @@ class WindowedSearch:
             self._lb = np.zeros(self._pruned.nb)
             X = X[:0]                                         # the incremental arrays stay empty
             n = 0
+            mirror = None
+        # The data's second half may be the first seen in a mirror (``set_data``): then A holds the first half
+        # only and each live frame is compared with it twice, as itself and as its image. ||q - Sx|| =
+        # ||Sq - x||, so the costs are the same; the product reads half the memory, where the tick's time goes.
+        self._signs = [np.ones(f)] if mirror is None else [np.ones(f), np.asarray(mirror, dtype=np.float64)]
+        copies = len(self._signs)
+        X = X[:n // copies]
         # A = [-2 x, 1, ||x||^2]^T, so that [q, ||q||^2, 1] @ A = ||q - x_i||^2 for all i
-        A = np.empty((f + 2, n))
+        A = np.empty((f + 2, X.shape[0]))
         A[:f] = -2.0 * X.T
         A[f] = 1.0
         A[f + 1] = np.einsum("ij,ij->i", X, X)
@@ -442,13 +462,15 @@ class WindowedSearch:
         self._S = np.zeros(n)
         self._Sn = np.zeros(n)
         self._tmp = np.zeros(n)
-        self._R = np.zeros((2, n))
-        self._Q = np.zeros((2, f + 2))
+        # rows of the product: the new live frame (as itself, then as its image), then the frame that left the
+        # window; in C order each group of rows is one N-vector (the halves side by side)
+        self._R = np.zeros((2 * copies, A.shape[1]))
+        self._Q = np.zeros((2 * copies, f + 2))
         self._Q[:, f + 1] = 1.0
         # column blocks small enough that OpenBLAS runs each product on the calling thread: its worker threads
         # cost little on an idle machine but add millisecond wake-up outliers on a busy one
-        block = max(1024, _BLAS_SINGLE_THREAD_MNK // (2 * (f + 2)))
-        self._blocks = [slice(a, min(a + block, n)) for a in range(0, n, block)]
+        block = max(1024, _BLAS_SINGLE_THREAD_MNK // (2 * copies * (f + 2)))
+        self._blocks = [slice(a, min(a + block, A.shape[1])) for a in range(0, A.shape[1], block)]
         hidx = index.heads(self.W)                 # frames less than W after their dataset's start
         self._hidx = hidx
         self._hpos = index.pos[hidx]
@@ -459,14 +481,18 @@ class WindowedSearch:
         self._scratch = np.empty(n)                # selection's effective costs (VectorCosts.best)
 
     def set_data(self, X: np.ndarray, index: DataIndex, now: float | None = None,
-                 live: np.ndarray | None = None) -> None:
+                 live: np.ndarray | None = None, mirror: np.ndarray | None = None) -> None:
         """New training frames (normalised, N×F) and their dataset index; ``D`` is recomputed exactly from
         ``live`` (L×F, oldest first: pass it renormalised when the normalisation changed) or, by default, from
-        the current live window when the feature count is unchanged."""
+        the current live window when the feature count is unchanged. ``mirror``: F signs (±1) when the second
+        half of the datasets is the first half's mirror image, frame for frame ``X[N/2 + i] = mirror · X[i]``
+        exactly (``SearchError`` otherwise); the incremental search then reads only the first half."""
         X = _check_frames(X, index)
+        if mirror is not None:
+            _check_mirror(X, index, mirror)
         if live is None:
             live = self.live_window()
-        self._set_arrays(np.ascontiguousarray(X), index)
+        self._set_arrays(np.ascontiguousarray(X), index, mirror)
         if self._pruned is not None and index.n:
             # one tick of every compiled loop now, not in the first tick of play: on a new machine that
             # compiles them (seconds, then cached on disk), later it loads them
@@ -573,24 +599,21 @@ class WindowedSearch:
         n = self.index.n
         if n == 0:
             return self._view()
-        f = self.n_features
-        Q = self._Q
-        Q[0, :f] = q
-        Q[0, f] = q @ q
+        c = len(self._signs)
+        self._set_rows(0, q)
         if old is None:
-            self._product(Q[:1], self._R[:1])
+            self._product(self._Q[:c], self._R[:c])
         else:
-            Q[1, :f] = old
-            Q[1, f] = old @ old
-            self._product(Q, self._R)
-        e_new = self._R[0]
+            self._set_rows(c, old)
+            self._product(self._Q, self._R)
+        e_new = self._R[:c].reshape(n)
         D, Dn = self._D, self._Dn
         if old is None:   # the window grows: add the new term
             np.add(D[:-1], e_new[1:], out=Dn[1:])
         else:             # add the new term, subtract the one that left the window
             W = self.W
             tmp = self._tmp
-            np.subtract(e_new[W:], self._R[1, :-W], out=tmp[W:])
+            np.subtract(e_new[W:], self._R[c:].reshape(n)[:-W], out=tmp[W:])
             np.add(D[:-1], tmp[1:], out=Dn[1:])
         # the first W frames of each dataset: truncated sums on the side, +inf where the window crosses the start
         h = self._hidx
@@ -601,6 +624,14 @@ class WindowedSearch:
         self._D, self._Dn = Dn, D
         self._refresh_step(e_new, now)
         return self._view()
+
+    def _set_rows(self, row: int, q: np.ndarray) -> None:
+        """Product rows ``row …`` for the live frame ``q``: ``[s·q, ||q||^2, 1]`` for each of ``_signs``."""
+        f = self.n_features
+        qq = q @ q
+        for k, signs in enumerate(self._signs):
+            self._Q[row + k, :f] = q * signs
+            self._Q[row + k, f] = qq
 
     def _product(self, Q: np.ndarray, out: np.ndarray) -> None:
         """``out = Q @ A``, block by block (see ``_blocks``)."""
@@ -668,15 +699,13 @@ class WindowedSearch:
             self._sum_ring()
             self.refreshes += 1
             return
-        f = self.n_features
         S, Sn = self._S, self._Sn
         S[:] = 0.0
-        Q = self._Q
+        c = len(self._signs)
         for q in live:
-            Q[0, :f] = q
-            Q[0, f] = q @ q
-            self._product(Q[:1], self._R[:1])
-            self._accumulate(S, Sn, self._R[0])
+            self._set_rows(0, q)
+            self._product(self._Q[:c], self._R[:c])
+            self._accumulate(S, Sn, self._R[:c].reshape(self.index.n))
             S, Sn = Sn, S
         self._S, self._Sn = S, Sn
         if self.index.n:

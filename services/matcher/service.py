@@ -220,6 +220,7 @@ class MatcherService(Service):
         if target is None:
             return
         target["t"] = time.time()
+        target["frame"] = float(target["frame"])  # a number on the wire: as a float the encoder has nothing to convert
         target["cause_t"] = self.leader.msg["t"]  # the leader state this answers (for latency, docs/WIRE.md §4.3)
         self.target_pub.put(target)
         self.counts["targets"] += 1
