@@ -223,13 +223,38 @@ class Costs:
         return v.astype(dtype) if dtype is not None else v
 
 
-class VectorCosts(Costs):
-    """Costs held as the whole vector (the incremental search, or a vector given to selection)."""
+class OnesCache:
+    """Whether a scale is all ones, remembered for the last read-only array asked about: the reinforcement's
+    weights are replaced, never changed in place (``selection.Reinforcement._set_inv``), and are all ones until
+    someone approves or disapproves."""
 
-    def __init__(self, costs: np.ndarray, index: DataIndex, scratch: np.ndarray | None = None) -> None:
+    def __init__(self) -> None:
+        self._array: np.ndarray | None = None
+        self._ones = False
+
+    def ones(self, scale: np.ndarray) -> bool:
+        if scale is self._array:
+            return self._ones
+        ones = bool((scale == 1.0).all())
+        if not scale.flags.writeable:
+            self._array, self._ones = scale, ones
+        return ones
+
+
+class VectorCosts(Costs):
+    """Costs held as the whole vector (the incremental search, or a vector given to selection).
+
+    ``buffer``: the vector itself, writable (the search's own): a ``best`` with no scale, or an all-ones one,
+    then bars frames by writing ``+inf`` over them and puts them back, instead of copying the vector first (one
+    pass over the memory instead of three)."""
+
+    def __init__(self, costs: np.ndarray, index: DataIndex, scratch: np.ndarray | None = None,
+                 buffer: np.ndarray | None = None, ones: OnesCache | None = None) -> None:
         self.costs = costs
         self.index = index
         self._scratch = scratch if scratch is not None and scratch.shape == costs.shape else np.empty(costs.shape)
+        self._buffer = buffer
+        self._ones = ones or OnesCache()
 
     def at(self, i: int) -> float:
         return float(self.costs[i])
@@ -238,6 +263,10 @@ class VectorCosts(Costs):
              skip_last: bool = False, limit: float = math.inf) -> tuple[int | None, float]:
         if self.index.n == 0:
             return None, math.inf
+        if scale is not None and self._ones.ones(scale):
+            scale = None
+        if scale is None and self._buffer is not None:
+            return self._best_in_place(exclude, skip_last)
         eff = self._scratch
         if scale is not None:
             np.multiply(self.costs, scale, out=eff)
@@ -249,6 +278,25 @@ class VectorCosts(Costs):
             eff[lo:hi] = np.inf
         i = int(np.argmin(eff))
         v = float(eff[i])
+        return (i, v) if math.isfinite(v) else (None, math.inf)
+
+    def _best_in_place(self, exclude: Sequence[tuple[int, int]], skip_last: bool) -> tuple[int | None, float]:
+        D = self._buffer
+        last = self.index.last_frames if skip_last else None
+        kept_last = D[last] if last is not None else None
+        kept = [(lo, hi, D[lo:hi].copy()) for lo, hi in exclude]
+        try:
+            if last is not None:
+                D[last] = np.inf
+            for lo, hi in exclude:
+                D[lo:hi] = np.inf
+            i = int(np.argmin(D))
+            v = float(D[i])
+        finally:  # back as they were, in reverse: a barred range may hold a dataset's last frame
+            for lo, hi, values in reversed(kept):
+                D[lo:hi] = values
+            if last is not None:
+                D[last] = kept_last
         return (i, v) if math.isfinite(v) else (None, math.inf)
 
     def vector(self) -> np.ndarray:
@@ -479,6 +527,7 @@ class WindowedSearch:
         self._Dh = np.zeros(hidx.shape[0])         # truncated sums at those frames
         self._inf_h = np.full(hidx.shape[0], np.inf)
         self._scratch = np.empty(n)                # selection's effective costs (VectorCosts.best)
+        self._ones = OnesCache()
 
     def set_data(self, X: np.ndarray, index: DataIndex, now: float | None = None,
                  live: np.ndarray | None = None, mirror: np.ndarray | None = None) -> None:
@@ -575,7 +624,7 @@ class WindowedSearch:
         """Slide the live window by one tick with the normalised live frame ``q``; returns this tick's costs
         (valid until the next call): what selection asks of them is all a tick computes in the pruned search."""
         if self._pruned is None:
-            return VectorCosts(self.update(q, now), self.index, self._scratch)
+            return VectorCosts(self.update(q, now), self.index, self._scratch, self._D, self._ones)
         q = self._check_q(q)
         slot = self._head
         self._push_live(q)

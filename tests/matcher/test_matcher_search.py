@@ -6,7 +6,7 @@ from hypothesis import given, settings, strategies as st
 
 from matcher_synth import planar_demo
 from services.matcher.features import Normaliser, PLANAR_GROUPS, batch_features
-from services.matcher.search import DataIndex, SearchConfig, SearchError, WindowedSearch, naive_costs
+from services.matcher.search import DataIndex, SearchConfig, SearchError, VectorCosts, WindowedSearch, naive_costs
 
 
 class Checkpoints:
@@ -357,3 +357,63 @@ def test_sub_block_bounds_never_exceed_a_cost(n, W, B, fine, F, L, seed):
                 costs = costs[np.isfinite(costs)]
                 if costs.size:
                     assert tight * costs.min() <= out[jj] <= costs.min() * (1 + 1e-12) + 1e-12, (k, jj)
+
+
+@settings(max_examples=25, deadline=None)
+@given(lengths=st.lists(st.integers(0, 30), min_size=1, max_size=4), W=st.integers(1, 8), F=st.integers(1, 4),
+       ticks=st.integers(1, 40), seed=st.integers(0, 1000), amortised=st.booleans())
+def test_a_mirrored_half_searched_from_the_first_equals_naive_property(lengths, W, F, ticks, seed, amortised):
+    """With ``mirror`` the search keeps only the first half of the frames and compares each live frame with it
+    twice (as itself and in the mirror): the costs of all the frames, images included, are the naive ones."""
+    rng = np.random.default_rng(seed)
+    signs = rng.choice([-1.0, 1.0], F)
+    index = DataIndex([f"d{k}" for k in range(len(lengths))] + [f"d{k}~m" for k in range(len(lengths))],
+                      lengths + lengths)
+    half = rng.standard_normal((sum(lengths), F))
+    X = np.concatenate([half, half * signs])
+    search = WindowedSearch(SearchConfig(window=W, recompute_s=0.1, amortised_refresh=amortised))
+    search.set_data(X, index, mirror=signs)
+    assert search._A.shape[1] == half.shape[0]  # the images are not stored twice
+    live = []
+    for t in range(ticks):
+        live.append(rng.standard_normal(F))
+        c = search.update(live[-1], t * 0.025)
+        ref = naive_costs(X, index, np.array(live[-W:]))
+        assert np.array_equal(np.isinf(c), np.isinf(ref))
+        fin = np.isfinite(ref)
+        np.testing.assert_allclose(c[fin], ref[fin], rtol=1e-6, atol=1e-9)
+
+
+def test_a_mirror_that_is_not_one_is_refused():
+    rng = np.random.default_rng(3)
+    half = rng.standard_normal((20, 3))
+    signs = np.array([1.0, -1.0, 1.0])
+    search = WindowedSearch(SearchConfig(window=4))
+    two = DataIndex(["a", "a~m"], [20, 20])
+    with pytest.raises(SearchError, match="second half"):
+        search.set_data(np.concatenate([half, half]), two, mirror=signs)
+    with pytest.raises(SearchError, match="original half"):
+        search.set_data(np.concatenate([half, half * signs]), DataIndex(["a", "b", "c"], [10, 10, 20]), mirror=signs)
+    with pytest.raises(SearchError, match="signs"):
+        search.set_data(np.concatenate([half, half * signs]), two, mirror=np.array([1.0, 0.5, 1.0]))
+    search.set_data(np.concatenate([half, half * signs]), two, mirror=signs)  # and the real one is taken
+
+
+@settings(max_examples=60, deadline=None)
+@given(lengths=st.lists(st.integers(1, 20), min_size=1, max_size=4), seed=st.integers(0, 1000),
+       n_exclude=st.integers(0, 3), skip_last=st.booleans(), ties=st.booleans())
+def test_best_in_place_equals_best_on_a_copy_property(lengths, seed, n_exclude, skip_last, ties):
+    """``best`` over the search's own buffer (bars written as +inf, then put back) picks what it picks over a
+    copy, ties to the lowest frame included, and leaves the buffer as it found it; an all-ones scale is no scale."""
+    rng = np.random.default_rng(seed)
+    index = DataIndex([f"d{k}" for k in range(len(lengths))], lengths)
+    costs = rng.integers(0, 3, index.n).astype(float) if ties else rng.random(index.n)
+    costs[rng.random(index.n) < 0.1] = np.inf
+    exclude = [tuple(sorted(rng.integers(0, index.n + 1, 2))) for _ in range(n_exclude)]
+    ones = np.ones(index.n)
+    ones.flags.writeable = False
+    buffer = costs.copy()
+    on_copy = VectorCosts(costs.copy(), index).best(None, exclude, skip_last)
+    assert VectorCosts(buffer, index, buffer=buffer).best(ones, exclude, skip_last) == on_copy
+    assert np.array_equal(buffer, costs)
+    assert VectorCosts(costs.copy(), index).best(ones, exclude, skip_last) == on_copy
