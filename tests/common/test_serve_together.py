@@ -115,6 +115,33 @@ def test_ticks_and_handlers_of_services_together_run_on_one_thread(buses):
     assert all(view._entities == [] for view in group.views)  # each left nothing declared
 
 
+def test_a_message_inside_the_group_comes_once_and_zenoh_carries_it_only_when_heard_outside(buses):
+    """A put reaches the group's own subscriber by the session's local routes, once (Zenoh does not deliver it a
+    second time); Zenoh is given it only while another session subscribes, and is again once that one leaves."""
+    source, sink = Source(), Sink()
+    times: list[float] = []
+    sink.on_pose = lambda key, msg: (times.append(msg["t"]), Sink.on_pose(sink, key, msg))
+    group = Together(source, sink)
+    try:
+        wait_for(lambda: len(times) >= 20, 5, "poses heard in the group")
+        assert len(times) == len(set(times)), "a pose was delivered twice"
+        assert source.pub.local and source.pub.remote is False  # nobody outside: Zenoh is not given the put
+        outside = buses([group.endpoint])
+        wire: list[float] = []
+        sub = outside.subscribe("pose", lambda key, msg: wire.append(msg["t"]), "person1")
+        wait_for(lambda: source.pub.remote, 5, "the source to see the outside subscriber")
+        wait_for(lambda: len(wire) >= 5, 5, "poses on the wire")
+        sub.undeclare()
+        wait_for(lambda: not source.pub.remote, 5, "the source to see it leave")
+        heard = len(times)
+        wait_for(lambda: len(times) >= heard + 10, 5, "poses still heard in the group")
+        assert len(times) == len(set(times)) and set(wire) <= set(times)
+    finally:
+        group.close()
+    assert group.failures == {}
+    assert source.pub.local == ()  # the routes forget a subscription undeclared with its service
+
+
 def test_a_failing_setup_ends_the_group_and_tears_down_those_begun(buses):
     source, sink = Source(), Sink(fail_setup=True)
     group = Together(source, sink)
