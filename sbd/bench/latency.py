@@ -119,13 +119,14 @@ def thread_switches(pid: int) -> tuple[int, int, int] | None:
     return len(tids), voluntary, involuntary
 
 
-def machine_jiffies() -> tuple[int, int]:
-    """(busy, total) jiffies of all cores since boot (/proc/stat)."""
+def machine_jiffies() -> tuple[int, int, int]:
+    """(busy, total, stolen) jiffies of all cores since boot (/proc/stat): stolen is the time the hypervisor
+    ran something else while this machine's cores wanted to run (it counts as busy)."""
     with open("/proc/stat") as f:
         values = [int(v) for v in f.readline().split()[1:]]
     idle = values[3] + (values[4] if len(values) > 4 else 0)  # idle + iowait
     total = sum(values[:8])  # guest time is already in user
-    return total - idle, total
+    return total - idle, total, values[7] if len(values) > 7 else 0
 
 
 def cpu_pressure_us() -> float:
@@ -167,21 +168,25 @@ class CpuMeter:
                            "threads": s1[0] if s1 else nan,
                            "wakeups_per_s": round((s1[1] - s0[1]) / wall, 1) if s0 and s1 else nan,
                            "preempted_per_s": round((s1[2] - s0[2]) / wall, 1) if s0 and s1 else nan}
-        busy, total = m1[0] - self._m0[0], m1[1] - self._m0[1]
+        busy, total, stolen = (m1[k] - self._m0[k] for k in range(3))
         cores = os.cpu_count() or 1
         busy_pct = round(100.0 * cores * busy / total, 1) if total > 0 else float("nan")
+        stolen_pct = round(100.0 * cores * stolen / total, 1) if total > 0 else float("nan")
         stall = round((cpu_pressure_us() - self._psi0) / (wall * 1e4), 1)  # % of the run some task waited
         ours = round(sum(p["cpu_pct"] for p in procs.values() if math.isfinite(p["cpu_pct"])), 1)
         return {"procs": procs, "machine": {
             "cores": cores, "busy_pct": busy_pct, "ours_pct": ours,
-            "others_pct": round(max(0.0, busy_pct - ours), 1) if math.isfinite(busy_pct) else float("nan"),
+            "others_pct": round(max(0.0, busy_pct - ours - stolen_pct), 1) if math.isfinite(busy_pct)
+            else float("nan"),
+            "stolen_pct": stolen_pct,
             "cpu_wait_pct": stall if math.isfinite(stall) else float("nan"),
             "loadavg_1m": [round(self._load0[0], 2), round(os.getloadavg()[0], 2)], "seconds": round(wall, 2)}}
 
 
 def machine_line(m: dict) -> str:
     return (f"machine: {m['cores']} cores, busy {m['busy_pct']:.0f}% of {100 * m['cores']}% over the run "
-            f"(this bench's processes {m['ours_pct']:.0f}%, others {m['others_pct']:.0f}%), some task waiting "
+            f"(this bench's processes {m['ours_pct']:.0f}%, others {m['others_pct']:.0f}%, stolen by the "
+            f"hypervisor {m.get('stolen_pct', float('nan')):.0f}%), some task waiting "
             f"for a CPU {m['cpu_wait_pct']:.0f}% of the time (PSI), load average (1 min) "
             f"{m['loadavg_1m'][0]:.1f} → {m['loadavg_1m'][1]:.1f}")
 

@@ -77,6 +77,7 @@ def test_scale_reports_every_pair_and_every_service_kind(pack, loop):
         assert s["threads"]["mean"] >= 1 and positive(s["wakeups_per_s"]["mean"]), kind  # a 40 Hz loop wakes
     m = result["machine"]
     assert m["cores"] == os.cpu_count() and positive(m["busy_pct"]) and positive(m["ours_pct"])
+    assert 0 <= m["stolen_pct"] <= m["busy_pct"] and m["others_pct"] >= 0
     assert isinstance(result["pass"], bool)
     assert set(result["worst"]) == {"missed_pct", "latency_p99_ms"}
 
