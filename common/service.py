@@ -288,8 +288,14 @@ def serve_together(services: Sequence[Service], buses: Sequence[Bus],
             except Exception as exc:
                 failures[service] = exc
                 return failures
+        # from now (the time the others' set-up took is not a backlog of missed ticks), the loops of one rate
+        # spread over their period: ticks that fell due together would wait for each other on this one thread
+        by_period: dict[float, list[Service]] = {}
         for service in services:
-            service.loop.restart()  # the time the others' set-up took is not a backlog of missed ticks
+            by_period.setdefault(service.loop.period, []).append(service)
+        for period, group in by_period.items():
+            for k, service in enumerate(group):
+                service.loop.restart(k * period / len(group))
         while not any(stop.is_set() for stop in stops):
             work.clear()  # before looking: whatever arrives from now on makes the wait below return at once
             deliver()

@@ -56,9 +56,9 @@ class RateLoop:
         self._next = self.clock.monotonic()
         self._tick_start = 0.0
 
-    def restart(self) -> None:
-        """Start the schedule from now."""
-        self._next = self.clock.monotonic()
+    def restart(self, delay: float = 0.0) -> None:
+        """Start the schedule from now, its first tick ``delay`` seconds from now."""
+        self._next = self.clock.monotonic() + delay
 
     def wait(self, wake: threading.Event | None = None) -> float:
         """Sleep until the next tick, or until ``wake`` is set (then the tick runs now and the schedule

@@ -81,25 +81,32 @@ def pair_status(bus: Bus, k: int) -> dict:
 
 
 def run_pairs(n: int, seconds: float, cache: TrainingCache, session: str | None = None, progress=print,
-              pack: str = "none", loop: str = "shared") -> dict:
-    """One fresh graph of ``n`` pairs (``pack``: one of ``PACKS``), measured for ``seconds``; returns the
-    figures (see the module doc)."""
+              pack: str = "none", loop: str = "shared", per_pack: int = 1) -> dict:
+    """One fresh graph of ``n`` pairs (``pack``: one of ``PACKS``; ``per_pack`` pairs in each pack process),
+    measured for ``seconds``; returns the figures (see the module doc)."""
     session = session or f"bench-scale-{os.getpid()}-{n}"
     started = time.monotonic()
     with bench_graph("sbd-bench-scale-", session) as (tmp, graph, held):
         frames = [cache.copy_to(k, tmp / "data" / f"robot{k}") for k in range(1, n + 1)]
         progress(f"  {n} pairs: {frames[0]} training frames per pair ({cache.minutes:g} min); "
-                 f"starting {(4 if pack == 'none' else 1) * n + 1} processes")
+                 f"starting {4 * n + 1 if pack == 'none' else -(-n // per_pack) + 1} processes")
         graph.start(specs.router())
         bus = Bus(BusConfig(session=session, mode="client", connect=[graph.router]))
         held.append(bus)
         tap = LatencyTap(bus.session)
         held.append(tap)
         tap.tap(bus.keys.channel_key("cmd", "*", wildcards=True), "cause_t", lambda key: key.rsplit("/", 1)[1])
+        group: list = []
         for k in range(1, n + 1):
             person, robot = pair_ids(k)
             pair = specs.robot_pair(robot, person, data_dir=tmp / "data" / robot, seed=k, suffix=str(k))
-            graph.start_all([specs.pack(f"pair{k}", pair, loop)] if pack == "pair" else pair)
+            if pack == "none":
+                graph.start_all(pair)
+                continue
+            group += pair
+            if k % per_pack == 0 or k == n:  # named by its last pair
+                graph.start_all([specs.pack(f"pair{k}", group, loop)])
+                group = []
         mode = ModeOwner(bus, "play")
         robots = [pair_ids(k)[1] for k in range(1, n + 1)]
         graph.wait_for(lambda: all(tap.seen[r] > 0 for r in robots), 60 + 6 * n, "commands from every pair", mode)
@@ -111,7 +118,8 @@ def run_pairs(n: int, seconds: float, cache: TrainingCache, session: str | None 
         after = {k: pair_status(bus, k) for k in range(1, n + 1)}
         graph.check()
     per_pair = [pair_figures(k, before[k], after[k], tap) for k in range(1, n + 1)]
-    return {**summarise(n, seconds, per_pair, load, frames), "pack": pack, "loop": loop}
+    return {**summarise(n, seconds, per_pair, load, frames), "pack": pack, "loop": loop,
+            "pairs_per_pack": per_pack if pack == "pair" else 0}
 
 
 def pair_figures(k: int, before_all: dict, after_all: dict, tap: LatencyTap) -> dict:
@@ -171,7 +179,7 @@ def _round(v: float) -> float:
 
 
 def find_max(first: int, max_pairs: int, seconds: float, cache: TrainingCache, budget_s: float,
-             progress=print, pack: str = "none", loop: str = "shared") -> dict:
+             progress=print, pack: str = "none", loop: str = "shared", per_pack: int = 1) -> dict:
     """The largest N ≤ ``max_pairs`` that holds the goal: ``first``, then doubling while it holds, then
     bisection between the largest that held and the smallest that failed; stops when the next trial would
     likely overrun ``budget_s`` (a trial's cost is estimated from the last one's start-up time per pair)."""
@@ -193,7 +201,7 @@ def find_max(first: int, max_pairs: int, seconds: float, cache: TrainingCache, b
         t0 = time.monotonic()
         progress(f"find-max: trying {n} pairs")
         try:
-            result = run_pairs(n, seconds, cache, progress=progress, pack=pack, loop=loop)
+            result = run_pairs(n, seconds, cache, progress=progress, pack=pack, loop=loop, per_pack=per_pack)
         except GraphError as exc:
             result = {"pairs": n, "pass": False, "error": str(exc)}
         trials[n] = result
@@ -207,7 +215,8 @@ def find_max(first: int, max_pairs: int, seconds: float, cache: TrainingCache, b
         else:
             bad = n
             n = (good + bad) // 2
-    return {"largest_n": good, "pack": pack, "loop": loop, "max_pairs": max_pairs, "complete": complete,
+    return {"largest_n": good, "pack": pack, "loop": loop, "pairs_per_pack": per_pack if pack == "pair" else 0,
+            "max_pairs": max_pairs, "complete": complete,
             "seconds_per_trial": seconds,
             "elapsed_s": round(time.monotonic() - start, 1),
             "trials": [{"pairs": k, "pass": v["pass"], **({"worst": v["worst"], "machine": v["machine"]}
@@ -221,7 +230,8 @@ def report(result: dict) -> str:
     packing = "one process per service"
     if result.get("pack") == "pair":
         threads = "one thread" if result.get("loop") == "shared" else "a thread per service"
-        packing = f"one process per pair, {threads}"
+        per = result.get("pairs_per_pack", 1)
+        packing = f"one process per pair, {threads}" if per == 1 else f"one process per {per} pairs, {threads}"
     lines = [f"{n} robot pairs (walker, matcher with {result['training_frames_per_pair']} training frames, "
              f"kinematics, sim-create; {packing}) on one router, {result['seconds']:g} s",
              f"  {'pair':<8}{'ticks':>7}{'missed':>8}{'stale':>7}{'missed %':>10}{'tick p50':>10}{'tick p99':>10}"
@@ -262,14 +272,19 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--loop", choices=LOOPS, default="shared",
                         help="with --pack pair: the pack's --loop (shared: one thread for the pair, the default; "
                              "own: a thread per service)")
+    parser.add_argument("--pairs-per-pack", type=int, default=1, metavar="K",
+                        help="with --pack pair: K pairs in each pack process (default 1); with --loop shared their "
+                             "walkers' ticks are spread over the period")
     parser.add_argument("--find-max", action="store_true", help="search the largest number of pairs that holds")
     parser.add_argument("--max-pairs", type=int, default=16, help="--find-max: the most pairs tried (default 16)")
     parser.add_argument("--budget", type=float, default=900.0,
                         help="--find-max: seconds the whole search may take (default 900)")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
-    if args.pairs < 1 or args.max_pairs < 1 or not args.seconds > 0 or not args.minutes_training > 0:
-        print("sbd bench scale: --pairs, --max-pairs, --seconds and --minutes-training must be > 0", file=sys.stderr)
+    if args.pairs < 1 or args.max_pairs < 1 or args.pairs_per_pack < 1 or not args.seconds > 0 \
+            or not args.minutes_training > 0:
+        print("sbd bench scale: --pairs, --max-pairs, --pairs-per-pack, --seconds and --minutes-training must be > 0",
+              file=sys.stderr)
         return 2
     progress = (lambda line: print(line, file=sys.stderr, flush=True)) if args.json else \
         (lambda line: print(line, flush=True))
@@ -278,9 +293,10 @@ def main(argv: list[str]) -> int:
         cache = TrainingCache(args.minutes_training, root)
         if args.find_max:
             result = find_max(args.pairs, args.max_pairs, args.seconds, cache, args.budget, progress, args.pack,
-                              args.loop)
+                              args.loop, args.pairs_per_pack)
         else:
-            result = run_pairs(args.pairs, args.seconds, cache, progress=progress, pack=args.pack, loop=args.loop)
+            result = run_pairs(args.pairs, args.seconds, cache, progress=progress, pack=args.pack, loop=args.loop,
+                               per_pack=args.pairs_per_pack)
     except GraphError:
         return 1
     finally:

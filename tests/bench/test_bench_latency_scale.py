@@ -52,12 +52,14 @@ def test_latency_reports_the_graph_beside_the_bare_relay():
     assert all(positive(p["rss_mb"]) for p in result["cpu"].values())
 
 
-@pytest.mark.parametrize("pack, loop", [("none", "own"), ("pair", "shared")])  # a pack with a thread each: test_pack
-def test_scale_reports_every_pair_and_every_service_kind(pack, loop):
+# a pack with a thread each: test_pack; the shared case packs both pairs in one process
+@pytest.mark.parametrize("pack, loop, per_pack", [("none", "own", 1), ("pair", "shared", 2)])
+def test_scale_reports_every_pair_and_every_service_kind(pack, loop, per_pack):
     result = run_json("scale", "--pairs", "2", "--seconds", str(SCALE_S), "--minutes-training", "1", "--pack", pack,
-                      "--loop", loop)
+                      "--loop", loop, "--pairs-per-pack", str(per_pack))
     assert result["pairs"] == 2 and result["training_frames_per_pair"] == 2400
     assert (result["pack"], result["loop"]) == (pack, loop)
+    assert result["pairs_per_pack"] == (per_pack if pack == "pair" else 0)
     assert [p["robot"] for p in result["per_pair"]] == ["robot1", "robot2"]
     for p in result["per_pair"]:
         assert p["ticks"] > SCALE_S * 40 * 0.5
@@ -71,7 +73,7 @@ def test_scale_reports_every_pair_and_every_service_kind(pack, loop):
     kinds = {"walker", "matcher", "kinematics", "device"} if pack == "none" else {"pair"}
     assert set(services) == {"router", "bench"} | kinds
     for kind, s in services.items():
-        assert s["n"] == (2 if kind not in ("router", "bench") else 1)
+        assert s["n"] == (1 if kind in ("router", "bench") else 2 // (per_pack if kind == "pair" else 1))
         assert positive(s["cpu_pct"]["mean"]) and s["cpu_pct"]["max"] < 200, kind
         assert positive(s["rss_mb"]["mean"]), kind
         assert s["threads"]["mean"] >= 1 and positive(s["wakeups_per_s"]["mean"]), kind  # a 40 Hz loop wakes
@@ -85,19 +87,20 @@ def test_scale_reports_every_pair_and_every_service_kind(pack, loop):
 def test_find_max_bisects_to_the_largest_n_that_holds(monkeypatch, tmp_path):
     tried = []
 
-    def fake_run(n, seconds, cache, session=None, progress=print, pack="none", loop="shared"):
-        assert (pack, loop) == ("pair", "shared")  # each trial packs as the search was asked
+    def fake_run(n, seconds, cache, session=None, progress=print, pack="none", loop="shared", per_pack=1):
+        assert (pack, loop, per_pack) == ("pair", "shared", 5)  # each trial packs as the search was asked
         tried.append(n)
         return {"pairs": n, "pass": n <= 6, "worst": {"missed_pct": 0.0, "latency_p99_ms": 1.0}, "machine": {}}
 
     monkeypatch.setattr(bench_scale, "run_pairs", fake_run)
     cache = bench_scale.TrainingCache(1, tmp_path)
     result = bench_scale.find_max(4, 16, 1.0, cache, budget_s=600, progress=lambda line: None, pack="pair",
-                                  loop="shared")
+                                  loop="shared", per_pack=5)
     assert result["largest_n"] == 6 and result["complete"] and result["pack"] == "pair"
+    assert result["pairs_per_pack"] == 5
     assert tried == [4, 8, 6, 7]
     result = bench_scale.find_max(10, 16, 1.0, cache, budget_s=600, progress=lambda line: None, pack="pair",
-                                  loop="shared")
+                                  loop="shared", per_pack=5)
     assert result["largest_n"] == 6
 
 

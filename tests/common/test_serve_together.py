@@ -195,3 +195,19 @@ def test_a_slow_set_up_of_one_is_no_backlog_of_missed_ticks_for_another(buses):
         assert source.loop.missed == 0
     finally:
         group.close()
+
+
+def test_loops_of_one_rate_are_spread_over_their_period():
+    """Three 20 Hz sources in one group tick a third of a period apart (their schedules, not measured times),
+    so that their ticks do not fall due together on the one thread; a loop of another rate keeps its own."""
+    sources = [Source(rate_hz=20.0) for _ in range(3)]
+    sink = Sink()
+    group = Together(*sources, sink)
+    try:
+        wait_for(lambda: all(s.loop.ticks >= 3 for s in sources), 5, "every source ticking")
+        period = sources[0].loop.period
+        phases = sorted((s.loop._next - sources[0].loop._next) % period for s in sources)
+        assert phases == pytest.approx([0.0, period / 3, 2 * period / 3], abs=1e-3)  # restarts µs apart
+    finally:
+        group.close()
+    assert group.failures == {}
