@@ -239,6 +239,7 @@ class Publisher:
         # put runs per message, often on a Zenoh thread where every lookup counts: a closure with everything
         # bound once, set on the instance (no method lookup, no attribute loads), validate-and-pack in one frame
         zput, encode, mark = self._pub.put, messages.encoder(channel), self.rate.mark
+        self._encode = encode  # the channel's validate-and-pack, for raw puts of a checked payload
         pub = self
 
         def put(msg: dict) -> None:

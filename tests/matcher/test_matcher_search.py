@@ -141,6 +141,19 @@ def test_window_of_one_and_errors():
         search.set_data(np.full((10, 3), np.nan), index)
 
 
+def _slide_against_naive(search: WindowedSearch, X: np.ndarray, index: DataIndex, W: int, ticks: int,
+                         rng: np.random.Generator) -> None:
+    """``ticks`` random live frames: after each the search's costs are the naive costs of the same window."""
+    live = []
+    for t in range(ticks):
+        live.append(rng.standard_normal(X.shape[1]))
+        c = search.update(live[-1], t * 0.025)
+        ref = naive_costs(X, index, np.array(live[-W:]))
+        assert np.array_equal(np.isinf(c), np.isinf(ref))
+        fin = np.isfinite(ref)
+        np.testing.assert_allclose(c[fin], ref[fin], rtol=1e-6, atol=1e-9)
+
+
 @settings(max_examples=25, deadline=None)
 @given(lengths=st.lists(st.integers(0, 30), min_size=1, max_size=5), W=st.integers(1, 8),
        F=st.integers(1, 4), ticks=st.integers(1, 40), seed=st.integers(0, 1000))
@@ -150,14 +163,7 @@ def test_incremental_equals_naive_property(lengths, W, F, ticks, seed):
     X = rng.standard_normal((index.n, F))
     search = WindowedSearch(SearchConfig(window=W, recompute_s=0.1))
     search.set_data(X, index)
-    live = []
-    for t in range(ticks):
-        live.append(rng.standard_normal(F))
-        c = search.update(live[-1], t * 0.025)
-        ref = naive_costs(X, index, np.array(live[-W:]))
-        assert np.array_equal(np.isinf(c), np.isinf(ref))
-        fin = np.isfinite(ref)
-        np.testing.assert_allclose(c[fin], ref[fin], rtol=1e-6, atol=1e-9)
+    _slide_against_naive(search, X, index, W, ticks, rng)
 
 
 @pytest.mark.parametrize("W", [1, 7, pytest.param(256, marks=pytest.mark.slow),  # long windows: seconds each
@@ -374,14 +380,7 @@ def test_a_mirrored_half_searched_from_the_first_equals_naive_property(lengths, 
     search = WindowedSearch(SearchConfig(window=W, recompute_s=0.1, amortised_refresh=amortised))
     search.set_data(X, index, mirror=signs)
     assert search._A.shape[1] == half.shape[0]  # the images are not stored twice
-    live = []
-    for t in range(ticks):
-        live.append(rng.standard_normal(F))
-        c = search.update(live[-1], t * 0.025)
-        ref = naive_costs(X, index, np.array(live[-W:]))
-        assert np.array_equal(np.isinf(c), np.isinf(ref))
-        fin = np.isfinite(ref)
-        np.testing.assert_allclose(c[fin], ref[fin], rtol=1e-6, atol=1e-9)
+    _slide_against_naive(search, X, index, W, ticks, rng)
 
 
 def test_a_mirror_that_is_not_one_is_refused():
