@@ -1,5 +1,5 @@
-"""``sbd bench scale --pairs N [--seconds 60] [--minutes-training 10] [--pack none|pair] [--loop own|shared] [--json]
-[--find-max]``:
+"""``sbd bench scale --pairs N [--seconds 60] [--minutes-training 10] [--pack none|pair] [--loop own|shared]
+[--pairs-per-pack K] [--json] [--find-max]``:
 N independent robot pairs in one session on one router, and what each costs.
 
 A pair K is a simulated walker ``personK`` (40 Hz), a matcher ``robotK`` with ``--minutes-training`` of
@@ -7,8 +7,9 @@ synthetic demonstrations pre-written into its own data directory, kinematics ``r
 ``robotK`` — with ``--pack none`` (the default deployment) every one an ``sbd run … --mode client --connect
 <router>`` process; with ``--pack pair`` the pair's four services are one ``sbd pack`` process (``pairK``: one
 Zenoh session, the pair's own messages delivered in the process; docs/WIRE.md §6.7), its services all on one
-thread (``--loop shared``, the default: the density deployment) or on a thread each (``--loop own``). The
-bench publishes
+thread (``--loop shared``, the default: the density deployment) or on a thread each (``--loop own``);
+``--pairs-per-pack K`` puts K pairs in each pack process (one session and, shared, one thread for all of them,
+their walkers' ticks spread over the period: ``common.service.serve_together``). The bench publishes
 ``mode play`` and, once every pair commands its robot, measures for ``--seconds``:
 
 - per pair, from the matcher's status (differences over the run): loop ticks, missed ticks (``loop.missed``:
