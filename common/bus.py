@@ -171,7 +171,9 @@ class LocalRoutes:
     services of ``sbd pack --loop shared``), and the session's publishers: a put hands its bytes to the matching
     ones itself. Zenoh would do the same for a subscriber of the same session, at ~20–100 µs a message here
     (its sample, its callback, and validating again what this process validated when it packed); those
-    subscriptions hear only remote puts (``Locality.REMOTE``), and the routes bring them the local ones."""
+    subscriptions hear only remote puts (``Locality.REMOTE``), and the routes bring them the local ones. The
+    buses of one session are all handed off or none (``serve_together`` sets every view's): a publisher of a
+    handed-off bus sends Zenoh nothing for its own session, so an ordinary subscriber there would miss it."""
 
     def __init__(self) -> None:
         self._lock = threading.Lock()
