@@ -36,6 +36,17 @@ class Dash:
     def status(self):
         return wait_status(self.bus, "dashboard", "dashboard")
 
+    def subscribe(self, channel, callback, *ids):
+        """Subscribe the test bus, and wait until the served dashboard's session knows it: the dashboard
+        declares a publisher at its first press, and a put before the subscription reached it is heard by no one."""
+        self.bus.subscribe(channel, callback, *ids)
+        dash_bus = self.proc.bus
+        probe = dash_bus.session.declare_publisher(dash_bus.keys.channel_key(channel, *ids))
+        try:
+            wait_for(lambda: probe.matching_status.matching, 5, f"the dashboard's session to know {channel}")
+        finally:
+            probe.undeclare()
+
     def get(self, path):
         """(HTTP status, JSON reply) of a GET."""
         try:
@@ -121,8 +132,8 @@ def mover(dash):
 # -- the server, without a browser -------------------------------------------------------------------------
 def test_the_stream_carries_live_poses_and_the_controls_reach_the_bus(dash, mover):
     buttons, poses = Collector(), Collector()
-    dash.bus.subscribe("device/button", buttons, "box")
-    dash.bus.subscribe("pose", poses, "person")
+    dash.subscribe("device/button", buttons, "box")
+    dash.subscribe("pose", poses, "person")
     with urllib.request.urlopen(dash.url, timeout=5) as resp:
         assert b'src="/static/dashboard.js"' in resp.read()
     stream = Stream(dash.url)
@@ -181,7 +192,7 @@ def test_the_stream_carries_live_poses_and_the_controls_reach_the_bus(dash, move
 
 def test_a_page_that_goes_away_lets_go_of_the_buttons_it_holds(dash):
     buttons = Collector()
-    dash.bus.subscribe("device/button", buttons, "box")
+    dash.subscribe("device/button", buttons, "box")
     stream = Stream(dash.url)
     client = stream.next("snapshot")["client"]
     assert dash.post("/api/press", {"button": "reset", "pressed": True, "client": client})[0] == 200
