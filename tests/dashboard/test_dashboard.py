@@ -37,8 +37,9 @@ class Dash:
         return wait_status(self.bus, "dashboard", "dashboard")
 
     def subscribe(self, channel, callback, *ids):
-        """Subscribe the test bus, and wait until the served dashboard's session knows it: the dashboard
-        declares a publisher at its first press, and a put before the subscription reached it is heard by no one."""
+        """Subscribe the test bus, and wait until the served dashboard's (``served``) session knows it: the
+        dashboard declares a publisher at its first press, and a put before the subscription reached it is heard by
+        no one."""
         self.bus.subscribe(channel, callback, *ids)
         dash_bus = self.proc.bus
         probe = dash_bus.session.declare_publisher(dash_bus.keys.channel_key(channel, *ids))

@@ -74,10 +74,10 @@ def test_body_options_name_an_arm_or_a_humanoid():
 @pytest.mark.slow  # spawns the service
 def test_the_body_is_served_and_touches_reach_the_bus(spawn, buses, run_served):
     dash = arm_dash(spawn, buses, run_served)
-    # subscribed first, so that the declaration has reached the dashboard long before its touch is posted (CI once
-    # lost the touch of a subscription declared just before the POST)
+    # subscribed first, and known to the dashboard before its touch is posted (CI once lost the touch of a
+    # subscription declared just before the POST)
     touches = Collector()
-    dash.bus.subscribe("touch", touches, "arm1")
+    dash.subscribe("touch", touches, "arm1")
     code, body = dash.get("/api/body/arm1")
     so101 = load_body("so101")
     assert code == 200 and body["robot"] == "arm1" and body["name"] == "so101" and body["kind"] == "arm"
@@ -149,7 +149,7 @@ def test_the_page_draws_the_arm_lights_touched_faces_and_publishes_clicks(spawn,
     joints = JointsStream(dash.bus, "arm1", SO101, [0.0] * 6)
     touch_pub, target_pub = dash.bus.publisher("touch", "arm1"), dash.bus.publisher("target", "arm1")
     touches = Collector()
-    dash.bus.subscribe("touch", touches, "arm1")
+    dash.subscribe("touch", touches, "arm1")
     page, errors = new_page(browser)
     try:
         page.goto(dash.url)
