@@ -178,12 +178,16 @@ _INLINE: dict[Check, str] = {
     unit: "(type({v}) is float and 0.0 <= {v} <= 1.0)",
     string: "type({v}) is str",
     boolean: "type({v}) is bool",
-    # a list of floats of the right length (a target's rel and delta, an effector's position, a quaternion)
-    vec3: "(type({v}) is list and len({v}) == 3 and " + " and ".join(
-        f"type({{v}}[{i}]) is float and -INF < {{v}}[{i}] < INF" for i in range(3)) + ")",
-    vec4: "(type({v}) is list and len({v}) == 4 and " + " and ".join(
-        f"type({{v}}[{i}]) is float and -INF < {{v}}[{i}] < INF" for i in range(4)) + ")",
 }
+
+
+def _floats_inline(n: int) -> str:
+    """The inline test of a list of ``n`` finite floats (a target's rel and delta, a position, a quaternion)."""
+    items = " and ".join(f"type({{v}}[{i}]) is float and -INF < {{v}}[{i}] < INF" for i in range(n))
+    return f"(type({{v}}) is list and len({{v}}) == {n} and {items})"
+
+
+_INLINE.update({vec3: _floats_inline(3), vec4: _floats_inline(4)})
 
 
 def _inline(check: Check, v: str, env: dict) -> str | None:

@@ -186,7 +186,7 @@ class CpuMeter:
 def machine_line(m: dict) -> str:
     return (f"machine: {m['cores']} cores, busy {m['busy_pct']:.0f}% of {100 * m['cores']}% over the run "
             f"(this bench's processes {m['ours_pct']:.0f}%, others {m['others_pct']:.0f}%, stolen by the "
-            f"hypervisor {m.get('stolen_pct', float('nan')):.0f}%), some task waiting "
+            f"hypervisor {m['stolen_pct']:.0f}%), some task waiting "
             f"for a CPU {m['cpu_wait_pct']:.0f}% of the time (PSI), load average (1 min) "
             f"{m['loadavg_1m'][0]:.1f} → {m['loadavg_1m'][1]:.1f}")
 

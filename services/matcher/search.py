@@ -679,7 +679,7 @@ class WindowedSearch:
         f = self.n_features
         qq = q @ q
         for k, signs in enumerate(self._signs):
-            self._Q[row + k, :f] = q * signs
+            np.multiply(q, signs, out=self._Q[row + k, :f])
             self._Q[row + k, f] = qq
 
     def _product(self, Q: np.ndarray, out: np.ndarray) -> None:
