@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from matcher_synth import FOLLOWER_JOINTS, LEADER_JOINTS, joints_demo, joints_state, planar_demo
-from services.matcher.features import (GROUPS, PLANAR_FEATURES, PLANAR_GROUPS, FeatureConfig, FeatureError,
+from services.matcher.datasets import Dataset, mirrored
+from services.matcher.features import (GROUPS, PLANAR_FEATURES, PLANAR_GROUPS, PLANAR_MIRROR, FeatureConfig, FeatureError,
                                        FeatureExtractor, Normaliser, batch_features, ema, feature_names)
 
 
@@ -87,3 +88,14 @@ def test_bad_input_names_the_field():
         ex.update(0.0, (0, 0, 0), (0, float("nan"), 0))
     with pytest.raises(FeatureError, match="leader"):
         ex.update(0.0, (0, 0), (0, 0, 0))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_features_of_a_mirrored_recording_are_the_originals_times_planar_mirror(seed):
+    """The engine builds a mirror image's features by sign (the search then reads the originals only): they must
+    be the very numbers the mirrored poses give."""
+    t, lead, fol = planar_demo(600, seed)
+    image = mirrored(Dataset(name="walk", kind="planar", rate=40.0, created=0.0, t=t, leader=lead, follower=fol))
+    original = batch_features("planar", t, lead, fol)
+    assert np.array_equal(batch_features("planar", image.t, image.leader, image.follower), original * PLANAR_MIRROR)
+    assert (PLANAR_MIRROR < 0).sum() == 6  # the turn rates, the lateral offsets, the look's sines
