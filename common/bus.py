@@ -240,7 +240,7 @@ class Publisher:
             self._pub = session.declare_publisher(key, encoding=ENCODING, **qos)
         # put runs per message, often on a Zenoh thread where every lookup counts: a closure with everything
         # bound once, set on the instance (no method lookup, no attribute loads), validate-and-pack in one frame
-        zput, encode, mark = self._pub.put, messages.encoder(channel), self.rate.mark
+        zput, encode, meter = self._pub.put, messages.encoder(channel), self.rate
         self._encode = encode  # the channel's validate-and-pack, for raw puts of a checked payload
         pub = self
 
@@ -250,7 +250,7 @@ class Publisher:
                 zput(data)
             for deliver in pub.local:
                 deliver(key, data)
-            mark()
+            meter.count += 1
         self.put = put
         if routes is not None:
             routes.add_publisher(self)

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any, Callable, Mapping
 
 import msgspec
 import numpy as np
@@ -219,15 +219,11 @@ class Schema:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "_check", self._compile_check())
-        object.__setattr__(self, "_normal", self._compile_normal())
+        object.__setattr__(self, "_encode", self._compile_encode())
 
     def validate(self, msg: Any) -> dict:
         """``msg`` with its numbers normalised (in place), or ``MessageError`` naming the first bad field."""
         return self._check(msg)  # type: ignore[attr-defined]
-
-    def normal(self, msg: Any) -> bool:
-        """Whether ``msg`` is valid and ``validate`` would leave it unchanged (so encode need not copy it)."""
-        return self._normal(msg)  # type: ignore[attr-defined]
 
     def _compile_check(self) -> Callable[[Any], dict]:
         env: dict = {"slow": self._validate, "tail": self._tail, "unpack": unpack, "unpackb": _unpackb,
@@ -257,17 +253,21 @@ class Schema:
         object.__setattr__(self, "_decode", _compile("decode", "\n".join(unpacking + lines), env))
         return _compile("check", "\n".join(["def check(msg):"] + lines), env)
 
-    def _compile_normal(self) -> Callable[[Any], bool]:
-        env: dict = {}
+    def _compile_encode(self) -> Callable[[Any], bytes]:
+        """Validate and pack in one frame (a publisher's per-message path): a valid, already-normal map is packed
+        as it is, with one test per field; any other goes to ``_encode_copy``."""
+        env: dict = {"pack": _pack, "slow": lambda msg: _encode_copy(self._check, msg), "MAX": MAX_PAYLOAD}
         tests = [_inline(c, f"v{i}", env) for i, c in enumerate(self.required.values())]
         optional = [(f, _inline(c, f"msg[{f!r}]", env)) for f, c in self.optional.items()]
         if None in tests or any(t is None for _, t in optional) or self.same_length or self.rules:
-            return lambda msg: False  # arrays, maps and rules: the encoder validates a copy
+            return env["slow"]  # arrays, maps and rules: always validated as a copy
         tests += [f"({f!r} not in msg or {t})" for f, t in optional]
-        lines = ["def normal(msg):", "    if type(msg) is not dict:", "        return False", "    try:"]
-        lines += [f"        v{i} = msg[{f!r}]" for i, f in enumerate(self.required)] or ["        pass"]
-        lines += ["    except KeyError:", "        return False", f"    return {' and '.join(tests) or 'True'}"]
-        return _compile("normal", "\n".join(lines), env)
+        lines = ["def encode(msg):", "    if type(msg) is dict:", "        try:"]
+        lines += [f"            v{i} = msg[{f!r}]" for i, f in enumerate(self.required)] or ["            pass"]
+        lines += ["        except KeyError:", "            return slow(msg)",
+                  f"        if {' and '.join(tests) or 'True'}:", "            data = pack(msg)",
+                  "            if len(data) <= MAX:", "                return data", "    return slow(msg)"]
+        return _compile("encode", "\n".join(lines), env)
 
     def _validate(self, msg: Any) -> dict:
         """The generic path: normalises what the compiled check would not accept as it is, or names the
@@ -305,7 +305,7 @@ class Variant:
 
     def __post_init__(self) -> None:
         checks = {k: s._check for k, s in self.kinds.items()}  # type: ignore[attr-defined]
-        normals = {k: s._normal for k, s in self.kinds.items()}  # type: ignore[attr-defined]
+        encoders = {k: s._encode for k, s in self.kinds.items()}  # type: ignore[attr-defined]
 
         def check(msg: Any) -> dict:
             if type(msg) is dict:
@@ -314,21 +314,18 @@ class Variant:
                     return checks[kind](msg)
             return self._validate(msg)
 
-        def normal(msg: Any) -> bool:
+        def encode(msg: Any) -> bytes:
             if type(msg) is dict:
                 kind = msg.get("kind")
-                if type(kind) is str and kind in normals:
-                    return normals[kind](msg)
-            return False
+                if type(kind) is str and kind in encoders:
+                    return encoders[kind](msg)
+            return _encode_copy(check, msg)
 
         object.__setattr__(self, "_check", check)
-        object.__setattr__(self, "_normal", normal)
+        object.__setattr__(self, "_encode", encode)
 
     def validate(self, msg: Any) -> dict:
         return self._check(msg)  # type: ignore[attr-defined]
-
-    def normal(self, msg: Any) -> bool:
-        return self._normal(msg)  # type: ignore[attr-defined]
 
     def _validate(self, msg: Any) -> dict:
         if type(msg) is not dict:
@@ -436,11 +433,12 @@ def encoder(channel: str) -> Callable[[dict], bytes]:
         def no_schema(msg: dict) -> bytes:
             raise ValueError(f"no schema for channel {channel!r}")
         return no_schema
-    normal, check, pack_ = schema._normal, schema._check, _pack  # type: ignore[union-attr]
+    return schema._encode  # type: ignore[union-attr]
 
-    def encode_one(msg: dict) -> bytes:
-        data = pack_(msg) if normal(msg) else pack_(check(dict(msg)))
-        if len(data) > MAX_PAYLOAD:
-            raise MessageError("<payload>", f"{len(data)} bytes is over the 64 KiB limit")
-        return data
-    return encode_one
+
+def _encode_copy(check: Callable[[Any], dict], msg: Any) -> bytes:
+    """The generic path of an encoder: validates a copy of ``msg`` (or names what is wrong), then packs it."""
+    data = _pack(check(dict(msg) if isinstance(msg, Mapping) else msg))
+    if len(data) > MAX_PAYLOAD:
+        raise MessageError("<payload>", f"{len(data)} bytes is over the 64 KiB limit")
+    return data

@@ -107,27 +107,24 @@ class RateLoop:
 
 
 class RateMeter:
-    """Messages per second over the last completed window (cheap enough to call per message)."""
+    """Messages per second over the last completed window. The sender only adds to ``count`` (a publisher does it
+    per message, often cold on Zenoh's threads, where reading the clock each time cost more than the rest of its
+    bookkeeping); ``rate`` closes a window when it finds one at least ``window_s`` long."""
 
-    def __init__(self, window_s: float = 2.0) -> None:
+    def __init__(self, window_s: float = 2.0, clock: Callable[[], float] = time.monotonic) -> None:
         self.window_s = window_s
         self.count = 0
-        self._window_count = 0
-        self._window_start = time.monotonic()
+        self._clock = clock
+        self._window_count = 0  # count when the current window began
+        self._window_start = clock()
         self._rate = 0.0
 
-    def mark(self) -> None:
-        self.count += 1
-        self._window_count += 1
-        now = time.monotonic()
-        if now - self._window_start >= self.window_s:
-            self._rate = self._window_count / (now - self._window_start)
-            self._window_count = 0
-            self._window_start = now
-
     def rate(self) -> float:
-        if time.monotonic() - self._window_start > 2 * self.window_s:
-            return 0.0  # nothing arrived for a while
+        now = self._clock()
+        span = now - self._window_start
+        if span >= self.window_s:
+            self._rate = (self.count - self._window_count) / span
+            self._window_count, self._window_start = self.count, now
         return round(self._rate, 2)
 
 

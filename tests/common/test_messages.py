@@ -177,8 +177,9 @@ def test_encode_never_changes_the_callers_map_and_normalises_its_copy():
 def test_encode_of_a_normal_map_packs_it_as_it_is():
     msg = {"t": 1.0, "x": 2.0, "y": 0.5, "theta": 0.0, "extra": [1]}
     assert encode("pose", msg) == messages.pack(msg)
-    assert messages.SCHEMAS["pose"].normal(msg)
-    assert not messages.SCHEMAS["pose"].normal({**msg, "x": 2})  # an int is valid but not normal
+    not_normal = {**msg, "x": 2}  # an int is valid but not normal: a copy is normalised, the caller's map kept
+    assert encode("pose", not_normal) == messages.pack(msg)
+    assert type(not_normal["x"]) is int
 
 
 def test_numpy_floats_and_mappings_are_normalised_as_before():

@@ -1,10 +1,11 @@
-"""RateLoop's schedule on a clock the test moves: the rate, missed ticks, wake-ups and statistics, exactly."""
+"""RateLoop's schedule on a clock the test moves: the rate, missed ticks, wake-ups and statistics, exactly; and
+RateMeter's windows."""
 import threading
 import time
 
 import pytest
 
-from common.timing import Clock, RateLoop
+from common.timing import Clock, RateLoop, RateMeter
 
 WALL = 5000.0  # the wall clock runs this far ahead of the monotonic one (small: exact sums in floats)
 
@@ -100,3 +101,21 @@ def test_the_system_clock_is_the_default():
     assert type(loop.clock) is Clock
     before = time.time()
     assert before <= loop.wait(threading.Event()) <= time.time()  # a wall-clock time, not a monotonic one
+
+
+def test_a_rate_meter_counts_messages_per_second_over_windows_it_closes_when_read():
+    now = [100.0]
+    meter = RateMeter(window_s=2.0, clock=lambda: now[0])
+    meter.count += 30
+    now[0] += 1.0
+    assert meter.rate() == 0.0  # the first window is not over yet
+    meter.count += 70
+    now[0] += 1.5
+    assert meter.rate() == 40.0  # 100 messages in the 2.5 s since the start
+    meter.count += 10
+    now[0] += 1.0
+    assert meter.rate() == 40.0  # the open window does not count yet
+    now[0] += 1.5
+    assert meter.rate() == 4.0  # 10 in the 2.5 s since the last window closed
+    now[0] += 2.0
+    assert meter.rate() == 0.0  # nothing arrived for a whole window
