@@ -9,12 +9,18 @@ close to, not equal to, the demo's; ``sbd demo --compare`` stays the reference.
 
 Baseline: the pursuit reference (follow at 1 m), scored on the same unseen walks.
 
+Ceiling: the teacher itself (the same scripted performer, the same style parameters) acting the style on the
+play walk, from the robot's start, scored against its own demonstration exactly as a generation is
+(``teacher`` in the figures; it tunes nothing). It shows what the goals below ask of a learner: a generation
+can only be as close to 30 s of one walk as the style's own performer is on a new walk, give or take.
+
 Actions: the teacher presses its style's actions at their situations (``STYLE_CUES``) while demonstrating, and
 dancer's are scored on the play walk as ``sbd demo`` scores them (``action_score``; ``actions`` in the JSON).
 
-Goals (``goals``; printed as ``goal: ... ok|FAIL`` lines, exit 1 when one is not met): ``dancer`` beats both
-references on at least 95% of the single walks (76 of 80 for seeds 11-30), and, with every style, all four
-generations are closest to their own demonstration on at least 90% of the seeds (18 of 20). Seeds 1-10 and 31-70
+Goals (``goals``; printed as ``goal: ... ok|FAIL`` lines, each with the teacher's own figure, exit 1 when one is
+not met): ``dancer`` beats both references on at least 95% of the single walks (76 of 80 for seeds 11-30), and,
+with every style, all four generations are closest to their own demonstration on at least 90% of the seeds (18
+of 20). Seeds 1-10 and 31-70
 are the tuning seeds; 11-30 are held out (docs/ALGORITHMS.md §4.3).
 
 Run: ``sbd bench style [--style all] [--seeds 1-10] [--record-s 60] [--play-s 60] [--walker default|unseen]
@@ -42,11 +48,12 @@ from sbd.bench.blend import BenchConfig, bench_profile
 from services.kinematics.profiles import BLENDS, DiffDriveProfile, ProfileError, load_diff_drive_profile
 from services.kinematics.pursuit import Pursuit
 from services.matcher.engine import MatcherConfig, MatcherEngine
-from services.tracker.sim_demonstrator import STYLE_CUES, Demonstrator
+from services.tracker.sim_demonstrator import STYLE_CUES, Demonstrator, DemonstratorConfig
 from services.tracker.sim_walker import WALKERS, WalkerConfig, make_walker, walker_config
 
 STYLES = ("polite", "stalker", "happy", "burglar")
 ALGORITHMS = ("dancer", "master", "random-patches", "pursuit")
+TEACHER = "teacher"  # the ceiling: the style's own performer on the play walk (module docstring)
 RATE = 40.0
 ROBOT_START = (0.0, -1.5, 0.0)  # where the demo's simulated Create starts (sbd demo: --y -1.5)
 PLAY_SEED_OFFSET = 1000         # the demo's unseen walk: seed + 1000
@@ -62,12 +69,14 @@ class Walk:
     actions: list = field(default_factory=list)  # (tick, action): pressed (record) or sent to the robot (play)
 
 
-def record(style: str, seed: int, seconds: float, walker_cfg: WalkerConfig | None = None) -> Walk:
-    """The scripted teacher acting out ``style`` beside the walker of ``seed`` (``walker_cfg``: its parameter
-    set, default ``WALKERS["default"]``), pressing its style's actions at their situations (``STYLE_CUES``, as
-    the demo's teacher does)."""
-    walker = make_walker(None, walker_cfg, seed=seed)
-    teacher = Demonstrator(style, seed=seed)
+def record(style: str, seed: int, seconds: float, walker_cfg: WalkerConfig | None = None,
+           walk_seed: int | None = None, start: tuple[float, float, float] | None = None) -> Walk:
+    """The scripted teacher of ``seed`` acting out ``style`` beside the walker of ``walk_seed`` (default: the
+    same seed; ``walker_cfg``: its parameter set, default ``WALKERS["default"]``), from ``start`` (default: a
+    seeded pose near the person), pressing its style's actions at their situations (``STYLE_CUES``, as the
+    demo's teacher does)."""
+    walker = make_walker(None, walker_cfg, seed=seed if walk_seed is None else walk_seed)
+    teacher = Demonstrator(style, DemonstratorConfig(start=start), seed=seed)
     cues = acts.CueDetector(STYLE_CUES[style])
     dt = 1.0 / RATE
     lead, fol, pressed = [], [], []
@@ -161,6 +170,11 @@ def run_style(style: str, seed: int, record_s: float, play_s: float, options: Ma
     return scores, demo, dancer
 
 
+def perform(style: str, seed: int, seconds: float, walker_cfg: WalkerConfig | None = None) -> Walk:
+    """The ceiling: the teacher of ``seed`` acting ``style`` on the play walk, from where the robot starts."""
+    return record(style, seed, seconds, walker_cfg, walk_seed=seed + PLAY_SEED_OFFSET, start=ROBOT_START)
+
+
 def parse_seeds(text: str) -> list[int]:
     """Seeds from ``"1,2,5"``, ``"11-30"`` or a mix (``"1-3,7"``), in the order given; a seed given twice, an
     empty list or a reversed range is an error naming the part at fault."""
@@ -200,24 +214,31 @@ class Settings:
 
 def run_seed(settings: Settings, seed: int) -> dict[str, Any]:
     """Every style of one seed: fidelity per algorithm, and (with several styles) how many generations are
-    closest to their own demonstration."""
+    closest to their own demonstration, dancer's and the teacher's."""
     cfg = walker_config(settings.walker)
-    scores, demos, gens, actions = {}, {}, {}, {}
+    scores, demos, gens, teachers, actions = {}, {}, {}, {}, {}
     for style in settings.styles:
         scores[style], demo, gen = run_style(style, seed, settings.record_s, settings.play_s, settings.options,
                                              profile=settings.profile, wheel_error=settings.wheel_error,
                                              walker_cfg=cfg)
         demos[style], gens[style] = signature(demo), signature(gen)
+        teachers[style] = signature(perform(style, seed, settings.play_s, cfg))
+        scores[style][TEACHER] = fidelity.fidelity(demos[style], teachers[style], mirror=True)
         actions[style] = action_score(style, gen)
-    own = None
+    own = teacher_own = None
     if len(settings.styles) > 1:
-        conf = fidelity.confusion(gens, demos)
-        own = sum(min(conf[g], key=conf[g].get) == g for g in settings.styles)
-    return {"seed": seed, "scores": scores, "own": own, "actions": actions}
+        own, teacher_own = _own(gens, demos), _own(teachers, demos)
+    return {"seed": seed, "scores": scores, "own": own, "teacher_own": teacher_own, "actions": actions}
 
 
-def _won(scores: Mapping[str, float]) -> bool:
-    return scores["dancer"] < min(scores["random-patches"], scores["pursuit"])
+def _own(generations: Mapping[str, fidelity.Signature], demos: Mapping[str, fidelity.Signature]) -> int:
+    """How many of the generations are closest to their own style's demonstration."""
+    conf = fidelity.confusion(generations, demos)
+    return sum(min(conf[g], key=conf[g].get) == g for g in generations)
+
+
+def _won(scores: Mapping[str, float], who: str = "dancer") -> bool:
+    return scores[who] < min(scores["random-patches"], scores["pursuit"])
 
 
 def run_bench(settings: Settings, seeds: list[int], jobs: int = 1, progress: Any = None) -> dict[str, Any]:
@@ -234,9 +255,10 @@ def run_bench(settings: Settings, seeds: list[int], jobs: int = 1, progress: Any
             rows.append(run_seed(settings, seed))
             if progress:
                 progress(rows[-1])
-    fid = {s: {a: [r["scores"][s][a] for r in rows] for a in ALGORITHMS} for s in settings.styles}
+    fid = {s: {a: [r["scores"][s][a] for r in rows] for a in (*ALGORITHMS, TEACHER)} for s in settings.styles}
     all_styles = len(settings.styles) == len(STYLES)
     own = [r["own"] for r in rows]
+    teacher_own = [r["teacher_own"] for r in rows]
     return {"record_s": settings.record_s, "play_s": settings.play_s, "walker": settings.walker, "seeds": seeds,
             "walks_won": sum(_won(r["scores"][s]) for r in rows for s in settings.styles),
             "walks": len(rows) * len(settings.styles),
@@ -244,6 +266,9 @@ def run_bench(settings: Settings, seeds: list[int], jobs: int = 1, progress: Any
             "mean": {s: {a: round(float(np.mean(v)), 4) for a, v in fid[s].items()} for s in settings.styles},
             "fidelity": {s: {a: [round(x, 4) for x in v] for a, v in fid[s].items()} for s in settings.styles},
             "confusion_own": own if len(settings.styles) > 1 else None,
+            TEACHER: {"walks_won": sum(_won(r["scores"][s], TEACHER) for r in rows for s in settings.styles),
+                      "seeds_4of4": sum(o == len(STYLES) for o in teacher_own) if all_styles else None,
+                      "confusion_own": teacher_own if len(settings.styles) > 1 else None},
             "actions": _actions_total([r["actions"][s] for r in rows for s in settings.styles])}
 
 
@@ -258,14 +283,20 @@ def _actions_total(walks: list[dict]) -> dict:
 def goals(result: Mapping[str, Any]) -> list[tuple[str, bool]]:
     """``(what, met)`` for each goal of a ``run_bench`` result (the module docstring)."""
     walks, won = result["walks"], result["walks_won"]
+    ceiling = result.get(TEACHER) or {}
     need = math.ceil(GOAL_WALKS * walks)
-    out = [(f"dancer beats random-patches and pursuit on {won} of {walks} single walks (>= {need})", won >= need)]
+    out = [(f"dancer beats random-patches and pursuit on {won} of {walks} single walks (>= {need}"
+            f"{_by_teacher(ceiling.get('walks_won'))})", won >= need)]
     if result["seeds_4of4"] is not None:
         n, hit = len(result["seeds"]), result["seeds_4of4"]
         need = math.ceil(GOAL_SEEDS * n)
-        out.append((f"all four styles closest to their own demonstration on {hit} of {n} seeds (>= {need})",
-                    hit >= need))
+        out.append((f"all four styles closest to their own demonstration on {hit} of {n} seeds (>= {need}"
+                    f"{_by_teacher(ceiling.get('seeds_4of4'))})", hit >= need))
     return out
+
+
+def _by_teacher(figure: int | None) -> str:
+    return "" if figure is None else f"; the teacher itself: {figure}"
 
 
 def main(argv: list[str]) -> int:
@@ -321,15 +352,17 @@ def main(argv: list[str]) -> int:
                   + ("" if _won(scores) else "  (dancer loses)"), flush=True)
         if row["own"] is not None:
             print(f"  seed {row['seed']:>3} confusion: {row['own']} of {len(styles)} closest to their own "
-                  f"demonstration", flush=True)
+                  f"demonstration (the teacher: {row['teacher_own']})", flush=True)
 
     result = run_bench(settings, seeds, args.jobs, progress)
-    print(f"  {'mean':<13}" + "".join(f"{a:>16}" for a in ALGORITHMS))
+    columns = (*ALGORITHMS, TEACHER)
+    print(f"  {'mean':<13}" + "".join(f"{a:>16}" for a in columns))
     for style in styles:
         row = result["mean"][style]
-        print(f"  {style:<13}" + "".join(f"{row[a]:>16.3f}" for a in ALGORITHMS) + ("  dancer best" if _won(row) else ""))
+        print(f"  {style:<13}" + "".join(f"{row[a]:>16.3f}" for a in columns) + ("  dancer best" if _won(row) else ""))
     if result["confusion_own"] is not None:
-        print(f"  confusion: {result['confusion_own']} of {len(styles)} per seed")
+        print(f"  confusion: {result['confusion_own']} of {len(styles)} per seed; the teacher's: "
+              f"{result[TEACHER]['confusion_own']}")
     a = result["actions"]
     print(f"  dancer's actions (±{ACTION_TOL_S:g} s of the situation): {a['hits']} hits of {a['generated']} sent, "
           f"{a['expected']} due; precision {a['precision']}, recall {a['recall']}")

@@ -8,7 +8,8 @@ import pytest
 
 import numpy as np
 
-from sbd.bench.style import RATE, Walk, action_score, goals, main, parse_seeds, play, record, run_style, score
+from sbd.bench.style import (PLAY_SEED_OFFSET, RATE, ROBOT_START, Walk, action_score, goals, main, parse_seeds,
+                             perform, play, record, run_style, score)
 
 
 def last_json(capsys) -> dict:
@@ -22,13 +23,15 @@ def test_the_bench_prints_its_table_goals_and_reproducible_figures(capsys):
     assert main(argv) == 0
     text = capsys.readouterr().out
     assert "baseline: pursuit" in text and "blend 'correction'" in text and "happy" in text
-    assert "  goal: dancer beats random-patches and pursuit on 1 of 1 single walks (>= 1): ok" in text
+    assert "  goal: dancer beats random-patches and pursuit on 1 of 1 single walks (>= 1; the teacher itself: 1): ok" \
+        in text
     first = json.loads(text.strip().splitlines()[-1])
     assert {"record_s", "seeds", "walks_won", "walks", "seeds_4of4", "mean"} <= set(first)
     assert first["record_s"] == 20 and first["seeds"] == [1] and first["walks"] == 1 and first["walks_won"] == 1
     assert first["seeds_4of4"] is None  # one style: no confusion table
     mean = first["mean"]["happy"]
-    assert set(mean) == {"dancer", "master", "random-patches", "pursuit"}
+    assert set(mean) == {"dancer", "master", "random-patches", "pursuit", "teacher"}
+    assert first["teacher"]["walks_won"] == 1 and first["teacher"]["seeds_4of4"] is None
     assert all(math.isfinite(v) and v > 0 for v in mean.values())
     # happy circles and wiggles: the matcher's generation is far closer to it than following at 1 m
     assert mean["dancer"] < mean["pursuit"] and mean["dancer"] < mean["random-patches"]
@@ -110,3 +113,23 @@ def test_actions_are_scored_against_the_situations_of_the_walk():
     assert on_time == {"precision": 1.0, "recall": 1.0, "hits": 1, "generated": 1, "expected": 1}
     late = action_score("burglar", Walk(leader, leader, [(340, "sad"), (260, "happy")]))
     assert late["hits"] == 0 and late["precision"] == 0.0 and late["recall"] == 0.0
+
+
+def test_the_ceiling_is_the_demonstrations_teacher_on_the_play_walk_from_the_robots_start():
+    demo, again = record("stalker", 4, 5), perform("stalker", 4, 5)
+    played = play(None, 4 + PLAY_SEED_OFFSET, 5, "pursuit")
+    assert (again.leader == played.leader).all()  # the person of the play walk
+    assert not np.allclose(again.leader, demo.leader)
+    first = again.follower[0]  # where the robot starts, one step on at most
+    assert math.dist(first[:2], ROBOT_START[:2]) < 0.05
+    # the same teacher: the same style parameters, acting on what it sees; its own demonstration walk again
+    # (from its own start) is reproduced exactly
+    assert (record("stalker", 4, 5).follower == demo.follower).all()
+
+
+def test_goals_say_what_the_teacher_itself_reaches():
+    result = {"walks": 80, "walks_won": 71, "seeds": list(range(11, 31)), "seeds_4of4": 10,
+              "teacher": {"walks_won": 76, "seeds_4of4": 13}}
+    texts = [what for what, _ in goals(result)]
+    assert "71 of 80 single walks (>= 76; the teacher itself: 76)" in texts[0]
+    assert "10 of 20 seeds (>= 18; the teacher itself: 13)" in texts[1]
