@@ -38,6 +38,15 @@ _PLANAR_ANGLES = np.array([False, False, True, False, False, True])  # rel and d
 _PLANAR_ANGLES.flags.writeable = False
 
 
+# The live window compared, s, by features. Both seeds used 1 s; on the floor (planar) ours is half that: from the
+# 25–65 s demonstrations people give, the robot's motion keeps more of the demonstrated style with a half-second
+# window (docs/ALGORITHMS.md §4.3). The spines' dance keeps seed 001's second.
+WINDOW_S = {"planar": 0.5, "joints": 1.0}
+# Discrete actions are chosen on 1 s (the seeds' window) whatever the window: when to act wants the longer context
+# (a half-second window sent them at the wrong moments more often: docs/ALGORITHMS.md §4.3).
+ACTION_WINDOW_S = 1.0
+
+
 class EngineError(ValueError):
     """A call that does not fit the engine's state or data; the message names what is at fault."""
 
@@ -46,7 +55,8 @@ class EngineError(ValueError):
 class MatcherConfig:
     features: str = "planar"         # "planar" (seed 000) or "joints" (seed 001)
     rate: float = 40.0               # tick rate, Hz (seeds 000 and 001)
-    window_s: float = 1.0            # live window compared, s (seeds 000 and 001: 1 s)
+    window_s: float | None = None    # live window compared, s; None: the features' own (WINDOW_S)
+    action_window_s: float | None = None  # window discrete actions are chosen on, s; None: ACTION_WINDOW_S
     recompute_s: float = 5.0         # exact refresh of the cost vector, s (docs/ALGORITHMS.md §1.3; ours)
     amortised_refresh: bool = True   # refresh without a blocking recompute (see search.py); ours
     velocity_alpha: float = 0.5      # smoothing of finite-difference velocities; ours ("lightly filtered", 000)
@@ -63,7 +73,14 @@ class MatcherConfig:
 
     @property
     def window(self) -> int:
-        return max(1, int(round(self.window_s * self.rate)))
+        return self._frames(WINDOW_S[self.features] if self.window_s is None else self.window_s)
+
+    @property
+    def action_window(self) -> int:
+        return self._frames(ACTION_WINDOW_S if self.action_window_s is None else self.action_window_s)
+
+    def _frames(self, seconds: float) -> int:
+        return max(1, int(round(seconds * self.rate)))
 
     def feature_config(self) -> FeatureConfig:
         return FeatureConfig(kind=self.features, rate=self.rate, velocity_alpha=self.velocity_alpha,
@@ -83,6 +100,23 @@ class _Recording:
         self.follower_names: list[str] | None = None
 
 
+class _ActionChoice:
+    """Where the actions window differs from the motion's: a second exact search over the same frames with that
+    window, and a second instance of the algorithm choosing on it. Only the actions of the frames it chooses are
+    played (the robot moves by the main choice). Kept only while the training data has actions."""
+
+    def __init__(self, window: int, config: MatcherConfig) -> None:
+        self.search = WindowedSearch(SearchConfig(window=window, recompute_s=config.recompute_s,
+                                                  amortised_refresh=config.amortised_refresh))
+        self.algorithm = algorithms.create(config.algorithm, config.algorithm_options, config.seed)
+        self.prev: int | None = None
+
+    def reset(self) -> None:
+        self.search.reset_live()
+        self.algorithm.reset()
+        self.prev = None
+
+
 class MatcherEngine:
     """Recording, matching and feedback for one robot."""
 
@@ -92,6 +126,8 @@ class MatcherEngine:
         cfg.feature_config().check()  # the rate too
         self.store = store
         self.W = cfg.window
+        self.W_actions = cfg.action_window
+        self._actions_by: _ActionChoice | None = None  # built by _build when needed
         self.search = WindowedSearch(SearchConfig(window=self.W, recompute_s=cfg.recompute_s,
                                                   amortised_refresh=cfg.amortised_refresh))
         self.reinforcement = Reinforcement(cfg.reinforcement)
@@ -209,11 +245,19 @@ class MatcherEngine:
             live = self.normaliser.apply(np.array(self._raw_live))
         else:
             live = np.zeros((0, X.shape[1]))
-            self._raw_live = deque(maxlen=self.W)
-        self.search.set_data(X, self.index, live=live, mirror=mirror)
+            self._raw_live = self._new_raw_live()
+        self.search.set_data(X, self.index, live=live, mirror=mirror)  # each search keeps its own window of live
         self.reinforcement.set_data(self.index, {d.name: d.weights for d in dss if d.weights is not None})
         self._hand_data(self.algorithm)
         self._prev = None
+        if self._action_frames.size and self.W_actions != self.W:
+            if self._actions_by is None:
+                self._actions_by = _ActionChoice(self.W_actions, cfg)
+            self._actions_by.search.set_data(X, self.index, live=live, mirror=mirror)
+            self._hand_data(self._actions_by.algorithm)
+            self._actions_by.prev = None
+        else:
+            self._actions_by = None
         ex = getattr(self, "_extractor", None)  # kept across data changes: its velocities stay continuous
         if ex is None or (cfg.features == "joints" and self.leader_names is not None and
                           (ex.leader_joints, ex.follower_joints) != (self.leader_names, self.follower_names)):
@@ -322,12 +366,18 @@ class MatcherEngine:
         self._patch_t0 = 0.0
         self._last_play: float | None = None
         self._pending_actions: list[str] = []
-        self._raw_live = deque(maxlen=self.W)
+        self._raw_live = self._new_raw_live()
         self._last_target: dict | None = None
         self._last_cost = math.nan
         self.search.reset_live()
         self.algorithm.reset()
+        if self._actions_by is not None:
+            self._actions_by.reset()
         self._extractor = FeatureExtractor(self.config.feature_config(), self.leader_names, self.follower_names)
+
+    def _new_raw_live(self) -> deque:
+        """The live raw features both windows need (to renormalise them when the data changes)."""
+        return deque(maxlen=max(self.W, self.W_actions))
 
     def start_play(self, now: float) -> None:
         """Entering play: the live window starts empty."""
@@ -352,8 +402,15 @@ class MatcherEngine:
         self._raw_live.append(raw)
         if self.index.n == 0:
             return None
-        costs = self.search.step(self.normaliser.apply(raw), now)
+        q = self.normaliser.apply(raw)
+        costs = self.search.step(q, now)
         i = self.algorithm.choose(now, costs, self.reinforcement.inv_weights)
+        by = self._actions_by
+        if by is not None:  # the actions' own choice, every tick (its window must not miss a frame)
+            j = by.algorithm.choose(now, by.search.step(q, now), self.reinforcement.inv_weights)
+            if j is not None:
+                self._emit_actions(now, by.prev, j)
+            by.prev = j
         if i is None:
             return None
         prev = self._prev
@@ -366,7 +423,8 @@ class MatcherEngine:
             self.patch_switches += 1
             self._patch_t0 = now
         self.reinforcement.note_used(now, i)
-        self._emit_actions(now, prev, i)
+        if by is None:
+            self._emit_actions(now, prev, i)
         self._prev = i
         cost = costs.at(i)
         self._last_cost = max(0.0, cost) if math.isfinite(cost) else cost  # rounding can give -1e-15
@@ -376,7 +434,7 @@ class MatcherEngine:
         if self._action_frames.size == 0:
             return
         lo = i + 1
-        if prev is not None and self.index.same_dataset(prev, i) and prev < i <= prev + self.W:
+        if prev is not None and self.index.same_dataset(prev, i) and prev < i <= prev + self.W_actions:
             lo = prev + 2  # frames passed over by a short forward jump count as passed
         a = int(np.searchsorted(self._action_frames, lo, side="left"))
         b = int(np.searchsorted(self._action_frames, i + 1, side="right"))
@@ -476,6 +534,9 @@ class MatcherEngine:
         self.algorithm = new
         self.config.algorithm = name
         self.config.algorithm_options = dict(options or {})
+        if self._actions_by is not None:
+            self._actions_by.algorithm = algorithms.create(name, options, self.config.seed)
+            self._hand_data(self._actions_by.algorithm)
 
     # -- the store --------------------------------------------------------------------------------------------
     def reset(self, now: float) -> str | None:
@@ -551,6 +612,7 @@ class MatcherEngine:
             "seconds": round(sum(d.seconds for d in self._datasets), 3),
             "recording": rec, "playing": self.playing, "play_ticks": self.play_ticks,
             "live_frames": self.search.n_live, "window": self.W, "match": match,
+            "action_window": self.W_actions if self._actions_by is not None else self.W,
             "patch_switches": self.patch_switches, "holds": self.holds, "refreshes": self.search.refreshes,
             "reinforcement": dict(self.reinforcement.presses, undo_available=self.reinforcement.undo_available),
             "algorithm_status": self.algorithm.status(), "problems": list(self.problems),

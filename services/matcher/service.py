@@ -44,7 +44,8 @@ class MatcherOptions(CommonOptions):
     algorithm: str = option(algorithms.DEFAULT, "matching algorithm (a built-in or a plug-in)",
                             choices=algorithms.ALGORITHMS)
     rate: float = option(40.0, "tick rate, Hz (seeds 000 and 001)", gt=0)
-    window: float = option(1.0, "live window, s (seeds 000 and 001)", gt=0)
+    window: float | None = option(None, "live window, s (default: 0.5 planar, ours; 1 joints, seed 001; "
+                                        "docs/ALGORITHMS.md §1.3)", gt=0)
     data_dir: str | None = option(None, "where datasets live (default data/<robot>)")
     stale: float = option(0.25, "an input older than this skips the tick, s (docs/ALGORITHMS.md §1.1)", gt=0)
     weight: list[str] = option([], "feature group weight GROUP=W, repeatable (default 1)", repeat=True)

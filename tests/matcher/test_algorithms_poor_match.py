@@ -123,7 +123,7 @@ def test_the_engine_hands_the_training_data_over_only_to_options_that_read_it():
 
 
 def test_confidence_moves_a_poor_goal_toward_the_typical_relation_and_leaves_a_good_one():
-    engine = trained(400)
+    engine = trained(400, window_s=1.0)  # the walk below is built to be poorly matched over 1 s
     typical = typical_relation(from_engine(engine).rel)
     # replaying the demonstration itself: every match is good, the goals stay the frames'
     t, lead, fol = planar_demo(400)

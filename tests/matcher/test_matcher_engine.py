@@ -182,7 +182,7 @@ def test_long_gap_restarts_the_live_window():
     _, t, lead, fol = _record_planar(engine, n=600)
     engine.start_play(0.0)
     _play(engine, lead, fol, range(100, 200), 0.0)
-    assert engine.status()["live_frames"] == 40
+    assert engine.status()["live_frames"] == engine.config.window == 20  # planar: 0.5 s at 40 Hz
     engine.play_tick(100.0, tuple(lead[300]), tuple(fol[300]))  # 97 s later
     assert engine.status()["live_frames"] == 1
 
@@ -302,3 +302,34 @@ def test_an_action_and_its_mirror_image_are_one_action():
     assert engine.pop_actions() == []
     engine._emit_actions(now + 1.5, None, image)  # a later pass: again
     assert engine.pop_actions() == ["wave"]
+
+
+def test_the_window_is_half_a_second_on_the_floor_and_seed_001s_second_for_joints_unless_given():
+    assert MatcherConfig(features="planar").window == 20
+    assert MatcherConfig(features="joints").window == 40
+    assert MatcherConfig(features="planar", window_s=1.0).window == 40
+    assert MatcherEngine(MatcherConfig(features="joints")).W == 40
+
+
+def test_actions_are_chosen_on_a_second_of_their_own_while_the_motion_matches_half_a_second():
+    pressed = {k: ["wave"] for k in range(150, 1200, 150)}
+    half, second = MatcherEngine(MatcherConfig()), MatcherEngine(MatcherConfig(window_s=1.0))
+    _, t, lead, fol = _record_planar(half, actions=pressed)
+    _record_planar(second, actions=pressed)
+    assert (half.W, half.W_actions, half.status()["action_window"]) == (20, 40, 40)
+    assert second._actions_by is None and second.status()["action_window"] == 40  # one window: one search
+    # another walk than the demonstration: the two windows choose differently, the actions come the same
+    play_lead, play_fol = lead[::-1].copy(), fol[::-1].copy()
+    for e in (half, second):
+        e.start_play(NOW + 100)
+    (moved_half, acts_half), (moved_second, acts_second) = (
+        _play(e, play_lead, play_fol, range(0, 1200), NOW + 100) for e in (half, second))
+    assert acts_half == acts_second and len(acts_half) >= 3
+    assert [m["frame"] for m in moved_half] != [m["frame"] for m in moved_second]
+
+
+def test_no_second_search_without_actions_or_for_the_dance():
+    plain = MatcherEngine(MatcherConfig())
+    _record_planar(plain)
+    assert plain._actions_by is None and plain.status()["action_window"] == plain.W == 20
+    assert MatcherEngine(MatcherConfig(features="joints"))._actions_by is None
