@@ -46,6 +46,8 @@ class MatcherOptions(CommonOptions):
     rate: float = option(40.0, "tick rate, Hz (seeds 000 and 001)", gt=0)
     window: float | None = option(None, "live window, s (default: 0.5 planar, ours; 1 joints, seed 001; "
                                         "docs/ALGORITHMS.md §1.3)", gt=0)
+    action_window: float | None = option(None, "window discrete actions are chosen on, s (default 1; "
+                                               "docs/ALGORITHMS.md §1.5)", gt=0)
     data_dir: str | None = option(None, "where datasets live (default data/<robot>)")
     stale: float = option(0.25, "an input older than this skips the tick, s (docs/ALGORITHMS.md §1.1)", gt=0)
     weight: list[str] = option([], "feature group weight GROUP=W, repeatable (default 1)", repeat=True)
@@ -84,7 +86,8 @@ class MatcherService(Service):
         if o.standby and o.data_dir is None:
             data_dir = Path(f"data/{o.robot}-standby")
         self.store = DatasetStore(data_dir)
-        config = MatcherConfig(features=o.features, rate=o.rate, window_s=o.window, algorithm=o.algorithm,
+        config = MatcherConfig(features=o.features, rate=o.rate, window_s=o.window,
+                               action_window_s=o.action_window, algorithm=o.algorithm,
                                group_weights=o.group_weights(), seed=o.seed, leader=o.leader)
         try:
             self.engine = MatcherEngine(config, self.store)

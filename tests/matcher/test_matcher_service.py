@@ -71,6 +71,7 @@ def test_targets_come_from_the_stretch_the_live_leader_repeats(spawn, buses, tmp
     status = rig.status()
     assert status["datasets"] == 1
     assert status["frames"] >= len(leader) * 0.9
+    assert status["window"] == 20 and status["action_window"] == 20  # planar: 0.5 s; no actions, one search
     stretch = slice(120, 220)
     rig.targets.clear()
     rig.feed(leader[stretch], rig.robot, robot[stretch])
