@@ -256,20 +256,20 @@ def run_bench(settings: Settings, seeds: list[int], jobs: int = 1, progress: Any
             if progress:
                 progress(rows[-1])
     fid = {s: {a: [r["scores"][s][a] for r in rows] for a in (*ALGORITHMS, TEACHER)} for s in settings.styles}
-    all_styles = len(settings.styles) == len(STYLES)
-    own = [r["own"] for r in rows]
-    teacher_own = [r["teacher_own"] for r in rows]
     return {"record_s": settings.record_s, "play_s": settings.play_s, "walker": settings.walker, "seeds": seeds,
-            "walks_won": sum(_won(r["scores"][s]) for r in rows for s in settings.styles),
-            "walks": len(rows) * len(settings.styles),
-            "seeds_4of4": sum(o == len(STYLES) for o in own) if all_styles else None,
+            **_tally(settings, rows, "dancer", "own"), "walks": len(rows) * len(settings.styles),
             "mean": {s: {a: round(float(np.mean(v)), 4) for a, v in fid[s].items()} for s in settings.styles},
             "fidelity": {s: {a: [round(x, 4) for x in v] for a, v in fid[s].items()} for s in settings.styles},
-            "confusion_own": own if len(settings.styles) > 1 else None,
-            TEACHER: {"walks_won": sum(_won(r["scores"][s], TEACHER) for r in rows for s in settings.styles),
-                      "seeds_4of4": sum(o == len(STYLES) for o in teacher_own) if all_styles else None,
-                      "confusion_own": teacher_own if len(settings.styles) > 1 else None},
+            TEACHER: _tally(settings, rows, TEACHER, "teacher_own"),
             "actions": _actions_total([r["actions"][s] for r in rows for s in settings.styles])}
+
+
+def _tally(settings: Settings, rows: list[dict], who: str, own_key: str) -> dict[str, Any]:
+    """The goals' counts for ``who`` (dancer, or the teacher's ceiling) over the rows of ``run_seed``."""
+    own = [r[own_key] for r in rows] if len(settings.styles) > 1 else None
+    return {"walks_won": sum(_won(r["scores"][s], who) for r in rows for s in settings.styles),
+            "seeds_4of4": sum(o == len(STYLES) for o in own) if len(settings.styles) == len(STYLES) else None,
+            "confusion_own": own}
 
 
 def _actions_total(walks: list[dict]) -> dict:

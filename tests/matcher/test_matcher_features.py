@@ -7,8 +7,8 @@ import pytest
 
 from matcher_synth import FOLLOWER_JOINTS, LEADER_JOINTS, joints_demo, joints_state, planar_demo
 from services.matcher.datasets import Dataset, mirrored
-from services.matcher.features import (GROUPS, PLANAR_FEATURES, PLANAR_GROUPS, PLANAR_MIRROR, FeatureConfig, FeatureError,
-                                       FeatureExtractor, Normaliser, batch_features, ema, feature_names)
+from services.matcher.features import (GROUPS, PLANAR_FEATURES, PLANAR_GROUPS, PLANAR_MIRROR, FeatureConfig,
+                                       FeatureError, FeatureExtractor, Normaliser, batch_features, ema, feature_names)
 
 
 def test_planar_batch_equals_tick_by_tick():
